@@ -1,0 +1,40 @@
+"""Continuous-time homogeneous feedback, eq:hom_control.
+
+u(x) = K0 x + ‖x‖_d^{1+μ} K d(−ln‖x‖_d) x, with u(0) = 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def continuous_control(design, x):
+    """u(x) of eq:hom_control for x (n,) -> (m,) or (N, n) -> (N, m).
+
+    Computed as K0 x + exp((1+μ)s) K y with s = ln‖x‖_d and y = d(−s)x (‖y‖ = 1),
+    so no intermediate overflows.
+    """
+    x = np.asarray(x, dtype=float)
+    single = x.ndim == 1
+    X = np.atleast_2d(x)
+    s, y = design.dil.lognorm(X, return_projection=True)
+    with np.errstate(over="ignore", under="ignore"):
+        scale = np.exp((1.0 + design.mu) * s)  # 0 for x = 0 (s = -inf) when mu > -1
+    scale = np.where(np.isfinite(s), scale, 0.0)
+    u = X @ design.K0.T + scale[:, None] * (y @ design.K.T)
+    return u[0] if single else u
+
+
+def gain_matrix(design, x):
+    """K_x = K0 + ‖x‖_d^{1+μ} K d(−ln‖x‖_d) (so that u(x) = K_x x); (N, m, n) for a batch."""
+    x = np.asarray(x, dtype=float)
+    single = x.ndim == 1
+    X = np.atleast_2d(x)
+    s = design.dil.lognorm(X)
+    fin = np.isfinite(s)
+    s_safe = np.where(fin, s, 0.0)
+    D = design.dil.d(-s_safe)  # (N, n, n)
+    with np.errstate(over="ignore", under="ignore"):
+        scale = np.where(fin, np.exp((1.0 + design.mu) * s_safe), 0.0)
+    Kx = design.K0[None] + scale[:, None, None] * np.einsum("ij,kjl->kil", design.K, D)
+    return Kx[0] if single else Kx

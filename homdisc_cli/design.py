@@ -1,0 +1,329 @@
+"""Homogeneous controller design, Theorem thm:hom_control (eq:Y_0G_0, eq:hom_A0, eq:LMI, eq:K).
+
+Steps (SPEC §3):
+
+1. solve the linear equations A G0 − G0 A + B Y0 = A, G0 B = 0 (eq:Y_0G_0);
+2. G_d = I + μ G0, A0 = A + B Y0 (G0 − I)⁻¹, K0 = Y0 (G0 − I)⁻¹; check eq:hom_A0;
+3. solve the LMI eq:LMI for (X, Y) as an SDP (cvxpy + Clarabel), or take the
+   user's X, Y;
+4. P = X⁻¹, K = Y X⁻¹ (eq:K).
+
+LMI objectives (``objective=``), all followed by the normalization (``normalization=``):
+
+- ``"max_margin"`` (default): maximize t subject to X ⪰ tI, G_dX + XG_dᵀ ⪰ tI,
+  trace X = n — the most interior solution; well conditioned.
+- ``"min_cond"``: minimize κ subject to I ⪯ X ⪯ κI, G_dX + XG_dᵀ ⪰ εI —
+  makes ‖·‖ as close to Euclidean as the equality allows.
+- ``"feasibility"``: any solution with X ⪰ I, G_dX + XG_dᵀ ⪰ I (no objective:
+  whatever Clarabel returns).
+
+The LMI is homogeneous in (X, Y); ``normalization="x11"`` (default, as the
+paper's printed solutions) scales the solution so that X11 = 1, ``"trace"``
+so that trace X = n, ``"none"`` keeps the solver's scale.
+
+User-given X, Y (the paper's printed values) are rounded; with ``polish=True``
+(default) they are projected onto the subspace where the equality of eq:LMI holds
+exactly (the smallest change in Frobenius norm), so that the closed-form flow of
+cor:hom_solution is the true closed loop. Both residuals are reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .dilation import Dilation
+from .errors import DesignError
+from .linalg import ctrb_index, is_nilpotent, nilpotency_residual, sym
+
+OBJECTIVES = ("max_margin", "min_cond", "feasibility")
+NORMALIZATIONS = ("x11", "trace", "none")
+DEFAULT_OBJECTIVE = "max_margin"
+DEFAULT_NORMALIZATION = "x11"
+
+
+@dataclass
+class Design:
+    """Result of Theorem thm:hom_control for one single- or multi-input pair (A, B)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    mu: float
+    rho: float
+    n: int
+    m: int
+    n_tilde: int
+    G0: np.ndarray
+    Y0: np.ndarray
+    Gd: np.ndarray
+    A0: np.ndarray
+    K0: np.ndarray
+    X: np.ndarray
+    Y: np.ndarray
+    P: np.ndarray
+    K: np.ndarray
+    alpha: float
+    beta: float
+    lmi_residual: float
+    identity_residual: float
+    x_min_eig: float
+    gdx_min_eig: float
+    nilpotent: bool
+    nilpotency_residual: float
+    assumption1: bool
+    source: str
+    objective: str | None
+    normalization: str
+    lmi_residual_given: float | None = None
+    dil: Dilation = field(repr=False, default=None)
+
+    @property
+    def Atilde(self) -> np.ndarray:
+        """Ã = A + B(K0 + K) + ρ G_d (eq:hatQ)."""
+        return self.A + self.B @ (self.K0 + self.K) + self.rho * self.Gd
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict with the keys of SPEC §14 (gains.json) and diagnostics."""
+        out = {
+            "mu": self.mu,
+            "rho": self.rho,
+            "n_tilde": self.n_tilde,
+            "G0": self.G0,
+            "Gd": self.Gd,
+            "K0": self.K0,
+            "K": self.K,
+            "P": self.P,
+            "X": self.X,
+            "Y": self.Y,
+            "alpha": self.alpha,
+            "beta": self.beta,
+            "lmi_residual": self.lmi_residual,
+            "lmi_residual_given": self.lmi_residual_given,
+            "identity_residual": self.identity_residual,
+            "x_min_eig": self.x_min_eig,
+            "gdx_min_eig": self.gdx_min_eig,
+            "nilpotent": self.nilpotent,
+            "assumption1": self.assumption1,
+            "source": self.source,
+            "objective": self.objective,
+            "normalization": self.normalization,
+        }
+        return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in out.items()}
+
+
+def solve_G0_Y0(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Solve eq:Y_0G_0: A G0 − G0 A + B Y0 = A, G0 B = 0 (least squares, min-norm).
+
+    Returns (G0, Y0, residual). Under Assumption 1 the solution is unique with Y0 = 0.
+    """
+    n, m = B.shape
+    I_n, I_m = np.eye(n), np.eye(m)
+    # column-major vec: vec(AG) = (I⊗A)vec G, vec(GA) = (Aᵀ⊗I)vec G, vec(BY) = (I⊗B)vec Y
+    top = np.hstack([np.kron(I_n, A) - np.kron(A.T, I_n), np.kron(I_n, B)])
+    bot = np.hstack([np.kron(B.T, I_n), np.zeros((n * m, m * n))])
+    M = np.vstack([top, bot])
+    rhs = np.concatenate([A.reshape(-1, order="F"), np.zeros(n * m)])
+    sol, *_ = np.linalg.lstsq(M, rhs, rcond=None)
+    G0 = sol[: n * n].reshape((n, n), order="F")
+    Y0 = sol[n * n :].reshape((m, n), order="F")
+    res = np.linalg.norm(A @ G0 - G0 @ A + B @ Y0 - A) + np.linalg.norm(G0 @ B)
+    return G0, Y0, float(res / max(1.0, np.linalg.norm(A)))
+
+
+def lmi_residual(A0, B, Gd, rho, X, Y) -> float:
+    """Relative residual of the equality in eq:LMI."""
+    R = A0 @ X + X @ A0.T + B @ Y + Y.T @ B.T + rho * (Gd @ X + X @ Gd.T)
+    return float(np.linalg.norm(R) / max(np.linalg.norm(X), 1e-300))
+
+
+def _lmi_operator(A0, B, Gd, rho):
+    """Matrix of the linear map (vec X, vec Y) -> vec of the eq:LMI equality (X symmetric)."""
+    n, m = B.shape
+    # parametrize symmetric X by its upper triangle
+    iu = np.triu_indices(n)
+    cols = []
+    for i, j in zip(*iu):
+        E = np.zeros((n, n))
+        E[i, j] = E[j, i] = 1.0
+        R = A0 @ E + E @ A0.T + rho * (Gd @ E + E @ Gd.T)
+        cols.append(R[iu])
+    for i in range(m):
+        for j in range(n):
+            E = np.zeros((m, n))
+            E[i, j] = 1.0
+            R = B @ E + E.T @ B.T
+            cols.append(R[iu])
+    return np.array(cols).T, iu
+
+
+def polish_XY(A0, B, Gd, rho, X, Y):
+    """Smallest (Frobenius) change of (X, Y) that makes the eq:LMI equality exact."""
+    n, m = B.shape
+    L, iu = _lmi_operator(A0, B, Gd, rho)
+    w = np.concatenate([X[iu], Y.reshape(-1)])
+    # project w onto null(L): w - L⁺ L w
+    corr = np.linalg.lstsq(L, L @ w, rcond=None)[0]
+    w2 = w - corr
+    X2 = np.zeros((n, n))
+    X2[iu] = w2[: len(iu[0])]
+    X2 = X2 + np.triu(X2, 1).T
+    Y2 = w2[len(iu[0]) :].reshape(m, n)
+    return X2, Y2
+
+
+def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1e-6):
+    """Solve eq:LMI as an SDP with cvxpy/Clarabel. Returns (X, Y) before normalization."""
+    import cvxpy as cp
+
+    n, m = B.shape
+    X = cp.Variable((n, n), symmetric=True)
+    Y = cp.Variable((m, n))
+    eq = A0 @ X + X @ A0.T + B @ Y + Y.T @ B.T + rho * (Gd @ X + X @ Gd.T)
+    GX = Gd @ X + X @ Gd.T
+    GXs = 0.5 * (GX + GX.T)
+    I = np.eye(n)
+    cons = [0.5 * (eq + eq.T) == 0]
+    if objective == "max_margin":
+        t = cp.Variable()
+        cons += [X >> t * I, GXs >> t * I, cp.trace(X) == n]
+        prob = cp.Problem(cp.Maximize(t), cons)
+    elif objective == "min_cond":
+        k = cp.Variable()
+        cons += [X >> I, X << k * I, GXs >> eps * I]
+        prob = cp.Problem(cp.Minimize(k), cons)
+    elif objective == "feasibility":
+        cons += [X >> I, GXs >> I]
+        prob = cp.Problem(cp.Minimize(0), cons)
+    else:
+        raise DesignError(f"design.objective: unknown objective {objective!r}; use one of {OBJECTIVES}")
+    try:
+        prob.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError as exc:  # pragma: no cover - solver failure path
+        raise DesignError(f"LMI solver failed: {exc}") from exc
+    if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
+        raise DesignError(f"LMI eq:LMI has no solution found by the solver (status {prob.status})")
+    return sym(np.asarray(X.value)), np.asarray(Y.value).reshape(m, n)
+
+
+def design_controller(
+    A,
+    B,
+    mu: float,
+    rho: float,
+    X=None,
+    Y=None,
+    normalization: str = DEFAULT_NORMALIZATION,
+    objective: str | None = None,
+    polish: bool = True,
+    nilpotent_tol: float = 1e-6,
+) -> Design:
+    """Design the homogeneous controller eq:hom_control of Theorem thm:hom_control.
+
+    ``X``, ``Y`` given: no SDP is solved (the eq:LMI residual is still checked, and the
+    values are polished onto the exact equality unless ``polish=False``).
+    Raises :class:`DesignError` with a reason when a step fails.
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float).reshape(n, -1)
+    m = B.shape[1]
+    mu, rho = float(mu), float(rho)
+    if normalization not in NORMALIZATIONS:
+        raise DesignError(f"design.normalization: unknown {normalization!r}; use one of {NORMALIZATIONS}")
+    if not rho > 0:
+        raise DesignError(f"rho: must be > 0 (got {rho})")
+    n_tilde = ctrb_index(A, B)
+    if n_tilde is None:
+        raise DesignError("A, B: the pair is not controllable")
+    if not (-1.0 - 1e-12 <= mu <= 1.0 / n_tilde + 1e-12):
+        raise DesignError(f"mu: must lie in [-1, 1/ñ] = [-1, {1.0 / n_tilde:.4g}] (got {mu})")
+
+    G0, Y0, res0 = solve_G0_Y0(A, B)
+    if res0 > 1e-8:
+        raise DesignError(f"eq:Y_0G_0 has no solution (residual {res0:.3g})")
+    I = np.eye(n)
+    G0mI = G0 - I
+    if np.linalg.cond(G0mI) > 1e12:
+        raise DesignError("G0 - I is singular")
+    G0mI_inv = np.linalg.inv(G0mI)
+    Gd = I + mu * G0
+    if np.max(np.linalg.eigvals(-Gd).real) >= 0:
+        raise DesignError("G_d = I + mu G0 is not anti-Hurwitz")
+    A0 = A + B @ Y0 @ G0mI_inv
+    K0 = Y0 @ G0mI_inv
+    id_res = np.linalg.norm(A0 @ Gd - (Gd + mu * I) @ A0) + np.linalg.norm(Gd @ B - B)
+    id_res = float(id_res / max(1.0, np.linalg.norm(A0)))
+    if id_res > 1e-8:
+        raise DesignError(f"identity eq:hom_A0 fails (residual {id_res:.3g})")
+
+    given = X is not None or Y is not None
+    res_given = None
+    if given:
+        if X is None or Y is None:
+            raise DesignError("design: give both X and Y, or neither")
+        X = np.asarray(X, dtype=float)
+        Y = np.asarray(Y, dtype=float).reshape(m, n)
+        if X.shape != (n, n):
+            raise DesignError(f"design.X: expected shape ({n}, {n}), got {X.shape}")
+        if not np.allclose(X, X.T, rtol=1e-9, atol=1e-12 * np.abs(X).max()):
+            raise DesignError("design.X: must be symmetric")
+        X = sym(X)
+        res_given = lmi_residual(A0, B, Gd, rho, X, Y)
+        if polish:
+            X, Y = polish_XY(A0, B, Gd, rho, X, Y)
+        source, objective = "given", None
+    else:
+        objective = objective or DEFAULT_OBJECTIVE
+        X, Y = solve_lmi(A0, B, Gd, rho, objective)
+        source = "sdp"
+
+    scale = {"x11": 1.0 / X[0, 0] if X[0, 0] > 0 else 1.0, "trace": n / np.trace(X), "none": 1.0}[
+        normalization
+    ]
+    if normalization != "none" and scale > 0:
+        X, Y = X * scale, Y * scale
+    x_min = float(np.linalg.eigvalsh(X)[0])
+    gdx_min = float(np.linalg.eigvalsh(sym(Gd @ X + X @ Gd.T))[0])
+    if x_min <= 0:
+        raise DesignError(f"design.X: not positive definite (smallest eigenvalue {x_min:.3g})")
+    if gdx_min <= 0:
+        raise DesignError(f"design: G_d X + X G_dᵀ is not positive definite ({gdx_min:.3g})")
+    res = lmi_residual(A0, B, Gd, rho, X, Y)
+    if res > 1e-3:
+        raise DesignError(f"design: X, Y do not satisfy eq:LMI (relative residual {res:.3g})")
+    P = np.linalg.inv(X)
+    P = sym(P)
+    K = Y @ P
+    dil = Dilation(Gd, P)
+    nil_res = nilpotency_residual(A)
+    nil = is_nilpotent(A, nilpotent_tol)
+    return Design(
+        A=A, B=B, mu=mu, rho=rho, n=n, m=m, n_tilde=n_tilde, G0=G0, Y0=Y0, Gd=Gd, A0=A0, K0=K0,
+        X=X, Y=Y, P=P, K=K, alpha=dil.alpha, beta=dil.beta, lmi_residual=res,
+        identity_residual=id_res, x_min_eig=x_min, gdx_min_eig=gdx_min, nilpotent=nil,
+        nilpotency_residual=nil_res, assumption1=bool(nil and m == 1), source=source,
+        objective=objective, normalization=normalization, lmi_residual_given=res_given, dil=dil,
+    )
+
+
+def remark_XY(mu: float, rho: float, x11: float = 1.0):
+    """Closed-form X = x11 X̃, Y of Remark rem:feas for the double integrator (n = 2)."""
+    Xt = np.array(
+        [[1.0, -rho * (1 - mu)], [-rho * (1 - mu), 7 * (2 - mu) ** 2 * rho**2 * (1 - mu) / 8]]
+    )
+    Y = rho**2 * (2 - mu) * (1 - mu) * x11 * np.array([[(8 - 7 * (2 - mu)) / 8, -7 * rho * (2 - mu) / 8]])
+    return x11 * Xt, Y
+
+
+__all__ = [
+    "Design",
+    "design_controller",
+    "solve_G0_Y0",
+    "solve_lmi",
+    "polish_XY",
+    "lmi_residual",
+    "remark_XY",
+    "OBJECTIVES",
+    "NORMALIZATIONS",
+]

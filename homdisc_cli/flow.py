@@ -1,0 +1,119 @@
+"""Closed-form flow of the continuous closed loop, Corollary cor:hom_solution (eq:Q, eq:hatQ).
+
+x(t+τ) = Q_τ(‖x(t)‖_d) x(t) with, for r > 0 and 1 + μρτ r^μ > 0,
+
+    Q_τ(r) = d(ln r) expm(−ρ G_d ŝ) expm(Ã ŝ) d(−ln r),  ŝ = ln(1 + μρτ r^μ)/(ρμ),
+
+Ã = A + B(K0 + K) + ρ G_d, and Q_τ(r) = 0 otherwise (μ < 0: the origin is reached).
+
+Since d(ln r) and expm(−ρG_dŝ) commute, Q_τ(r) = d(σ) expm(Ãŝ) d(−ln r) with
+σ = ln r − ρŝ, which keeps every factor well scaled for huge or tiny r.
+From eq:LMI, ÃX + XÃᵀ = 0, so S = X^{-1/2} Ã X^{1/2} is skew-symmetric and
+expm(Ãφ) = X^{1/2} R(φ) X^{-1/2} with the rotation R(φ) = expm(Sφ) (eq:R(phi), with the
+misprint of SPEC §12.7 corrected). iS is Hermitian: its eigendecomposition
+iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of φ.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .linalg import spd_sqrt
+
+
+class Flow:
+    """Precomputed closed-form flow for a :class:`~homdisc_cli.design.Design` (μ ≠ 0)."""
+
+    def __init__(self, design):
+        if design.mu == 0:
+            raise ValueError("the closed-form flow needs mu != 0")
+        self.design = design
+        self.mu, self.rho = design.mu, design.rho
+        self.dil = design.dil
+        At = design.Atilde
+        self.Atilde = At
+        Xh, Xmh = spd_sqrt(design.X)
+        S = Xmh @ At @ Xh
+        self.skew_residual = float(np.linalg.norm(S + S.T) / max(np.linalg.norm(S), 1e-300))
+        if self.skew_residual < 1e-8:
+            Sk = 0.5 * (S - S.T)
+            om, U = np.linalg.eigh(1j * Sk)
+            self.om = om  # R(φ) = U diag(e^{-i om φ}) Uᴴ
+            self.left = Xh @ U  # expm(Ãφ) = left diag(e^{-i om φ}) right
+            self.right = U.conj().T @ Xmh
+            self.exact_rotation = True
+        else:  # X, Y do not satisfy eq:LMI exactly: general eigendecomposition of Ã
+            w, V = np.linalg.eig(At)
+            self.om = 1j * w  # e^{wφ} = e^{-i(iw)φ}
+            self.left, self.right = V, np.linalg.inv(V)
+            self.exact_rotation = False
+
+    # ----------------------------------------------------------------- pieces
+    def shat(self, tau, s):
+        """ŝ(τ, r) with s = ln r, and a mask of where Q_τ(r) ≠ 0 (eq:Q). Overflow-safe."""
+        mu, rho = self.mu, self.rho
+        s = np.asarray(s, dtype=float)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            a = mu * s + np.log(abs(mu) * rho * tau)  # ln(|μ|ρτ r^μ)
+            if mu > 0:
+                lg = np.logaddexp(0.0, a)  # ln(1 + e^a)
+                alive = np.isfinite(s)
+            else:
+                alive = (a < 0) & np.isfinite(s)
+                lg = np.where(alive, np.log(-np.expm1(np.minimum(a, -1e-300))), -np.inf)
+        return lg / (rho * mu), alive
+
+    def expm_Atilde(self, phi):
+        """expm(Ã φ) for scalar phi -> (n, n) or array phi -> (N, n, n)."""
+        phi = np.asarray(phi, dtype=float)
+        E = np.exp(-1j * np.multiply.outer(phi.reshape(-1), self.om))
+        M = np.einsum("ij,kj,jl->kil", self.left, E, self.right).real
+        return M[0] if phi.ndim == 0 else M.reshape(phi.shape + M.shape[-2:])
+
+    def rotate(self, phi, v):
+        """expm(Ã φ_k) v_k for φ (N,), v (N, n) -> (N, n)."""
+        E = np.exp(-1j * np.multiply.outer(phi, self.om))
+        return ((v @ self.right.T) * E) @ self.left.T
+
+    # ----------------------------------------------------------------- Q_τ
+    def Q(self, tau, r):
+        """Q_τ(r) of eq:Q: (n, n) for scalar r, (N, n, n) for an array r."""
+        r = np.asarray(r, dtype=float)
+        flat = r.reshape(-1)
+        n = self.design.n
+        out = np.zeros((flat.size, n, n))
+        pos = flat > 0
+        if np.any(pos):
+            s = np.log(flat[pos])
+            sh, alive = self.shat(tau, s)
+            idx = np.flatnonzero(pos)[alive]
+            s, sh = s[alive], sh[alive]
+            if idx.size:
+                sigma = s - self.rho * sh
+                out[idx] = np.einsum(
+                    "kij,kjl,klm->kim", self.dil.d(sigma), self.expm_Atilde(sh), self.dil.d(-s)
+                )
+        return out[0] if r.ndim == 0 else out.reshape(r.shape + (n, n))
+
+    def advance_from(self, tau, s, y):
+        """Q_τ(e^s) x where y = d(−s)x (unit P-norm), s = ln‖x‖_d; batched (N,), (N, n).
+
+        Returns x(t+τ) (zeros where the trajectory has reached the origin).
+        """
+        s = np.asarray(s, dtype=float)
+        sh, alive = self.shat(tau, s)
+        out = np.zeros_like(np.asarray(y, dtype=float))
+        if np.any(alive):
+            w = self.rotate(sh[alive], y[alive]).real
+            out[alive] = self.dil.apply(s[alive] - self.rho * sh[alive], w)
+        return out
+
+    def advance(self, tau, x):
+        """x(t+τ) = Q_τ(‖x‖_d) x (eq:hom_sol) for x (n,) or (N, n)."""
+        x = np.asarray(x, dtype=float)
+        single = x.ndim == 1
+        X = np.atleast_2d(x)
+        s, y = self.dil.lognorm(X, return_projection=True)
+        out = self.advance_from(tau, s, y)
+        return out[0] if single else out
+

@@ -1,0 +1,261 @@
+"""The ``homdisc`` command line (typer). Thin: no math here.
+
+Adding a command (simulate, certify, batch, ...)::
+
+    @app.command()
+    @guarded
+    def simulate(spec: Path = SPEC_ARG, out: Path = OUT_OPT) -> None:
+        s = load_spec(spec)
+        result = my_module.run(s)              # compute everything first
+        od = OutputDir(out)                    # nothing written yet
+        od.json("summary.json", result.summary)
+        od.commit()                            # now create the dir and write
+
+``@guarded`` (below ``@app.command()``) turns a :class:`HomdiscError`, a
+pydantic ``ValidationError``, a YAML error or an ``OSError`` into one line
+``error: <reason>`` on stderr and exit code 2 (no traceback). Use
+``fail(msg, EXIT_CHECK_FAILED)`` when the command ran but the checked property
+failed (exit 1, SPEC §14). Anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.util
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NoReturn, TypeVar
+
+import typer
+import yaml
+from pydantic import ValidationError
+
+from . import __version__
+from .config import load_spec, spec_json_schema
+from .errors import HomdiscError, SpecError
+from .output import OutputDir, json_text, write_json
+
+EXIT_OK = 0
+EXIT_CHECK_FAILED = 1  # the command ran, the property checked does not hold
+EXIT_BAD_INPUT = 2  # bad input or usage (typer's own usage errors also exit 2)
+
+app = typer.Typer(
+    name="homdisc",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    help=(
+        "Consistent discretization of finite/fixed-time homogeneous controllers "
+        "(Polyakov, Efimov, Ping): design the controller, certify and simulate its "
+        "sampled-time schemes, from a YAML spec. Exit codes: 0 ok, 1 a checked "
+        "property failed, 2 bad input."
+    ),
+)
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+# shared argument / option declarations for commands
+SPEC_ARG = typer.Argument(..., help="YAML spec file (see `homdisc schema`).", show_default=False)
+OUT_OPT = typer.Option(Path("out"), "--out", "-o", help="Output directory (created on success).")
+
+
+def _one_line(msg: Any) -> str:
+    return " ".join(str(msg).split()) or "unknown error"
+
+
+def fail(message: Any, code: int = EXIT_BAD_INPUT) -> NoReturn:
+    """Print ``error: <message>`` (one line) to stderr and exit with ``code``."""
+    typer.echo(f"error: {_one_line(message)}", err=True)
+    raise typer.Exit(code)
+
+
+def error_message(exc: BaseException) -> str:
+    """One-line description of an expected (user-facing) error."""
+    if isinstance(exc, ValidationError):
+        e = exc.errors()[0]
+        loc = ".".join(str(p) for p in e.get("loc", ())) or "input"
+        return _one_line(f"{loc}: {e.get('msg', 'invalid')}")
+    if isinstance(exc, yaml.YAMLError):
+        return _one_line(f"invalid YAML: {exc}")
+    if isinstance(exc, OSError):
+        where = exc.filename or ""
+        what = exc.strerror or str(exc)
+        return _one_line(f"{where}: {what}" if where else what)
+    return _one_line(exc)
+
+
+def guarded(fn: F) -> F:
+    """Decorator for every command: expected errors → one line on stderr, exit 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except (HomdiscError, ValidationError, yaml.YAMLError, OSError) as exc:
+            fail(error_message(exc), EXIT_BAD_INPUT)
+        except KeyboardInterrupt:
+            fail("interrupted", 130)
+
+    return wrapper  # type: ignore[return-value]
+
+
+def console() -> Any:
+    """A rich console on stdout (imported lazily)."""
+    from rich.console import Console
+
+    return Console(highlight=False, soft_wrap=False)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"homdisc {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """homdisc command line."""
+
+
+# ----------------------------------------------------------------------------
+# formatting helpers (presentation only)
+
+
+def _num(x: Any) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, (int, float)):
+        return f"{x:.6g}"
+    return str(x)
+
+
+def _vec(v: Any) -> str:
+    return "[" + ", ".join(_num(e) for e in v) + "]"
+
+
+def _mat(M: Any) -> str:
+    """diag(...) for a diagonal matrix, else rows."""
+    rows = [list(r) for r in M]
+    if all(e == 0 for r in rows for e in r):
+        return f"0 ({len(rows)}×{len(rows[0]) if rows else 0})"
+    k = len(rows)
+    square = all(len(r) == k for r in rows)
+    if square and all(rows[i][j] == 0 for i in range(k) for j in range(k) if i != j):
+        return "diag(" + ", ".join(_num(rows[i][i]) for i in range(len(rows))) + ")"
+    return "[" + "; ".join(", ".join(_num(e) for e in r) for r in rows) + "]"
+
+
+_DESIGN_ROWS = [
+    ("source", "source", _num),
+    ("objective", "objective", _num),
+    ("mu", "mu", _num),
+    ("rho", "rho", _num),
+    ("n_tilde", "n_tilde", _num),
+    ("G_d", "Gd", _mat),
+    ("K0", "K0", _mat),
+    ("K", "K", _mat),
+    ("alpha", "alpha", _num),
+    ("beta", "beta", _num),
+    ("LMI residual", "lmi_residual", _num),
+    ("LMI residual (given X, Y)", "lmi_residual_given", _num),
+    ("min eig X", "x_min_eig", _num),
+    ("min eig G_dX+XG_dᵀ", "gdx_min_eig", _num),
+    ("Assumption 1", "assumption1", _num),
+]
+
+
+def _design_table(title: str, gains: dict[str, Any]) -> Any:
+    from rich.table import Table
+
+    blocks = gains.get("blocks")
+    parts = blocks if isinstance(blocks, list) and blocks else [gains]
+    table = Table(title=title, show_header=len(parts) > 1, title_justify="left")
+    table.add_column("quantity", style="bold")
+    for i in range(len(parts)):
+        table.add_column(f"block {i + 1}" if len(parts) > 1 else "value", overflow="fold")
+    for label, key, fmt in _DESIGN_ROWS:
+        if not any(key in p for p in parts):
+            continue
+        cells = []
+        for p in parts:
+            v = p.get(key)
+            try:
+                cells.append("-" if v is None else fmt(v))
+            except (TypeError, ValueError, IndexError):
+                cells.append(str(v))
+        table.add_row(label, *cells)
+    return table
+
+
+# ----------------------------------------------------------------------------
+# commands
+
+
+def _design(spec: Any) -> dict[str, Any]:
+    """Run the design for a loaded spec; returns the gains dict (SPEC §14)."""
+    if spec.is_multi:
+        if importlib.util.find_spec("homdisc_cli.multi") is None:
+            raise SpecError(f"{spec.source}: multi-input specs: not supported yet")
+        multi = importlib.import_module("homdisc_cli.multi")
+        result = multi.design_blocks(**spec.multi_design_kwargs())
+        gains = result.to_dict() if hasattr(result, "to_dict") else result
+        if isinstance(gains, list):
+            gains = {"blocks": gains}
+    else:
+        from .design import design_controller
+
+        gains = design_controller(**spec.design_kwargs()).to_dict()
+    return {"name": spec.name, **gains}
+
+
+@app.command()
+@guarded
+def design(spec: Path = SPEC_ARG, out: Path = OUT_OPT) -> None:
+    """Design the homogeneous controller (Theorem thm:hom_control).
+
+    Writes gains.json and gains.yaml (mu, rho, G0, Gd, K0, K, P, X, Y, alpha,
+    beta, lmi_residual, n_tilde; per block under `blocks` for multi-input).
+    """
+    s = load_spec(spec)
+    od = OutputDir(out)
+    gains = _design(s)
+    od.json("gains.json", gains)
+    od.yaml("gains.yaml", gains)
+    written = od.commit()
+    con = console()
+    con.print(_design_table(f"design: {s.name}", gains))
+    con.print("wrote " + ", ".join(str(p) for p in written))
+
+
+@app.command()
+@guarded
+def schema(
+    out: Path | None = typer.Option(
+        None, "--out", "-o", help="Write the JSON Schema to this file instead of stdout."
+    ),
+) -> None:
+    """Print the JSON Schema of the YAML spec."""
+    sch = spec_json_schema()
+    if out is None:
+        sys.stdout.write(json_text(sch))
+    else:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_json(out, sch)
+        typer.echo(f"wrote {out}")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app(prog_name="homdisc")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

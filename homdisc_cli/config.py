@@ -1,0 +1,736 @@
+"""The YAML spec (SPEC §13) as pydantic v2 models, and :func:`load_spec`.
+
+Every model forbids unknown keys, so a typo is an error, and every error names
+the offending field: ``<file>: <field path>: <reason>`` (one line), raised as
+:class:`~homdisc_cli.errors.SpecError`.
+
+Checked at load: shapes, finiteness, ρ > 0, h > 0, μ ≠ 0 and μ ∈ [−1, 1/ñ],
+controllability of (A, B) (and of every block (A_i, B_i) when ``blocks`` is
+given), the block structure of A and B, length of x0, design X/Y shapes,
+noise fields per kind. Checks that depend on the scheme (nilpotency,
+Assumption 1) are left to the numeric core.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from .errors import SpecError
+
+__all__ = [
+    "SCHEMES",
+    "OBJECTIVES",
+    "NORMALIZATIONS",
+    "NOISE_KINDS",
+    "Spec",
+    "DesignSpec",
+    "BlockDesign",
+    "SimulationSpec",
+    "NoiseSignal",
+    "NoiseSpec",
+    "CertifySpec",
+    "load_spec",
+    "parse_spec",
+    "spec_json_schema",
+    "controllability_index",
+]
+
+# Names accepted by the numeric core (kept here so loading a spec does not
+# import cvxpy / scipy).  sampling.SCHEMES must list the same names.
+SCHEMES: tuple[str, ...] = ("explicit", "full", "consistent", "semi_implicit", "continuous")
+# design.OBJECTIVES / design.NORMALIZATIONS (tests check they agree).
+OBJECTIVES: tuple[str, ...] = ("max_margin", "min_cond", "feasibility")
+NORMALIZATIONS: tuple[str, ...] = ("x11", "trace", "none")
+NOISE_KINDS: tuple[str, ...] = ("none", "uniform", "sinusoid", "gaussian")
+
+#: relative tolerance of the rank test used for ñ / controllability
+RANK_RTOL = 1e-9
+#: relative tolerance of the symmetry test of a user-given X
+SYM_RTOL = 1e-8
+
+Matrix = list[list[float]]
+
+
+class _FieldError(ValueError):
+    """A validation error about ``field`` (dotted path relative to the model)."""
+
+    def __init__(self, field: str, reason: str):
+        super().__init__(f"{field}: {reason}")
+        self.field = field
+        self.reason = reason
+
+
+def _cfg(**extra: Any) -> ConfigDict:
+    return ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, **extra)
+
+
+# ----------------------------------------------------------------------------
+# small validation helpers (pure numpy)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+def _shape_of(rows: Matrix, field: str) -> tuple[int, int]:
+    if len(rows) == 0:
+        raise _FieldError(field, "must be a non-empty matrix (list of rows)")
+    lengths = {len(r) for r in rows}
+    if len(lengths) != 1:
+        raise _FieldError(field, f"rows have different lengths {sorted(lengths)}")
+    (ncols,) = lengths
+    if ncols == 0:
+        raise _FieldError(field, "rows must be non-empty")
+    return len(rows), ncols
+
+
+def _shape_str(shape: tuple[int, int]) -> str:
+    return f"{shape[0]}×{shape[1]}"
+
+
+def controllability_index(A: np.ndarray, B: np.ndarray) -> tuple[int | None, int]:
+    """(ñ, r): ñ the smallest k with rank[B, AB, …, A^{k−1}B] = n (None if none),
+    r the rank of the full controllability matrix [B, AB, …, A^{n−1}B].
+
+    The rank test is relative: singular values below RANK_RTOL·σ_max(block
+    columns scaled to unit norm) count as zero.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n = A.shape[0]
+    cols = []
+    blk = B
+    rank = 0
+    for k in range(1, n + 1):
+        cols.append(blk)
+        C = np.hstack(cols)
+        if not np.all(np.isfinite(C)):
+            raise _FieldError("A, B", "entries too large: [B, AB, ...] overflows")
+        norms = np.linalg.norm(C, axis=0)
+        norms[norms == 0] = 1.0
+        s = np.linalg.svd(C / norms, compute_uv=False)
+        rank = int(np.sum(s > RANK_RTOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
+        if rank == n:
+            return k, rank
+        with np.errstate(over="ignore", invalid="ignore"):
+            blk = A @ blk
+    return None, rank
+
+
+# ----------------------------------------------------------------------------
+# models
+
+
+class BlockDesign(BaseModel):
+    """Given X, Y for one block (multi-input); omit both to solve the SDP."""
+
+    model_config = _cfg()
+
+    X: Matrix | None = Field(None, description="n_i×n_i symmetric positive definite")
+    Y: Matrix | None = Field(None, description="1×n_i (B_i is a column)")
+
+    @field_validator("Y", mode="before")
+    @classmethod
+    def _flat_y(cls, v: Any) -> Any:
+        return _row_if_flat(v)
+
+    @model_validator(mode="after")
+    def _pair(self) -> BlockDesign:
+        _check_xy_pair(self.X, self.Y)
+        return self
+
+
+def _row_if_flat(v: Any) -> Any:
+    """A flat list of numbers for Y (single input) means one row."""
+    if isinstance(v, list) and v and all(_is_number(e) for e in v):
+        return [v]
+    return v
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_xy_pair(X: Matrix | None, Y: Matrix | None) -> None:
+    if (X is None) != (Y is None):
+        missing = "Y" if Y is None else "X"
+        raise _FieldError(missing, "X and Y must be given together (or neither, to solve the SDP)")
+    if X is not None:
+        r, c = _shape_of(X, "X")
+        if r != c:
+            raise _FieldError("X", f"must be square, got {_shape_str((r, c))}")
+        _shape_of(Y, "Y")
+        Xa = np.asarray(X, dtype=float)
+        scale = max(float(np.max(np.abs(Xa))), 1e-300)
+        if float(np.max(np.abs(Xa - Xa.T))) > SYM_RTOL * scale:
+            raise _FieldError("X", "must be symmetric")
+        w = np.linalg.eigvalsh(0.5 * (Xa + Xa.T))
+        if w[0] <= 0:
+            raise _FieldError("X", f"must be positive definite (smallest eigenvalue {_fmt(w[0])})")
+
+
+class DesignSpec(BaseModel):
+    """How to obtain X, Y (Theorem thm:hom_control, SPEC §3)."""
+
+    model_config = _cfg()
+
+    objective: Literal[OBJECTIVES] | None = Field(  # type: ignore[valid-type]
+        None,
+        description="SDP objective (max_margin | min_cond | feasibility); default: the design "
+        "core's default (max_margin); ignored when X, Y are given",
+    )
+    normalization: Literal[NORMALIZATIONS] = Field(  # type: ignore[valid-type]
+        "x11",
+        description="scale of the homogeneous LMI solution: x11 (X[0][0] = 1, default), "
+        "trace (trace X = n), none (solver's scale)",
+    )
+    X: Matrix | None = Field(None, description="single input: given X (n×n, X = Xᵀ ≻ 0)")
+    Y: Matrix | None = Field(None, description="single input: given Y (1×n)")
+    blocks_override: list[BlockDesign | None] | None = Field(
+        None,
+        description="multi-input: one entry per block, {X, Y} or null (null/{} = SDP)",
+    )
+
+    @field_validator("Y", mode="before")
+    @classmethod
+    def _flat_y(cls, v: Any) -> Any:
+        return _row_if_flat(v)
+
+    @model_validator(mode="after")
+    def _pair(self) -> DesignSpec:
+        _check_xy_pair(self.X, self.Y)
+        return self
+
+
+class SimulationSpec(BaseModel):
+    model_config = _cfg()
+
+    x0: list[float] = Field(..., description="initial state, length n")
+    t_final: float = Field(..., gt=0, description="horizon (time units)")
+    schemes: list[Literal[SCHEMES]] = Field(  # type: ignore[valid-type]
+        list(SCHEMES), description=f"schemes to simulate, among {', '.join(SCHEMES)}"
+    )
+    settle_tol: float = Field(1e-9, gt=0, description="settling threshold on ‖x_k‖₂")
+    divergence_bound: float = Field(1e12, gt=0, description="‖x‖₂ above this = diverged")
+    intersample: int = Field(
+        0, ge=0, description="extra points recorded inside each sample (0 = samples only)"
+    )
+
+    @field_validator("schemes")
+    @classmethod
+    def _unique(cls, v: list[str]) -> list[str]:
+        if not v:
+            raise ValueError("must list at least one scheme")
+        dup = sorted({s for s in v if v.count(s) > 1})
+        if dup:
+            raise ValueError(f"duplicate scheme(s) {', '.join(dup)}")
+        return v
+
+
+# per kind: required fields, optional fields (everything else is rejected)
+_NOISE_FIELDS: dict[str, tuple[set[str], set[str]]] = {
+    "none": (set(), {"amplitude", "frequency", "phase", "std", "clip", "seed"}),
+    "uniform": ({"amplitude"}, {"seed"}),
+    "sinusoid": ({"amplitude", "frequency"}, {"phase"}),
+    "gaussian": ({"std"}, {"clip", "seed"}),
+}
+
+
+class NoiseSignal(BaseModel):
+    """One noise signal (SPEC §9), applied to every state component.
+
+    - none: zero (other fields are ignored, so a signal can be switched off)
+    - uniform: i.i.d. uniform in [−amplitude, amplitude] (per sample), seeded
+    - sinusoid: amplitude·sin(frequency·t + phase), frequency in rad/s
+    - gaussian: i.i.d. normal(0, std), clipped to [−clip, clip]
+      (clip defaults to 3·std; see :attr:`clip_value`), seeded
+    """
+
+    model_config = _cfg()
+
+    kind: Literal[NOISE_KINDS]  # type: ignore[valid-type]
+    amplitude: float | None = Field(None, ge=0)
+    frequency: float | None = Field(None, ge=0, description="rad/s")
+    phase: float | None = Field(None, description="rad, default 0")
+    std: float | None = Field(None, ge=0)
+    clip: float | None = Field(None, gt=0, description="default 3·std")
+    seed: int | None = Field(None, ge=0, description="default 0")
+
+    @model_validator(mode="after")
+    def _per_kind(self) -> NoiseSignal:
+        required, optional = _NOISE_FIELDS[self.kind]
+        given = {f for f in ("amplitude", "frequency", "phase", "std", "clip", "seed")
+                 if getattr(self, f) is not None}
+        for f in sorted(required - given):
+            raise _FieldError(f, f"required for kind '{self.kind}'")
+        for f in sorted(given - required - optional):
+            raise _FieldError(f, f"not used by kind '{self.kind}'")
+        return self
+
+    @property
+    def clip_value(self) -> float | None:
+        """Clip bound for gaussian noise (default 3·std), else None."""
+        if self.kind != "gaussian":
+            return None
+        return self.clip if self.clip is not None else 3.0 * float(self.std or 0.0)
+
+    @property
+    def seed_value(self) -> int:
+        return int(self.seed or 0)
+
+    @property
+    def phase_value(self) -> float:
+        return float(self.phase or 0.0)
+
+
+class NoiseSpec(BaseModel):
+    model_config = _cfg()
+
+    perturbation: NoiseSignal | None = Field(None, description="additive q_p(t) in x' = Ax+Bu+q_p")
+    measurement: NoiseSignal | None = Field(None, description="q_m(t_k) added to the sampled x")
+
+
+class CertifySpec(BaseModel):
+    model_config = _cfg()
+
+    delta_points: int = Field(200, ge=2, description="grid points on (0, r*] for δ")
+    sphere_points: int = Field(2000, ge=1, description="samples of the unit P-sphere")
+    k_max: int = Field(10, ge=1, description="largest k tried for k*")
+    seed: int = Field(0, ge=0, description="seed of the sphere samples")
+    delta_min_fraction: float = Field(
+        1e-3, gt=0, lt=1, description="smallest δ of the geometric grid, as a fraction of r*"
+    )
+
+
+class Spec(BaseModel):
+    """A homdisc spec (SPEC §13)."""
+
+    model_config = _cfg()
+
+    name: str | None = Field(None, description="label used in reports (default: file stem)")
+    A: Matrix = Field(..., description="n×n")
+    B: Matrix = Field(..., description="n×m; a flat list is a single column")
+    mu: float | list[float] = Field(..., description="μ ∈ [−1, 1/ñ], μ ≠ 0; or one per block")
+    rho: float | list[float] = Field(..., description="ρ > 0; or one per block")
+    h: float = Field(..., gt=0, description="sampling period")
+    blocks: list[int] | None = Field(None, description="block sizes n_i (Assumption 2)")
+    design: DesignSpec = Field(default_factory=DesignSpec)
+    simulation: SimulationSpec
+    noise: NoiseSpec | None = None
+    certify: CertifySpec = Field(default_factory=CertifySpec)
+
+    _source: str = PrivateAttr("<spec>")
+    _n_tilde: int | None = PrivateAttr(None)
+
+    # -- shape normalisation -------------------------------------------------
+
+    @field_validator("B", mode="before")
+    @classmethod
+    def _flat_b(cls, v: Any) -> Any:
+        if isinstance(v, list) and v and all(_is_number(e) for e in v):
+            return [[e] for e in v]
+        return v
+
+    @field_validator("mu", "rho", mode="before")
+    @classmethod
+    def _number_or_list(cls, v: Any) -> Any:
+        if _is_number(v):
+            return v
+        if isinstance(v, list):
+            if not v:
+                raise ValueError("empty list (give a number, or one number per block)")
+            if all(_is_number(e) for e in v):
+                return v
+        raise ValueError("must be a number, or a list of numbers (one per block)")
+
+    @field_validator("blocks")
+    @classmethod
+    def _pos_blocks(cls, v: list[int] | None) -> list[int] | None:
+        if v is not None:
+            if not v:
+                raise ValueError("must be a non-empty list of block sizes")
+            if any(k < 1 for k in v):
+                raise ValueError(f"block sizes must be >= 1, got {v}")
+        return v
+
+    # -- cross-field checks --------------------------------------------------
+
+    @model_validator(mode="after")
+    def _check(self) -> Spec:
+        n, nc = _shape_of(self.A, "A")
+        if n != nc:
+            raise _FieldError("A", f"must be square, got {_shape_str((n, nc))}")
+        nb, m = _shape_of(self.B, "B")
+        if nb != n:
+            raise _FieldError(
+                "B", f"must have n = {n} rows (A is {n}×{n}), got {_shape_str((nb, m))}"
+            )
+
+        A = np.asarray(self.A, dtype=float)
+        B = np.asarray(self.B, dtype=float)
+        n_tilde, rank = controllability_index(A, B)
+        if n_tilde is None:
+            raise _FieldError(
+                "A, B", f"pair is not controllable (rank of [B, AB, ...] is {rank} < {n})"
+            )
+        self._n_tilde = n_tilde
+
+        blocks = self.blocks
+        if blocks is None and m > 1:
+            raise _FieldError(
+                "blocks",
+                f"required for multi-input (B has m = {m} columns): give the block sizes n_i "
+                "of Assumption 2, one single-input block per column of B",
+            )
+        if blocks is not None:
+            if sum(blocks) != n:
+                raise _FieldError(
+                    "blocks", f"sizes {blocks} sum to {sum(blocks)}, expected n = {n}"
+                )
+            if len(blocks) != m:
+                raise _FieldError(
+                    "blocks",
+                    f"{len(blocks)} blocks but B has m = {m} columns (one input per block)",
+                )
+        nblk = 1 if blocks is None else len(blocks)
+
+        mus = self._per_block("mu", self.mu, nblk)
+        rhos = self._per_block("rho", self.rho, nblk)
+        for i, r in enumerate(rhos):
+            if not r > 0:
+                raise _FieldError(self._idx("rho", i, nblk), f"must be > 0, got {_fmt(r)}")
+
+        if blocks is None:
+            bounds = [n_tilde]
+        else:
+            bounds = list(blocks)
+            offs = np.cumsum([0] + blocks)
+            for i, (a, b) in enumerate(zip(offs[:-1], offs[1:], strict=True)):
+                # A block upper triangular, B block diagonal (Assumption 2)
+                if np.any(A[b:, a:b] != 0):
+                    raise _FieldError(
+                        "A", f"must be block upper triangular for blocks {blocks} "
+                        f"(nonzero entries below diagonal block {i + 1})"
+                    )
+                col = np.delete(B[:, i], np.arange(a, b))
+                if np.any(col != 0):
+                    raise _FieldError(
+                        "B", f"must be block diagonal for blocks {blocks} "
+                        f"(column {i + 1} is nonzero outside rows {a + 1}..{b})"
+                    )
+                k_i, r_i = controllability_index(A[a:b, a:b], B[a:b, i : i + 1])
+                if k_i is None:
+                    raise _FieldError(
+                        "A, B", f"block {i + 1} pair is not controllable "
+                        f"(rank of [B_i, A_i B_i, ...] is {r_i} < {b - a})"
+                    )
+        for i, (mu, nt) in enumerate(zip(mus, bounds, strict=True)):
+            f = self._idx("mu", i, nblk)
+            if mu == 0:
+                raise _FieldError(
+                    f, "must be nonzero (mu = 0 is linear feedback; the schemes need mu != 0)"
+                )
+            if not -1.0 <= mu <= 1.0 / nt:
+                which = "ñ" if blocks is None else f"n_{i + 1}"
+                raise _FieldError(
+                    f, f"must lie in [-1, 1/{which}] = [-1, {_fmt(1.0 / nt)}] "
+                    f"({which} = {nt}), got {_fmt(mu)}",
+                )
+
+        if len(self.simulation.x0) != n:
+            raise _FieldError(
+                "simulation.x0", f"must have length n = {n}, got {len(self.simulation.x0)}"
+            )
+        if self.simulation.t_final < self.h:
+            raise _FieldError(
+                "simulation.t_final",
+                f"must be at least one sampling period h = {_fmt(self.h)}, "
+                f"got {_fmt(self.simulation.t_final)}",
+            )
+        self._check_design(n, m, blocks)
+        return self
+
+    @staticmethod
+    def _idx(field: str, i: int, nblk: int) -> str:
+        return f"{field}[{i}]" if nblk > 1 else field
+
+    def _per_block(self, field: str, v: float | list[float], nblk: int) -> list[float]:
+        if isinstance(v, list):
+            if self.blocks is None and len(v) != 1:
+                raise _FieldError(
+                    field, f"a list of {len(v)} values needs `blocks` (one per block)"
+                )
+            if len(v) != nblk:
+                raise _FieldError(
+                    field, f"expected {nblk} values (one per block), got {len(v)}"
+                )
+            return [float(e) for e in v]
+        return [float(v)] * nblk
+
+    def _check_design(self, n: int, m: int, blocks: list[int] | None) -> None:
+        d = self.design
+        multi = blocks is not None and len(blocks) > 1
+        if multi:
+            if d.X is not None:
+                raise _FieldError(
+                    "design.X", "multi-input spec: give X, Y per block under design.blocks_override"
+                )
+            if d.blocks_override is not None:
+                if len(d.blocks_override) != len(blocks):
+                    raise _FieldError(
+                        "design.blocks_override",
+                        f"expected {len(blocks)} entries (one per block), "
+                        f"got {len(d.blocks_override)}",
+                    )
+                for i, (bd, ni) in enumerate(zip(d.blocks_override, blocks, strict=True)):
+                    if bd is not None and bd.X is not None:
+                        _check_xy_shapes(bd.X, bd.Y, ni, 1, f"design.blocks_override[{i}]")
+        else:
+            if d.blocks_override is not None:
+                raise _FieldError(
+                    "design.blocks_override", "only for multi-input specs (blocks with > 1 block)"
+                )
+            if d.X is not None:
+                _check_xy_shapes(d.X, d.Y, n, m, "design")
+
+    # -- accessors -----------------------------------------------------------
+
+    @property
+    def source(self) -> str:
+        """Where the spec came from (file path or '<spec>')."""
+        return self._source
+
+    @property
+    def n(self) -> int:
+        return len(self.A)
+
+    @property
+    def m(self) -> int:
+        return len(self.B[0])
+
+    @property
+    def n_tilde(self) -> int:
+        """ñ of the whole pair (A, B)."""
+        assert self._n_tilde is not None
+        return self._n_tilde
+
+    @property
+    def is_multi(self) -> bool:
+        """True for a multi-input spec (``blocks`` with more than one block)."""
+        return self.blocks is not None and len(self.blocks) > 1
+
+    @property
+    def block_sizes(self) -> list[int]:
+        return list(self.blocks) if self.blocks is not None else [self.n]
+
+    @property
+    def mu_values(self) -> list[float]:
+        """μ per block (length 1 for a single-input spec)."""
+        return self._per_block("mu", self.mu, len(self.block_sizes))
+
+    @property
+    def rho_values(self) -> list[float]:
+        return self._per_block("rho", self.rho, len(self.block_sizes))
+
+    def A_array(self) -> np.ndarray:
+        return np.array(self.A, dtype=float)
+
+    def B_array(self) -> np.ndarray:
+        return np.array(self.B, dtype=float)
+
+    def x0_array(self) -> np.ndarray:
+        return np.array(self.simulation.x0, dtype=float)
+
+    def X_array(self) -> np.ndarray | None:
+        return None if self.design.X is None else np.array(self.design.X, dtype=float)
+
+    def Y_array(self) -> np.ndarray | None:
+        return None if self.design.Y is None else np.array(self.design.Y, dtype=float)
+
+    def block_slices(self) -> list[slice]:
+        offs = np.cumsum([0] + self.block_sizes)
+        return [slice(int(a), int(b)) for a, b in zip(offs[:-1], offs[1:], strict=True)]
+
+    def block_arrays(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """[(A_i, B_i)] of the diagonal blocks (one block = (A, B))."""
+        A, B = self.A_array(), self.B_array()
+        if not self.is_multi:
+            return [(A, B)]
+        return [(A[s, s], B[s, i : i + 1]) for i, s in enumerate(self.block_slices())]
+
+    def design_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``design.design_controller`` (single-input spec)."""
+        if self.is_multi:
+            raise SpecError(f"{self.source}: multi-input spec: use multi_design_kwargs()")
+        return dict(
+            A=self.A_array(),
+            B=self.B_array(),
+            mu=self.mu_values[0],
+            rho=self.rho_values[0],
+            X=self.X_array(),
+            Y=self.Y_array(),
+            normalization=self.design.normalization,
+            objective=self.design.objective,
+        )
+
+    def multi_design_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``multi.design_blocks`` (multi-input spec).
+
+        ``overrides[i]`` is ``(X_i, Y_i)`` or ``None`` (solve the SDP for block i).
+        """
+        nblk = len(self.block_sizes)
+        ov = self.design.blocks_override or [None] * nblk
+        overrides = [
+            None if (b is None or b.X is None)
+            else (np.array(b.X, dtype=float), np.array(b.Y, dtype=float))
+            for b in ov
+        ]
+        return dict(
+            A=self.A_array(),
+            B=self.B_array(),
+            blocks=self.block_sizes,
+            mu=self.mu_values,
+            rho=self.rho_values,
+            overrides=overrides,
+            normalization=self.design.normalization,
+            objective=self.design.objective,
+        )
+
+
+def _check_xy_shapes(X: Matrix, Y: Matrix | None, n: int, m: int, prefix: str) -> None:
+    sx = _shape_of(X, f"{prefix}.X")
+    if sx != (n, n):
+        raise _FieldError(f"{prefix}.X", f"must be {n}×{n} (n×n), got {_shape_str(sx)}")
+    assert Y is not None
+    sy = _shape_of(Y, f"{prefix}.Y")
+    if sy != (m, n):
+        raise _FieldError(f"{prefix}.Y", f"must be {m}×{n} (m×n), got {_shape_str(sy)}")
+
+
+# ----------------------------------------------------------------------------
+# loading
+
+
+def _loc_str(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _one_line(s: str) -> str:
+    return " ".join(str(s).split())
+
+
+def _validation_message(err: ValidationError, source: str) -> str:
+    errors = err.errors()
+    first = errors[0]
+    loc = _loc_str(tuple(first.get("loc", ())))
+    exc = (first.get("ctx") or {}).get("error")
+    if isinstance(exc, _FieldError):
+        field = f"{loc}.{exc.field}" if loc else exc.field
+        reason = exc.reason
+    else:
+        field = loc or "spec"
+        reason = first.get("msg", "invalid")
+        if reason.startswith("Value error, "):
+            reason = reason[len("Value error, "):]
+        if first.get("type") == "extra_forbidden":
+            reason = "unknown key (not part of the spec; typo?)"
+        elif first.get("type") == "missing":
+            reason = "required key is missing"
+    more = f" (and {len(errors) - 1} more error(s))" if len(errors) > 1 else ""
+    return _one_line(f"{source}: {field}: {reason}{more}")
+
+
+def _yaml_message(err: yaml.YAMLError, source: str) -> str:
+    mark = getattr(err, "problem_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    problem = getattr(err, "problem", None) or str(err)
+    if isinstance(err, yaml.constructor.ConstructorError) and "tag" in str(problem):
+        problem = f"unsupported YAML tag ({problem}); only plain YAML data is allowed"
+    return _one_line(f"{source}: invalid YAML{where}: {problem}")
+
+
+def _duplicate_key(node: yaml.Node) -> tuple[str, int] | None:
+    """First duplicate mapping key in a composed YAML tree, as (key, line)."""
+    stack = [node]
+    while stack:
+        nd = stack.pop()
+        if isinstance(nd, yaml.MappingNode):
+            seen: set[str] = set()
+            for k, v in nd.value:
+                if isinstance(k, yaml.ScalarNode):
+                    if k.value in seen:
+                        return k.value, k.start_mark.line + 1
+                    seen.add(k.value)
+                stack.append(v)
+        elif isinstance(nd, yaml.SequenceNode):
+            stack.extend(nd.value)
+    return None
+
+
+def parse_spec(data: Any, source: str = "<spec>", default_name: str | None = None) -> Spec:
+    """Validate already-parsed spec data (a dict); errors as one-line SpecError."""
+    if data is None:
+        raise SpecError(f"{source}: empty spec")
+    if not isinstance(data, dict):
+        raise SpecError(
+            f"{source}: top level must be a mapping of spec keys, got {type(data).__name__}"
+        )
+    try:
+        spec = Spec.model_validate(data)
+    except ValidationError as e:
+        raise SpecError(_validation_message(e, source)) from None
+    spec._source = source
+    if spec.name is None:
+        spec.name = default_name or "spec"
+    return spec
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and validate a YAML spec file (``yaml.safe_load`` only)."""
+    p = Path(path)
+    source = str(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError(f"{source}: no such file") from None
+    except IsADirectoryError:
+        raise SpecError(f"{source}: is a directory, expected a YAML spec file") from None
+    except UnicodeDecodeError:
+        raise SpecError(f"{source}: not a UTF-8 text file") from None
+    except OSError as e:
+        raise SpecError(_one_line(f"{source}: cannot read: {e.strerror or e}")) from None
+    try:
+        data = yaml.safe_load(text)
+        dup = _duplicate_key(yaml.compose(text, Loader=yaml.SafeLoader)) if data else None
+    except yaml.YAMLError as e:
+        raise SpecError(_yaml_message(e, source)) from None
+    if dup is not None:
+        raise SpecError(f"{source}: duplicate key '{dup[0]}' at line {dup[1]}")
+    return parse_spec(data, source=source, default_name=p.stem)
+
+
+def spec_json_schema() -> dict[str, Any]:
+    """JSON Schema of the spec (pydantic's, with a title and $schema)."""
+    schema = Spec.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "homdisc spec"
+    return schema

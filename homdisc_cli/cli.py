@@ -21,8 +21,6 @@ failed (exit 1, SPEC §14). Anything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import functools
-import importlib
-import importlib.util
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -34,8 +32,8 @@ from pydantic import ValidationError
 
 from . import __version__
 from .config import load_spec, spec_json_schema
-from .errors import HomdiscError, SpecError
-from .output import OutputDir, json_text, write_json
+from .errors import HomdiscError
+from .output import json_text, write_json
 
 EXIT_OK = 0
 EXIT_CHECK_FAILED = 1  # the command ran, the property checked does not hold
@@ -201,19 +199,9 @@ def _design_table(title: str, gains: dict[str, Any]) -> Any:
 
 def _design(spec: Any) -> dict[str, Any]:
     """Run the design for a loaded spec; returns the gains dict (SPEC §14)."""
-    if spec.is_multi:
-        if importlib.util.find_spec("homdisc_cli.multi") is None:
-            raise SpecError(f"{spec.source}: multi-input specs: not supported yet")
-        multi = importlib.import_module("homdisc_cli.multi")
-        result = multi.design_blocks(**spec.multi_design_kwargs())
-        gains = result.to_dict() if hasattr(result, "to_dict") else result
-        if isinstance(gains, list):
-            gains = {"blocks": gains}
-    else:
-        from .design import design_controller
+    from .app_design import design_gains
 
-        gains = design_controller(**spec.design_kwargs()).to_dict()
-    return {"name": spec.name, **gains}
+    return design_gains(spec)
 
 
 @app.command()
@@ -224,15 +212,15 @@ def design(spec: Path = SPEC_ARG, out: Path = OUT_OPT) -> None:
     Writes gains.json and gains.yaml (mu, rho, G0, Gd, K0, K, P, X, Y, alpha,
     beta, lmi_residual, n_tilde; per block under `blocks` for multi-input).
     """
+    from .app_design import run_design
+
     s = load_spec(spec)
-    od = OutputDir(out)
-    gains = _design(s)
-    od.json("gains.json", gains)
-    od.yaml("gains.yaml", gains)
-    written = od.commit()
+    gains, code = run_design(s, out)
     con = console()
     con.print(_design_table(f"design: {s.name}", gains))
-    con.print("wrote " + ", ".join(str(p) for p in written))
+    con.print("wrote " + ", ".join(str(out / f) for f in ("gains.json", "gains.yaml")))
+    if code:
+        raise typer.Exit(code)
 
 
 @app.command()

@@ -240,6 +240,55 @@ def schema(
         typer.echo(f"wrote {out}")
 
 
+@app.command()
+@guarded
+def batch(
+    paths: list[str] = typer.Argument(
+        ..., help="Spec files, directories (their *.yaml / *.yml) or globs.", show_default=False
+    ),
+    out: Path = OUT_OPT,
+    stages: str = typer.Option(
+        "design,certify,simulate", "--stages", help="Comma-separated stages to run per case."
+    ),
+    jobs: int | None = typer.Option(
+        None, "--jobs", "-j", help="Local worker processes (default: all cores; 1 = in-process)."
+    ),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="Dask scheduler address (needs the `dask` extra)."
+    ),
+    fail_on_divergence: bool = typer.Option(
+        False, "--fail-on-divergence", help="A diverging simulation fails its case (exit 1)."
+    ),
+    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+) -> None:
+    """Run design + certify + simulate for many specs (and sweeps), in parallel.
+
+    Writes OUT/<case>/ per case, OUT/summary.{csv,json,md} and OUT/junit.xml
+    (one testcase per case). Exit 2 if any case errored (bad spec, stage error),
+    else 1 if any certificate fails (or, with --fail-on-divergence, a simulation
+    diverges), else 0.
+    """
+    from .batch import run_batch
+
+    result = run_batch(
+        paths, out, stages=stages, jobs=jobs, scheduler=scheduler,
+        fail_on_divergence=fail_on_divergence, progress=not no_progress,
+    )
+    t = result["totals"]
+    typer.echo(
+        f"{t['cases']} case(s): {t['ok']} ok, {t['failed']} failed, {t['error']} error "
+        f"({t['wall_time_s']:.1f} s); wrote {out / 'summary.md'}, {out / 'junit.xml'}"
+    )
+    for row in result["cases"]:
+        if row["status"] != "ok":
+            msg = str(row.get("error") or row.get("failure"))
+            named = msg.startswith((row["name"], str(row.get("source"))))
+            where = "" if named else f"{row['name']}: "
+            typer.echo(f"{row['status']}: {where}{msg}", err=True)
+    if result.exit_code:
+        raise typer.Exit(result.exit_code)
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="homdisc")

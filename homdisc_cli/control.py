@@ -5,6 +5,8 @@ u(x) = K0 x + ‖x‖_d^{1+μ} K d(−ln‖x‖_d) x, with u(0) = 0.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -23,6 +25,19 @@ def continuous_control(design, x):
     scale = np.where(np.isfinite(s), scale, 0.0)
     u = X @ design.K0.T + scale[:, None] * (y @ design.K.T)
     return u[0] if single else u
+
+
+def continuous_control1(design, x):
+    """Single-state fast path of :func:`continuous_control`: x (n,) -> (m,) (same formula,
+    with :meth:`~homdisc_cli.dilation.Dilation.lognorm1`)."""
+    x = np.asarray(x, dtype=float)
+    s, y = design.dil.lognorm1(x)
+    if not math.isfinite(s):
+        return design.K0 @ x
+    e = (1.0 + design.mu) * s
+    scale = math.exp(e) if e < 709.0 else math.inf
+    with np.errstate(over="ignore", invalid="ignore"):
+        return design.K0 @ x + scale * (design.K @ y)
 
 
 def gain_matrix(design, x):

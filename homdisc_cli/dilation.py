@@ -13,6 +13,8 @@ as V·exp(log(V⁻¹x̂) + ln m − Λs), so nothing overflows for ‖x‖ anywh
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.linalg import expm
 
@@ -20,6 +22,12 @@ from .errors import DesignError
 from .linalg import spd_sqrt
 
 _TINY = np.finfo(float).tiny
+
+
+def _exp_clip(a: float) -> float:
+    """math.exp without OverflowError (saturates to inf; only used inside safeguarded
+    iterations, where an inf value is handled like any other out-of-bracket step)."""
+    return math.exp(a) if a < 709.0 else math.inf
 
 
 class Dilation:
@@ -66,6 +74,9 @@ class Dilation:
             # y = V z with z_i = c_i e^{-λ_i s}; f = zᵀ H z, g = zᵀ H' z.
             self.H = V.T @ self.P @ V
             self.Hp = V.T @ self.PG @ V
+            # plain-Python copies for the single-state fast path (lognorm1)
+            self._py = (self.Vinv.tolist(), self.H.tolist(), self.Hp.tolist(),
+                        self.lam.tolist(), self.P.tolist())
         # the bracket slopes of ln f are within [-2 alpha, -2 beta]
 
     # ------------------------------------------------------------------ d(s)
@@ -187,6 +198,70 @@ class Dilation:
                     break
         y = self.apply(-s, X)
         return s, y
+
+    def lognorm1(self, x, tol: float = 4e-16, maxiter: int = 80):
+        """Fast path of ``lognorm(x, return_projection=True)`` for ONE state x (n,).
+
+        Same safeguarded Newton iteration and bracket, in plain Python floats (for small n
+        the per-call cost is a few microseconds instead of the batch path's overhead); the
+        result agrees with :meth:`lognorm` to rounding. Returns (s, y) with s = ln‖x‖_d and
+        y = d(-s)x; (-inf, 0) for x = 0. Falls back to :meth:`lognorm` when G_d has no real,
+        well-conditioned eigendecomposition.
+        """
+        if not (self.eigen_ok and self.real):
+            return self.lognorm(np.asarray(x, dtype=float), return_projection=True)
+        xl = [float(v) for v in np.asarray(x, dtype=float).reshape(-1)]
+        n = self.n
+        m = max(abs(v) for v in xl)
+        if not math.isfinite(m):
+            raise DesignError("homogeneous norm: state contains NaN or inf")
+        if m == 0.0:
+            return -math.inf, np.zeros(n)
+        Vinv, H, Hp, lam, P = self._py
+        xh = [v / m for v in xl]
+        lm = math.log(m)
+        q = 0.0
+        for i in range(n):
+            Pi, xi = P[i], xh[i]
+            for j in range(n):
+                q += xi * Pi[j] * xh[j]
+        ln_p = lm + 0.5 * math.log(q)
+        b1, b2 = ln_p / self.alpha, ln_p / self.beta
+        lo, hi = min(b1, b2), max(b1, b2)
+        pad = 1e-9 * (1.0 + abs(hi) + abs(lo))
+        lo, hi = lo - pad, hi + pad
+        sg, base = [], []
+        for i in range(n):
+            ci = 0.0
+            Vi = Vinv[i]
+            for j in range(n):
+                ci += Vi[j] * xh[j]
+            sg.append(math.copysign(1.0, ci) if ci != 0.0 else 0.0)
+            base.append(math.log(abs(ci)) + lm if ci != 0.0 else -math.inf)
+        s = 0.5 * (lo + hi)
+        tiny = _TINY
+        for _ in range(maxiter):
+            z = [sg[i] * _exp_clip(base[i] - s * lam[i]) for i in range(n)]
+            f = g = 0.0
+            for i in range(n):
+                zi, Hi, Hpi = z[i], H[i], Hp[i]
+                for j in range(n):
+                    f += zi * Hi[j] * z[j]
+                    g += zi * Hpi[j] * z[j]
+            lf = math.log(max(f, tiny)) if math.isfinite(f) else math.inf
+            if lf > 0:
+                lo = s
+            elif lf < 0:
+                hi = s
+            s_new = s + f * lf / max(g, tiny) if math.isfinite(f) else math.nan
+            if not (lo <= s_new <= hi):
+                s_new = 0.5 * (lo + hi)
+            done = abs(s_new - s) <= tol * (1.0 + abs(s)) or lf == 0
+            s = s_new
+            if done:
+                break
+        z = [sg[i] * _exp_clip(base[i] - s * lam[i]) for i in range(n)]
+        return s, self.V @ np.array(z)
 
     def norm(self, x):
         """‖x‖_d (eq:hom_norm), batched: (n,) -> float, (N, n) -> (N,).

@@ -16,6 +16,8 @@ iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .linalg import spd_sqrt
@@ -47,6 +49,7 @@ class Flow:
             self.om = 1j * w  # e^{wφ} = e^{-i(iw)φ}
             self.left, self.right = V, np.linalg.inv(V)
             self.exact_rotation = False
+        self._lam_max = float(np.max(np.abs(self.dil.lam)))
 
     # ----------------------------------------------------------------- pieces
     def shat(self, tau, s):
@@ -62,6 +65,19 @@ class Flow:
                 alive = (a < 0) & np.isfinite(s)
                 lg = np.where(alive, np.log(-np.expm1(np.minimum(a, -1e-300))), -np.inf)
         return lg / (rho * mu), alive
+
+    def shat1(self, tau: float, s: float) -> tuple[float, bool]:
+        """Scalar :meth:`shat` (one τ, one s = ln r) in plain floats: (ŝ, alive)."""
+        mu, rho = self.mu, self.rho
+        if not math.isfinite(s):
+            return 0.0, False
+        a = mu * s + math.log(abs(mu) * rho * tau)  # ln(|μ|ρτ r^μ)
+        if mu > 0:
+            lg = a + math.log1p(math.exp(-a)) if a > 0 else math.log1p(math.exp(a))
+            return lg / (rho * mu), True
+        if a >= 0:
+            return -math.inf, False
+        return math.log(-math.expm1(a)) / (rho * mu), True
 
     def expm_Atilde(self, phi):
         """expm(Ã φ) for scalar phi -> (n, n) or array phi -> (N, n, n)."""
@@ -107,6 +123,24 @@ class Flow:
             w = self.rotate(sh[alive], y[alive]).real
             out[alive] = self.dil.apply(s[alive] - self.rho * sh[alive], w)
         return out
+
+    def advance1(self, tau: float, x):
+        """Single-state fast path of :meth:`advance`: x (n,), scalar τ -> x(t+τ) (n,).
+
+        Uses Dilation.lognorm1 and :meth:`shat1` (plain floats) and small mat-vecs; agrees
+        with :meth:`advance` to rounding (falls back to it at extreme scales).
+        """
+        dil = self.dil
+        x = np.asarray(x, dtype=float)
+        s, y = dil.lognorm1(x)
+        sh, alive = self.shat1(float(tau), s)
+        if not alive:
+            return np.zeros_like(x)
+        w = ((self.right @ y) * np.exp(-1j * self.om * sh)) @ self.left.T
+        sigma = s - self.rho * sh
+        if dil.eigen_ok and dil.real and abs(sigma) * self._lam_max < 600.0:
+            return dil.V @ (np.exp(dil.lam * sigma) * (dil.Vinv @ w.real))
+        return dil.apply(sigma, w.real)
 
     def advance(self, tau, x):
         """x(t+τ) = Q_τ(‖x‖_d) x (eq:hom_sol) for x (n,) or (N, n)."""

@@ -12,10 +12,12 @@ Everything that depends only on (design, h) is computed once in :class:`Sampler`
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.linalg import expm
 
-from .control import continuous_control, gain_matrix
+from .control import continuous_control, continuous_control1, gain_matrix
 from .errors import DesignError
 from .flow import Flow
 
@@ -75,7 +77,9 @@ class Sampler:
             self.Wh_inv = np.linalg.solve(W1, expm(-np.log(h) * (np.eye(n) - design.G0)))
         else:
             if np.linalg.cond(self.Wh) > 1e14:
-                raise DesignError("W_h is singular to working precision (uncontrollable sampled pair)")
+                raise DesignError(
+                    "W_h is singular to working precision (uncontrollable sampled pair)"
+                )
             self.Wh_inv = np.linalg.inv(self.Wh)
         self.Ahn = np.linalg.matrix_power(self.Ah, n)
         self.wn = self.Wh_inv[-1].copy()
@@ -99,6 +103,17 @@ class Sampler:
         """ũ_h(x) = e_nᵀW_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_reduced): (N,) for (N, n)."""
         x = np.asarray(x, dtype=float)
         return self.Qx(x) @ self.wn - x @ self.wnAhn
+
+    def consistent_u1(self, x) -> float:
+        """Single-state fast path of :meth:`consistent_u`: ũ_h(x) for x (n,) as a float
+        (via Flow.advance1; agrees with the batch path to rounding)."""
+        x = np.asarray(x, dtype=float)
+        return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x)
+
+    def full_block1(self, x):
+        """Single-state fast path of :meth:`full_block`: (n,) -> (n,)."""
+        x = np.asarray(x, dtype=float)
+        return self.Wh_inv @ (self.flow.advance1(self.tau, x) - self.Ahn @ x)
 
     def full_block(self, x):
         """Stacked [u_{k+n−1}; …; u_k] = W_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_full)."""
@@ -158,12 +173,32 @@ class ExplicitScheme(Scheme):
     def batch(self, X):
         return continuous_control(self.design, np.atleast_2d(X))
 
+    def control(self, x):
+        return continuous_control1(self.design, x)
+
 
 class ContinuousScheme(ExplicitScheme):
-    """Sampling-free closed loop (reference): u(t) = u(x(t)), propagated exactly by Q_τ."""
+    """Sampling-free closed loop (reference): u(t) = u(x(t)), propagated exactly by Q_τ.
+
+    ``advance(tau, x)`` is the exact closed-loop flow x(t+τ) = Q_τ(‖x‖_d)x (cor:hom_solution);
+    ``continuous(x)`` is u(x), for simulators that must integrate the loop themselves
+    (e.g. under an additive perturbation).
+    """
 
     name = "continuous"
     exact_flow = True
+
+    def __init__(self, design, h, sampler=None):
+        super().__init__(design, h, sampler)
+        self.flow = sampler.flow if sampler is not None else Flow(design)
+
+    def advance(self, tau, x):
+        if np.ndim(x) == 1 and np.ndim(tau) == 0:
+            return self.flow.advance1(tau, x)
+        return self.flow.advance(tau, x)
+
+    def continuous(self, x):
+        return continuous_control1(self.design, x)
 
 
 class ConsistentScheme(Scheme):
@@ -173,6 +208,9 @@ class ConsistentScheme(Scheme):
 
     def batch(self, X):
         return self.sampler.consistent_u(np.atleast_2d(X))[:, None]
+
+    def control(self, x):
+        return np.array([self.sampler.consistent_u1(x)])
 
 
 class FullScheme(Scheme):
@@ -193,7 +231,7 @@ class FullScheme(Scheme):
 
     def control(self, x):
         if not self._queue:
-            block = self.sampler.full_block(np.asarray(x, dtype=float)[None])[0]
+            block = self.sampler.full_block1(x)
             # block = [u_{k+n-1}, ..., u_k]: apply in time order
             self._queue = [np.array([b]) for b in block[::-1]]
         return self._queue.pop(0)
@@ -203,6 +241,21 @@ class SemiImplicitScheme(Scheme):
     """HCS Toolbox ``si_hpc``: u_k = K_x (I − h(A + B K_x))⁻¹ x_k with K_x the homogeneous gain."""
 
     name = "semi_implicit"
+
+    def control(self, x):
+        d = self.design
+        x = np.asarray(x, dtype=float)
+        s, _ = d.dil.lognorm1(x)
+        if math.isfinite(s):
+            e = (1.0 + d.mu) * s
+            scale = math.exp(e) if e < 709.0 else math.inf
+            with np.errstate(over="ignore", invalid="ignore"):
+                Kx = d.K0 + scale * (d.K @ d.dil.d(-s))
+        else:
+            Kx = d.K0
+        with np.errstate(all="ignore"):
+            Msys = np.eye(d.n) - self.h * (d.A + d.B @ Kx)
+            return Kx @ np.linalg.solve(Msys, x)
 
     def batch(self, X):
         X = np.atleast_2d(np.asarray(X, dtype=float))

@@ -1,0 +1,201 @@
+"""Additive perturbations q_p and measurement noise q_m (SPEC §9, Theorems thm:ISS0, thm:ISS).
+
+    x' = A x + B u + q_p(t),    u = ũ_h(x(t_k) + q_m(t_k))    on [t_k, t_{k+1}).
+
+A :class:`Signal` is one of (every kind acts on every state component):
+
+- ``none``: zero;
+- ``uniform``: i.i.d. uniform in [−amplitude, amplitude], one value per component and
+  per sample, held constant on [t_k, t_{k+1});
+- ``sinusoid``: amplitude · sin(frequency · t + phase) (frequency in rad/s), the same on
+  every component, continuous in t;
+- ``gaussian``: i.i.d. normal(0, std) clipped to [−clip, clip] (default clip 3·std),
+  held per sample like ``uniform``.
+
+Seeding: the random stream of a signal is ``default_rng(SeedSequence(seed,
+spawn_key=(role,)))`` with role 0 for the perturbation and 1 for the measurement
+noise, so the same spec repeats bit for bit, and the two signals are independent
+even when they share a seed. Values are drawn sample by sample in row-major order
+(k, component), so the first K samples do not depend on the horizon.
+
+The one-sample effect of q_p on the zero-order-hold model,
+``w_k = ∫₀ʰ e^{A(h−τ)} q_p(t_k+τ) dτ``, is computed exactly by
+:class:`PerturbationEffect`: ``(∫₀ʰ e^{As} ds) q_k`` for held signals, and for the
+sinusoid, with θ_k = ω t_k + φ and 1 the all-ones vector,
+``w_k = a [sin θ_k · C(h) − cos θ_k · S(h)] 1`` where the columns
+``C(τ) = ∫₀^τ e^{A(τ−s)} cos(ωs) ds 1`` and ``−S(τ) = −∫₀^τ e^{A(τ−s)} sin(ωs) ds 1``
+are read off one expm of the augmented matrix [[A, 1, 0], [0, 0, −ω], [0, ω, 0]]
+(the oscillator (c, s)' = (−ωs, ωc) started at (1, 0) and (0, 1)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .errors import SpecError
+
+KINDS = ("none", "uniform", "sinusoid", "gaussian")
+ROLE_PERTURBATION = 0
+ROLE_MEASUREMENT = 1
+
+__all__ = [
+    "KINDS",
+    "Signal",
+    "signal_from_spec",
+    "PerturbationEffect",
+    "ROLE_PERTURBATION",
+    "ROLE_MEASUREMENT",
+]
+
+
+@dataclass(frozen=True)
+class Signal:
+    """A perturbation or measurement-noise signal (see the module docstring)."""
+
+    kind: str = "none"
+    amplitude: float = 0.0
+    frequency: float = 0.0
+    phase: float = 0.0
+    std: float = 0.0
+    clip: float | None = None
+    seed: int = 0
+    role: int = ROLE_PERTURBATION
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise SpecError(
+                f"noise.kind: unknown kind {self.kind!r}; use one of {', '.join(KINDS)}"
+            )
+        for f in ("amplitude", "frequency", "phase", "std"):
+            v = getattr(self, f)
+            if not math.isfinite(v):
+                raise SpecError(f"noise.{f}: must be finite (got {v})")
+        if self.amplitude < 0 or self.std < 0 or self.frequency < 0:
+            raise SpecError("noise: amplitude, std and frequency must be >= 0")
+        if self.clip is not None and not self.clip > 0:
+            raise SpecError(f"noise.clip: must be > 0 (got {self.clip})")
+
+    # ------------------------------------------------------------ properties
+    @property
+    def is_zero(self) -> bool:
+        """True when the signal is identically zero."""
+        if self.kind == "none":
+            return True
+        if self.kind == "gaussian":
+            return self.std == 0.0
+        return self.amplitude == 0.0
+
+    @property
+    def held(self) -> bool:
+        """Piecewise constant on sample intervals (none, uniform, gaussian)."""
+        return self.kind != "sinusoid"
+
+    @property
+    def clip_value(self) -> float:
+        return self.clip if self.clip is not None else 3.0 * self.std
+
+    @property
+    def bound(self) -> float:
+        """sup_t ‖q(t)‖_∞."""
+        if self.is_zero:
+            return 0.0
+        if self.kind == "gaussian":
+            return self.clip_value
+        return self.amplitude
+
+    def describe(self) -> dict:
+        d = {"kind": self.kind}
+        if self.kind in ("uniform", "sinusoid"):
+            d["amplitude"] = self.amplitude
+        if self.kind == "sinusoid":
+            d["frequency"] = self.frequency
+            d["phase"] = self.phase
+        if self.kind == "gaussian":
+            d["std"] = self.std
+            d["clip"] = self.clip_value
+        if self.kind in ("uniform", "gaussian"):
+            d["seed"] = self.seed
+        return d
+
+    # ------------------------------------------------------------ values
+    def rng(self) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(self.role,)))
+
+    def sequence(self, K: int, n: int, h: float) -> np.ndarray:
+        """q(t_k), k = 0..K−1, as a (K, n) array (t_k = k h). Deterministic in the seed."""
+        K, n = int(K), int(n)
+        if self.is_zero:
+            return np.zeros((K, n))
+        if self.kind == "uniform":
+            return self.rng().uniform(-self.amplitude, self.amplitude, size=(K, n))
+        if self.kind == "gaussian":
+            c = self.clip_value
+            return np.clip(self.rng().normal(0.0, self.std, size=(K, n)), -c, c)
+        t = np.arange(K) * float(h)
+        v = self.amplitude * np.sin(self.frequency * t + self.phase)
+        return np.repeat(v[:, None], n, axis=1)
+
+    def sinusoid_at(self, t, n: int) -> np.ndarray:
+        """Value of a sinusoid at time(s) t: (n,) for scalar t, (len(t), n) for an array."""
+        v = self.amplitude * np.sin(self.frequency * np.asarray(t, dtype=float) + self.phase)
+        return np.multiply.outer(v, np.ones(n))
+
+
+def signal_from_spec(sig, role: int) -> Signal | None:
+    """Build a :class:`Signal` from a ``config.NoiseSignal`` (or None); None if zero."""
+    if sig is None:
+        return None
+    s = Signal(
+        kind=sig.kind,
+        amplitude=float(sig.amplitude or 0.0),
+        frequency=float(sig.frequency or 0.0),
+        phase=float(sig.phase or 0.0),
+        std=float(sig.std or 0.0),
+        clip=None if sig.clip is None else float(sig.clip),
+        seed=int(sig.seed or 0),
+        role=role,
+    )
+    return None if s.is_zero else s
+
+
+class PerturbationEffect:
+    """Exact effect of q_p over (parts of) one sample interval for the plant x' = Ax + q_p.
+
+    ``w(tau, k)`` = ∫₀^τ e^{A(τ−s)} q_p(t_k + s) ds for the τ given at construction
+    (the full period h, plus any inter-sample offsets).
+    """
+
+    def __init__(self, A, signal: Signal, h: float, taus=()):
+        A = np.asarray(A, dtype=float)
+        self.A, self.signal, self.h, self.n = A, signal, float(h), A.shape[0]
+        self.taus = np.concatenate([[self.h], np.asarray(taus, dtype=float)])
+        n = self.n
+        if signal.held:
+            # Γ(τ) = ∫₀^τ e^{As} ds from expm([[A, I], [0, 0]] τ)
+            M = np.zeros((2 * n, 2 * n))
+            M[:n, :n], M[:n, n:] = A, np.eye(n)
+            self.G = np.stack([expm(M * t)[:n, n:] for t in self.taus])  # (J+1, n, n)
+        else:
+            w = signal.frequency
+            M = np.zeros((n + 2, n + 2))
+            M[:n, :n] = A
+            M[:n, n] = 1.0
+            M[n, n + 1], M[n + 1, n] = -w, w
+            # columns: response to (c, s)(0) = (1, 0) -> C(τ)1 ; (0, 1) -> −S(τ)1
+            self.CS = np.stack([expm(M * t)[:n, n:] for t in self.taus])  # (J+1, n, 2)
+
+    def effects(self, q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """w for every sample k and every τ: (K, J+1, n).
+
+        ``q`` (K, n): the held values q_k (ignored for a sinusoid); ``t`` (K,): the t_k.
+        Index 0 along the second axis is τ = h (the full sample).
+        """
+        if self.signal.held:
+            return np.einsum("jab,kb->kja", self.G, q)
+        th = self.signal.frequency * np.asarray(t, dtype=float) + self.signal.phase
+        coef = self.signal.amplitude * np.stack([np.sin(th), np.cos(th)], axis=1)  # (K, 2)
+        return np.einsum("jab,kb->kja", self.CS, coef)

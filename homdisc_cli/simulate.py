@@ -1,0 +1,352 @@
+"""Sampled-data simulator and metrics (SPEC §9, §11). Numeric only: no I/O.
+
+Plant x' = A x + B u + q_p(t) with u = u_k held on [t_k, t_{k+1}), t_k = k h, and
+u_k = scheme.control(x_k + q_m(t_k)). Between samples the plant is propagated exactly
+(zero-order hold): x_{k+1} = A_h x_k + B_h u_k + w_k, with w_k the exact one-sample
+effect of q_p (:class:`~homdisc_cli.noise.PerturbationEffect`).
+
+The simulator is plant-level: ``scheme`` is any object with ``name``, ``reset()``,
+``control(x) -> (m,)``, ``exact_flow`` (bool) and, for ``exact_flow`` schemes (the
+sampling-free reference), ``advance(tau, x)`` (exact closed-loop flow x(t+τ)) and
+``continuous(x)`` (u(x) of the sampling-free loop).
+
+Exact-flow schemes: without noise, x_{k+1} = advance(h, x_k) (and the dense points
+advance(τ, x_k)). With a perturbation or measurement noise there is no closed form;
+the loop x' = A x + B u(x + q_m(t)) + q_p(t) is integrated by ``solve_ivp`` (DOP853,
+rtol 1e-10, atol 1e-12·max(1, ‖x0‖)) sample interval by sample interval, so held
+(piecewise-constant) signals are smooth on every integration interval. There
+q_m(t) is the held value of the current sample for random kinds, and the sinusoid at t.
+The recorded u_k of an exact-flow scheme is u(x_k + q_m(t_k)) (the instantaneous
+input at the sample, not a held value).
+
+Divergence (SPEC §11): the run stops at the first sample where ‖x‖₂ exceeds
+``divergence_bound`` or a state or input is not finite; this is a result
+(``metrics["diverged"]``), never an exception, and nothing warns (np.errstate).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .noise import PerturbationEffect, Signal
+from .sampling import zoh
+
+__all__ = ["SimResult", "simulate", "compute_metrics", "n_samples", "sample_times"]
+
+RESIDUAL_FRACTION = 0.2  # residual amplitude: max ‖x_k‖₂ over the last 20% of the horizon
+IVP_RTOL = 1e-10
+IVP_ATOL = 1e-12
+
+
+@dataclass
+class SimResult:
+    """One simulated trajectory.
+
+    ``t`` (K+1,), ``x`` (K+1, n): samples t_k, x_k (K smaller than planned when the run
+    diverged). ``u`` (K_u, m) with K_u = K or K+1: u[k] is the input held on
+    [t_k, t_{k+1}); K_u = K+1 only when the run stopped because u_K itself was not
+    finite. ``t_dense``/``x_dense``: samples plus ``intersample`` exact points inside each
+    interval (None when intersample = 0). ``xm`` (K_u, n): the measured states fed to the
+    controller. ``metrics``: see :func:`compute_metrics`.
+    """
+
+    name: str
+    h: float
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    metrics: dict
+    t_dense: np.ndarray | None = None
+    x_dense: np.ndarray | None = None
+    xm: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def diverged(self) -> bool:
+        return bool(self.metrics["diverged"])
+
+    def u_rows(self) -> np.ndarray:
+        """u aligned with ``t`` (one row per sample): the last input is repeated on the
+        final row when no input follows the last sample."""
+        u = self.u
+        if len(u) == len(self.t):
+            return u
+        if len(u) == 0:
+            return np.full((len(self.t), u.shape[1]), np.nan)
+        return np.vstack([u, u[-1:]])
+
+
+def n_samples(t_final: float, h: float) -> int:
+    """Number of sampling intervals K in [0, t_final] (t_final rounded down to a multiple
+    of h, with a 1e-9 relative slack so 8.0 / 0.05 gives 160)."""
+    return max(1, int(math.floor(t_final / h * (1.0 + 1e-9) + 1e-9)))
+
+
+def sample_times(K: int, h: float) -> np.ndarray:
+    """t_k = k h for k = 0..K, rounded to 12 significant digits (4.65, not 4.6500000001)."""
+    t = np.arange(K + 1) * float(h)
+    return np.array([float(f"{v:.12g}") for v in t])
+
+
+def compute_metrics(
+    t: np.ndarray,
+    x: np.ndarray,
+    t_final: float,
+    settle_tol: float = 1e-9,
+    diverged: bool = False,
+    diverged_at: float | None = None,
+    reason: str | None = None,
+) -> dict:
+    """Metrics of SPEC §11 from the samples (t_k, x_k).
+
+    - ``settling_time``: the first sample time t_j with ‖x_k‖₂ ≤ tol for every k ≥ j
+      (None if the last sample is above tol, or the run diverged);
+    - ``final_norm``: ‖x‖₂ at the last recorded sample;
+    - ``max_norm``: max_k ‖x_k‖₂;
+    - ``residual_amplitude``: max ‖x_k‖₂ over samples with t_k ≥ 0.8 t_final
+      (None if the run diverged);
+    - ``diverged``, ``diverged_at`` (time or None), ``diverged_reason`` (text or None).
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        nr = np.linalg.norm(x, axis=1)
+    settling = None
+    residual = None
+    if not diverged:
+        above = np.flatnonzero(~(nr <= settle_tol))
+        if above.size == 0:
+            settling = float(t[0])
+        elif above[-1] + 1 < len(t):
+            settling = float(t[above[-1] + 1])
+        tail = t >= (1.0 - RESIDUAL_FRACTION) * t_final - 1e-12 * max(1.0, abs(t_final))
+        residual = float(np.max(nr[tail])) if np.any(tail) else float(nr[-1])
+    finite = nr[np.isfinite(nr)]
+    return {
+        "settling_time": settling,
+        "final_norm": float(nr[-1]),
+        "max_norm": float(np.max(finite)) if finite.size else None,
+        "residual_amplitude": residual,
+        "diverged": bool(diverged),
+        "diverged_at": None if diverged_at is None else float(diverged_at),
+        "diverged_reason": reason,
+        "steps": int(len(t) - 1),
+    }
+
+
+def _norm(v: np.ndarray) -> float:
+    s = float(v @ v)
+    return math.sqrt(s) if s < math.inf else math.inf
+
+
+def simulate(
+    A,
+    B,
+    h: float,
+    scheme,
+    x0,
+    t_final: float,
+    perturbation: Signal | None = None,
+    measurement: Signal | None = None,
+    settle_tol: float = 1e-9,
+    divergence_bound: float = 1e12,
+    intersample: int = 0,
+) -> SimResult:
+    """Simulate ``scheme`` on x' = Ax + Bu + q_p from ``x0`` over [0, t_final] (see module doc).
+
+    ``perturbation`` / ``measurement``: :class:`~homdisc_cli.noise.Signal` or None.
+    ``intersample``: J exact extra points at t_k + j h/(J+1), j = 1..J, inside each
+    interval (for smooth plots; the metrics use the samples only).
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float).reshape(n, -1)
+    m = B.shape[1]
+    h = float(h)
+    x0 = np.asarray(x0, dtype=float).reshape(n)
+    J = int(intersample)
+    K = n_samples(t_final, h)
+    t = sample_times(K, h)
+    if perturbation is not None and perturbation.is_zero:
+        perturbation = None
+    if measurement is not None and measurement.is_zero:
+        measurement = None
+    qm = measurement.sequence(K + 1, n, h) if measurement is not None else None
+    qp = perturbation.sequence(K, n, h) if perturbation is not None else None
+    taus = h * np.arange(1, J + 1) / (J + 1)
+
+    scheme.reset()
+    exact = bool(getattr(scheme, "exact_flow", False))
+    if exact and perturbation is None and measurement is None:
+        run = _run_flow(scheme, x0, t, h, divergence_bound, taus)
+    elif exact:
+        run = _run_ivp(A, B, scheme, x0, t, perturbation, qp, measurement, qm, divergence_bound,
+                       taus)
+    else:
+        run = _run_zoh(A, B, h, scheme, x0, t, perturbation, qp, qm, divergence_bound, taus)
+    xs, us, xms, dense, diverged_at, reason = run
+    k_end = len(xs) - 1
+    metrics = compute_metrics(t[: k_end + 1], xs, t_final, settle_tol, reason is not None,
+                              diverged_at, reason)
+    t_dense = x_dense = None
+    if J > 0:
+        # samples interleaved with the J points inside each completed interval
+        k_int = len(dense)
+        tb = np.column_stack([t[:k_int], t[:k_int, None] + taus[None, :]]).reshape(-1)
+        xb = np.concatenate([xs[:k_int, None, :], np.asarray(dense).reshape(k_int, J, n)],
+                            axis=1).reshape(-1, n)
+        t_dense = np.concatenate([tb, t[k_int: k_end + 1]])
+        x_dense = np.concatenate([xb, xs[k_int: k_end + 1]])
+    return SimResult(
+        name=getattr(scheme, "name", "scheme"), h=h, t=t[: k_end + 1], x=xs,
+        u=np.asarray(us, dtype=float).reshape(-1, m), metrics=metrics,
+        t_dense=t_dense, x_dense=x_dense, xm=np.asarray(xms, dtype=float).reshape(-1, n),
+    )
+
+
+def _check_state(v: np.ndarray, bound: float) -> str | None:
+    nr = _norm(v) if np.all(np.isfinite(v)) else math.nan
+    if not math.isfinite(nr):
+        return "state not finite"
+    if nr > bound:
+        return f"‖x‖₂ exceeded the divergence bound {bound:.3g}"
+    return None
+
+
+def _run_zoh(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus):
+    """Sampled schemes: exact ZOH propagation between samples."""
+    n, m = B.shape
+    Ah, Bh = zoh(A, B, h)
+    K = len(t) - 1
+    w = None
+    pe = None
+    if pert is not None:
+        pe = PerturbationEffect(A, pert, h, taus)
+        w = pe.effects(qp, t[:K])  # (K, J+1, n)
+    xs = np.empty((K + 1, n))
+    us = np.empty((K + 1, m))
+    xms = np.empty((K + 1, n))
+    xs[0] = x0
+    x = x0
+    k_end, ku_end = K, K  # last recorded state index, number of recorded inputs
+    diverged_at, reason = None, None
+    with np.errstate(all="ignore"):
+        for k in range(K):
+            xm = x + qm[k] if qm is not None else x
+            xms[k] = xm
+            try:
+                u = np.asarray(scheme.control(xm), dtype=float).reshape(m)
+            except (np.linalg.LinAlgError, OverflowError, FloatingPointError):
+                u = np.full(m, np.nan)
+            us[k] = u
+            if not np.all(np.isfinite(u)):
+                k_end, ku_end = k, k + 1
+                diverged_at, reason = float(t[k]), "control not finite"
+                break
+            xn = Ah @ x + Bh @ u
+            if w is not None:
+                xn = xn + w[k, 0]
+            r = _check_state(xn, bound)
+            if r is not None:
+                diverged_at, reason = float(t[k + 1]), r
+                if r == "state not finite":
+                    k_end, ku_end = k, k + 1
+                else:
+                    xs[k + 1] = xn
+                    k_end, ku_end = k + 1, k + 1
+                break
+            xs[k + 1] = xn
+            x = xn
+        # exact inter-sample points of the completed intervals
+        dense = np.zeros((0, len(taus), n))
+        k_int = min(k_end, ku_end)
+        if len(taus) and k_int > 0:
+            ABj = [zoh(A, B, tau) for tau in taus]
+            Aj = np.stack([a for a, _ in ABj])
+            Bj = np.stack([b for _, b in ABj])
+            X, U = xs[:k_int], us[:k_int]
+            D = np.einsum("jab,kb->kja", Aj, X) + np.einsum("jab,kb->kja", Bj, U)
+            if w is not None:
+                D = D + w[:k_int, 1:]
+            dense = D
+    return xs[: k_end + 1], us[:ku_end], xms[:ku_end], dense, diverged_at, reason
+
+
+def _run_flow(scheme, x0, t, h, bound, taus):
+    """Exact-flow scheme without noise: x_{k+1} = advance(h, x_k)."""
+    n = x0.shape[0]
+    K = len(t) - 1
+    xs = [x0]
+    us = []
+    dense = []
+    x = x0
+    diverged_at, reason = None, None
+    with np.errstate(all="ignore"):
+        for k in range(K):
+            us.append(np.asarray(scheme.continuous(x), dtype=float).reshape(-1))
+            if len(taus):
+                dense.append(np.stack([scheme.advance(tau, x) for tau in taus]))
+            xn = np.asarray(scheme.advance(h, x), dtype=float).reshape(n)
+            r = _check_state(xn, bound)
+            if r is not None:
+                diverged_at, reason = float(t[k + 1]), r
+                if r != "state not finite":
+                    xs.append(xn)
+                elif dense:
+                    dense.pop()
+                break
+            xs.append(xn)
+            x = xn
+    return np.array(xs), us, xs[: len(us)], dense, diverged_at, reason
+
+
+def _run_ivp(A, B, scheme, x0, t, pert, qp, meas, qm, bound, taus):
+    """Exact-flow scheme with noise: solve_ivp interval by interval (see module doc)."""
+    from scipy.integrate import solve_ivp
+
+    n = x0.shape[0]
+    K = len(t) - 1
+    atol = IVP_ATOL * max(1.0, _norm(x0))
+    xs = [x0]
+    us, xms, dense = [], [], []
+    x = x0
+    diverged_at, reason = None, None
+    zeros = np.zeros(n)
+
+    def q_at(sig, seq, k, tt):
+        if sig is None:
+            return zeros
+        if sig.held:
+            return seq[k]
+        return sig.sinusoid_at(tt, n)
+
+    with np.errstate(all="ignore"):
+        for k in range(K):
+            xm = x + q_at(meas, qm, k, t[k])
+            xms.append(xm)
+            us.append(np.asarray(scheme.continuous(xm), dtype=float).reshape(-1))
+
+            def rhs(tt, y, k=k):
+                u = scheme.continuous(y + q_at(meas, qm, k, tt))
+                return A @ y + B @ u + q_at(pert, qp, k, tt)
+
+            t_eval = np.concatenate([t[k] + taus, [t[k + 1]]])
+            sol = solve_ivp(rhs, (t[k], t[k + 1]), x, method="DOP853", t_eval=t_eval,
+                            rtol=IVP_RTOL, atol=atol)
+            if sol.status < 0 or sol.y.shape[1] != len(t_eval):
+                diverged_at, reason = float(t[k + 1]), f"integration failed: {sol.message}"
+                break
+            xn = sol.y[:, -1]
+            r = _check_state(xn, bound)
+            if r is not None:
+                diverged_at, reason = float(t[k + 1]), r
+                if r != "state not finite":
+                    xs.append(xn)
+                break
+            if len(taus):
+                dense.append(sol.y[:, :-1].T)
+            xs.append(xn)
+            x = xn
+    return np.array(xs), us, xms, dense, diverged_at, reason

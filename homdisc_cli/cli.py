@@ -289,6 +289,77 @@ def batch(
         raise typer.Exit(result.exit_code)
 
 
+def _simulate_table(title: str, summary: dict[str, Any]) -> Any:
+    from rich import box
+    from rich.table import Table
+
+    def g(x: Any) -> str:
+        return "-" if x is None else f"{x:.4g}"
+
+    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, padding=(0, 1),
+                  pad_edge=False)
+    for col in ("scheme", "settled at", "final ‖x‖₂", "max ‖x‖₂", "residual", "diverged"):
+        table.add_column(col, justify="left" if col == "scheme" else "right", no_wrap=True)
+    for name, m in summary.get("schemes", {}).items():
+        div = f"at t = {g(m.get('diverged_at'))}" if m.get("diverged") else "no"
+        table.add_row(
+            name, g(m.get("settling_time")), g(m.get("final_norm")), g(m.get("max_norm")),
+            g(m.get("residual_amplitude")), div,
+        )
+    return table
+
+
+@app.command()
+@guarded
+def simulate(
+    spec: Path = SPEC_ARG,
+    out: Path = OUT_OPT,
+    scheme: list[str] | None = typer.Option(
+        None, "--scheme", "-s",
+        help="Scheme to simulate (repeatable): explicit, full, consistent, semi_implicit, "
+        "continuous. Default: the spec's simulation.schemes.",
+    ),
+    explicit_vs_consistent: bool = typer.Option(
+        False, "--explicit-vs-consistent",
+        help="Compare the explicit and the consistent schemes (the paper's figures).",
+    ),
+    fmt: str = typer.Option("png", "--format", help="Figure format: png or pdf."),
+    fail_on_divergence: bool = typer.Option(
+        False, "--fail-on-divergence", help="Exit 1 when a simulated scheme diverges."
+    ),
+    t_final: float | None = typer.Option(
+        None, "--t-final", help="Horizon (overrides simulation.t_final)."
+    ),
+    intersample: int | None = typer.Option(
+        None, "--intersample",
+        help="Exact points recorded inside each sample for smooth plots "
+        "(overrides simulation.intersample).",
+    ),
+) -> None:
+    """Simulate the sampled-time schemes (SPEC §9, §11).
+
+    Writes trajectory_<scheme>.csv (t,x1..xn,u1..um), summary.json (per scheme:
+    settling_time, final_norm, max_norm, residual_amplitude, diverged, diverged_at)
+    and comparison.png|pdf (one column per scheme). A divergence is reported, not
+    raised; with --fail-on-divergence it makes the exit code 1.
+    """
+    from .app_simulate import run_simulate
+
+    s = load_spec(spec)
+    summary, code = run_simulate(
+        s, out, schemes=scheme, fmt=fmt, fail_on_divergence=fail_on_divergence,
+        intersample=intersample, t_final=t_final, explicit_vs_consistent=explicit_vs_consistent,
+    )
+    for w in summary.get("warnings", []):
+        typer.echo(f"warning: {w}", err=True)
+    con = console()
+    con.print(_simulate_table(f"simulate: {s.name} (h = {_num(summary.get('h'))})", summary))
+    typer.echo(f"wrote {out}/: " + ", ".join(summary.get("files", [])))
+    if code:
+        div = [k for k, m in summary.get("schemes", {}).items() if m.get("diverged")]
+        fail("diverged: " + ", ".join(div), EXIT_CHECK_FAILED)
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="homdisc")

@@ -22,7 +22,7 @@ The one-sample effect of q_p on the zero-order-hold model,
 ``w_k = ∫₀ʰ e^{A(h−τ)} q_p(t_k+τ) dτ``, is computed exactly by
 :class:`PerturbationEffect`: ``(∫₀ʰ e^{As} ds) q_k`` for held signals, and for the
 sinusoid, with θ_k = ω t_k + φ and 1 the all-ones vector,
-``w_k = a [sin θ_k · C(h) − cos θ_k · S(h)] 1`` where the columns
+``w_k = a [sin θ_k · C(h) + cos θ_k · S(h)] 1`` where the columns
 ``C(τ) = ∫₀^τ e^{A(τ−s)} cos(ωs) ds 1`` and ``−S(τ) = −∫₀^τ e^{A(τ−s)} sin(ωs) ds 1``
 are read off one expm of the augmented matrix [[A, 1, 0], [0, 0, −ω], [0, ω, 0]]
 (the oscillator (c, s)' = (−ωs, ωc) started at (1, 0) and (0, 1)).
@@ -197,5 +197,6 @@ class PerturbationEffect:
         if self.signal.held:
             return np.einsum("jab,kb->kja", self.G, q)
         th = self.signal.frequency * np.asarray(t, dtype=float) + self.signal.phase
-        coef = self.signal.amplitude * np.stack([np.sin(th), np.cos(th)], axis=1)  # (K, 2)
+        # q(t_k + s) = a (sin θ_k cos ωs + cos θ_k sin ωs); the columns are C1 and −S1
+        coef = self.signal.amplitude * np.stack([np.sin(th), -np.cos(th)], axis=1)  # (K, 2)
         return np.einsum("jab,kb->kja", self.CS, coef)

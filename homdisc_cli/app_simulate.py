@@ -1,0 +1,260 @@
+"""The ``simulate`` command's logic, callable without the CLI (used by ``cli.simulate`` and
+``homdisc batch``). No typer here.
+
+:func:`compute_simulate` designs the controller of a loaded spec, builds the requested
+sampled-time schemes and simulates each (:func:`homdisc_cli.simulate.simulate`, with the
+spec's perturbation and measurement noise). :func:`run_simulate` then writes, only after
+everything was computed (SPEC §14):
+
+- ``trajectory_<scheme>.csv``: header ``t,x1..xn,u1..um``, one row per sample t_k; u_k is
+  the input held on [t_k, t_{k+1}) (for ``continuous``: u(x(t_k)), the instantaneous
+  input), and the final row repeats the last input (no input follows the last sample).
+  A diverged run stops at the sample where it was detected.
+- ``trajectory_<scheme>_dense.csv`` (only with ``intersample`` > 0): ``t,x1..xn`` at the
+  samples and the exact inter-sample points;
+- ``summary.json``: ``name``, ``h``, ``schemes: {<scheme>: {settling_time, final_norm,
+  max_norm, residual_amplitude, diverged, diverged_at, ...}}``, ``warnings`` and the run
+  parameters;
+- ``comparison.png`` (or ``.pdf``): the paper's layout, one column per scheme.
+
+Exit code: 1 when ``fail_on_divergence`` and some scheme diverged, else 0 (bad input
+raises :class:`~homdisc_cli.errors.HomdiscError`; the CLI maps it to exit 2).
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import SpecError
+from .noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
+from .output import OutputDir
+from .simulate import SimResult, simulate
+
+__all__ = [
+    "FORMATS",
+    "SCHEME_ORDER",
+    "SimulateRun",
+    "select_schemes",
+    "compute_simulate",
+    "run_simulate",
+    "summary_of",
+]
+
+FORMATS = ("png", "pdf")
+#: the schemes known to the simulator, in the order they are reported
+SCHEME_ORDER = ("explicit", "full", "consistent", "semi_implicit", "continuous")
+EXPLICIT_VS_CONSISTENT = ("explicit", "consistent")
+METRIC_KEYS = (
+    "settling_time", "final_norm", "max_norm", "residual_amplitude", "diverged", "diverged_at",
+    "diverged_reason", "steps",
+)
+
+NOT_NILPOTENT_WARNING = (
+    "A is not nilpotent: the consistency theory of the paper (Assumption 1) does not cover "
+    "this plant; the full/consistent schemes are simulated, but no property is guaranteed"
+)
+
+
+@dataclass
+class SimulateRun:
+    """Everything ``simulate`` computed, before anything is written."""
+
+    name: str
+    h: float
+    t_final: float
+    results: dict[str, SimResult]
+    summary: dict[str, Any]
+    hnorms: dict[str, np.ndarray] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    title: str = ""
+
+    @property
+    def any_diverged(self) -> bool:
+        return any(r.diverged for r in self.results.values())
+
+
+def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False) -> list[str]:
+    """The schemes to run: ``schemes`` (e.g. repeated ``--scheme``) and/or the pair
+    explicit, consistent (``--explicit-vs-consistent``, listed first); else the spec's
+    ``simulation.schemes``. Duplicates are dropped; unknown names are a SpecError."""
+    names: list[str] = []
+    if explicit_vs_consistent:
+        names.extend(EXPLICIT_VS_CONSISTENT)
+    if schemes:
+        names.extend(schemes)
+    if not names:
+        names = list(spec.simulation.schemes)
+    out: list[str] = []
+    for s in names:
+        if s not in SCHEME_ORDER:
+            raise SpecError(f"--scheme: unknown scheme {s!r}; use one of {', '.join(SCHEME_ORDER)}")
+        if s not in out:
+            out.append(s)
+    return out
+
+
+def _build(spec: Any, names: list[str], warnings: list[str]):
+    """(A, B, {name: scheme}, hnorm function or None, extra summary fields)."""
+    h = float(spec.h)
+    if spec.is_multi:
+        multi = importlib.import_module("homdisc_cli.multi")
+        md = multi.design_blocks(**spec.multi_design_kwargs())
+        schemes = {nm: multi.make_multi_scheme(nm, md, h) for nm in names}
+        return md.A, md.B, schemes, None, {"multi": md}
+    from .design import design_controller
+    from .sampling import Sampler, make_scheme
+
+    d = design_controller(**spec.design_kwargs())
+    if not d.nilpotent:
+        warnings.append(NOT_NILPOTENT_WARNING)
+    sampler = Sampler(d, h) if any(nm in ("full", "consistent") for nm in names) else None
+    schemes = {nm: make_scheme(nm, d, h, sampler) for nm in names}
+
+    def hnorm(x):
+        with np.errstate(over="ignore"):
+            return d.dil.norm(np.asarray(x, dtype=float))
+
+    return d.A, d.B, schemes, hnorm, {"design": d}
+
+
+def _block_metrics(md, res: SimResult, tol: float) -> list[dict]:
+    multi = importlib.import_module("homdisc_cli.multi")
+    Z = res.x if md.transform is None else md.transform.to_z(res.x)
+    return multi.block_metrics(res.t, Z, md.blocks, tol)
+
+
+def compute_simulate(
+    spec: Any,
+    schemes=None,
+    intersample: int | None = None,
+    t_final: float | None = None,
+    explicit_vs_consistent: bool = False,
+) -> SimulateRun:
+    """Design, build the schemes and simulate them (no I/O). See the module docstring."""
+    sim = spec.simulation
+    h = float(spec.h)
+    names = select_schemes(spec, schemes, explicit_vs_consistent)
+    T = float(sim.t_final if t_final is None else t_final)
+    if not np.isfinite(T) or T <= 0:
+        raise SpecError(f"--t-final: must be a positive number (got {t_final})")
+    if T < h * (1 - 1e-9):
+        raise SpecError(f"--t-final: must be at least one sampling period h = {h:g} (got {T:g})")
+    J = int(sim.intersample if intersample is None else intersample)
+    if J < 0:
+        raise SpecError(f"--intersample: must be >= 0 (got {J})")
+    noise = spec.noise
+    pert = signal_from_spec(noise.perturbation if noise else None, ROLE_PERTURBATION)
+    meas = signal_from_spec(noise.measurement if noise else None, ROLE_MEASUREMENT)
+
+    warnings: list[str] = []
+    A, B, built, hnorm, extra = _build(spec, names, warnings)
+    x0 = spec.x0_array()
+    results: dict[str, SimResult] = {}
+    hnorms: dict[str, np.ndarray] = {}
+    for nm in names:
+        res = simulate(A, B, h, built[nm], x0, T, perturbation=pert, measurement=meas,
+                       settle_tol=sim.settle_tol, divergence_bound=sim.divergence_bound,
+                       intersample=J)
+        results[nm] = res
+        if hnorm is not None:
+            hnorms[nm] = hnorm(res.x)
+    summary = summary_of(spec, results, h=h, t_final=T, intersample=J, pert=pert, meas=meas,
+                         warnings=warnings)
+    if "multi" in extra:
+        md = extra["multi"]
+        for nm, res in results.items():
+            summary["schemes"][nm]["blocks"] = _block_metrics(md, res, sim.settle_tol)
+    title = f"{spec.name}: μ = {_fmt(spec.mu)}, ρ = {_fmt(spec.rho)}, h = {h:g}"
+    if pert is not None or meas is not None:
+        title += " (with " + " and ".join(
+            w for w, s in (("perturbation", pert), ("measurement noise", meas)) if s
+        ) + ")"
+    return SimulateRun(name=str(spec.name), h=h, t_final=T, results=results, summary=summary,
+                       hnorms=hnorms, warnings=warnings, title=title)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(f"{e:g}" for e in v) + "]"
+    return f"{v:g}"
+
+
+def summary_of(spec, results, h, t_final, intersample, pert, meas, warnings) -> dict[str, Any]:
+    """The ``summary.json`` dict (SPEC §14 keys first)."""
+    sim = spec.simulation
+    return {
+        "name": spec.name,
+        "h": h,
+        "schemes": {nm: {k: r.metrics.get(k) for k in METRIC_KEYS} for nm, r in results.items()},
+        "warnings": list(warnings),
+        "t_final": t_final,
+        "x0": list(map(float, sim.x0)),
+        "mu": spec.mu,
+        "rho": spec.rho,
+        "settle_tol": sim.settle_tol,
+        "divergence_bound": sim.divergence_bound,
+        "intersample": intersample,
+        "noise": {
+            "perturbation": pert.describe() if pert is not None else None,
+            "measurement": meas.describe() if meas is not None else None,
+        },
+    }
+
+
+def _stage(run: SimulateRun, od: OutputDir, fmt: str) -> list[str]:
+    names = []
+    for nm, r in run.results.items():
+        n, m = r.x.shape[1], r.u.shape[1]
+        header = ["t"] + [f"x{i + 1}" for i in range(n)] + [f"u{j + 1}" for j in range(m)]
+        fname = f"trajectory_{nm}.csv"
+        fmt_cols = ["%.12g"] + ["%.17g"] * (n + m)  # t_k = k h is rounded to 12 digits
+        od.csv(fname, header, np.column_stack([r.t, r.x, r.u_rows()]), fmt=fmt_cols)
+        names.append(fname)
+        if r.t_dense is not None:
+            fname = f"trajectory_{nm}_dense.csv"
+            od.csv(fname, ["t"] + [f"x{i + 1}" for i in range(n)],
+                   np.column_stack([r.t_dense, r.x_dense]), fmt=["%.15g"] + ["%.17g"] * n)
+            names.append(fname)
+    from .plotting import comparison_figure
+
+    settle_tol = float(run.summary.get("settle_tol", 1e-9))
+    fig = comparison_figure(list(run.results.values()), run.title, run.hnorms or None,
+                            settle_tol=settle_tol)
+    fname = f"comparison.{fmt}"
+    kw: dict[str, Any] = {"dpi": 130} if fmt == "png" else {"metadata": {"CreationDate": None}}
+    od.figure(fname, fig, **kw)
+    names.append(fname)
+    return names
+
+
+def run_simulate(
+    spec: Any,
+    out_dir: str | Path | None,
+    schemes=None,
+    fmt: str = "png",
+    fail_on_divergence: bool = False,
+    intersample: int | None = None,
+    t_final: float | None = None,
+    explicit_vs_consistent: bool = False,
+) -> tuple[dict[str, Any], int]:
+    """Simulate ``spec`` and write the outputs to ``out_dir`` (nothing is written when it is
+    None, or when the computation fails). Returns ``(summary, exit_code)``."""
+    fmt = str(fmt).lower()
+    if fmt not in FORMATS:
+        raise SpecError(f"--format: must be one of {', '.join(FORMATS)} (got {fmt!r})")
+    od = OutputDir(out_dir) if out_dir is not None else None
+    run = compute_simulate(spec, schemes=schemes, intersample=intersample, t_final=t_final,
+                           explicit_vs_consistent=explicit_vs_consistent)
+    summary = run.summary
+    if od is not None:
+        files = _stage(run, od, fmt)
+        summary["files"] = files + ["summary.json"]
+        od.json("summary.json", summary)
+        od.commit()
+    code = 1 if (fail_on_divergence and run.any_diverged) else 0
+    return summary, code

@@ -1,0 +1,140 @@
+"""Figures of ``homdisc simulate`` (matplotlib, Agg; no pyplot global state).
+
+:func:`comparison_figure` draws the paper's layout (Figs. fig:n3_no_pert,
+fig:n3_no_pert_fxt): one column per scheme, the states on top, the control below,
+and a log-scale row with ‖x_k‖₂ (and ‖x‖_d when given), where the exact zero of
+the consistent scheme and the chattering of the explicit one are visible. A run
+that diverged is marked (red line and label) at the time it was stopped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.figure import Figure  # a bare Figure renders with Agg; pyplot is not used
+
+__all__ = ["comparison_figure", "SCHEME_TITLES"]
+
+SCHEME_TITLES = {
+    "explicit": "explicit (eq:exp_dicr)",
+    "full": "full (eq:hom_consist_full)",
+    "consistent": "consistent (eq:hom_consist_reduced)",
+    "semi_implicit": "semi-implicit (HCS si_hpc)",
+    "continuous": "continuous (no sampling)",
+}
+
+_DIVERGED = "tab:red"
+_SETTLED = "tab:green"
+
+
+def _fmt_t(v: float) -> str:
+    return f"{v:.6g}"
+
+
+def comparison_figure(
+    results: Sequence,
+    title: str | None = None,
+    hnorms: Mapping[str, np.ndarray] | None = None,
+    settle_tol: float = 1e-9,
+) -> Figure:
+    """Figure with one column per :class:`~homdisc_cli.simulate.SimResult` in ``results``.
+
+    Rows: states x_i(t) (exact inter-sample points when the result has them), the control
+    u(t) (held on each sample interval: a staircase), and ‖x_k‖₂ on a log scale, with
+    ‖x_k‖_d dashed when ``hnorms[name]`` (values at the samples) is given. Samples where
+    the state is exactly 0 cannot be drawn on a log axis; the settling time marks them.
+    """
+    ncol = max(1, len(results))
+    fig = Figure(figsize=(4.2 * ncol + 0.6, 8.2), layout="constrained")
+    axes = fig.subplots(3, ncol, squeeze=False, sharex="col")
+    any_div = any(r.diverged for r in results)
+    # share y across columns when comparable (a diverged column would flatten the others)
+    if not any_div and ncol > 1:
+        for row in range(2):
+            for c in range(1, ncol):
+                axes[row, c].sharey(axes[row, 0])
+    for c, r in enumerate(results):
+        _column(axes[:, c], r, None if hnorms is None else hnorms.get(r.name), settle_tol)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def _column(ax, r, hn, tol):
+    met = r.metrics
+    n = r.x.shape[1]
+    m = r.u.shape[1]
+    t_end = float(r.t[-1])
+    # --- states
+    a = ax[0]
+    if r.t_dense is not None:
+        ts, xs = r.t_dense, r.x_dense
+    else:
+        ts, xs = r.t, r.x
+    for i in range(n):
+        a.plot(ts, xs[:, i], lw=1.1, label=f"$x_{{{i + 1}}}$")
+    a.set_title(SCHEME_TITLES.get(r.name, r.name), fontsize=10)
+    a.set_ylabel("state")
+    a.legend(loc="upper right", fontsize=8, ncol=min(n, 4))
+    a.grid(alpha=0.3)
+    # --- control (staircase: u_k held on [t_k, t_{k+1}))
+    a = ax[1]
+    k = min(len(r.u), len(r.t))
+    if k:
+        te = np.append(r.t[:k], r.t[k] if k < len(r.t) else r.t[k - 1] + r.h)
+        with np.errstate(invalid="ignore"):
+            for j in range(m):
+                uu = np.append(r.u[:k, j], r.u[k - 1, j])
+                a.step(te, uu, where="post", lw=1.0,
+                       label=f"$u_{{{j + 1}}}$" if m > 1 else "$u$")
+    a.set_ylabel("control")
+    a.legend(loc="upper right", fontsize=8)
+    a.grid(alpha=0.3)
+    # --- log-scale norms
+    a = ax[2]
+    with np.errstate(over="ignore", invalid="ignore"):
+        nr = np.linalg.norm(r.x, axis=1)
+    pos = np.where(nr > 0, nr, np.nan)
+    a.semilogy(r.t, pos, ".-", ms=2.5, lw=0.8, label=r"$\|x_k\|_2$")
+    if hn is not None:
+        hv = np.asarray(hn, dtype=float)[: len(r.t)]
+        a.semilogy(r.t[: len(hv)], np.where(hv > 0, hv, np.nan), "--", lw=0.9,
+                   label=r"$\|x_k\|_{\mathbf{d}}$")
+    a.set_xlabel("t")
+    a.set_ylabel("norm (log)")
+    a.grid(alpha=0.3, which="both")
+    st = met.get("settling_time")
+    finite = pos[np.isfinite(pos)]
+    show_tol = st is not None
+    if finite.size:
+        fmin = float(finite.min())
+        show_tol = show_tol or fmin < 100.0 * tol
+        # values far below the settling threshold (rounding-level residues of a dead-beat
+        # tail) run off the bottom of the axis instead of compressing the rest
+        lo = min(fmin, tol) / 10.0 if show_tol else fmin / 10.0
+        lo = max(lo, tol * 1e-6, 1e-300)
+        hi = float(finite.max()) * 10.0
+        a.set_ylim(lo, max(hi, lo * 100))
+    if show_tol:
+        a.axhline(tol, color="0.5", lw=0.7, ls=":", label=f"tol {tol:.0e}")
+    a.legend(loc="lower left", fontsize=7)
+    if st is not None:
+        for b in ax:
+            b.axvline(st, color=_SETTLED, lw=0.9, ls="--")
+        a.text(0.98, 0.95, f"‖x‖₂ ≤ {tol:.0e} for t ≥ {_fmt_t(st)}", transform=a.transAxes,
+               ha="right", va="top", fontsize=8, color=_SETTLED)
+    elif not met.get("diverged"):
+        res = met.get("residual_amplitude")
+        if res is not None:
+            a.text(0.98, 0.95, f"no settling; residual {res:.3g}", transform=a.transAxes,
+                   ha="right", va="top", fontsize=8)
+    if met.get("diverged"):
+        td = met.get("diverged_at")
+        td = t_end if td is None else td
+        for b in ax:
+            b.axvline(td, color=_DIVERGED, lw=1.2)
+        ax[0].text(0.02, 0.04, f"DIVERGED at t = {_fmt_t(td)}", transform=ax[0].transAxes,
+                   ha="left", va="bottom", fontsize=9, color=_DIVERGED, fontweight="bold")
+        ax[0].text(0.02, 0.13, met.get("diverged_reason") or "", transform=ax[0].transAxes,
+                   ha="left", va="bottom", fontsize=7, color=_DIVERGED)

@@ -118,7 +118,7 @@ def solve_G0_Y0(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, f
     Returns (G0, Y0, residual). Under Assumption 1 the solution is unique with Y0 = 0.
     """
     n, m = B.shape
-    I_n, I_m = np.eye(n), np.eye(m)
+    I_n = np.eye(n)
     # column-major vec: vec(AG) = (I⊗A)vec G, vec(GA) = (Aᵀ⊗I)vec G, vec(BY) = (I⊗B)vec Y
     top = np.hstack([np.kron(I_n, A) - np.kron(A.T, I_n), np.kron(I_n, B)])
     bot = np.hstack([np.kron(B.T, I_n), np.zeros((n * m, m * n))])
@@ -143,7 +143,7 @@ def _lmi_operator(A0, B, Gd, rho):
     # parametrize symmetric X by its upper triangle
     iu = np.triu_indices(n)
     cols = []
-    for i, j in zip(*iu):
+    for i, j in zip(*iu, strict=True):
         E = np.zeros((n, n))
         E[i, j] = E[j, i] = 1.0
         R = A0 @ E + E @ A0.T + rho * (Gd @ E + E @ Gd.T)
@@ -182,21 +182,23 @@ def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1
     eq = A0 @ X + X @ A0.T + B @ Y + Y.T @ B.T + rho * (Gd @ X + X @ Gd.T)
     GX = Gd @ X + X @ Gd.T
     GXs = 0.5 * (GX + GX.T)
-    I = np.eye(n)
+    eye = np.eye(n)
     cons = [0.5 * (eq + eq.T) == 0]
     if objective == "max_margin":
         t = cp.Variable()
-        cons += [X >> t * I, GXs >> t * I, cp.trace(X) == n]
+        cons += [X >> t * eye, GXs >> t * eye, cp.trace(X) == n]
         prob = cp.Problem(cp.Maximize(t), cons)
     elif objective == "min_cond":
         k = cp.Variable()
-        cons += [X >> I, X << k * I, GXs >> eps * I]
+        cons += [X >> eye, X << k * eye, GXs >> eps * eye]
         prob = cp.Problem(cp.Minimize(k), cons)
     elif objective == "feasibility":
-        cons += [X >> I, GXs >> I]
+        cons += [X >> eye, GXs >> eye]
         prob = cp.Problem(cp.Minimize(0), cons)
     else:
-        raise DesignError(f"design.objective: unknown objective {objective!r}; use one of {OBJECTIVES}")
+        raise DesignError(
+            f"design.objective: unknown objective {objective!r}; use one of {OBJECTIVES}"
+        )
     try:
         prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError as exc:  # pragma: no cover - solver failure path
@@ -230,7 +232,9 @@ def design_controller(
     m = B.shape[1]
     mu, rho = float(mu), float(rho)
     if normalization not in NORMALIZATIONS:
-        raise DesignError(f"design.normalization: unknown {normalization!r}; use one of {NORMALIZATIONS}")
+        raise DesignError(
+            f"design.normalization: unknown {normalization!r}; use one of {NORMALIZATIONS}"
+        )
     if not rho > 0:
         raise DesignError(f"rho: must be > 0 (got {rho})")
     n_tilde = ctrb_index(A, B)
@@ -242,17 +246,17 @@ def design_controller(
     G0, Y0, res0 = solve_G0_Y0(A, B)
     if res0 > 1e-8:
         raise DesignError(f"eq:Y_0G_0 has no solution (residual {res0:.3g})")
-    I = np.eye(n)
-    G0mI = G0 - I
+    eye = np.eye(n)
+    G0mI = G0 - eye
     if np.linalg.cond(G0mI) > 1e12:
         raise DesignError("G0 - I is singular")
     G0mI_inv = np.linalg.inv(G0mI)
-    Gd = I + mu * G0
+    Gd = eye + mu * G0
     if np.max(np.linalg.eigvals(-Gd).real) >= 0:
         raise DesignError("G_d = I + mu G0 is not anti-Hurwitz")
     A0 = A + B @ Y0 @ G0mI_inv
     K0 = Y0 @ G0mI_inv
-    id_res = np.linalg.norm(A0 @ Gd - (Gd + mu * I) @ A0) + np.linalg.norm(Gd @ B - B)
+    id_res = np.linalg.norm(A0 @ Gd - (Gd + mu * eye) @ A0) + np.linalg.norm(Gd @ B - B)
     id_res = float(id_res / max(1.0, np.linalg.norm(A0)))
     if id_res > 1e-8:
         raise DesignError(f"identity eq:hom_A0 fails (residual {id_res:.3g})")
@@ -312,7 +316,8 @@ def remark_XY(mu: float, rho: float, x11: float = 1.0):
     Xt = np.array(
         [[1.0, -rho * (1 - mu)], [-rho * (1 - mu), 7 * (2 - mu) ** 2 * rho**2 * (1 - mu) / 8]]
     )
-    Y = rho**2 * (2 - mu) * (1 - mu) * x11 * np.array([[(8 - 7 * (2 - mu)) / 8, -7 * rho * (2 - mu) / 8]])
+    row = [(8 - 7 * (2 - mu)) / 8, -7 * rho * (2 - mu) / 8]
+    Y = rho**2 * (2 - mu) * (1 - mu) * x11 * np.array([row])
     return x11 * Xt, Y
 
 

@@ -141,63 +141,109 @@ class Dilation:
         single = x.ndim == 1
         X = np.atleast_2d(x)
         N = X.shape[0]
-        if not np.all(np.isfinite(X)):
+        # struct-of-arrays layout (n, N): reductions over the n components are row-wise
+        Xt = np.ascontiguousarray(X.T)
+        m = np.abs(Xt).max(axis=0) if N else np.zeros(0)
+        if not np.all(np.isfinite(m)):
             raise DesignError("homogeneous norm: state contains NaN or inf")
-        m = np.max(np.abs(X), axis=1)
         nz = m > 0
+        allnz = bool(np.all(nz))
         s_out = np.full(N, -np.inf)
-        y_out = np.zeros_like(X)
-        if np.any(nz):
-            s, y = self._lognorm_nonzero(X[nz], m[nz], tol, maxiter)
-            s_out[nz] = s
-            y_out[nz] = y
+        y_out = None
+        if allnz or np.any(nz):
+            Xs, ms = (Xt, m) if allnz else (Xt[:, nz], m[nz])
+            s, yt = self._lognorm_nonzero(Xs, ms, tol, maxiter, return_projection)
+            if allnz:
+                s_out = s
+            else:
+                s_out[nz] = s
+            if return_projection:
+                if allnz:
+                    y_out = yt.T
+                else:
+                    y_out = np.zeros_like(X)
+                    y_out[nz] = yt.T
+        if return_projection and y_out is None:
+            y_out = np.zeros_like(X)
         if single:
             return (float(s_out[0]), y_out[0]) if return_projection else float(s_out[0])
         return (s_out, y_out) if return_projection else s_out
 
-    def _lognorm_nonzero(self, X, m, tol, maxiter):
-        Xh = X / m[:, None]
+    #: a Newton step this small (relative to 1 + |s|) is accepted as the last one: the
+    #: error after it is O(step²) (quadratic convergence), far below ``tol``
+    _NEWTON_ACCEPT = 1e-9
+
+    def _lognorm_nonzero(self, Xt, m, tol, maxiter, want_y=True):
+        """s = ln‖x‖_d for the columns of Xt (n, N) (all nonzero, m = max|x_i|), and
+        y = d(-s)x as (n, N) when ``want_y`` (else None)."""
+        Xh = Xt / m
         lm = np.log(m)
-        ln_p = lm + 0.5 * np.log(np.einsum("ki,ij,kj->k", Xh, self.P, Xh))  # ln‖x‖
+        ln_p = lm + 0.5 * np.log(np.sum((self.P @ Xh) * Xh, axis=0))  # ln‖x‖
         b1, b2 = ln_p / self.alpha, ln_p / self.beta
         lo = np.minimum(b1, b2)
         hi = np.maximum(b1, b2)
         pad = 1e-9 * (1.0 + np.abs(hi) + np.abs(lo))
         lo, hi = lo - pad, hi + pad
         s = 0.5 * (lo + hi)
+        N = Xt.shape[1]
         fast = self.eigen_ok and self.real
+        lam = self.lam[:, None] if fast else None
         if fast:
-            c = Xh @ self.Vinv.T
-            logc = np.log(np.abs(c) + 0.0, where=c != 0, out=np.full_like(c, -np.inf))
+            c = self.Vinv @ Xh
+            with np.errstate(divide="ignore"):
+                base = np.log(np.abs(c)) + lm  # -inf where c = 0 (then z = 0)
             sg = np.sign(c)
-            base = logc + lm[:, None]
-        idx = np.arange(X.shape[0])  # indices still iterating
+        s_out = np.empty(N)
+        idx = None  # None: every column still iterates (no gathers)
+        acc = self._NEWTON_ACCEPT
         with np.errstate(over="ignore", invalid="ignore", under="ignore"):
             for _ in range(maxiter):
-                si, loi, hii = s[idx], lo[idx], hi[idx]
                 if fast:
-                    z = sg[idx] * np.exp(base[idx] - si[:, None] * self.lam)
-                    f = np.sum((z @ self.H) * z, axis=1)
-                    g = np.sum((z @ self.Hp) * z, axis=1)
+                    z = sg * np.exp(base - lam * s)
+                    f = np.sum((self.H @ z) * z, axis=0)
+                    g = np.sum((self.Hp @ z) * z, axis=0)
                 else:
-                    y = self.apply(-si, X[idx])
-                    f = np.sum((y @ self.P) * y, axis=1)
-                    g = np.sum((y @ self.PG) * y, axis=1)
+                    Xi = Xt if idx is None else Xt[:, idx]
+                    y = self.apply(-s, Xi.T).T
+                    f = np.sum((self.P @ y) * y, axis=0)
+                    g = np.sum((self.PG @ y) * y, axis=0)
                 lf = np.log(np.maximum(f, _TINY))
                 # ln f is decreasing in s: the root is right of s where ln f > 0
-                loi = np.where(lf > 0, si, loi)
-                hii = np.where(lf < 0, si, hii)
+                lo = np.where(lf > 0, s, lo)
+                hi = np.where(lf < 0, s, hi)
                 step = f * lf / np.maximum(g, _TINY)
-                s_new = si + step
-                bad = ~((s_new >= loi) & (s_new <= hii)) | ~np.isfinite(s_new)
-                s_new = np.where(bad, 0.5 * (loi + hii), s_new)
-                done = (np.abs(s_new - si) <= tol * (1.0 + np.abs(si))) | (lf == 0)
-                s[idx], lo[idx], hi[idx] = s_new, loi, hii
-                idx = idx[~done]
-                if idx.size == 0:
+                s_new = s + step
+                bad = ~((s_new >= lo) & (s_new <= hi)) | ~np.isfinite(s_new)
+                s_new = np.where(bad, 0.5 * (lo + hi), s_new)
+                scale = 1.0 + np.abs(s)
+                done = (np.abs(s_new - s) <= tol * scale) | (lf == 0)
+                done |= ~bad & (np.abs(step) <= acc * scale)
+                s = s_new
+                nd = int(np.count_nonzero(done))
+                if nd == done.size:
                     break
-        y = self.apply(-s, X)
-        return s, y
+                if nd:
+                    keep = ~done
+                    if idx is None:
+                        s_out[done] = s[done]
+                        idx = np.flatnonzero(keep)
+                    else:
+                        s_out[idx[done]] = s[done]
+                        idx = idx[keep]
+                    s, lo, hi = s[keep], lo[keep], hi[keep]
+                    if fast:
+                        base, sg = base[:, keep], sg[:, keep]
+        if idx is None:
+            s_out = s
+        else:
+            s_out[idx] = s
+        if not want_y:
+            return s_out, None
+        if fast:  # y = V z(s), as in apply(-s, x)
+            with np.errstate(divide="ignore", over="ignore", under="ignore", invalid="ignore"):
+                z = np.sign(c) * np.exp(np.log(np.abs(c)) + (lm - lam * s_out))
+                return s_out, self.V @ z
+        return s_out, self.apply(-s_out, Xt.T).T
 
     def lognorm1(self, x, tol: float = 4e-16, maxiter: int = 80):
         """Fast path of ``lognorm(x, return_projection=True)`` for ONE state x (n,).

@@ -1,0 +1,150 @@
+"""Canonical homogeneous norm and dilation (eq:dilation, eq:hom_norm, thm:hom_norm)."""
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.linalg import expm
+
+from homdisc_cli.design import design_controller
+from homdisc_cli.dilation import Dilation, hnorm
+
+A3 = np.diag([1.0, 1.0], 1)
+B3 = np.array([[0.0], [0.0], [1.0]])
+X_FT = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]
+Y_FT = [[2.8828, -39.4523, -49.3488]]
+
+
+@pytest.fixture(scope="module")
+def ft():
+    return design_controller(A3, B3, -0.25, 1.0, X=X_FT, Y=Y_FT)
+
+
+@pytest.fixture(scope="module")
+def rotated():
+    """A dilation with a non-diagonal generator (nilpotent A in other coordinates)."""
+    T = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [1.0, 0.0, 2.0]])
+    A = T @ A3 @ np.linalg.inv(T)
+    B = T @ B3
+    return design_controller(A, B, -0.4, 1.5)
+
+
+def brute_lognorm(x, Gd, P, lo=-60.0, hi=60.0):
+    """Bisection on s with scipy expm at every evaluation (independent reference)."""
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        y = expm(-mid * Gd) @ x
+        if y @ P @ y > 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def test_matches_bruteforce_bisection(ft, rotated):
+    rng = np.random.default_rng(3)
+    for d in (ft, rotated):
+        X = rng.standard_normal((20, d.n)) * np.exp(rng.uniform(-5, 5, (20, 1)))
+        s = d.dil.lognorm(X)
+        ref = np.array([brute_lognorm(x, d.Gd, d.P) for x in X])
+        np.testing.assert_allclose(np.exp(s), np.exp(ref), rtol=1e-12)
+
+
+def test_zero_and_batch_shapes(ft):
+    dil = ft.dil
+    assert dil.norm(np.zeros(3)) == 0.0
+    out = dil.norm(np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]]))
+    assert out.shape == (2,) and out[0] == 0.0 and out[1] > 0
+    assert out[1] == pytest.approx(dil.norm(np.array([1.0, 2.0, 3.0])), rel=1e-15)
+    assert hnorm(np.array([1.0, 2.0, 3.0]), ft.Gd, ft.P) == pytest.approx(out[1], rel=1e-14)
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e-200, 1e-50, 1.0, 1e50, 1e200, 1e300])
+def test_extremes_finite_accurate_no_warning(ft, rotated, scale):
+    rng = np.random.default_rng(7)
+    for d in (ft, rotated):
+        X = rng.standard_normal((200, d.n)) * scale
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            s, y = d.dil.lognorm(X, return_projection=True)
+            r = d.dil.norm(X)
+        assert np.all(np.isfinite(s)) and np.all(np.isfinite(r)) and np.all(r > 0)
+        # defining property: ‖d(-s)x‖ = 1 (relative accuracy in s ~ eps·|s|)
+        np.testing.assert_allclose(d.dil.pnorm(y), 1.0, rtol=1e-12, atol=0)
+        # Theorem thm:hom_norm bracket
+        lp = np.log(d.dil.pnorm(X / scale)) + np.log(scale)
+        lo = np.minimum(lp / d.alpha, lp / d.beta) - 1e-9
+        hi = np.maximum(lp / d.alpha, lp / d.beta) + 1e-9
+        assert np.all((s >= lo) & (s <= hi))
+
+
+def test_fixed_time_generator_lognorm_beyond_float_range():
+    """G_d eigenvalues < 1 (mu > 0): ‖x‖_d can exceed the float range; lognorm stays finite."""
+    X = [[1.0, -0.5, -0.8854], [-0.5, 1.5104, -1.1328], [-0.8854, -1.1328, 8.5707]]
+    Y = [[2.4609, -6.5883, -8.5707]]
+    d = design_controller(A3, B3, 0.25, 1.0, X=X, Y=Y)
+    x = np.array([1.0, -1.0, 0.5]) * 1e300
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s, y = d.dil.lognorm(x, return_projection=True)
+        r = d.dil.norm(x)
+    assert np.isfinite(s) and s > np.log(1e300)
+    assert d.dil.pnorm(y) == pytest.approx(1.0, rel=1e-12)
+    assert r == np.inf  # true value > 1.8e308: saturates, silently
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.lists(st.floats(-10, 10), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 1e-3),
+    st.floats(-20, 20),
+)
+def test_dilation_identity(ft, v, shift):
+    """‖d(s)x‖_d = e^s ‖x‖_d."""
+    x = np.array(v)
+    dil = ft.dil
+    assert dil.lognorm(dil.apply(shift, x)) == pytest.approx(dil.lognorm(x) + shift, abs=1e-11)
+    np.testing.assert_allclose(dil.apply(shift, x), expm(shift * ft.Gd) @ x, rtol=1e-10,
+                               atol=1e-12 * np.exp(2 * abs(shift)))
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.lists(st.floats(-10, 10), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 1e-3),
+    st.floats(0.2, 5.0),
+)
+def test_unit_spheres_coincide(rotated, v, c):
+    """‖x‖_d = 1 ⇔ ‖x‖ = 1 (and ‖x‖ < 1 ⇔ ‖x‖_d < 1)."""
+    dil = rotated.dil
+    x = np.array(v)
+    u = x / dil.pnorm(x)
+    assert dil.norm(u) == pytest.approx(1.0, abs=1e-13)
+    if abs(c - 1.0) > 1e-6:
+        assert (dil.norm(c * u) < 1.0) == (c < 1.0)
+
+
+def test_d_matrix_and_apply_agree_with_expm(rotated):
+    dil = rotated.dil
+    s = np.array([-3.0, -0.1, 0.0, 2.5])
+    D = dil.d(s)
+    for k, sk in enumerate(s):
+        np.testing.assert_allclose(D[k], expm(sk * rotated.Gd), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(dil.d(0.7), expm(0.7 * rotated.Gd), rtol=1e-10, atol=1e-12)
+
+
+def test_non_monotone_weight_rejected():
+    from homdisc_cli.errors import DesignError
+
+    Gd = np.array([[1.0, 10.0], [0.0, 1.0]])
+    with pytest.raises(DesignError, match="monotone"):
+        Dilation(Gd, np.eye(2))
+
+
+def test_defective_generator_falls_back_to_expm():
+    """A Jordan-block generator (not diagonalizable) still gives a correct norm."""
+    Gd = np.array([[1.0, 0.3], [0.0, 1.0]])
+    dil = Dilation(Gd, np.eye(2))
+    x = np.array([0.3, -2.0])
+    s = dil.lognorm(x)
+    assert np.linalg.norm(expm(-s * Gd) @ x) == pytest.approx(1.0, rel=1e-12)

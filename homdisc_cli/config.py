@@ -393,7 +393,8 @@ class Spec(BaseModel):
             raise _FieldError(
                 "blocks",
                 f"required for multi-input (B has m = {m} columns): give the block sizes n_i "
-                "of Assumption 2, one single-input block per column of B",
+                "of Assumption 2, one single-input block per column of B"
+                + _block_form_hint(A, B, None),
             )
         if blocks is not None:
             if sum(blocks) != n:
@@ -424,12 +425,14 @@ class Spec(BaseModel):
                     raise _FieldError(
                         "A", f"must be block upper triangular for blocks {blocks} "
                         f"(nonzero entries below diagonal block {i + 1})"
+                        + _block_form_hint(A, B, blocks)
                     )
                 col = np.delete(B[:, i], np.arange(a, b))
                 if np.any(col != 0):
                     raise _FieldError(
                         "B", f"must be block diagonal for blocks {blocks} "
                         f"(column {i + 1} is nonzero outside rows {a + 1}..{b})"
+                        + _block_form_hint(A, B, blocks)
                     )
                 k_i, r_i = controllability_index(A[a:b, a:b], B[a:b, i : i + 1])
                 if k_i is None:
@@ -608,6 +611,18 @@ class Spec(BaseModel):
             normalization=self.design.normalization,
             objective=self.design.objective,
         )
+
+
+def _block_form_hint(A: np.ndarray, B: np.ndarray, blocks: list[int] | None) -> str:
+    """'; ' + what to provide instead (and a detected block form, if any), from
+    :func:`homdisc_cli.multi.block_form_hint`; '' if that fails (a hint never breaks
+    validation). Only evaluated on the error path."""
+    try:
+        from .multi import block_form_hint
+
+        return "; " + block_form_hint(A, B, blocks)
+    except Exception:  # noqa: BLE001 - best-effort hint
+        return ""
 
 
 def _check_xy_shapes(X: Matrix, Y: Matrix | None, n: int, m: int, prefix: str) -> None:

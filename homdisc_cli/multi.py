@@ -65,6 +65,8 @@ __all__ = [
     "design_blocks",
     "make_multi_scheme",
     "certify_blocks",
+    "mimo_certificate",
+    "same_sign",
     "block_metrics",
     "block_slices",
 ]
@@ -223,48 +225,53 @@ class BlockForm:
         }
 
 
+def _orth_resid(Q, v):
+    """v minus its orthogonal projection on the columns of Q (orthonormal), twice."""
+    for _ in range(2):
+        if Q.shape[1]:
+            v = v - Q @ (Q.T @ v)
+    return v
+
+
 def _block_form_for_order(A, B, order, rtol):
+    """Chains [A^{n_k−1} b_k, …, b_k] for the input order, or None if no block form."""
     n = A.shape[0]
-    basis = np.zeros((n, 0))
+    Q = np.zeros((n, 0))  # orthonormal basis of V_{k−1}, then of V_{k−1} + chain
     cols, sizes = [], []
     scale = max(1.0, float(np.linalg.norm(A, 2)))
     for k in order:
         b = B[:, k]
-        chain = [b]
-        # grow the chain until A^j b falls into span(previous blocks + chain)
+        nb = float(np.linalg.norm(b))
+        Qprev = Q
+        chain, v, j = [], b, 0
+        # grow the chain while A^j b adds a direction to V_{k−1} + span(chain)
         while True:
-            cand = np.column_stack([basis, *chain])
-            if len(chain) > n or _rank(cand / np.maximum(np.linalg.norm(cand, axis=0), 1e-300),
-                                        rtol) < cand.shape[1]:
+            r = _orth_resid(Q, v)
+            if float(np.linalg.norm(r)) <= rtol * scale**j * max(nb, 1e-300) or len(chain) >= n:
                 break
-            chain.append(A @ chain[-1])
-        # chain[-1] is dependent; chain[:-1] are new directions
-        nk = len(chain) - 1
+            chain.append(v)
+            Q = np.column_stack([Q, r / np.linalg.norm(r)])
+            v, j = A @ v, j + 1
+        nk = len(chain)
         if nk < 1:
             return None
-        top = chain[-1]  # A^{n_k} b_k: must lie in V_{k-1} (nilpotent quotient)
-        if basis.shape[1]:
-            coef, *_ = np.linalg.lstsq(basis, top, rcond=None)
-            resid = np.linalg.norm(top - basis @ coef)
-        else:
-            resid = np.linalg.norm(top)
-        if resid > 1e-8 * scale ** nk * max(np.linalg.norm(b), 1e-300):
+        # nilpotent quotient: A^{n_k} b_k must lie in V_{k−1} itself
+        if float(np.linalg.norm(_orth_resid(Qprev, v))) > rtol * scale**nk * max(nb, 1e-300):
             return None
-        blk = np.column_stack(chain[:-1][::-1])  # [A^{n_k-1} b, ..., A b, b]
-        cols.append(blk)
+        cols.append(np.column_stack(chain[::-1]))  # [A^{n_k-1} b, ..., A b, b]
         sizes.append(nk)
-        basis = np.column_stack([basis, blk])
-    if basis.shape[1] != n:
+    T = np.column_stack(cols)
+    if T.shape[1] != n:
         return None
-    return basis, sizes
+    return T, sizes
 
 
-def find_block_form(A, B, rtol: float = 1e-9, max_inputs: int = 7) -> BlockForm:
+def find_block_form(A, B, blocks=None, rtol: float = 1e-8, max_inputs: int = 7) -> BlockForm:
     """Detect x = T z and an input order that put (A, B) into the block form of Assumption 2.
 
-    Returns the :class:`BlockForm` with the best-conditioned T over all input orders (the
-    identity order first, so a plant already in block form keeps T = chains of its own
-    columns). Raises :class:`SpecError` with the reason when no such form exists.
+    The user's input order is kept when it admits a block form; otherwise the order with the
+    best-conditioned T is returned. With ``blocks`` only forms with these block sizes count.
+    Raises :class:`SpecError` with the reason when no such form exists.
     """
     A, B = _as_AB(A, B)
     n, m = B.shape
@@ -277,20 +284,25 @@ def find_block_form(A, B, rtol: float = 1e-9, max_inputs: int = 7) -> BlockForm:
             f"A: not nilpotent (residual {nilpotency_residual(A):.3g}), so no block form of "
             "Assumption 2 exists (its diagonal blocks are nilpotent)"
         )
+    want = None if blocks is None else [int(b) for b in blocks]
     best = None
     for order in itertools.permutations(range(m)):
         res = _block_form_for_order(A, B, list(order), rtol)
-        if res is None:
+        if res is None or (want is not None and res[1] != want):
             continue
         T, sizes = res
         c = float(np.linalg.cond(T))
         if best is None or c < best[0] * (1 - 1e-9):
             best = (c, T, list(order), sizes)
+        if list(order) == list(range(m)):
+            break  # the user's own input order works: keep it
     if best is None:
+        sizes_txt = "" if want is None else f" with block sizes {want}"
         raise SpecError(
-            "A, B: no block form of Assumption 2 under a change of state coordinates and a "
-            "reordering of the inputs (for every input order, some b_k adds no direction or "
-            "A^{n_k} b_k leaves the span of the earlier blocks)"
+            "A, B: no block form of Assumption 2" + sizes_txt + " under a change of state "
+            "coordinates and a reordering of the inputs (for every input order, some b_k adds "
+            "no direction or A^{n_k} b_k leaves the span of the earlier blocks; mixing inputs "
+            "is not tried)"
         )
     c, T, order, sizes = best
     Tinv = np.linalg.inv(T)
@@ -311,11 +323,19 @@ def block_form_hint(A, B, blocks=None) -> str:
         "`blocks` and x0 := T⁻¹x0"
     )
     try:
-        bf = find_block_form(A, B)
+        try:
+            bf = find_block_form(A, B, blocks)
+        except HomdiscError:
+            if blocks is None:
+                raise
+            bf = find_block_form(A, B)
     except HomdiscError as exc:
         return f"{base}; no such T found: {exc}"
-    if bf.identity and blocks is not None and list(bf.blocks) == list(blocks):
-        return base
+    if bf.identity:
+        if blocks is not None and list(bf.blocks) == list(blocks):
+            return base
+        return f"A, B are in the block form of Assumption 2 with blocks {bf.blocks}: give " \
+            f"`blocks: {bf.blocks}`"
     order = [k + 1 for k in bf.order]
     tail = f"; one exists: blocks {bf.blocks}, input order {order}"
     if A.shape[0] <= 8:
@@ -655,7 +675,7 @@ def certify_blocks(md: MultiDesign, h: float | None = None, **kwargs) -> list:
     engine's ``certify_design(design_i, h=h, **kwargs)`` results, one per block.
 
     The MIMO consistent scheme is a consistent discretization when every block's certificate
-    holds and all μ_i have the same sign (:func:`mimo_verdict`).
+    holds and all μ_i have the same sign (:func:`mimo_certificate`).
     """
     from .certify import certify_design
 
@@ -666,6 +686,47 @@ def certify_blocks(md: MultiDesign, h: float | None = None, **kwargs) -> list:
         except HomdiscError as exc:
             raise type(exc)(f"block {i + 1}: {exc}") from exc
     return out
+
+
+def mimo_certificate(md: MultiDesign, certs) -> dict:
+    """JSON-ready MIMO certificate: per-block certificates (``blocks``, each the block's
+    ``Certificate.to_dict()`` + ``index``, ``size``, ``mu``, ``rho``) and the verdict of
+    Corollary cor:con_reduced_MIMO (``holds`` = every block holds and the μ_i share a sign).
+    """
+    blocks = []
+    for i, (d, c) in enumerate(zip(md.designs, certs, strict=True)):
+        cd = c.to_dict() if hasattr(c, "to_dict") else dict(c)
+        blocks.append({"index": i + 1, "size": md.blocks[i], "mu": d.mu, "rho": d.rho, **cd})
+    each = [bool(getattr(c, "holds", False)) for c in certs]
+    sign = same_sign(md.mus)
+    holds = all(each) and sign
+    failing = [i + 1 for i, ok in enumerate(each) if not ok]
+    if holds:
+        verdict = (
+            f"Corollary cor:con_reduced_MIMO: the consistency condition holds on the grid for "
+            f"every block ({md.m} blocks, all mu_i {'< 0' if md.mus[0] < 0 else '> 0'}), so the "
+            "per-block consistent scheme is a consistent discretization of the cascade control "
+            "on this grid; numerical evidence, not a proof."
+        )
+    elif not sign:
+        verdict = (
+            "Corollary cor:con_reduced_MIMO does not apply: the mu_i do not all have the same "
+            f"sign ({md.mus}); per-block results are reported"
+            + (f", and the condition fails for block(s) {failing}." if failing else ".")
+        )
+    else:
+        verdict = (
+            f"The consistency condition fails on the grid for block(s) {failing}; Corollary "
+            "cor:con_reduced_MIMO gives no consistency for the cascade."
+        )
+    return {
+        "multi_input": True,
+        "holds": holds,
+        "same_sign": sign,
+        "blocks_holding": each,
+        "verdict": verdict,
+        "blocks": blocks,
+    }
 
 
 def same_sign(mus) -> bool:

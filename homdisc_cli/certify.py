@@ -65,6 +65,7 @@ __all__ = [
     "upper_plus_radius",
     "sphere_samples",
     "delta_grid",
+    "theta_norms",
     "DEFAULTS",
 ]
 
@@ -189,6 +190,31 @@ class Certificate:
     def holds(self) -> bool:
         return self.kstar is not None
 
+    def set_sampling_period(self, h: float) -> None:
+        """Fill ``radius_at_h``: the radius of Lemma lem:hom_con_discr for the sampling
+        period h, r·(ĥ/h)^{1/μ} (Lemma lem:hom_z)."""
+        h = float(h)
+        self.radius_at_h = {
+            "h": h,
+            "value": self.radius.value * (self.hhat / h) ** (1.0 / self.mu),
+            "meaning": (
+                "‖x0‖_d ≤ value ⇒ x_k = 0 for all k ≥ n (Lemma lem:hom_con_discr, item 1)"
+                if self.mu < 0
+                else "‖x_k‖_d ≤ value for all k ≥ n, from any x0 (Lemma lem:hom_con_discr, "
+                "item 3; from the bound r̄⁺)"
+            ),
+        }
+
+    def decrease_ratio(self, k: int) -> np.ndarray:
+        """(1 − max_v ‖Θ_k v‖_d) / (1 − ‖x(kδĥ)‖_d of the continuous loop) per δ: 1 when
+        the sampled loop decreases the norm as fast as the continuous one, ≤ 0 where it
+        does not decrease it at all."""
+        from .certify_plots import continuous_reference
+
+        cont = continuous_reference(self.mu, self.n, k, self.deltas)
+        with np.errstate(invalid="ignore", over="ignore"):
+            return (1.0 - self.worst[k - 1]) / (1.0 - cont)
+
     @property
     def grid_text(self) -> str:
         return f"{self.delta_points} δ × {self.sphere_points} sphere points"
@@ -231,6 +257,8 @@ class Certificate:
     def to_dict(self) -> dict:
         per_k = []
         for k in range(1, self.k_max + 1):
+            ratio = self.decrease_ratio(k)
+            j = int(np.nanargmin(np.where(np.isnan(ratio), np.inf, ratio)))
             per_k.append(
                 {
                     "k": k,
@@ -238,6 +266,8 @@ class Certificate:
                     "delta_at_worst": float(self.per_k_delta_at_worst[k - 1]),
                     "all_below_one": self.k_ok(k),
                     "diverged": int(self.diverged[k - 1].sum()),
+                    "decrease_ratio_min": _finite_or_none(ratio[j]),
+                    "delta_at_decrease_ratio_min": float(self.deltas[j]),
                 }
             )
         return {
@@ -262,6 +292,10 @@ class Certificate:
                 "holds": self.k1_holds,
                 "lambda_min_min": self.lambda_min_min,
                 "delta_at_min": self.delta_at_min,
+                "lambda_min_over_delta_min": float(np.min(self.lambda_min / self.deltas)),
+                "delta_at_lambda_min_over_delta_min": float(
+                    self.deltas[int(np.argmin(self.lambda_min / self.deltas))]
+                ),
                 "M_norm_max": float(np.max(self.M_norm)),
                 "delta_at_M_norm_max": float(self.deltas[int(np.argmax(self.M_norm))]),
                 "failing_points": int(self.k1_fail_deltas.size),
@@ -629,14 +663,21 @@ class _Kernel:
         return out
 
 
-def _trajectories(ker: _Kernel, c0: np.ndarray, cw: np.ndarray, k_max: int):
+def _trajectories(ker: _Kernel, c0: np.ndarray, cw: np.ndarray | None, k_max: int,
+                  keep_all: bool = False):
     """Iterate Θ_k for the δ rows of ``ker``: samples c0 (N, n) for every row plus one
-    extra sample per row cw (D, n). Returns (worst (k_max, D), diverged (k_max, D))."""
+    extra sample per row cw (D, n) (if given). Returns (worst (k_max, D), diverged
+    (k_max, D)), and with ``keep_all`` every value (k_max, D, N[+1]) as a third item."""
     n = ker.n
-    D = cw.shape[0]
-    N = c0.shape[0] + 1
-    C = [np.concatenate([np.broadcast_to(c0[:, i], (D, N - 1)), cw[:, i : i + 1]], axis=1)
-         for i in range(n)]
+    D = ker.Fc.shape[0]
+    if cw is None:
+        N = c0.shape[0]
+        C = [np.ascontiguousarray(np.broadcast_to(c0[:, i], (D, N))) for i in range(n)]
+    else:
+        N = c0.shape[0] + 1
+        C = [np.concatenate([np.broadcast_to(c0[:, i], (D, N - 1)), cw[:, i : i + 1]], axis=1)
+             for i in range(n)]
+    allv = np.zeros((k_max, D, N)) if keep_all else None
     dead = np.zeros((D, N), dtype=bool)  # reached the origin
     div = np.zeros((D, N), dtype=bool)  # diverged (left the float range / NaN)
     worst = np.zeros((k_max, D))
@@ -659,7 +700,24 @@ def _trajectories(ker: _Kernel, c0: np.ndarray, cw: np.ndarray, k_max: int):
         val = np.where(div | np.isnan(val), np.inf, val)
         worst[k - 1] = np.max(val, axis=1)
         ndiv[k - 1] = np.sum(div, axis=1)
-    return worst, ndiv
+        if keep_all:
+            allv[k - 1] = val
+    return (worst, ndiv, allv) if keep_all else (worst, ndiv)
+
+
+def theta_norms(design, deltas, samples, k_max: int, h: float | None = None) -> np.ndarray:
+    """‖Θ_k(δ, v)v‖_d for k = 1..k_max, every δ in ``deltas`` (units of ĥ) and every
+    sample v (rows of ``samples``, unit P-norm): array (k_max, len(deltas), len(samples)).
+    0 where the trajectory reached the origin, +inf where it diverged. Same kernel as
+    :func:`certify_design` (base step ``h``, default ĥ)."""
+    check_assumptions(design)
+    deltas = np.atleast_1d(np.asarray(deltas, dtype=float))
+    hhat = 1.0 / (abs(design.mu) * design.rho * design.n)
+    flow = Flow(design)
+    base = Sampler(design, hhat if h is None else float(h), flow=flow)
+    ker = _Kernel(design, flow, base, deltas)
+    c0 = np.asarray(samples, dtype=float) @ ker.Vinv.T
+    return _trajectories(ker, c0, None, int(k_max), keep_all=True)[2]
 
 
 def _real_rotation(design):
@@ -681,7 +739,8 @@ def _real_rotation(design):
     while i < n:
         if i + 1 < n and abs(T[i + 1, i]) > 1e-12 * scale:
             b = T[i, i + 1]
-            if abs(T[i + 1, i] + b) > 1e-9 * scale or abs(T[i, i]) + abs(T[i + 1, i + 1]) > 1e-9 * scale:
+            diag = abs(T[i, i]) + abs(T[i + 1, i + 1])
+            if abs(T[i + 1, i] + b) > 1e-9 * scale or diag > 1e-9 * scale:
                 return None
             # expm([[0, b], [−b, 0]]φ) = [[cos bφ, sin bφ], [−sin bφ, cos bφ]]
             blocks.append((i, i + 1, float(b)))
@@ -710,7 +769,7 @@ def certify_design(
 
     ``h``: the base step h₀ of the computation (default ĥ). By Lemma lem:hom_z the result
     does not depend on it (tests check this); all δ values are reported in units of ĥ.
-    ``progress(k, k_max)`` is called after each k.
+    ``progress(done, total)`` is called after each chunk of δ rows of the trajectories.
     Raises :class:`AssumptionError` outside Assumption 1, HomdiscError for bad arguments.
     """
     import time
@@ -756,19 +815,6 @@ def certify_design(
             "max_{‖v_i‖≤1} ‖Σ F_ĥ^{i−1} L_ĥ v_i‖_d); r* = (r̄⁺)^μ",
         )
         r_star = r_up**mu
-    radius_at_h = None
-    if h is not None:
-        scale = (hhat / h0) ** (1.0 / mu)
-        radius_at_h = {
-            "h": h0,
-            "value": radius.value * scale,
-            "meaning": (
-                "‖x0‖_d ≤ this ⇒ x_k = 0 for k ≥ n (Lemma lem:hom_con_discr, item 1)"
-                if mu < 0
-                else "‖x_k‖_d ≤ this for all k ≥ n (Lemma lem:hom_con_discr, item 3)"
-            ),
-        }
-
     deltas = delta_grid(r_star, delta_points, delta_min_fraction)
     t_radius = time.perf_counter()
 
@@ -826,7 +872,6 @@ def certify_design(
         k_max=k_max,
         seed=int(seed),
         delta_min_fraction=float(delta_min_fraction),
-        radius_at_h=radius_at_h,
         timings={
             "radius_s": t_radius - t0,
             "k1_s": t_k1 - t_radius,

@@ -1,0 +1,290 @@
+"""The ``certify`` command's logic, callable without the CLI (used by ``cli.certify`` and
+``homdisc batch``). No typer here.
+
+:func:`compute_certify` designs the controller of a loaded spec and computes the
+certificate of Theorem thm:consistency (:func:`homdisc_cli.certify.certify_design`; per
+block, Corollary cor:con_reduced_MIMO, for a multi-input spec). :func:`run_certify` then
+writes, only after everything was computed (SPEC §14):
+
+- ``certificate.json``: ``name``, ``h``, ``hhat``, ``r_star``, ``radius`` (which radius,
+  whether it is a bound), ``radius_at_h``, ``F_nilpotency_residual``, ``k1: {holds,
+  lambda_min_min, delta_at_min, ...}``, ``kstar: {found, margin, delta_points,
+  sphere_points, k_max, per_k: [...]}``, ``verdict``, ``holds``, and the run parameters.
+  Multi-input: ``multi_input: true``, ``holds``, ``verdict`` and one such certificate per
+  block under ``blocks``.
+- ``lambda_min.csv`` (header ``delta,lambda_min``) and ``lambda_min.png``;
+- ``theta_worst.csv`` (header ``delta,k1,..,k<k_max>``: max over the sphere samples of
+  ‖Θ_k(δ,v)v‖_d; empty field = diverged) and ``theta_worst.png``.
+  Multi-input: the same files with a ``_block<i>`` suffix, one set per block.
+
+Exit code: 0 the condition holds on the grid, 1 it does not (no k* ≤ k_max); a plant
+outside Assumptions 1–2 or bad input raises :class:`~homdisc_cli.errors.HomdiscError`
+(the CLI maps it to exit 2).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import HomdiscError
+from .output import OutputDir
+
+__all__ = ["CertifyRun", "certify_options", "compute_certify", "run_certify", "progress_bar"]
+
+EXIT_HOLDS = 0
+EXIT_FAILS = 1
+
+
+@dataclass
+class CertifyRun:
+    """Everything ``certify`` computed, before anything is written."""
+
+    name: str
+    certificate: dict[str, Any]
+    certs: list  # Certificate objects (one, or one per block)
+    labels: list[str]  # "" for a single-input spec, "_block<i>" per block
+    wall_time_s: float = 0.0
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def holds(self) -> bool:
+        return bool(self.certificate.get("holds"))
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_HOLDS if self.holds else EXIT_FAILS
+
+
+def certify_options(spec: Any, delta_points=None, sphere_points=None, k_max=None,
+                    seed=None, delta_min_fraction=None) -> dict[str, Any]:
+    """Grid sizes etc.: the spec's ``certify:`` section (SPEC §13 defaults), overridden by
+    the arguments that are not None."""
+    cs = spec.certify
+    opts = {
+        "delta_points": cs.delta_points,
+        "sphere_points": cs.sphere_points,
+        "k_max": cs.k_max,
+        "seed": cs.seed,
+        "delta_min_fraction": cs.delta_min_fraction,
+    }
+    for key, val in (("delta_points", delta_points), ("sphere_points", sphere_points),
+                     ("k_max", k_max), ("seed", seed),
+                     ("delta_min_fraction", delta_min_fraction)):
+        if val is not None:
+            opts[key] = val
+    return opts
+
+
+def progress_bar(enabled: bool = True):
+    """A context manager yielding a ``progress(done, total)`` callback: a rich progress bar
+    on stderr when ``enabled`` and stderr is a terminal, else a no-op."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def _noop():
+        yield None
+
+    if not enabled or not sys.stderr.isatty():
+        return _noop()
+
+    @contextlib.contextmanager
+    def _bar():
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        with Progress(
+            TextColumn("[bold]certify[/bold] {task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total}"),
+            TimeElapsedColumn(),
+            console=Console(stderr=True),
+            transient=True,
+        ) as prog:
+            task = prog.add_task("Θ_k trajectories", total=None)
+
+            def cb(done: int, total: int, desc: str | None = None) -> None:
+                prog.update(task, completed=done, total=total,
+                            description=desc or "Θ_k trajectories")
+
+            yield cb
+
+    return _bar()
+
+
+def compute_certify(
+    spec: Any,
+    delta_points: int | None = None,
+    sphere_points: int | None = None,
+    k_max: int | None = None,
+    seed: int | None = None,
+    progress: bool | Callable[[int, int], None] | None = True,
+) -> CertifyRun:
+    """Design + certificate for a loaded spec (nothing is written)."""
+    from .certify import certify_design
+
+    opts = certify_options(spec, delta_points, sphere_points, k_max, seed)
+    t0 = time.perf_counter()
+    cb_ctx = progress_bar(bool(progress)) if not callable(progress) else _given(progress)
+    with cb_ctx as cb:
+        if spec.is_multi:
+            multi = importlib.import_module("homdisc_cli.multi")
+            md = multi.design_blocks(**spec.multi_design_kwargs())
+            nb = len(md.designs)
+
+            def block_cb(i):
+                if cb is None:
+                    return None
+                return lambda done, total: cb(i * total + done, nb * total,
+                                              f"block {i + 1}/{nb}")
+
+            certs = []
+            for i, d in enumerate(md.designs):
+                try:
+                    certs.append(certify_design(d, h=None, progress=block_cb(i), **opts))
+                except HomdiscError as exc:
+                    raise type(exc)(f"block {i + 1}: {exc}") from exc
+            for c in certs:
+                c.set_sampling_period(spec.h)
+            body = multi.mimo_certificate(md, certs)
+            labels = [f"_block{i + 1}" for i in range(len(certs))]
+        else:
+            from .design import design_controller
+
+            design = design_controller(**spec.design_kwargs())
+            cert = certify_design(design, h=None, progress=cb, **opts)
+            cert.set_sampling_period(spec.h)
+            certs, labels = [cert], [""]
+            body = cert.to_dict()
+    wall = time.perf_counter() - t0
+    certificate = {
+        "name": spec.name,
+        "h": spec.h,
+        **body,
+        "options": dict(opts),
+    }
+    return CertifyRun(spec.name, certificate, certs, labels, wall, opts)
+
+
+def _given(cb):
+    import contextlib
+
+    @contextlib.contextmanager
+    def _ctx():
+        yield cb
+
+    return _ctx()
+
+
+def stage_files(run: CertifyRun, od: OutputDir) -> None:
+    """Stage the output files of a computed run into ``od`` (nothing written yet)."""
+    from .certify_plots import lambda_min_figure, theta_figure
+
+    od.json("certificate.json", run.certificate)
+    for cert, lab in zip(run.certs, run.labels, strict=True):
+        title = run.name + (f" (block {lab.split('block')[-1]})" if lab else "")
+        od.csv(f"lambda_min{lab}.csv", "delta,lambda_min",
+               np.column_stack([cert.deltas, cert.lambda_min]))
+        header = ["delta"] + [f"k{k}" for k in range(1, cert.k_max + 1)]
+        W = np.where(np.isfinite(cert.worst), cert.worst, np.nan).T
+        od.text(f"theta_worst{lab}.csv", _csv_with_blanks(header, cert.deltas, W))
+        od.figure(f"lambda_min{lab}.png", lambda_min_figure(cert, title), dpi=120)
+        od.figure(f"theta_worst{lab}.png", theta_figure(cert, title), dpi=120)
+
+
+def _csv_with_blanks(header, deltas, W) -> str:
+    lines = [",".join(header)]
+    for d, row in zip(deltas, W, strict=True):
+        cells = [repr(float(d))] + ["" if not np.isfinite(v) else repr(float(v)) for v in row]
+        lines.append(",".join(cells))
+    return "\n".join(lines) + "\n"
+
+
+def run_certify(
+    spec: Any,
+    out_dir: str | Path | None,
+    delta_points: int | None = None,
+    sphere_points: int | None = None,
+    k_max: int | None = None,
+    progress: bool | Callable[[int, int], None] | None = True,
+    seed: int | None = None,
+) -> tuple[dict[str, Any], int]:
+    """Certify ``spec`` and write the files above into ``out_dir`` (nothing is written when
+    it is None, or when the computation fails).
+
+    Returns ``(certificate dict, exit code)``: 0 the condition of Theorem thm:consistency
+    holds on the grid, 1 it does not. Raises HomdiscError (exit 2) for bad input or a plant
+    outside Assumptions 1–2.
+    """
+    od = OutputDir(out_dir) if out_dir is not None else None
+    run = compute_certify(spec, delta_points, sphere_points, k_max, seed, progress)
+    if od is not None:
+        stage_files(run, od)
+        od.commit()
+    out = dict(run.certificate)
+    out["wall_time_s"] = run.wall_time_s
+    return out, run.exit_code
+
+
+def _g(x: Any, fmt: str = ".6g") -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, (int, float)):
+        return format(x, fmt)
+    return str(x)
+
+
+def certificate_table(cert: dict[str, Any], title: str | None = None) -> Any:
+    """A rich Table with the quantities of Theorem thm:consistency (one column per block
+    for a multi-input certificate)."""
+    from rich import box
+    from rich.table import Table
+
+    parts = cert.get("blocks") if cert.get("multi_input") else [cert]
+    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, padding=(0, 1),
+                  pad_edge=False)
+    table.add_column("quantity", style="bold", no_wrap=True)
+    for i in range(len(parts)):
+        table.add_column(f"block {i + 1}" if len(parts) > 1 else "value", overflow="fold")
+
+    def row(label, fn):
+        cells = []
+        for p in parts:
+            try:
+                cells.append(fn(p))
+            except (KeyError, TypeError, IndexError):
+                cells.append("-")
+        table.add_row(label, *cells)
+
+    row("mu, rho", lambda p: f"{_g(p['mu'])}, {_g(p['rho'])}")
+    row("ĥ = 1/(|μ|ρn)", lambda p: _g(p["hhat"]))
+    row("‖F_ĥ^n‖ (nilpotency residual)", lambda p: _g(p["F_nilpotency_residual"], ".3g"))
+    row("radius", lambda p: f"{p['radius']['name']} = {_g(p['radius']['value'])}"
+        + (" (a bound)" if p["radius"]["is_bound"] else ""))
+    row("r*", lambda p: _g(p["r_star"]))
+    row("radius at h", lambda p: "-" if not p.get("radius_at_h") else
+        f"{_g(p['radius_at_h']['value'])} (h = {_g(p['radius_at_h']['h'])})")
+    row("δ grid", lambda p: f"{p['delta_grid']['points']} pts, geometric "
+        f"[{_g(p['delta_grid']['min'], '.3g')}, {_g(p['delta_grid']['max'], '.4g')}]")
+    row("k* = 1 (λ_min(Δ(δ)) > 0)", lambda p: _g(p["k1"]["holds"]))
+    row("min λ_min(Δ(δ)) at δ", lambda p: f"{_g(p['k1']['lambda_min_min'], '.4g')} at "
+        f"{_g(p['k1']['delta_at_min'], '.4g')}")
+    row("k* found", lambda p: _g(p["kstar"]["found"]) if p["kstar"]["found"] is not None
+        else f"none ≤ {p['kstar']['k_max']}")
+    row("margin max‖Θ_k* v‖_d", lambda p: _g(p["kstar"]["margin"]))
+    row("worst ‖Θ_k v‖_d per k", lambda p: ", ".join(
+        f"{e['k']}: " + ("inf" if e["worst"] is None else format(e["worst"], ".6g"))
+        + ("" if e["all_below_one"] else " ✗") for e in p["kstar"]["per_k"]))
+    row("samples", lambda p: f"{p['kstar']['sphere_points']} "
+        f"(+{p['kstar']['extra_points_per_delta']} per δ), seed {p['kstar']['seed']}")
+    row("holds", lambda p: _g(p["holds"]))
+    return table

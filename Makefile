@@ -1,6 +1,7 @@
 # homdisc developer targets
 PYTHON ?= python
-PAPER_CONFIGS := paper_si_ft paper_si_fxt paper_remark_n2 paper_remark_n2_mu_half
+HOMDISC ?= homdisc
+PAPER_CONFIGS ?= $(basename $(notdir $(wildcard configs/paper_*.yaml)))
 PAPER_OUT ?= out/paper
 
 .PHONY: install test test-all lint bench paper clean
@@ -21,11 +22,15 @@ lint:
 bench:
 	$(PYTHON) benchmarks/bench.py
 
-# the paper's examples; certify / simulate are added here when those commands exist
+# the paper's examples (configs/paper_*.yaml): design, certify, simulate each into
+# $(PAPER_OUT)/<config>/; stops at the first failing command (exit 1 = a certificate
+# does not hold, 2 = bad input)
 paper:
 	@set -e; for c in $(PAPER_CONFIGS); do \
 	  echo "== $$c"; \
-	  homdisc design configs/$$c.yaml -o $(PAPER_OUT)/$$c; \
+	  $(HOMDISC) design configs/$$c.yaml -o $(PAPER_OUT)/$$c; \
+	  $(HOMDISC) certify configs/$$c.yaml -o $(PAPER_OUT)/$$c --no-progress; \
+	  $(HOMDISC) simulate configs/$$c.yaml -o $(PAPER_OUT)/$$c; \
 	done
 
 clean:

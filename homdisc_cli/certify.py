@@ -74,6 +74,14 @@ DEFAULTS = dict(delta_points=200, sphere_points=2000, k_max=10, seed=0, delta_mi
 
 #: r̄⁺ is enlarged by this factor so that it strictly exceeds the max (Lemma 3, item 3)
 UPPER_PLUS_ENLARGE = 1e-6
+#: rows where eps·κ(δ) of the direct formula exceeds this use the quadrature form of ũ_h
+QUAD_SWITCH = 1e-12
+#: largest δ_eff = δ‖y‖_d^μ at which the quadrature form is used
+QUAD_DELTA_MAX = 0.2
+#: most Gauss–Legendre nodes of the quadrature form (chosen per design, see _Kernel)
+QUAD_NODES_MAX = 16
+#: safety factor of the rounding estimate of ‖Θ_k v‖_d (see Certificate.rounding)
+ROUNDING_SAFETY = 16.0
 #: relative tolerance of the bisection on ln r
 RADIUS_TOL = 1e-12
 #: states with max |coordinate| below e^{_LOG_ZERO} are treated as the origin
@@ -127,6 +135,7 @@ class Certificate:
     deltas: np.ndarray  # (N_δ,)
     lambda_min: np.ndarray  # (N_δ,) λ_min(Δ(δ))
     M_norm: np.ndarray  # (N_δ,) ‖M_{δĥ}(1)‖ (P-induced)
+    kappa: np.ndarray  # (N_δ,) ‖F_{δĥ}‖ + ‖L_{δĥ}‖ (P-induced): cancellation factor
     worst: np.ndarray  # (k_max, N_δ) max over samples of ‖Θ_k(δ, v)v‖_d
     diverged: np.ndarray  # (k_max, N_δ) number of diverged samples
     delta_points: int
@@ -169,9 +178,21 @@ class Certificate:
     def per_k_delta_at_worst(self) -> np.ndarray:
         return self.deltas[np.argmax(self.worst, axis=1)]
 
+    def rounding(self, k: int) -> np.ndarray:
+        """(N_δ,) estimate of the rounding error of ‖Θ_k v‖_d: ROUNDING_SAFETY·k·eps·κ(δ),
+        κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖ (the two terms of M_{δĥ} cancel as δ → 0, where both
+        grow like δ^{−(n−1)} while M_{δĥ} → I)."""
+        return ROUNDING_SAFETY * k * np.finfo(float).eps * self.kappa
+
+    def unresolved(self, k: int) -> np.ndarray:
+        """Grid points where max ‖Θ_k v‖_d < 1 but by less than the rounding estimate."""
+        w = self.worst[k - 1]
+        return (w < 1.0) & (w >= 1.0 - self.rounding(k))
+
     def k_ok(self, k: int) -> bool:
-        """Every grid value ‖Θ_k v‖_d < 1 (k = 1 also needs λ_min(Δ) > 0)."""
-        ok = bool(np.all(self.worst[k - 1] < 1.0))
+        """Every grid value ‖Θ_k v‖_d < 1 by more than its rounding estimate (k = 1 also
+        needs λ_min(Δ) > 0)."""
+        ok = bool(np.all(self.worst[k - 1] < 1.0 - self.rounding(k)))
         return ok and (self.k1_holds if k == 1 else True)
 
     @property
@@ -247,11 +268,18 @@ class Certificate:
         best = int(np.argmin(self.per_k_worst)) + 1
         div = int(self.diverged.sum())
         dtext = f"; {div} sampled trajectories diverged" if div else ""
+        unres = [k for k in range(1, self.k_max + 1)
+                 if np.any(self.unresolved(k)) and np.all(self.worst[k - 1] < 1.0)]
+        utext = (
+            f"; for k = {', '.join(map(str, unres))} every value is < 1 but at some small δ "
+            "by less than the rounding estimate (raise certify.delta_min_fraction)"
+            if unres else ""
+        )
         return (
             f"The consistency condition of Theorem thm:consistency does not hold on a grid of "
             f"{self.grid_text} for any k ≤ k_max = {self.k_max}, {rng}: for every k some grid "
             f"point has ‖Θ_k(δ,v)v‖_d ≥ 1 (smallest worst value {self.per_k_worst[best - 1]:.6g} "
-            f"at k = {best}){dtext}; {k1}. No k* was found up to k_max."
+            f"at k = {best}){dtext}{utext}; {k1}. No k* was found up to k_max."
         )
 
     def to_dict(self) -> dict:
@@ -265,6 +293,7 @@ class Certificate:
                     "worst": _finite_or_none(self.per_k_worst[k - 1]),
                     "delta_at_worst": float(self.per_k_delta_at_worst[k - 1]),
                     "all_below_one": self.k_ok(k),
+                    "unresolved_points": int(np.sum(self.unresolved(k))),
                     "diverged": int(self.diverged[k - 1].sum()),
                     "decrease_ratio_min": _finite_or_none(ratio[j]),
                     "delta_at_decrease_ratio_min": float(self.deltas[j]),
@@ -297,6 +326,7 @@ class Certificate:
                     self.deltas[int(np.argmin(self.lambda_min / self.deltas))]
                 ),
                 "M_norm_max": float(np.max(self.M_norm)),
+                "cancellation_factor_max": float(np.max(self.kappa)),
                 "delta_at_M_norm_max": float(self.deltas[int(np.argmax(self.M_norm))]),
                 "failing_points": int(self.k1_fail_deltas.size),
             },
@@ -520,6 +550,144 @@ class _Kernel:
         e[0] = 1.0
         e /= math.sqrt(e @ dil.P @ e)
         self.placeholder = Vinv @ e
+        # cancellation factor of the direct formula F_δ y + L_δ Q y, per δ row
+        Fd = np.einsum("ij,djk,kl->dil", V, self.Fc, Vinv)
+        Ld = np.einsum("di,dj->dij", self.bc @ V.T, self.wc @ Vinv)
+        self.kappa_direct = _opnorms(dil, Fd) + _opnorms(dil, Ld)
+        self._setup_quadrature(design, deltas * hhat, hhat)
+
+    # -- the cancellation-free form of ũ_h for small steps
+    def _setup_quadrature(self, design, steps: np.ndarray, hhat: float):
+        """ũ_h(y) = e_nᵀW_h⁻¹(Q_{nh}(r) − A_hⁿ)y is, by variation of constants and the
+        identities d_*(−ln h)e^{τA} = e^{(τ/h)A}d_*(−ln h), d_*(−ln h)B = B/h of Lemma
+        lem:main (W_h = d_*(ln h)W_1),
+
+            ũ_h(y) = ∫_0^n g(σ) u(x(hσ)) dσ,   g(σ) = e_nᵀ W_1⁻¹ e^{(n−σ)A} B,
+
+        with u(x(t)) = r(t)^{1+μ} K e^{Ãŝ(t)} p along the exact closed loop from y
+        (Corollary cor:hom_solution: r(t) = e^{ln r − ρŝ(t)} = ‖x(t)‖_d, p = d(−ln r)y and
+        d(−ln r(t))x(t) = e^{Ãŝ(t)}p; K0 = 0 under Assumption 1). Gauss–Legendre on [0, n]
+        is accurate to rounding when the step is small relative to the state,
+        δ_eff = δ‖y‖_d^μ ≤ QUAD_DELTA_MAX (the integrand is analytic, its nearest
+        singularity at σ = n/δ_eff), exactly where the direct formula loses
+        ≈ log10 κ(δ) ~ (n−1)·log10(1/δ) digits. Used on the rows where eps·κ(δ) >
+        QUAD_SWITCH; the state update there is y + (A_h − I)y + B_h ũ, with
+        A_h − I = A·hφ₁(hA), B_h = hφ₁(hA)B (no cancellation)."""
+        from numpy.polynomial.legendre import leggauss
+        from scipy.linalg import expm
+
+        from .sampling import controllability_Wh, zoh
+
+        n, V, Vinv = self.n, self.V, self.Vinv
+        D = steps.size
+        A = np.asarray(design.A, dtype=float)
+        b = np.asarray(design.B, dtype=float)[:, 0]
+        eps = np.finfo(float).eps
+        K0_ok = float(np.linalg.norm(design.K0)) <= 1e-13 * (1.0 + np.linalg.norm(design.K))
+        omax = float(np.max(np.abs(self.om))) if not self.real_rot else max(
+            [abs(o) for _, _, o in self.blocks], default=0.0)
+        # total rotation phase over the interval ≈ ω_max·nh_eff = ω_max·δ_eff/(|μ|ρ) ≤ 2
+        self.delta_q_max = QUAD_DELTA_MAX
+        if omax > 0:
+            self.delta_q_max = min(QUAD_DELTA_MAX, 2.0 * abs(self.mu) * self.rho / omax)
+        deltas = steps / hhat
+        self.quad = (eps * self.kappa_direct > QUAD_SWITCH) & (deltas <= self.delta_q_max)
+        if not K0_ok:
+            self.quad[:] = False
+        self.Eq = np.zeros((D, n, n))  # eigen-coordinates of A_h − I
+        self.bq = np.zeros((D, n))  # eigen-coordinates of B_h
+        if not np.any(self.quad):
+            return
+        # nodes: Gauss–Legendre error ~ max(ϱ^{−2q}, (φ/4)^{2q}/(2q)!) with ϱ ≈ 4/δ_q the
+        # Bernstein ellipse through the singularity σ = n/δ_q and φ the rotation phase over
+        # the interval; δ_q = twice the largest quadrature δ (states drifting beyond it
+        # use the direct formula, accurate there)
+        self.delta_q = min(self.delta_q_max, 2.0 * float(np.max(deltas[self.quad])))
+        phase = omax * self.delta_q / (abs(self.mu) * self.rho)
+        q = max(4, (n + 1) // 2 + 2)
+        while q < QUAD_NODES_MAX and max(
+            (4.0 / self.delta_q) ** (-2 * q),
+            (phase / 4.0) ** (2 * q) / math.factorial(2 * q),
+        ) > 1e-18:
+            q += 1
+        self.quad_nodes = q
+        x, w = leggauss(q)
+        self.qsig = 0.5 * n * (x + 1.0)  # nodes on [0, n]
+        A1, B1 = zoh(A, b[:, None], 1.0)
+        W1 = controllability_Wh(A1, B1)
+        en_W1inv = np.linalg.solve(W1.T, np.eye(n)[-1])
+        g = np.array([en_W1inv @ expm((n - sj) * A) @ b for sj in self.qsig])
+        self.qG = 0.5 * n * w * g  # weights of ∫_0^n g(σ)·(·) dσ
+        self.kl = (np.asarray(design.K, dtype=float)[0] @ V) @ self.left  # K V · left
+        rows = np.flatnonzero(self.quad)
+        hs = steps[rows]
+        # h φ₁(hA) = Σ_k h^{k+1} A^k/(k+1)! (a finite sum for nilpotent A; the series is
+        # exact for any A and converges fast for the small h of these rows)
+        nA = float(np.linalg.norm(A, 2))
+        hphi = np.zeros((rows.size, n, n))
+        Ak = np.eye(n)
+        coef = hs.copy()
+        for k in range(200):
+            hphi += coef[:, None, None] * Ak[None]
+            Ak = Ak @ A
+            coef = coef * hs / (k + 2)
+            if float(np.max(coef)) * nA ** (k + 1) <= 1e-18 * float(np.min(hs)):
+                break
+        self.Eq[rows] = np.einsum("ij,jk,dkl,lm->dim", Vinv, A, hphi, V)
+        self.bq[rows] = np.einsum("ij,djk,k->di", Vinv, hphi, b)
+
+    def _u_quad(self, s, t, lndelta):
+        """ũ for states with s = ln‖y‖_d, t = right·z (z = d(−s)y, eigen-coordinates)."""
+        mu, rho, n = self.mu, self.rho, self.n
+        sg = 1.0 if mu > 0 else -1.0
+        with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
+            deff = np.exp(mu * s + lndelta)  # δ_eff = δ r^μ
+            base = np.exp((1.0 + mu) * s)
+            if self.real_rot:
+                kl = self.kl
+                single = [i for i in range(n)
+                          if all(i not in (a, c) for a, c, _ in self.blocks)]
+                gam = sum((kl[i] * t[i] for i in single), 0.0)
+                ab = [(kl[a] * t[a] + kl[c] * t[c], kl[a] * t[c] - kl[c] * t[a], om)
+                      for a, c, om in self.blocks]
+            else:
+                at = [self.kl[i] * t[i] for i in range(n)]
+            u = 0.0
+            for sj, Gj in zip(self.qsig, self.qG, strict=True):
+                lg = np.log1p(sg * deff * (sj / n))
+                sh = lg / (rho * mu)
+                wgt = Gj * base * np.exp(-(1.0 + mu) / mu * lg)
+                if self.real_rot:
+                    val = gam
+                    for al, be, om in ab:
+                        val = val + np.cos(om * sh) * al + np.sin(om * sh) * be
+                else:
+                    val = sum((at[i] * np.exp(-1j * self.om[i] * sh) for i in range(n)), 0.0)
+                    val = val.real
+                u = u + wgt * val
+        return u, deff
+
+    def M1_minus_I(self, flow: Flow, deltas: np.ndarray, hhat: float) -> np.ndarray:
+        """E(δ) = M_{δĥ}(1) − I per δ row (original coordinates): the direct formula on the
+        direct rows, the quadrature one (no cancellation) on the others."""
+        n, V, Vinv = self.n, self.V, self.Vinv
+        Fd = np.einsum("ij,djk,kl->dil", V, self.Fc, Vinv)
+        bd = self.bc @ V.T
+        wd = self.wc @ Vinv
+        Q1 = np.stack([flow.Q(n * d * hhat, 1.0) for d in deltas])
+        E = Fd + np.einsum("di,dj,djk->dik", bd, wd, Q1) - np.eye(n)[None]
+        rows = np.flatnonzero(self.quad)
+        if rows.size:
+            # K̃_h(1) in eigen-coordinates (u = K̃ z for y = V z, argument r = 1: s = 0)
+            zero = np.zeros((rows.size, 1))
+            lnd = np.log(deltas[rows])[:, None]
+            Kt = np.stack([
+                self._u_quad(zero, [zero + self.right[a, i] for a in range(n)], lnd)[0][:, 0]
+                for i in range(n)
+            ], axis=1)  # (Dq, n)
+            Ec = self.Eq[rows] + np.einsum("di,dj->dij", self.bq[rows], Kt)
+            E[rows] = np.einsum("ij,djk,kl->dil", V, Ec, Vinv)
+        return E
 
     # -- ‖y‖_d: safeguarded Newton on ln f(s), f(s) = ‖d(−s)y‖² (as Dilation.lognorm)
     def _fg(self, Z):
@@ -619,6 +787,7 @@ class _Kernel:
         """A view of the kernel restricted to the δ rows ``sl``."""
         k = copy.copy(self)
         k.Fc, k.bc, k.wc, k.lndelta = self.Fc[sl], self.bc[sl], self.wc[sl], self.lndelta[sl]
+        k.quad, k.Eq, k.bq = self.quad[sl], self.Eq[sl], self.bq[sl]
         return k
 
     # -- u = w_δ · Q_{nδĥ}(‖y‖_d) y, from s = ln‖y‖_d and Z = d(−s)y (cor:hom_solution)
@@ -650,6 +819,36 @@ class _Kernel:
                     ri = ri.real
                 u = u + (self.wc[:, i : i + 1] * np.exp(self.lam[i] * sigma)) * ri
         return np.where(alive, u, 0.0)
+
+    def advance(self, C, s, Z, live):
+        """One step y ← M_{δĥ}(‖y‖_d) y of every live state (eigen-coordinates): the direct
+        formula F_δ y + b_δ (w_δ·Q y), or on the quadrature rows (while δ_eff ≤
+        delta_q) y + (A_h − I)y + B_h ũ."""
+        n = self.n
+        use_q = None
+        if np.any(self.quad):
+            with np.errstate(over="ignore", invalid="ignore"):
+                deff = np.exp(self.mu * s + self.lndelta)
+            use_q = self.quad[:, None] & live & (deff <= self.delta_q)
+        all_q = use_q is not None and bool(np.all(use_q | ~live))
+        out_d = None
+        if not all_q:
+            with np.errstate(over="ignore", invalid="ignore"):
+                out_d = self.step(C, self.control(s, Z, live))
+            if use_q is None or not np.any(use_q):
+                return out_d
+        t = [sum(self.right[i, j] * Z[j] for j in range(n)) for i in range(n)]
+        uq, _ = self._u_quad(s, t, self.lndelta)
+        uq = np.where(use_q, uq, 0.0)
+        out_q = []
+        for i in range(n):
+            acc = C[i] + self.bq[:, i : i + 1] * uq
+            for j in range(n):
+                acc = acc + self.Eq[:, i, j : j + 1] * C[j]
+            out_q.append(acc)
+        if out_d is None:
+            return out_q
+        return [np.where(use_q, out_q[i], out_d[i]) for i in range(n)]
 
     def step(self, C, u):
         """c ← F_δ c + b_δ u."""
@@ -683,15 +882,18 @@ def _trajectories(ker: _Kernel, c0: np.ndarray, cw: np.ndarray | None, k_max: in
     worst = np.zeros((k_max, D))
     ndiv = np.zeros((k_max, D), dtype=int)
     s, Z, zero, bad = ker.lognorm(C, np.zeros((D, N)), np.ones((D, N), dtype=bool))
+    s_prev = s
     for k in range(1, k_max + 1):
         dead |= zero
         div |= bad
         live = ~(dead | div)
-        u = ker.control(s, Z, live)
-        C = ker.step(C, u)
+        C = ker.advance(C, s, Z, live)
         if not np.all(live):
             C = [np.where(live, c, 0.0) for c in C]
-        s, Z, zero, bad = ker.lognorm(C, s, live)
+        with np.errstate(invalid="ignore"):
+            guess = 2.0 * s - s_prev  # linear extrapolation of ln‖y_k‖_d
+        s_prev = s
+        s, Z, zero, bad = ker.lognorm(C, guess, live)
         dead |= zero
         div |= bad
         with np.errstate(over="ignore"):
@@ -818,21 +1020,20 @@ def certify_design(
     deltas = delta_grid(r_star, delta_points, delta_min_fraction)
     t_radius = time.perf_counter()
 
-    # ---- k* = 1: Δ(δ) = P − M_δ(1)ᵀ P M_δ(1)
+    # ---- k* = 1: Δ(δ) = P − M_δ(1)ᵀ P M_δ(1) = −(EᵀP + PE + EᵀPE), E = M_δ(1) − I
     ker = _Kernel(design, flow, base, deltas)
-    Vm, Vinvm = ker.V, ker.Vinv
-    Fd = np.einsum("ij,djk,kl->dil", Vm, ker.Fc, Vinvm)
-    bd = ker.bc @ Vm.T  # (D, n)
-    wd = ker.wc @ Vinvm  # (D, n)
-    Q1 = np.stack([flow.Q(n * d * hhat, 1.0) for d in deltas])  # (D, n, n)
-    M1 = Fd + np.einsum("di,dj,djk->dik", bd, wd, Q1)
+    Vinvm = ker.Vinv
+    E1 = ker.M1_minus_I(flow, deltas, hhat)
     P = dil.P
-    Delta = P[None] - np.einsum("dji,jk,dkl->dil", M1, P, M1)
+    PE = np.einsum("ij,djk->dik", P, E1)
+    Delta = -(PE + np.transpose(PE, (0, 2, 1)) + np.einsum("dji,djk->dik", E1, PE))
     Delta = 0.5 * (Delta + np.transpose(Delta, (0, 2, 1)))
     lam_min = np.linalg.eigvalsh(Delta)[:, 0]
+    M1 = E1 + np.eye(n)[None]
     T = np.einsum("ij,djk,kl->dil", dil.Ph, M1, dil.Pmh)
     _U, sig, Wt = np.linalg.svd(T)
     M_norm = sig[:, 0]
+    kappa = np.where(ker.quad, 1.0 + _opnorms(dil, E1), ker.kappa_direct)
     v_worst = np.einsum("ij,dj->di", dil.Pmh, Wt[:, 0, :])  # unit P-norm, ‖M v‖ = ‖M‖
     t_k1 = time.perf_counter()
 
@@ -865,6 +1066,7 @@ def certify_design(
         deltas=deltas,
         lambda_min=lam_min,
         M_norm=M_norm,
+        kappa=kappa,
         worst=worst,
         diverged=ndiv,
         delta_points=delta_points,

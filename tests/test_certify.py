@@ -401,3 +401,42 @@ def test_run_certify_multi_input(tmp_path):
         assert b["kstar"]["delta_points"] == 6 and b["radius_at_h"]["h"] == s.h
     assert (tmp_path / "lambda_min_block2.csv").exists()
     assert (tmp_path / "theta_worst_block1.png").exists()
+
+
+# ----------------------------------------------------------------------------- small δ
+
+
+@pytest.mark.parametrize("name", ["paper_si_ft", "sdp_chain4_ft", "sdp_nilpotent_rotated"])
+def test_small_delta_no_cancellation(name):
+    """As δ → 0, Θ_1(δ,v)v → x(δĥ) of the continuous loop, so (1 − ‖Θ_1 v‖_d)/δ → ρĥ for
+    every v. The direct formula F_δ y + L_δ Q y loses ~(n−1)·log10(1/δ) digits (its two
+    terms grow like δ^{−(n−1)}); the quadrature form used on those rows does not."""
+    d = _design(name)
+    V = sphere_samples(d.P, 40, seed=9)
+    deltas = np.array([1e-7, 1e-6, 1e-5])
+    T = theta_norms(d, deltas, V, 2)
+    rate = (1.0 - T[0]) / deltas[:, None]
+    np.testing.assert_allclose(rate, d.rho * hhat_of(d), rtol=2e-4)
+    rate2 = (1.0 - T[1]) / (2 * deltas[:, None])
+    np.testing.assert_allclose(rate2, d.rho * hhat_of(d), rtol=4e-4)
+    c = certify_design(d, delta_points=30, sphere_points=30, k_max=4, delta_min_fraction=1e-7)
+    assert np.all(c.lambda_min[:8] > 0)  # λ_min(Δ(δ)) > 0 for small δ, ≈ linear in δ
+    r = c.lambda_min[:8] / c.deltas[:8]
+    assert np.all(np.abs(r / r[0] - 1) < 1e-3)
+    assert not np.any([np.any(c.unresolved(k)) for k in range(1, 5)])
+
+
+@pytest.mark.parametrize("name", ["paper_si_ft", "paper_si_fxt", "sdp_chain4_ft"])
+def test_quadrature_and_direct_forms_agree(name, monkeypatch):
+    """Where both are accurate (moderate δ) the two forms of ũ_h give the same Θ_k."""
+    import homdisc_cli.certify as cm
+
+    d = _design(name)
+    V = sphere_samples(d.P, 20, seed=2)
+    deltas = np.array([0.003, 0.01, 0.03])
+    monkeypatch.setattr(cm, "QUAD_SWITCH", math.inf)
+    Td = theta_norms(d, deltas, V, 6)
+    monkeypatch.setattr(cm, "QUAD_SWITCH", -1.0)
+    Tq = theta_norms(d, deltas, V, 6)
+    tol = 1e-9 if d.n == 3 else 1e-6
+    np.testing.assert_allclose(Tq, Td, atol=tol, rtol=0)

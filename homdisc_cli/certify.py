@@ -80,6 +80,8 @@ QUAD_SWITCH = 1e-12
 QUAD_DELTA_MAX = 0.2
 #: most Gauss–Legendre nodes of the quadrature form (chosen per design, see _Kernel)
 QUAD_NODES_MAX = 16
+#: a Newton step (of ln‖y‖_d) smaller than this ends the iteration (see _Kernel._newton)
+NEWTON_ACCEPT = 3e-9
 #: safety factor of the rounding estimate of ‖Θ_k v‖_d (see Certificate.rounding)
 ROUNDING_SAFETY = 16.0
 #: relative tolerance of the bisection on ln r
@@ -718,9 +720,14 @@ class _Kernel:
                 hi = np.where(lf < 0, s, hi)
                 s_new = s + lf * f / g
                 out = ~((s_new >= lo) & (s_new <= hi))
+                # a Newton step below NEWTON_ACCEPT is final: the next error is ≤
+                # (α²/β)·step² (quadratic convergence of Newton on ln f), below rounding
+                step = np.abs(s_new - s)
+                done = step <= NEWTON_ACCEPT * (1.0 + np.abs(s))
                 if np.any(out):
                     s_new = np.where(out, 0.5 * (lo + hi), s_new)
-                done = np.abs(s_new - s) <= tol * (1.0 + np.abs(s))
+                    done &= ~out
+                    done |= np.abs(s_new - s) <= tol * (1.0 + np.abs(s))
                 s = s_new
                 nleft = s.size - int(np.count_nonzero(done))
                 if nleft == 0:

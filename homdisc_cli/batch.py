@@ -491,17 +491,25 @@ def _extract(stage: str, res: Any, row: dict[str, Any]) -> None:
     if stage == "certify":
         cert = res.get("certificate", res)
         row["verdict"] = cert.get("verdict")
-        ks = cert.get("kstar") or {}
-        if isinstance(ks, dict):
-            k = ks.get("k", ks.get("k_star", ks.get("found")))
-            row["k_star"] = k if isinstance(k, int) and not isinstance(k, bool) else None
-            row["kstar_margin"] = ks.get("margin")
-        k1 = cert.get("k1") or {}
-        if isinstance(k1, dict):
-            row["k1_holds"] = k1.get("holds")
         if "holds" in cert:
-            row["certificate_holds"] = cert.get("holds")
-        row["r_star"] = cert.get("r_star")
+            row["holds"] = bool(cert["holds"])
+        blocks = cert.get("blocks") if cert.get("multi_input") else None
+        parts = blocks if isinstance(blocks, list) and blocks else [cert]
+        ks, margins, k1s, rs = [], [], [], []
+        for p in parts:
+            kd = p.get("kstar") if isinstance(p, dict) else None
+            kd = kd if isinstance(kd, dict) else {}
+            k = kd.get("found")
+            ks.append(k if isinstance(k, int) and not isinstance(k, bool) else None)
+            margins.append(kd.get("margin"))
+            k1 = p.get("k1") if isinstance(p, dict) else None
+            k1s.append(k1.get("holds") if isinstance(k1, dict) else None)
+            rs.append(p.get("r_star") if isinstance(p, dict) else None)
+        one = len(parts) == 1  # multi-input: one value per block
+        row["k_star"] = ks[0] if one else ks
+        row["kstar_margin"] = margins[0] if one else margins
+        row["k1_holds"] = k1s[0] if one else k1s
+        row["r_star"] = rs[0] if one else rs
     elif stage == "simulate":
         schemes = res.get("schemes", {})
         if isinstance(schemes, dict):
@@ -721,20 +729,20 @@ def summary_csv(rows: list[dict[str, Any]]) -> str:
     import csv
 
     schemes = _schemes_in(rows)
-    header = ["name", "status", "exit_code", "source", "params", "verdict", "k_star",
-              "kstar_margin", "k1_holds"]
+    header = ["name", "status", "exit_code", "source", "params", "holds", "k_star",
+              "kstar_margin", "k1_holds", "r_star"]
     header += [f"settling_{s}" for s in schemes] + [f"diverged_{s}" for s in schemes]
-    header += ["wall_time_s", "error"]
+    header += ["wall_time_s", "error", "verdict"]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     for r in rows:
         st, dv = r.get("settling_time") or {}, r.get("diverged") or {}
         line = [r.get("name"), r.get("status"), r.get("exit_code"), r.get("source"),
-                r.get("params") or None, r.get("verdict"), r.get("k_star"),
-                r.get("kstar_margin"), r.get("k1_holds")]
+                r.get("params") or None, r.get("holds"), r.get("k_star"),
+                r.get("kstar_margin"), r.get("k1_holds"), r.get("r_star")]
         line += [st.get(s) for s in schemes] + [dv.get(s) for s in schemes]
-        line += [r.get("wall_time_s"), r.get("error") or r.get("failure")]
+        line += [r.get("wall_time_s"), r.get("error") or r.get("failure"), r.get("verdict")]
         w.writerow([_csv_cell(v) for v in line])
     return buf.getvalue()
 
@@ -765,14 +773,19 @@ def summary_md(rows: list[dict[str, Any]], totals: dict[str, Any]) -> str:
     for r in rows:
         st = r.get("settling_time") or {}
         dv = r.get("diverged") or {}
-        settle = ", ".join(f"{s} {_md_cell(t)}" for s, t in st.items()) or "-"
+        settle = ", ".join(f"{s} {'never' if t is None else _md_cell(t)}"
+                           for s, t in st.items()) or "-"
         div = ", ".join(s for s, d in dv.items() if d) or ("none" if dv else "-")
         status = r["status"]
         if r.get("error") or r.get("failure"):
             status += f": {_md_cell(r.get('error') or r.get('failure'))}"
+        holds = r.get("holds")
+        verdict = "-" if holds is None else ("holds on the grid" if holds else "does not hold")
+        ks = r.get("k_star")
+        kstar = ", ".join(_md_cell(k) for k in ks) if isinstance(ks, list) else _md_cell(ks)
         lines.append(
-            f"| {_md_cell(r['name'])} | {status} | {_md_cell(r.get('verdict'))} | "
-            f"{_md_cell(r.get('k_star'))} | {settle} | {div} | {_md_cell(r.get('wall_time_s'))} |"
+            f"| {_md_cell(r['name'])} | {status} | {verdict} | {kstar} | {settle} | {div} | "
+            f"{_md_cell(r.get('wall_time_s'))} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -801,8 +814,8 @@ def junit_xml(rows: list[dict[str, Any]], totals: dict[str, Any], suite: str = "
             "time": f"{(r.get('wall_time_s') or 0.0):.3f}",
         })
         details = json.dumps({k: r.get(k) for k in (
-            "params", "verdict", "k_star", "kstar_margin", "k1_holds", "settling_time",
-            "diverged", "stages")}, indent=1, default=str)
+            "params", "holds", "k_star", "kstar_margin", "k1_holds", "r_star", "verdict",
+            "settling_time", "diverged", "stages")}, indent=1, default=str)
         if r["status"] == "error":
             el = ET.SubElement(tc, "error", {"message": r.get("error") or "error",
                                              "type": "error"})

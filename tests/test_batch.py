@@ -315,6 +315,7 @@ def _fake_stages(monkeypatch, certify_code=0, simulate_diverged=False, raise_in=
             (Path(out_dir) / f"{stage}.txt").write_text(stage)
             if stage == "certify":
                 return {"verdict": "holds" if certify_code == 0 else "fails",
+                        "holds": certify_code == 0,
                         "kstar": {"found": 2, "margin": 0.5}, "k1": {"holds": False}}, \
                     certify_code
             if stage == "simulate":
@@ -342,6 +343,9 @@ def test_certificate_failure_is_exit_1_and_junit_failure(specs: Path, tmp_path: 
     assert "certificate does not hold" in cases[0].find("failure").get("message")
     row = res["cases"][0]
     assert row["k_star"] == 2 and row["kstar_margin"] == 0.5 and row["verdict"] == "fails"
+    assert row["holds"] is False and row["k1_holds"] is False
+    assert "| good-ft | failed: certificate does not hold" in (out / "summary.md").read_text()
+    assert "does not hold |" in (out / "summary.md").read_text()
     assert row["settling_time"] == {"explicit": None, "consistent": 0.5}
     assert (out / "good-ft" / "certify.txt").is_file()  # stage files come back
     # simulate still ran after the failed certificate
@@ -400,6 +404,26 @@ _HAVE_APPS = all(
 
 
 @pytest.mark.skipif(not _HAVE_APPS, reason="certify / simulate apps not available")
+def test_real_stages_one_case(tmp_path: Path):
+    d = tmp_path / "c"
+    d.mkdir()
+    _write(d, "one.yaml", GOOD_FT.replace("t_final: 1.0", "t_final: 1.0\n  schemes: [consistent]"))
+    out = tmp_path / "out"
+    res = B.run_batch([d], out, stages="certify,simulate", jobs=1, progress=False)
+    row = res["cases"][0]
+    assert row["status"] == "ok", row
+    assert res.exit_code == 0
+    assert row["holds"] is True and row["k_star"] == 1  # the Remark: k* = 1
+    assert set(row["settling_time"]) == {"consistent"}
+    assert row["diverged"] == {"consistent": False}
+    files = {p.name for p in (out / "good-ft").iterdir()}
+    assert {"certificate.json", "lambda_min.csv", "summary.json",
+            "trajectory_consistent.csv"} <= files
+    assert "gains.json" not in files  # design stage not selected
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _HAVE_APPS, reason="certify / simulate apps not available")
 def test_all_stages_real(specs: Path, tmp_path: Path):
     out = tmp_path / "out"
     res = B.run_batch([specs], out, jobs=1, progress=False)
@@ -410,7 +434,8 @@ def test_all_stages_real(specs: Path, tmp_path: Path):
     assert set(good["stages"]) == {"design", "certify", "simulate"}
     assert (out / "good-ft" / "certificate.json").is_file()
     assert (out / "good-ft" / "summary.json").is_file()
-    assert good["verdict"] is not None
+    assert good["verdict"] is not None and isinstance(good["holds"], bool)
+    assert (good["status"] == "ok") == good["holds"]
     assert "consistent" in good["settling_time"]
 
 
@@ -473,9 +498,26 @@ def test_cli_batch(specs: Path, tmp_path: Path):
 
 
 def test_shipped_configs_design_stage(tmp_path: Path):
-    """Every shipped config runs through the batch (design stage; the full run is slow)."""
+    """Every shipped config runs through the batch (design stage; all stages: below)."""
     out = tmp_path / "out"
     res = B.run_batch([ROOT / "configs"], out, stages="design", jobs=1, progress=False)
     bad = [(r["name"], r["error"]) for r in res["cases"] if r["status"] != "ok"]
     assert not bad
     assert len(_testcases(_junit(out))) == len(list((ROOT / "configs").glob("*.y*ml")))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _HAVE_APPS, reason="certify / simulate apps not available")
+def test_shipped_configs_all_stages(tmp_path: Path):
+    """The issue's acceptance run: `homdisc batch configs/ -o out/` (all stages)."""
+    from typer.testing import CliRunner
+
+    from homdisc_cli.cli import app
+
+    out = tmp_path / "out"
+    r = CliRunner().invoke(app, ["batch", str(ROOT / "configs"), "-o", str(out),
+                                 "--no-progress"])
+    assert r.exit_code == 0, r.output
+    cases = _testcases(_junit(out))
+    assert len(cases) == len(list((ROOT / "configs").glob("*.y*ml")))
+    assert not any(c.find("failure") is not None or c.find("error") is not None for c in cases)

@@ -103,12 +103,12 @@ def progress_bar(enabled: bool = True):
         with Progress(
             TextColumn("[bold]certify[/bold] {task.description}"),
             BarColumn(),
-            TextColumn("{task.completed}/{task.total}"),
+            TextColumn("{task.percentage:>3.0f}%"),
             TimeElapsedColumn(),
             console=Console(stderr=True),
             transient=True,
         ) as prog:
-            task = prog.add_task("Θ_k trajectories", total=None)
+            task = prog.add_task("design, radii, Δ(δ)", total=None)
 
             def cb(done: int, total: int, desc: str | None = None) -> None:
                 prog.update(task, completed=done, total=total,

@@ -572,12 +572,12 @@ class MultiContinuous:
         pass
 
     def _uz(self, z):
-        from .control import continuous_control
+        from .control import continuous_control1
 
         return np.concatenate(
-            [np.atleast_1d(continuous_control(d, z[s])) for d, s in zip(self.md.designs,
-                                                                        self.md.slices,
-                                                                        strict=True)]
+            [np.atleast_1d(continuous_control1(d, z[s])) for d, s in zip(self.md.designs,
+                                                                         self.md.slices,
+                                                                         strict=True)]
         )
 
     def continuous(self, x):
@@ -624,13 +624,13 @@ class MultiContinuous:
         out = np.empty_like(z)
         for i, s in enumerate(md.slices):
             if free[i]:
-                out[s] = self.flows[i].advance(tau, z[s])
+                out[s] = self.flows[i].advance1(tau, z[s])
         driven = [i for i in range(md.m) if not free[i]]
         if not driven:
             return out
         from scipy.integrate import solve_ivp
 
-        from .control import continuous_control
+        from .control import continuous_control1
 
         self.ode_steps += 1
         idx = np.concatenate([np.arange(md.slices[i].start, md.slices[i].stop) for i in driven])
@@ -642,7 +642,7 @@ class MultiContinuous:
             zz[idx] = y
             for i in free_idx:
                 s = md.slices[i]
-                zz[s] = self.flows[i].advance(t, z0[s]) if t > 0 else z0[s]
+                zz[s] = self.flows[i].advance1(t, z0[s]) if t > 0 else z0[s]
             return zz
 
         def rhs(t, y):
@@ -650,7 +650,7 @@ class MultiContinuous:
             dz = md.Az @ zz
             for i in driven:
                 s = md.slices[i]
-                dz[s] += md.Bz[s, i] * continuous_control(md.designs[i], zz[s])[0]
+                dz[s] += md.Bz[s, i] * continuous_control1(md.designs[i], zz[s])[0]
             return dz[idx]
 
         scale = max(1.0, float(np.abs(z0).max()))

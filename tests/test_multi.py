@@ -420,3 +420,54 @@ def test_cli_refuses_other_coordinates(cli, tmp_path, write_spec):
     assert r.exit_code == 2
     assert "block form of Assumption 2" in r.stderr and "one exists" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_certify_paper_cascade_small_grid(cli, tmp_path, write_spec):
+    d = yaml.safe_load((CONFIGS / "paper_cascade.yaml").read_text())
+    d["certify"] = {"delta_points": 30, "sphere_points": 100, "k_max": 4}
+    out = tmp_path / "c"
+    r = cli("certify", write_spec(d), "-o", out)
+    assert r.exit_code == 0, r.stderr
+    c = json.loads((out / "certificate.json").read_text())
+    assert c["multi_input"] and c["holds"]
+    assert [b["kstar"]["found"] for b in c["blocks"]] == [3, 1]
+    assert (out / "lambda_min_block2.csv").exists()
+
+
+@pytest.mark.slow
+def test_cli_certify_own_spec(cli, tmp_path, write_spec):
+    d = yaml.safe_load((CONFIGS / "multi_three_block_fxt.yaml").read_text())
+    d["certify"] = {"delta_points": 30, "sphere_points": 100, "k_max": 3}
+    out = tmp_path / "c"
+    r = cli("certify", write_spec(d), "-o", out)
+    assert r.exit_code == 0, r.stderr
+    c = json.loads((out / "certificate.json").read_text())
+    assert c["multi_input"] and c["holds"] and c["same_sign"]
+    assert [b["size"] for b in c["blocks"]] == [2, 2, 1]
+    assert all(b["kstar"]["found"] == 1 for b in c["blocks"])
+    assert (out / "lambda_min_block3.csv").read_text().startswith("delta,lambda_min\n")
+
+
+@pytest.mark.slow
+def test_cli_certify_paper_cascade_default_grid(cli, tmp_path):
+    out = tmp_path / "c"
+    r = cli("certify", CONFIGS / "paper_cascade.yaml", "-o", out)
+    assert r.exit_code == 0, r.stderr
+    c = json.loads((out / "certificate.json").read_text())
+    b1, b2 = c["blocks"]
+    assert c["holds"]
+    assert not b1["k1"]["holds"] and b1["kstar"]["found"] == 3
+    assert b2["k1"]["holds"] and b2["kstar"]["found"] == 1
+    assert b2["r_star"] == pytest.approx(1.0)
+
+
+@pytest.mark.slow
+def test_cli_simulate_own_spec_all_schemes(cli, tmp_path):
+    out = tmp_path / "s"
+    r = cli("simulate", CONFIGS / "multi_three_block_fxt.yaml", "-o", out)
+    assert r.exit_code == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())["schemes"]
+    assert s["explicit"]["diverged"]
+    for nm in ("full", "consistent", "semi_implicit", "continuous"):
+        assert not s[nm]["diverged"] and s[nm]["final_norm"] < 1.0, nm
+        assert len(s[nm]["blocks"]) == 3

@@ -20,8 +20,9 @@ def continuous_control(design, x):
     single = x.ndim == 1
     X = np.atleast_2d(x)
     s, y = design.dil.lognorm(X, return_projection=True)
-    with np.errstate(over="ignore", under="ignore"):
-        scale = np.exp((1.0 + design.mu) * s)  # 0 for x = 0 (s = -inf) when mu > -1
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        # 0 for x = 0 (s = -inf) when mu > -1; nan for mu = -1 (0·inf), replaced below
+        scale = np.exp((1.0 + design.mu) * s)
     scale = np.where(np.isfinite(s), scale, 0.0)
     u = X @ design.K0.T + scale[:, None] * (y @ design.K.T)
     return u[0] if single else u

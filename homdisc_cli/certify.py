@@ -248,9 +248,13 @@ class Certificate:
         rng = f"δ ∈ [{lo:.3g}, {hi:.4g}] (r* = {self.r_star:.4g}; step δĥ, ĥ = {self.hhat:.4g})"
         k = self.kstar
         if self.k1_holds:
+            ratio = self.lambda_min / self.deltas
+            j = int(np.argmin(ratio))
             k1 = (
                 f"k* = 1: λ_min(Δ(δ)) > 0 at all {self.delta_points} grid points "
-                f"(smallest {self.lambda_min_min:.3g} at δ = {self.delta_at_min:.3g})"
+                f"(smallest {self.lambda_min_min:.3g} at δ = {self.delta_at_min:.3g}; "
+                f"λ_min → 0 as δ → 0 is expected, min λ_min/δ = {ratio[j]:.3g} at "
+                f"δ = {self.deltas[j]:.3g})"
             )
         else:
             bad = self.k1_fail_deltas

@@ -306,3 +306,16 @@ def test_scheme_interface(ft):
     block = S.full_block(x[None])[0][::-1]
     got = [full.control(x)[0] for _ in range(d.n)]  # the queue ignores later states
     assert np.allclose(got, block)
+
+
+@pytest.mark.parametrize("name", ("paper_si_ft", "paper_si_fxt"))
+def test_lognorm1_extreme_scales(name):
+    _, d = _design(name)
+    rng = np.random.default_rng(11)
+    X = rng.normal(size=(40, d.n)) * 10.0 ** rng.uniform(-300, 300, size=(40, 1))
+    s_b, y_b = d.dil.lognorm(X, return_projection=True)
+    for i, x in enumerate(X):
+        s1, y1 = d.dil.lognorm1(x)
+        assert np.isfinite(s1) and s1 == pytest.approx(s_b[i], rel=1e-13)
+        assert np.allclose(y1, y_b[i], atol=1e-10)
+        assert float(y1 @ d.P @ y1) == pytest.approx(1.0, rel=1e-9)

@@ -62,22 +62,19 @@ def timeit(fn, repeats: int = 5, warmup: int = 1, min_time: float = 0.0) -> dict
     """
     for _ in range(warmup):
         fn()
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        if min_time > 0:
-            k, t0 = 0, time.perf_counter()
-            while True:
-                fn()
-                k += 1
-                el = time.perf_counter() - t0
-                if el >= min_time:
-                    break
-            times.append(el / k)
-        else:
-            t0 = time.perf_counter()
+        k, t0, c0 = 0, time.perf_counter(), time.process_time()
+        while True:
             fn()
-            times.append(time.perf_counter() - t0)
-    return {"median": statistics.median(times), "min": min(times), "repeats": repeats}
+            k += 1
+            el = time.perf_counter() - t0
+            if el >= min_time:
+                break
+        times.append(el / k)
+        cpu.append((time.process_time() - c0) / k)
+    return {"median": statistics.median(times), "min": min(times), "repeats": repeats,
+            "cpu_median": statistics.median(cpu)}
 
 
 # ----------------------------------------------------------------------------
@@ -166,8 +163,8 @@ def bench_norm(design, label: str, N: int, N_naive: int, repeats: int) -> dict:
     s_fast = dil.lognorm(sub)
     err = float(np.max(np.abs(s_fast - s_naive) / (1.0 + np.abs(s_naive))))
     return {
-        "case": label, "n": design.n, "N": N, "time_s": t["median"],
-        "rate_states_per_s": rate, "naive_per_state_s": t_naive,
+        "case": label, "n": design.n, "N": N, "time_s": t["median"], "time_min_s": t["min"],
+        "cpu_time_s": t["cpu_median"], "rate_states_per_s": rate, "naive_per_state_s": t_naive,
         "naive_rate_states_per_s": 1.0 / t_naive, "naive_states_timed": N_naive,
         "speedup": rate * t_naive, "max_rel_diff_vs_naive": err,
     }
@@ -188,7 +185,8 @@ def bench_control(design, h: float, label: str, N: int, N_naive: int, repeats: i
     scale = np.maximum(1.0, np.abs(u_naive))
     return {
         "case": label, "n": design.n, "h": h,
-        "one_call_s": t1["median"], "batch_N": N, "batch_time_s": tb["median"],
+        "one_call_s": t1["median"], "one_call_min_s": t1["min"],
+        "one_call_cpu_s": t1["cpu_median"], "batch_N": N, "batch_time_s": tb["median"],
         "batch_per_state_s": tb["median"] / N, "naive_per_call_s": t_naive,
         "naive_calls_timed": N_naive,
         "speedup_one": t_naive / t1["median"], "speedup_batch": t_naive * N / tb["median"],
@@ -288,6 +286,10 @@ def bench_design(ns, mu: float, repeats: int) -> list[dict]:
 # report
 
 
+def _loadavg() -> list[float] | None:
+    return list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+
+
 def fmt_t(s: float | None) -> str:
     if s is None or not math.isfinite(s):
         return "-"
@@ -322,6 +324,7 @@ def main(argv=None) -> int:
     rep = 2 if q else 5
 
     t_start = time.perf_counter()
+    load_start = _loadavg()
     d3, spec_ft = paper_design("paper_si_ft")
     d_fxt, spec_fxt = paper_design("paper_si_fxt")
     A6, B6 = chain(6)
@@ -357,7 +360,8 @@ def main(argv=None) -> int:
     result = {
         "machine": {"python": platform.python_version(), "numpy": np.__version__,
                     "scipy": scipy.__version__, "platform": platform.platform(),
-                    "cpus": os.cpu_count()},
+                    "cpus": os.cpu_count(),
+                    "loadavg_1_5_15": load_start, "loadavg_end": _loadavg()},
         "quick": q, "norm": norm, "control": ctrl, "simulate": sim, "certify": cer,
         "design": des, "targets": targets, "total_time_s": time.perf_counter() - t_start,
     }
@@ -376,10 +380,12 @@ def print_table(r: dict) -> None:
     rows = []
     for b in r["norm"]:
         rows.append((f"norm, {b['case']}, batch {b['N']:.0e}",
-                     f"{b['rate_states_per_s']:.3g} states/s",
+                     f"{b['rate_states_per_s']:.3g} states/s "
+                     f"(CPU {b['N'] / b['cpu_time_s']:.3g})",
                      f"{b['naive_rate_states_per_s']:.3g} states/s", f"{b['speedup']:.0f}×"))
     for b in r["control"]:
-        rows.append((f"consistent u, {b['case']}, one call", fmt_t(b["one_call_s"]),
+        rows.append((f"consistent u, {b['case']}, one call",
+                     f"{fmt_t(b['one_call_s'])} (CPU {fmt_t(b['one_call_cpu_s'])})",
                      fmt_t(b["naive_per_call_s"]), f"{b['speedup_one']:.0f}×"))
         rows.append((f"consistent u, {b['case']}, per state in batch {b['batch_N']:.0e}",
                      fmt_t(b["batch_per_state_s"]), fmt_t(b["naive_per_call_s"]),
@@ -400,6 +406,11 @@ def print_table(r: dict) -> None:
     w = [max(len(x[i]) for x in rows + [("benchmark", "homdisc", "naive", "ratio")])
          for i in range(4)]
     line = lambda x: "| " + " | ".join(v.ljust(w[i]) for i, v in enumerate(x)) + " |"  # noqa: E731
+    mach = r["machine"]
+    la = mach.get("loadavg_1_5_15")
+    print(f"python {mach['python']}, numpy {mach['numpy']}, scipy {mach['scipy']}, "
+          f"{mach['cpus']} cpus" + (f", load average {la[0]:.2f} at start" if la else "")
+          + "; times are wall-clock medians (perf_counter); CPU = process_time")
     print(line(("benchmark", "homdisc", "naive", "ratio")))
     print("|" + "|".join("-" * (k + 2) for k in w) + "|")
     for x in rows:

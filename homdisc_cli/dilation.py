@@ -14,6 +14,7 @@ as V·exp(log(V⁻¹x̂) + ln m − Λs), so nothing overflows for ‖x‖ anywh
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 from scipy.linalg import expm
@@ -77,6 +78,14 @@ class Dilation:
             # plain-Python copies for the single-state fast path (lognorm1)
             self._py = (self.Vinv.tolist(), self.H.tolist(), self.Hp.tolist(),
                         self.lam.tolist(), self.P.tolist())
+            # f = Σ_{i≤j} w_ij H_ij z_i z_j (w = 1 on, 2 off the diagonal) with
+            # z_i z_j = ±exp(ln|c_i| + ln|c_j| − (λ_i + λ_j)s): one exp per pair and step
+            self._pairs = [
+                (i, j, (1.0 if i == j else 2.0) * float(self.H[i, j]),
+                 (1.0 if i == j else 2.0) * float(self.Hp[i, j]), float(lam[i] + lam[j]))
+                for i in range(n) for j in range(i, n)
+            ]
+            self._V_identity = bool(np.array_equal(V, np.eye(n)))
         # the bracket slopes of ln f are within [-2 alpha, -2 beta]
 
     # ------------------------------------------------------------------ d(s)
@@ -248,66 +257,79 @@ class Dilation:
     def lognorm1(self, x, tol: float = 4e-16, maxiter: int = 80):
         """Fast path of ``lognorm(x, return_projection=True)`` for ONE state x (n,).
 
-        Same safeguarded Newton iteration and bracket, in plain Python floats (for small n
-        the per-call cost is a few microseconds instead of the batch path's overhead); the
-        result agrees with :meth:`lognorm` to rounding. Returns (s, y) with s = ln‖x‖_d and
-        y = d(-s)x; (-inf, 0) for x = 0. Falls back to :meth:`lognorm` when G_d has no real,
-        well-conditioned eigendecomposition.
+        Same safeguarded Newton iteration, bracket and stopping rule, in plain Python
+        floats (for small n the per-call cost is a few microseconds instead of the batch
+        path's overhead); the result agrees with :meth:`lognorm` to rounding. Returns (s, y)
+        with s = ln‖x‖_d and y = d(-s)x; (-inf, 0) for x = 0. Falls back to :meth:`lognorm`
+        when G_d has no real, well-conditioned eigendecomposition.
         """
         if not (self.eigen_ok and self.real):
             return self.lognorm(np.asarray(x, dtype=float), return_projection=True)
-        xl = [float(v) for v in np.asarray(x, dtype=float).reshape(-1)]
-        n = self.n
-        m = max(abs(v) for v in xl)
+        s, z = self.lognorm1_z(x, tol, maxiter)
+        if z is None:
+            return s, np.zeros(self.n)
+        return s, (np.array(z) if self._V_identity else self.V @ np.array(z))
+
+    def lognorm1_z(self, x, tol: float = 4e-16, maxiter: int = 80):
+        """(s, z) for ONE state x, z = V⁻¹ d(-s) x as a list of floats (None for x = 0).
+
+        Only for a real, well-conditioned eigendecomposition (``eigen_ok and real``).
+        f(s) = ‖d(-s)x‖² is evaluated as Σ_{i≤j} w_ij H_ij z_i z_j, one ``exp`` per
+        pair in log space (no overflow for ‖x‖ anywhere in the float range).
+        """
+        exp, log, inf = math.exp, math.log, math.inf
+        xl = np.asarray(x, dtype=float).reshape(-1).tolist()
+        m = max(map(abs, xl))
         if not math.isfinite(m):
             raise DesignError("homogeneous norm: state contains NaN or inf")
         if m == 0.0:
-            return -math.inf, np.zeros(n)
-        Vinv, H, Hp, lam, P = self._py
+            return -inf, None
+        Vinv, _, _, lam, P = self._py
         xh = [v / m for v in xl]
-        lm = math.log(m)
-        q = 0.0
-        for i in range(n):
-            Pi, xi = P[i], xh[i]
-            for j in range(n):
-                q += xi * Pi[j] * xh[j]
-        ln_p = lm + 0.5 * math.log(q)
+        lm = log(m)
+        q = sum(xi * sum(map(operator.mul, Pi, xh)) for xi, Pi in zip(xh, P, strict=True))
+        ln_p = lm + 0.5 * log(q)
         b1, b2 = ln_p / self.alpha, ln_p / self.beta
-        lo, hi = min(b1, b2), max(b1, b2)
+        lo, hi = (b1, b2) if b1 <= b2 else (b2, b1)
         pad = 1e-9 * (1.0 + abs(hi) + abs(lo))
         lo, hi = lo - pad, hi + pad
-        sg, base = [], []
-        for i in range(n):
-            ci = 0.0
-            Vi = Vinv[i]
-            for j in range(n):
-                ci += Vi[j] * xh[j]
-            sg.append(math.copysign(1.0, ci) if ci != 0.0 else 0.0)
-            base.append(math.log(abs(ci)) + lm if ci != 0.0 else -math.inf)
+        c = [sum(map(operator.mul, Vi, xh)) for Vi in Vinv]
+        lc = [log(abs(ci)) + lm if ci != 0.0 else -inf for ci in c]
+        terms = []
+        for i, j, hij, hpij, e in self._pairs:
+            if c[i] != 0.0 and c[j] != 0.0:
+                sgn = 1.0 if (c[i] > 0.0) == (c[j] > 0.0) else -1.0
+                terms.append((sgn * hij, sgn * hpij, lc[i] + lc[j], e))
         s = 0.5 * (lo + hi)
-        tiny = _TINY
+        tiny, acc = _TINY, self._NEWTON_ACCEPT
         for _ in range(maxiter):
-            z = [sg[i] * _exp_clip(base[i] - s * lam[i]) for i in range(n)]
             f = g = 0.0
-            for i in range(n):
-                zi, Hi, Hpi = z[i], H[i], Hp[i]
-                for j in range(n):
-                    f += zi * Hi[j] * z[j]
-                    g += zi * Hpi[j] * z[j]
-            lf = math.log(max(f, tiny)) if math.isfinite(f) else math.inf
+            for a, ap, lcc, e in terms:
+                t = lcc - e * s
+                w = exp(t) if t < 709.0 else inf
+                f += a * w
+                g += ap * w
+            if f < inf:
+                lf = log(f if f > tiny else tiny)
+                step = f * lf / (g if g > tiny else tiny)
+            else:
+                lf, step = inf, math.nan
             if lf > 0:
                 lo = s
             elif lf < 0:
                 hi = s
-            s_new = s + f * lf / max(g, tiny) if math.isfinite(f) else math.nan
-            if not (lo <= s_new <= hi):
+            s_new = s + step
+            bad = not (lo <= s_new <= hi)
+            if bad:
                 s_new = 0.5 * (lo + hi)
-            done = abs(s_new - s) <= tol * (1.0 + abs(s)) or lf == 0
+            sc = 1.0 + abs(s)
+            done = abs(s_new - s) <= tol * sc or lf == 0 or (not bad and abs(step) <= acc * sc)
             s = s_new
             if done:
                 break
-        z = [sg[i] * _exp_clip(base[i] - s * lam[i]) for i in range(n)]
-        return s, self.V @ np.array(z)
+        z = [math.copysign(_exp_clip(lci - s * li), ci) if ci != 0.0 else 0.0
+             for ci, lci, li in zip(c, lc, lam, strict=True)]
+        return s, z
 
     def norm(self, x):
         """‖x‖_d (eq:hom_norm), batched: (n,) -> float, (N, n) -> (N,).

@@ -12,7 +12,9 @@ Everything that depends only on (design, h) is computed once in :class:`Sampler`
 
 from __future__ import annotations
 
+import cmath
 import math
+import operator
 
 import numpy as np
 from scipy.linalg import expm
@@ -93,6 +95,21 @@ class Sampler:
         self.F_nilpotency_residual = float(
             np.linalg.norm(design.dil.Ph @ Fn @ design.dil.Pmh, 2)
         )
+        # plain-Python tables of consistent_u1: with y = V z (Dilation.lognorm1_z),
+        # e_nᵀW_h⁻¹ Q_τ(e^s) x = Re Σ_i a_i e^{λ_i σ} Σ_j Mc_ij e^{k_j ŝ} Σ_l R_jl z_l,
+        # a = e_nᵀW_h⁻¹ V, Mc = V⁻¹ left, R = right V, k = −iω (Flow.expm_Atilde)
+        dil, fl = design.dil, self.flow
+        self._u1 = None
+        if dil.eigen_ok and dil.real:
+            self._u1 = (
+                (self.wn @ dil.V).tolist(),
+                (dil.Vinv @ fl.left).astype(complex).tolist(),
+                (fl.right @ dil.V).astype(complex).tolist(),
+                [complex(-1j * o) for o in np.asarray(fl.om).tolist()],
+                dil.lam.tolist(),
+                self.wnAhn.tolist(),
+                float(np.max(np.abs(dil.lam))),
+            )
 
     # -------------------------------------------------------------- pieces
     def Qx(self, x):
@@ -105,10 +122,36 @@ class Sampler:
         return self.Qx(x) @ self.wn - x @ self.wnAhn
 
     def consistent_u1(self, x) -> float:
-        """Single-state fast path of :meth:`consistent_u`: ũ_h(x) for x (n,) as a float
-        (via Flow.advance1; agrees with the batch path to rounding)."""
+        """Single-state fast path of :meth:`consistent_u`: ũ_h(x) for x (n,) as a float.
+
+        Plain-Python scalars (Dilation.lognorm1_z, Flow.shat1 and the small tables built in
+        ``__init__``): no numpy call on the way; agrees with the batch path to rounding.
+        Extreme scales (|σ|·max|λ| ≥ 600) and G_d without a real eigendecomposition go
+        through Flow.advance1 (overflow-safe).
+        """
         x = np.asarray(x, dtype=float)
-        return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x)
+        t = self._u1
+        if t is None:
+            return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x)
+        a, Mc, R, k, lam, wl, lam_max = t
+        xl = x.reshape(-1).tolist()
+        lin = sum(map(operator.mul, wl, xl))
+        s, z = self.design.dil.lognorm1_z(x)
+        if z is None:
+            return 0.0 - lin
+        fl = self.flow
+        sh, alive = fl.shat1(self.tau, s)
+        if not alive:
+            return 0.0 - lin
+        sigma = s - fl.rho * sh
+        if abs(sigma) * lam_max >= 600.0:
+            return float(self.wn @ fl.advance1(self.tau, x)) - lin
+        w = [cmath.exp(kj * sh) * sum(map(operator.mul, Rj, z))
+             for kj, Rj in zip(k, R, strict=True)]
+        q = 0.0
+        for ai, li, Mi in zip(a, lam, Mc, strict=True):
+            q += ai * math.exp(li * sigma) * sum(map(operator.mul, Mi, w)).real
+        return q - lin
 
     def full_block1(self, x):
         """Single-state fast path of :meth:`full_block`: (n,) -> (n,)."""

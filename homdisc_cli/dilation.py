@@ -287,20 +287,34 @@ class Dilation:
         Vinv, _, _, lam, P = self._py
         xh = [v / m for v in xl]
         lm = log(m)
-        q = sum(xi * sum(map(operator.mul, Pi, xh)) for xi, Pi in zip(xh, P, strict=True))
-        ln_p = lm + 0.5 * log(q)
+        c = xh if self._V_identity else [sum(map(operator.mul, Vi, xh)) for Vi in Vinv]
+        lch = [log(abs(ci)) if ci != 0.0 else -inf for ci in c]  # ln|c_i| of x̂ = x/m
+        # terms of f(s) = Σ a_k exp(l_k − e_k s); f and g at s = 0 (in units of m²)
+        terms = []
+        f0 = g0 = 0.0
+        two_lm = 2.0 * lm
+        for i, j, hij, hpij, e in self._pairs:
+            ci, cj = c[i], c[j]
+            if ci != 0.0 and cj != 0.0:
+                sgn = 1.0 if (ci > 0.0) == (cj > 0.0) else -1.0
+                a, ap, lij = sgn * hij, sgn * hpij, lch[i] + lch[j]
+                w = exp(lij)
+                f0 += a * w
+                g0 += ap * w
+                terms.append((a, ap, lij + two_lm, e))
+        if not f0 > 0.0:  # rounding in the eigenbasis: the quadratic form directly
+            f0 = sum(xi * sum(map(operator.mul, Pi, xh)) for xi, Pi in zip(xh, P, strict=True))
+            g0 = 0.0
+        ln_p = lm + 0.5 * log(f0)  # ln‖x‖
         b1, b2 = ln_p / self.alpha, ln_p / self.beta
         lo, hi = (b1, b2) if b1 <= b2 else (b2, b1)
         pad = 1e-9 * (1.0 + abs(hi) + abs(lo))
         lo, hi = lo - pad, hi + pad
-        c = [sum(map(operator.mul, Vi, xh)) for Vi in Vinv]
-        lc = [log(abs(ci)) + lm if ci != 0.0 else -inf for ci in c]
-        terms = []
-        for i, j, hij, hpij, e in self._pairs:
-            if c[i] != 0.0 and c[j] != 0.0:
-                sgn = 1.0 if (c[i] > 0.0) == (c[j] > 0.0) else -1.0
-                terms.append((sgn * hij, sgn * hpij, lc[i] + lc[j], e))
-        s = 0.5 * (lo + hi)
+        # start: the Newton step from s = 0 (ln f(0) = 2 ln‖x‖, slope −g(0)/f(0)): a
+        # Rayleigh-quotient estimate ln‖x‖ / (½ xᵀ(PG_d + G_dᵀP)x / xᵀPx), in the bracket
+        s = 2.0 * ln_p * f0 / g0 if g0 > 0.0 else 0.5 * (lo + hi)
+        if not lo <= s <= hi:
+            s = 0.5 * (lo + hi)
         tiny, acc = _TINY, self._NEWTON_ACCEPT
         for _ in range(maxiter):
             f = g = 0.0
@@ -327,8 +341,8 @@ class Dilation:
             s = s_new
             if done:
                 break
-        z = [math.copysign(_exp_clip(lci - s * li), ci) if ci != 0.0 else 0.0
-             for ci, lci, li in zip(c, lc, lam, strict=True)]
+        z = [math.copysign(_exp_clip(lci + lm - s * li), ci) if ci != 0.0 else 0.0
+             for ci, lci, li in zip(c, lch, lam, strict=True)]
         return s, z
 
     def norm(self, x):

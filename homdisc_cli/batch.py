@@ -912,7 +912,9 @@ def run_batch(
                        error=_one_line(f"writing outputs: {e}"))
         rows_by_dir[row["dir"]] = row
         if bar is not None:
-            bar.update(task, advance=1, description=f"{row['name']}: {row['status']}")
+            from rich.markup import escape
+
+            bar.update(task, advance=1, description=escape(f"{row['name']}: {row['status']}"))
         if on_case is not None:
             on_case(row)
 

@@ -521,3 +521,16 @@ def test_shipped_configs_all_stages(tmp_path: Path):
     cases = _testcases(_junit(out))
     assert len(cases) == len(list((ROOT / "configs").glob("*.y*ml")))
     assert not any(c.find("failure") is not None or c.find("error") is not None for c in cases)
+
+
+def test_shipped_sweep_config_expands():
+    cases = B.make_cases([ROOT / "configs" / "sweeps"])
+    names = [c["name"] for c in cases]
+    assert len(names) == 6 and all(c["error"] is None for c in cases)
+    assert names[0] == "chain3-sweep[mu=-0.5,h=0.05]"
+    assert names[-1] == "chain3-sweep[mu=0.2,h=0.1]"
+    assert cases[0]["dir"] == "chain3-sweep_mu=-0.5_h=0.05"
+    from homdisc_cli.config import parse_spec
+
+    for c in cases:  # every expanded case is a valid spec
+        parse_spec(c["data"], source=c["source"])

@@ -41,6 +41,8 @@ OBJECTIVES = ("max_margin", "min_cond", "feasibility")
 NORMALIZATIONS = ("x11", "trace", "none")
 DEFAULT_OBJECTIVE = "max_margin"
 DEFAULT_NORMALIZATION = "x11"
+# given X, Y off the eq:LMI equality by more than this are rejected, not polished
+GIVEN_RESIDUAL_MAX = 1e-3
 
 
 @dataclass
@@ -274,6 +276,11 @@ def design_controller(
             raise DesignError("design.X: must be symmetric")
         X = sym(X)
         res_given = lmi_residual(A0, B, Gd, rho, X, Y)
+        if res_given > GIVEN_RESIDUAL_MAX:
+            raise DesignError(
+                f"design.X, design.Y: do not satisfy eq:LMI (relative residual {res_given:.3g} > "
+                f"{GIVEN_RESIDUAL_MAX:g}; rounding alone gives ~1e-5)"
+            )
         if polish:
             X, Y = polish_XY(A0, B, Gd, rho, X, Y)
         source, objective = "given", None

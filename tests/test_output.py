@@ -142,3 +142,17 @@ def test_output_dir_figure(tmp_path):
     od.commit()
     assert (tmp_path / "o" / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "o" / "p.pdf").read_bytes()[:4] == b"%PDF"
+
+
+def test_written_files_are_world_readable_per_umask(tmp_path):
+    """Atomic writes go through mkstemp (mode 0600); the final file follows the umask."""
+    import os
+    import stat
+
+    from homdisc_cli.output import write_json
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    p = tmp_path / "a.json"
+    write_json(p, {"a": 1})
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask

@@ -12,8 +12,8 @@ sampling-free reference), ``advance(tau, x)`` (exact closed-loop flow x(t+τ)) a
 
 Exact-flow schemes: without noise, x_{k+1} = advance(h, x_k) (and the dense points
 advance(τ, x_k)). With a perturbation or measurement noise there is no closed form;
-the loop x' = A x + B u(x + q_m(t)) + q_p(t) is integrated by ``solve_ivp`` (DOP853,
-rtol 1e-10, atol 1e-12·max(1, ‖x0‖)) sample interval by sample interval, so held
+the loop x' = A x + B u(x + q_m(t)) + q_p(t) is integrated by fixed-step classical RK4
+(``IVP_SUBSTEPS`` steps per sample), sample interval by sample interval, so held
 (piecewise-constant) signals are smooth on every integration interval. There
 q_m(t) is the held value of the current sample for random kinds, and the sinusoid at t.
 The recorded u_k of an exact-flow scheme is u(x_k + q_m(t_k)) (the instantaneous
@@ -37,8 +37,7 @@ from .sampling import zoh
 __all__ = ["SimResult", "simulate", "compute_metrics", "n_samples", "sample_times"]
 
 RESIDUAL_FRACTION = 0.2  # residual amplitude: max ‖x_k‖₂ over the last 20% of the horizon
-IVP_RTOL = 1e-10
-IVP_ATOL = 1e-12
+IVP_SUBSTEPS = 20  # RK4 steps per sample for the sampling-free reference with noise
 
 
 @dataclass
@@ -303,12 +302,20 @@ def _run_flow(scheme, x0, t, h, bound, taus):
 
 
 def _run_ivp(A, B, scheme, x0, t, pert, qp, meas, qm, bound, taus):
-    """Exact-flow scheme with noise: solve_ivp interval by interval (see module doc)."""
-    from scipy.integrate import solve_ivp
+    """Exact-flow scheme with noise: fixed-step classical RK4 (see module doc).
 
+    An adaptive solver is the wrong tool here: with noise the sampling-free loop chatters
+    on a tiny scale around the origin, where the field is only Hölder (μ < 0), and an
+    adaptive DOP853 step control then takes minutes per trajectory. RK4 with
+    ``IVP_SUBSTEPS`` (rounded up to a multiple of the dense-output points) steps per
+    sample costs a fixed 4·IVP_SUBSTEPS control evaluations per sample; held signals are
+    constant on each sample interval, the sinusoid is evaluated at the RK4 stages.
+    """
     n = x0.shape[0]
     K = len(t) - 1
-    atol = IVP_ATOL * max(1.0, _norm(x0))
+    J = len(taus)
+    per = -(-IVP_SUBSTEPS // (J + 1))  # substeps between dense points
+    M = per * (J + 1)
     xs = [x0]
     us, xms, dense = [], [], []
     x = x0
@@ -329,24 +336,31 @@ def _run_ivp(A, B, scheme, x0, t, pert, qp, meas, qm, bound, taus):
             us.append(np.asarray(scheme.continuous(xm), dtype=float).reshape(-1))
 
             def rhs(tt, y, k=k):
-                u = scheme.continuous(y + q_at(meas, qm, k, tt))
-                return A @ y + B @ u + q_at(pert, qp, k, tt)
+                u = np.asarray(scheme.continuous(y + q_at(meas, qm, k, tt)), dtype=float)
+                return A @ y + B @ u.reshape(-1) + q_at(pert, qp, k, tt)
 
-            t_eval = np.concatenate([t[k] + taus, [t[k + 1]]])
-            sol = solve_ivp(rhs, (t[k], t[k + 1]), x, method="DOP853", t_eval=t_eval,
-                            rtol=IVP_RTOL, atol=atol)
-            if sol.status < 0 or sol.y.shape[1] != len(t_eval):
-                diverged_at, reason = float(t[k + 1]), f"integration failed: {sol.message}"
-                break
-            xn = sol.y[:, -1]
+            dt = (t[k + 1] - t[k]) / M
+            y, tt, pts = x, t[k], []
+            for j in range(M):
+                k1 = rhs(tt, y)
+                k2 = rhs(tt + 0.5 * dt, y + 0.5 * dt * k1)
+                k3 = rhs(tt + 0.5 * dt, y + 0.5 * dt * k2)
+                k4 = rhs(tt + dt, y + dt * k3)
+                y = y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                tt = t[k] + (j + 1) * dt
+                if not np.all(np.isfinite(y)):
+                    break
+                if (j + 1) % per == 0 and j + 1 < M:
+                    pts.append(y)
+            xn = y
             r = _check_state(xn, bound)
             if r is not None:
                 diverged_at, reason = float(t[k + 1]), r
                 if r != "state not finite":
                     xs.append(xn)
                 break
-            if len(taus):
-                dense.append(sol.y[:, :-1].T)
+            if J:
+                dense.append(np.array(pts))
             xs.append(xn)
             x = xn
     return np.array(xs), us, xms, dense, diverged_at, reason

@@ -54,14 +54,19 @@ TARGETS = {
 # timing
 
 
-def timeit(fn, repeats: int = 5, warmup: int = 1, min_time: float = 0.0) -> dict:
-    """Median / min of ``repeats`` runs of fn() (seconds), after ``warmup`` runs.
+def timeit(fn, repeats: int = 5, warmup: int = 1, min_time: float = 0.0,
+           warmup_time: float = 0.0) -> dict:
+    """Median / min of ``repeats`` runs of fn() (seconds), after ``warmup`` runs (and at
+    least ``warmup_time`` seconds of them).
 
     With ``min_time`` > 0 each run loops fn until at least that long and reports the
     time per call (for microsecond-scale functions).
     """
-    for _ in range(warmup):
+    t_w = time.perf_counter()
+    k = 0
+    while k < warmup or time.perf_counter() - t_w < warmup_time:
         fn()
+        k += 1
     times, cpu = [], []
     for _ in range(repeats):
         k, t0, c0 = 0, time.perf_counter(), time.process_time()
@@ -73,7 +78,8 @@ def timeit(fn, repeats: int = 5, warmup: int = 1, min_time: float = 0.0) -> dict
                 break
         times.append(el / k)
         cpu.append((time.process_time() - c0) / k)
-    return {"median": statistics.median(times), "min": min(times), "repeats": repeats,
+    return {"median": statistics.median(times), "min": min(times), "max": max(times),
+            "repeats": repeats,
             "cpu_median": statistics.median(cpu)}
 
 
@@ -157,6 +163,7 @@ def bench_norm(design, label: str, N: int, N_naive: int, repeats: int) -> dict:
     t = timeit(lambda: dil.lognorm(X), repeats=repeats)
     rate = N / t["median"]
     sub = X[:N_naive]
+    naive_lognorm(sub[0], design.Gd, design.P, dil.alpha, dil.beta)  # warm-up
     t0 = time.perf_counter()
     s_naive = np.array([naive_lognorm(x, design.Gd, design.P, dil.alpha, dil.beta) for x in sub])
     t_naive = (time.perf_counter() - t0) / N_naive
@@ -173,10 +180,11 @@ def bench_norm(design, label: str, N: int, N_naive: int, repeats: int) -> dict:
 def bench_control(design, h: float, label: str, N: int, N_naive: int, repeats: int) -> dict:
     sch = make_scheme("consistent", design, h)
     x = np.array([0.3, -0.7, 0.2] + [0.1] * (design.n - 3))[: design.n]
-    t1 = timeit(lambda: sch.control(x), repeats=repeats, min_time=0.2)
+    t1 = timeit(lambda: sch.control(x), repeats=3 * repeats, min_time=0.2, warmup_time=0.5)
     X = random_states(N, design.n, seed=2)
     tb = timeit(lambda: sch.batch(X), repeats=repeats)
     sub = X[:N_naive]
+    naive_consistent_u(design, h, sub[0])  # warm-up
     t0 = time.perf_counter()
     u_naive = np.array([naive_consistent_u(design, h, xi) for xi in sub])
     t_naive = (time.perf_counter() - t0) / N_naive
@@ -186,6 +194,7 @@ def bench_control(design, h: float, label: str, N: int, N_naive: int, repeats: i
     return {
         "case": label, "n": design.n, "h": h,
         "one_call_s": t1["median"], "one_call_min_s": t1["min"],
+        "one_call_max_s": t1["max"],
         "one_call_cpu_s": t1["cpu_median"], "batch_N": N, "batch_time_s": tb["median"],
         "batch_per_state_s": tb["median"] / N, "naive_per_call_s": t_naive,
         "naive_calls_timed": N_naive,
@@ -385,7 +394,8 @@ def print_table(r: dict) -> None:
                      f"{b['naive_rate_states_per_s']:.3g} states/s", f"{b['speedup']:.0f}×"))
     for b in r["control"]:
         rows.append((f"consistent u, {b['case']}, one call",
-                     f"{fmt_t(b['one_call_s'])} (CPU {fmt_t(b['one_call_cpu_s'])})",
+                     f"{fmt_t(b['one_call_s'])} (min {fmt_t(b['one_call_min_s'])}, "
+                     f"max {fmt_t(b['one_call_max_s'])})",
                      fmt_t(b["naive_per_call_s"]), f"{b['speedup_one']:.0f}×"))
         rows.append((f"consistent u, {b['case']}, per state in batch {b['batch_N']:.0e}",
                      fmt_t(b["batch_per_state_s"]), fmt_t(b["naive_per_call_s"]),

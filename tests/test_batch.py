@@ -464,7 +464,7 @@ def test_dask_missing_is_a_clear_error(specs: Path, tmp_path: Path, monkeypatch)
 def test_dask_local_cluster(specs: Path, tmp_path: Path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(processes=False, n_workers=1, threads_per_worker=1,
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address=":0") as cluster:
         out = tmp_path / "out"
         res = B.run_batch([specs], out, stages="design", scheduler=cluster.scheduler_address,
                           progress=False)

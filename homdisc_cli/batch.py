@@ -678,17 +678,24 @@ def _run_local(cases, stages, options, jobs, on_done):
     ex.shutdown(wait=True)
 
 
-def _run_dask(cases, stages, options, scheduler, on_done):
+def _dask_client(scheduler: str):
+    """A ``distributed.Client`` connected to ``scheduler`` (HomdiscError if Dask is missing
+    or the scheduler cannot be reached)."""
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise HomdiscError(
             "--scheduler needs Dask: install the optional extra, pip install 'homdisc[dask]'"
         ) from None
     try:
-        client = Client(scheduler, timeout="20s")
-    except (OSError, TimeoutError) as e:
-        raise HomdiscError(f"--scheduler {scheduler}: cannot connect: {e}") from None
+        return Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as e:
+        raise HomdiscError(f"--scheduler {scheduler}: cannot connect: {_one_line(e)}") from None
+
+
+def _run_dask(cases, stages, options, client, on_done):
+    from distributed import as_completed
+
     try:
         futs = client.map(_run_task, [(c, list(stages), options) for c in cases], pure=False)
         by_key = {f.key: c for f, c in zip(futs, cases, strict=True)}
@@ -885,6 +892,7 @@ def run_batch(
         raise OutputError(f"{out_root}: exists and is not a directory")
     cases = make_cases(paths)
     options = {"fail_on_divergence": bool(fail_on_divergence)}
+    client = _dask_client(scheduler) if scheduler else None  # connect before anything runs
     rows_by_dir: dict[str, dict[str, Any]] = {}
 
     bar = None
@@ -919,8 +927,8 @@ def run_batch(
             on_case(row)
 
     try:
-        if scheduler:
-            _run_dask(cases, st, options, scheduler, on_done)
+        if client is not None:
+            _run_dask(cases, st, options, client, on_done)
         else:
             _run_local(cases, st, options, jobs, on_done)
     finally:

@@ -599,8 +599,7 @@ def run_case(case: dict[str, Any], stages: Sequence[str], options: dict[str, Any
             ts = time.perf_counter()
             info: dict[str, Any] = {}
             try:
-                with contextlib.redirect_stdout(io.StringIO()):
-                    res, code = _call_stage(st, spec, out, options)
+                res, code = _call_stage(st, spec, out, options)
                 code = int(code)
                 info["exit_code"] = code
                 info["status"] = {0: "ok", 1: "failed"}.get(code, "error")

@@ -208,21 +208,26 @@ class Dilation:
         with np.errstate(over="ignore", invalid="ignore", under="ignore"):
             for _ in range(maxiter):
                 if fast:
-                    z = sg * np.exp(base - lam * s)
+                    # scaled: z = e^{M} z̃ with max|z̃_i| = 1, so f = e^{2M} f̃ never overflows
+                    E = base - lam * s
+                    M = E.max(axis=0)
+                    z = sg * np.exp(E - M)
                     f = np.sum((self.H @ z) * z, axis=0)
                     g = np.sum((self.Hp @ z) * z, axis=0)
+                    lf = 2.0 * M + np.log(np.maximum(f, _TINY))
                 else:
                     Xi = Xt if idx is None else Xt[:, idx]
                     y = self.apply(-s, Xi.T).T
                     f = np.sum((self.P @ y) * y, axis=0)
                     g = np.sum((self.PG @ y) * y, axis=0)
-                lf = np.log(np.maximum(f, _TINY))
+                    # overflow (inf or inf - inf) only happens when d(-s)x is too large
+                    lf = np.where(np.isfinite(f), np.log(np.maximum(f, _TINY)), np.inf)
                 # ln f is decreasing in s: the root is right of s where ln f > 0
                 lo = np.where(lf > 0, s, lo)
                 hi = np.where(lf < 0, s, hi)
-                step = f * lf / np.maximum(g, _TINY)
+                step = lf * (f / np.maximum(g, _TINY))  # Newton on ln f: f/g = -1/(ln f)'
                 s_new = s + step
-                bad = ~((s_new >= lo) & (s_new <= hi)) | ~np.isfinite(s_new)
+                bad = ~((s_new >= lo) & (s_new <= hi)) | ~np.isfinite(s_new) | ~np.isfinite(g)
                 s_new = np.where(bad, 0.5 * (lo + hi), s_new)
                 scale = 1.0 + np.abs(s)
                 done = (np.abs(s_new - s) <= tol * scale) | (lf == 0)
@@ -317,17 +322,15 @@ class Dilation:
             s = 0.5 * (lo + hi)
         tiny, acc = _TINY, self._NEWTON_ACCEPT
         for _ in range(maxiter):
+            # scaled by the largest exponent M: f = e^M f̃, no overflow anywhere
+            M = max(lcc - e * s for _, _, lcc, e in terms)
             f = g = 0.0
             for a, ap, lcc, e in terms:
-                t = lcc - e * s
-                w = exp(t) if t < 709.0 else inf
+                w = exp(lcc - e * s - M)
                 f += a * w
                 g += ap * w
-            if f < inf:
-                lf = log(f if f > tiny else tiny)
-                step = f * lf / (g if g > tiny else tiny)
-            else:
-                lf, step = inf, math.nan
+            lf = M + log(f if f > tiny else tiny)
+            step = lf * f / (g if g > tiny else tiny)
             if lf > 0:
                 lo = s
             elif lf < 0:

@@ -148,3 +148,22 @@ def test_defective_generator_falls_back_to_expm():
     x = np.array([0.3, -2.0])
     s = dil.lognorm(x)
     assert np.linalg.norm(expm(-s * Gd) @ x) == pytest.approx(1.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("n, mu", [(8, -1.0), (5, -0.9), (6, -0.5)])
+@pytest.mark.parametrize("scale", [1e-300, 1e-197, 1e300])
+def test_widely_spread_generator_extremes(n, mu, scale):
+    """G_d eigenvalues from 1 to 1 − μ(n−1): at extreme scales d(−s)x overflows for most s
+    in the bracket; batch and single-state paths must still find the root (no overflow)."""
+    A = np.diag(np.ones(n - 1), 1)
+    B = np.zeros((n, 1))
+    B[-1, 0] = 1.0
+    d = design_controller(A, B, mu, 1.0)
+    X = np.random.default_rng(0).standard_normal((30, n)) * scale
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s, y = d.dil.lognorm(X, return_projection=True)
+        s1 = np.array([d.dil.lognorm1(x)[0] for x in X])
+    assert np.all(np.isfinite(y))
+    np.testing.assert_allclose(d.dil.pnorm(y), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(s1, s, rtol=1e-14, atol=1e-12)

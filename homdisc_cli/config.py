@@ -29,6 +29,7 @@ from pydantic import (
 )
 
 from .errors import SpecError
+from .linalg import controllability_index as _controllability_index
 
 __all__ = [
     "SCHEMES",
@@ -57,7 +58,6 @@ NORMALIZATIONS: tuple[str, ...] = ("x11", "trace", "none")
 NOISE_KINDS: tuple[str, ...] = ("none", "uniform", "sinusoid", "gaussian")
 
 #: relative tolerance of the rank test used for ñ / controllability
-RANK_RTOL = 1e-9
 #: relative tolerance of the symmetry test of a user-given X
 SYM_RTOL = 1e-8
 
@@ -102,32 +102,11 @@ def _shape_str(shape: tuple[int, int]) -> str:
 
 
 def controllability_index(A: np.ndarray, B: np.ndarray) -> tuple[int | None, int]:
-    """(ñ, r): ñ the smallest k with rank[B, AB, …, A^{k−1}B] = n (None if none),
-    r the rank of the full controllability matrix [B, AB, …, A^{n−1}B].
-
-    The rank test is relative: singular values below RANK_RTOL·σ_max(block
-    columns scaled to unit norm) count as zero.
-    """
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
-    n = A.shape[0]
-    cols = []
-    blk = B
-    rank = 0
-    for k in range(1, n + 1):
-        cols.append(blk)
-        C = np.hstack(cols)
-        if not np.all(np.isfinite(C)):
-            raise _FieldError("A, B", "entries too large: [B, AB, ...] overflows")
-        norms = np.linalg.norm(C, axis=0)
-        norms[norms == 0] = 1.0
-        s = np.linalg.svd(C / norms, compute_uv=False)
-        rank = int(np.sum(s > RANK_RTOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
-        if rank == n:
-            return k, rank
-        with np.errstate(over="ignore", invalid="ignore"):
-            blk = A @ blk
-    return None, rank
+    """(ñ, rank) of :func:`homdisc_cli.linalg.controllability_index`, overflow as a field error."""
+    try:
+        return _controllability_index(A, B)
+    except OverflowError as exc:
+        raise _FieldError("A, B", str(exc)) from None
 
 
 # ----------------------------------------------------------------------------

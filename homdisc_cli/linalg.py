@@ -6,28 +6,47 @@ import numpy as np
 
 from .errors import DesignError
 
-
-def ctrb_blocks(A: np.ndarray, B: np.ndarray, k: int) -> np.ndarray:
-    """Return [B, AB, ..., A^{k-1}B]."""
-    cols = [B]
-    for _ in range(k - 1):
-        cols.append(A @ cols[-1])
-    return np.hstack(cols)
+#: rank test of the controllability matrix: singular values below RANK_RTOL·σ_max (after
+#: scaling every column to unit norm) count as zero
+RANK_RTOL = 1e-9
 
 
-def ctrb_index(A: np.ndarray, B: np.ndarray, tol: float | None = None) -> int | None:
-    """ñ: the smallest k with rank[B, AB, ..., A^{k-1}B] = n (thm:hom_control, item 1).
+def controllability_index(A: np.ndarray, B: np.ndarray) -> tuple[int | None, int]:
+    """(ñ, r): ñ the smallest k with rank[B, AB, …, A^{k−1}B] = n (None if none),
+    r the rank of the full controllability matrix [B, AB, …, A^{n−1}B].
 
-    Returns ``None`` when the pair (A, B) is not controllable.
+    The rank test is relative (see :data:`RANK_RTOL`), so rounded user matrices and
+    badly scaled pairs are judged alike. Raises OverflowError when the powers overflow.
     """
     A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     n = A.shape[0]
+    B = np.asarray(B, dtype=float).reshape(n, -1)
+    cols = []
+    blk = B
+    rank = 0
     for k in range(1, n + 1):
-        C = ctrb_blocks(A, B, k)
-        if np.linalg.matrix_rank(C, tol=tol) == n:
-            return k
-    return None
+        cols.append(blk)
+        C = np.hstack(cols)
+        if not np.all(np.isfinite(C)):
+            raise OverflowError("entries too large: [B, AB, ...] overflows")
+        norms = np.linalg.norm(C, axis=0)
+        norms[norms == 0] = 1.0
+        s = np.linalg.svd(C / norms, compute_uv=False)
+        rank = int(np.sum(s > RANK_RTOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
+        if rank == n:
+            return k, rank
+        with np.errstate(over="ignore", invalid="ignore"):
+            blk = A @ blk
+    return None, rank
+
+
+def ctrb_index(A: np.ndarray, B: np.ndarray) -> int | None:
+    """ñ: the smallest k with rank[B, AB, ..., A^{k-1}B] = n (thm:hom_control, item 1);
+    ``None`` when the pair (A, B) is not controllable."""
+    try:
+        return controllability_index(A, B)[0]
+    except OverflowError:
+        return None
 
 
 def nilpotency_residual(A: np.ndarray) -> float:

@@ -32,6 +32,13 @@ _EXPORTS: dict[str, str] = {
     "make_scheme": "sampling",
     "SCHEMES": "sampling",
     "zoh": "sampling",
+    "simulate": "simulate",
+    "certify_design": "certify",
+    "design_blocks": "multi",
+    "make_multi_scheme": "multi",
+    "run_design": "app_design",
+    "run_simulate": "app_simulate",
+    "run_certify": "app_certify",
 }
 
 __all__ = ["__version__", *_EXPORTS]

@@ -248,6 +248,11 @@ def design_controller(
     G0, Y0, res0 = solve_G0_Y0(A, B)
     if res0 > 1e-8:
         raise DesignError(f"eq:Y_0G_0 has no solution (residual {res0:.3g})")
+    # least-squares round-off (~1e-16) is not structure: under Assumption 1, Y0 = 0 and G0
+    # has integer eigenvalues (Remark rem:Gd_diag); report exact zeros
+    chop = 1e-12 * max(1.0, float(np.abs(G0).max()))
+    G0 = np.where(np.abs(G0) < chop, 0.0, G0)
+    Y0 = np.where(np.abs(Y0) < chop, 0.0, Y0)
     eye = np.eye(n)
     G0mI = G0 - eye
     if np.linalg.cond(G0mI) > 1e12:

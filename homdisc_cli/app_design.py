@@ -8,12 +8,9 @@ block for a multi-input spec) and writes ``gains.json`` and ``gains.yaml`` (SPEC
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 from pathlib import Path
 from typing import Any
 
-from .errors import SpecError
 from .output import OutputDir
 
 __all__ = ["design_gains", "run_design"]
@@ -22,13 +19,9 @@ __all__ = ["design_gains", "run_design"]
 def design_gains(spec: Any) -> dict[str, Any]:
     """Run the design for a loaded spec; returns the gains dict (SPEC §14) with ``name``."""
     if spec.is_multi:
-        if importlib.util.find_spec("homdisc_cli.multi") is None:
-            raise SpecError(f"{spec.source}: multi-input specs: not supported yet")
-        multi = importlib.import_module("homdisc_cli.multi")
-        result = multi.design_blocks(**spec.multi_design_kwargs())
-        gains = result.to_dict() if hasattr(result, "to_dict") else result
-        if isinstance(gains, list):
-            gains = {"blocks": gains}
+        from .multi import design_blocks
+
+        gains = design_blocks(**spec.multi_design_kwargs()).to_dict()
     else:
         from .design import design_controller
 

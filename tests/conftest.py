@@ -7,7 +7,6 @@ used by test_config.py (load_spec level) and test_cli_design.py (exit 2).
 from __future__ import annotations
 
 import copy
-import importlib.util
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,6 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
-HAS_MULTI = importlib.util.find_spec("homdisc_cli.multi") is not None
 
 CHAIN3: dict[str, Any] = {
     "name": "chain3",

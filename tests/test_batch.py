@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import io
 import json
 import sys
@@ -397,13 +396,7 @@ def test_rerun_replaces_case_directory(specs: Path, tmp_path: Path, monkeypatch)
 # ----------------------------------------------------------------------------
 # the real stages (when the certify / simulate apps exist)
 
-_HAVE_APPS = all(
-    importlib.util.find_spec(m) is not None
-    for m in ("homdisc_cli.app_certify", "homdisc_cli.app_simulate")
-)
 
-
-@pytest.mark.skipif(not _HAVE_APPS, reason="certify / simulate apps not available")
 def test_real_stages_one_case(tmp_path: Path):
     d = tmp_path / "c"
     d.mkdir()
@@ -423,7 +416,6 @@ def test_real_stages_one_case(tmp_path: Path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _HAVE_APPS, reason="certify / simulate apps not available")
 def test_all_stages_real(specs: Path, tmp_path: Path):
     out = tmp_path / "out"
     res = B.run_batch([specs], out, jobs=1, progress=False)
@@ -507,7 +499,6 @@ def test_shipped_configs_design_stage(tmp_path: Path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _HAVE_APPS, reason="certify / simulate apps not available")
 def test_shipped_configs_all_stages(tmp_path: Path):
     """The issue's acceptance run: `homdisc batch configs/ -o out/` (all stages)."""
     from typer.testing import CliRunner

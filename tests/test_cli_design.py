@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import BAD_SPECS, CONFIGS, HAS_MULTI, ROOT, chain3, multi
+from conftest import BAD_SPECS, CONFIGS, ROOT, chain3
 
 from homdisc_cli import __version__
 from homdisc_cli.config import load_spec
@@ -78,15 +78,6 @@ def test_design_out_is_a_file(cli, tmp_path):
     assert r.exit_code == 2
     assert r.stderr.strip().splitlines() == [f"error: {out}: exists and is not a directory"]
     assert out.read_text() == "not a dir"
-
-
-def test_multi_input_design_without_multi_module(write_spec, cli, tmp_path):
-    if HAS_MULTI:
-        pytest.skip("homdisc_cli.multi exists")
-    out = tmp_path / "out"
-    _assert_bad_input(
-        cli("design", write_spec(multi()), "-o", out), out, ["multi-input specs: not supported yet"]
-    )
 
 
 def test_usage_errors_exit_2(cli, tmp_path):
@@ -178,8 +169,6 @@ def test_design_failure_keeps_previous_output(cli, write_spec, tmp_path):
 @pytest.mark.parametrize("config", ALL_CONFIGS, ids=[p.stem for p in ALL_CONFIGS])
 def test_every_shipped_config_designs(config, cli, tmp_path):
     spec = load_spec(config)
-    if spec.is_multi and not HAS_MULTI:
-        pytest.skip("multi-input design (homdisc_cli.multi) not available yet")
     out = tmp_path / "out"
     r = cli("design", config, "-o", out)
     assert r.exit_code == 0, r.stderr

@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 import pytest
 import yaml
-from conftest import CONFIGS, HAS_MULTI, chain3
+from conftest import CONFIGS, chain3
 from scipy.integrate import solve_ivp
 
 from homdisc_cli.app_simulate import NOT_NILPOTENT_WARNING, compute_simulate, run_simulate
@@ -469,7 +469,6 @@ def test_compute_simulate_scheme_selection_and_t_final():
     assert run.summary["t_final"] == 1.0
 
 
-@pytest.mark.skipif(not HAS_MULTI, reason="multi-input module not available")
 def test_run_simulate_multi_input_cascade():
     sp = load_spec(CONFIGS / "paper_cascade.yaml")
     summary, code = run_simulate(sp, None, schemes=["consistent"])

@@ -24,7 +24,6 @@ outside Assumptions 1–2 or bad input raises :class:`~homdisc_cli.errors.Homdis
 
 from __future__ import annotations
 
-import importlib
 import sys
 import time
 from collections.abc import Callable
@@ -34,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from . import multi
 from .errors import HomdiscError
 from .output import OutputDir
 
@@ -135,7 +135,6 @@ def compute_certify(
     cb_ctx = progress_bar(bool(progress)) if not callable(progress) else _given(progress)
     with cb_ctx as cb:
         if spec.is_multi:
-            multi = importlib.import_module("homdisc_cli.multi")
             md = multi.design_blocks(**spec.multi_design_kwargs())
             nb = len(md.designs)
 

@@ -23,13 +23,13 @@ raises :class:`~homdisc_cli.errors.HomdiscError`; the CLI maps it to exit 2).
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import multi
 from .errors import SpecError
 from .noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
 from .output import OutputDir
@@ -102,7 +102,6 @@ def _build(spec: Any, names: list[str], warnings: list[str]):
     """(A, B, {name: scheme}, hnorm function or None, extra summary fields)."""
     h = float(spec.h)
     if spec.is_multi:
-        multi = importlib.import_module("homdisc_cli.multi")
         md = multi.design_blocks(**spec.multi_design_kwargs())
         schemes = {nm: multi.make_multi_scheme(nm, md, h) for nm in names}
         return md.A, md.B, schemes, None, {"multi": md}
@@ -123,7 +122,6 @@ def _build(spec: Any, names: list[str], warnings: list[str]):
 
 
 def _block_metrics(md, res: SimResult, tol: float) -> list[dict]:
-    multi = importlib.import_module("homdisc_cli.multi")
     Z = res.x if md.transform is None else md.transform.to_z(res.x)
     return multi.block_metrics(res.t, Z, md.blocks, tol)
 

@@ -85,6 +85,7 @@ from typing import Any
 
 import yaml
 
+from .config import SpecLoader
 from .errors import HomdiscError, SpecError
 
 __all__ = [
@@ -170,8 +171,9 @@ def discover(paths: Iterable[str | Path]) -> list[tuple[str, Path | None, str | 
 # sweeps
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that rejects duplicate mapping keys (like ``load_spec``)."""
+class _UniqueKeyLoader(SpecLoader):
+    """The spec loader (safe, YAML 1.2 floats) rejecting duplicate mapping keys, like
+    ``load_spec``."""
 
 
 def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):

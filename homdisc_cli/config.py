@@ -13,6 +13,7 @@ Assumption 1) are left to the numeric core.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any, Literal
 
@@ -662,6 +663,22 @@ def _yaml_message(err: yaml.YAMLError, source: str) -> str:
     return _one_line(f"{source}: invalid YAML{where}: {problem}")
 
 
+class SpecLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that also reads exponent floats without a dot (``1e-9``).
+
+    PyYAML follows YAML 1.1, where ``1e-9`` is a *string*; engineers write tolerances that
+    way, so homdisc resolves it as YAML 1.2 does. Nothing else changes: still safe
+    (no Python tags).
+    """
+
+
+SpecLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
 def _duplicate_key(node: yaml.Node) -> tuple[str, int] | None:
     """First duplicate mapping key in a composed YAML tree, as (key, line)."""
     stack = [node]
@@ -699,7 +716,7 @@ def parse_spec(data: Any, source: str = "<spec>", default_name: str | None = Non
 
 
 def load_spec(path: str | Path) -> Spec:
-    """Read and validate a YAML spec file (``yaml.safe_load`` only)."""
+    """Read and validate a YAML spec file (safe loading only: :class:`SpecLoader`)."""
     p = Path(path)
     source = str(path)
     try:
@@ -713,8 +730,8 @@ def load_spec(path: str | Path) -> Spec:
     except OSError as e:
         raise SpecError(_one_line(f"{source}: cannot read: {e.strerror or e}")) from None
     try:
-        data = yaml.safe_load(text)
-        dup = _duplicate_key(yaml.compose(text, Loader=yaml.SafeLoader)) if data else None
+        data = yaml.load(text, Loader=SpecLoader)  # noqa: S506 (a SafeLoader subclass)
+        dup = _duplicate_key(yaml.compose(text, Loader=SpecLoader)) if data else None
     except yaml.YAMLError as e:
         raise SpecError(_yaml_message(e, source)) from None
     if dup is not None:

@@ -284,3 +284,21 @@ def test_roundtrip_dump_and_reload(tmp_path):
 def test_load_accepts_str_path():
     assert load_spec(str(CONFIGS / "paper_si_ft.yaml")).name == "paper-si-ft"
     assert isinstance(Path(load_spec(CONFIGS / "paper_si_ft.yaml").source), Path)
+
+
+def test_exponent_floats_without_dot_are_numbers(tmp_path):
+    """YAML 1.1 reads `1e-9` as a string; the spec loader reads it as YAML 1.2 does."""
+    from homdisc_cli.config import load_spec
+
+    p = tmp_path / "s.yaml"
+    p.write_text(
+        "A: [[0, 1], [0, 0]]\nB: [[0], [1]]\nmu: -5e-1\nrho: 2E0\nh: 5e-2\n"
+        "simulation: {x0: [1e-300, -1e+2], t_final: 1, settle_tol: 1e-9}\n"
+    )
+    sp = load_spec(p)
+    assert (sp.mu, sp.rho, sp.h) == (-0.5, 2.0, 0.05)
+    assert sp.simulation.settle_tol == 1e-9 and list(sp.simulation.x0) == [1e-300, -100.0]
+    p.write_text("A: [[0, 1], [0, 0]]\nB: [[0], [1]]\nmu: 1e\nrho: 1\nh: 0.1\n"
+                 "simulation: {x0: [1, 0], t_final: 1}\n")
+    with pytest.raises(SpecError, match="mu"):
+        load_spec(p)  # '1e' is not a number: still a string, still rejected

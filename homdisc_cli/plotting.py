@@ -91,6 +91,12 @@ def _column(ax, r, hn, tol):
     a.set_ylabel("control")
     a.legend(loc="upper right", fontsize=8)
     a.grid(alpha=0.3)
+    for b, v in ((ax[0], xs), (ax[1], r.u)):  # identically zero data (x0 = 0): no flat axis
+        with np.errstate(invalid="ignore"):
+            fin = np.asarray(v)[np.isfinite(v)]
+        if fin.size == 0 or fin.max() == fin.min():
+            c = float(fin[0]) if fin.size else 0.0
+            b.set_ylim(c - 1.0, c + 1.0)
     # --- log-scale norms
     a = ax[2]
     with np.errstate(over="ignore", invalid="ignore"):
@@ -116,6 +122,8 @@ def _column(ax, r, hn, tol):
         lo = max(lo, tol * 1e-6, 1e-300)
         hi = float(finite.max()) * 10.0
         a.set_ylim(lo, max(hi, lo * 100))
+    else:  # ‖x_k‖ = 0 throughout (x0 = 0): nothing to draw on a log axis
+        a.set_ylim(tol * 1e-3, 1.0)
     if show_tol:
         a.axhline(tol, color="0.5", lw=0.7, ls=":", label=f"tol {tol:.0e}")
     a.legend(loc="lower left", fontsize=7)

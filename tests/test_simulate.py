@@ -527,3 +527,19 @@ def test_cli_warns_for_non_nilpotent(cli, write_spec, tmp_path):
     assert "warning: A is not nilpotent" in res.stderr
     js = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert js["warnings"] == [NOT_NILPOTENT_WARNING]
+
+
+def test_run_simulate_from_exact_zero(tmp_path):
+    """x0 = 0 (the equilibrium): every scheme stays at 0, settles at t = 0, and the figure
+    is drawn without warnings (no flat or empty log axis)."""
+    import warnings
+
+    sp = load_spec(CONFIGS / "paper_si_ft.yaml")
+    sp.simulation.x0 = [0.0, 0.0, 0.0]
+    sp.simulation.t_final = 0.5
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        summary, code = run_simulate(sp, tmp_path / "o")
+    assert code == 0 and (tmp_path / "o" / "comparison.png").stat().st_size > 0
+    for m in summary["schemes"].values():
+        assert m["settling_time"] == 0 and m["max_norm"] == 0 and not m["diverged"]

@@ -22,6 +22,11 @@ import numpy as np
 
 from .linalg import spd_sqrt
 
+#: states with δ_eff = |μ|ρτ‖x‖_d^μ at most this are advanced by the variation-of-constants
+#: quadrature (Flow._setup_quadrature) instead of the closed form
+FLOW_QUAD_DELTA = 1e-2
+FLOW_QUAD_NODES = 12
+
 
 class Flow:
     """Precomputed closed-form flow for a :class:`~homdisc_cli.design.Design` (μ ≠ 0)."""
@@ -49,6 +54,7 @@ class Flow:
             self.om = 1j * w  # e^{wφ} = e^{-i(iw)φ}
             self.left, self.right = V, np.linalg.inv(V)
             self.exact_rotation = False
+        self._setup_quadrature()
         self._lam_max = float(np.max(np.abs(self.dil.lam)))
 
     # ----------------------------------------------------------------- pieces
@@ -111,17 +117,82 @@ class Flow:
                 )
         return out[0] if r.ndim == 0 else out.reshape(r.shape + (n, n))
 
-    def advance_from(self, tau, s, y):
+    def advance_from(self, tau, s, y, x=None):
         """Q_τ(e^s) x where y = d(−s)x (unit P-norm), s = ln‖x‖_d; batched (N,), (N, n).
 
-        Returns x(t+τ) (zeros where the trajectory has reached the origin).
+        Returns x(t+τ) (zeros where the trajectory has reached the origin). States whose
+        δ_eff = |μ|ρτ‖x‖_d^μ ≤ FLOW_QUAD_DELTA go through :meth:`_advance_quad`, which uses
+        ``x`` itself when given (else d(s)y).
         """
         s = np.asarray(s, dtype=float)
+        y = np.asarray(y, dtype=float)
         sh, alive = self.shat(tau, s)
-        out = np.zeros_like(np.asarray(y, dtype=float))
-        if np.any(alive):
-            w = self.rotate(sh[alive], y[alive]).real
-            out[alive] = self.dil.apply(s[alive] - self.rho * sh[alive], w)
+        out = np.zeros_like(y)
+        q = alive & self._quad_rows(tau, s)
+        d = alive & ~q
+        if np.any(d):
+            w = self.rotate(sh[d], y[d]).real
+            out[d] = self.dil.apply(s[d] - self.rho * sh[d], w)
+        if np.any(q):
+            out[q] = self._advance_quad(tau, s[q], y[q], None if x is None else x[q])
+        return out
+
+    # ------------------------------------------------- variation-of-constants form
+    def _setup_quadrature(self):
+        """x(t+τ) = e^{Aτ}x + ∫_0^τ e^{A(τ−t)} B u(x(t)) dt with u(x(t)) =
+        e^{(1+μ)(s−ρŝ(t))} K e^{Ãŝ(t)} d(−s)x (K0 = 0, A nilpotent: Assumption 1).
+
+        For a state far from the time scale τ (δ_eff = |μ|ρτ‖x‖_d^μ small: ‖x‖ huge for
+        μ < 0, tiny for μ > 0) the closed form d(σ)e^{Ãŝ}d(−s)x amplifies the rounding of
+        its slow components by up to e^{(λmax−λmin)|s|}; this form is well scaled (the
+        state barely moves on its own time scale), and e^{At} = Σ_{k<n} t^k A^k/k! is exact.
+        Gauss–Legendre in t (the integrand is analytic, nearest singularity at t/τ = 1/δ_eff).
+        """
+        d = self.design
+        self._quad = None
+        K0_zero = float(np.abs(d.K0).max()) <= 1e-13 * (1.0 + float(np.abs(d.K).max()))
+        if not (d.assumption1 and K0_zero and d.m == 1):
+            return
+        from math import factorial
+
+        from numpy.polynomial.legendre import leggauss
+
+        n = d.n
+        Ak = [np.linalg.matrix_power(d.A, k) / factorial(k) for k in range(n)]
+        xg, wg = leggauss(FLOW_QUAD_NODES)
+        self._quad = (
+            np.stack(Ak),  # A^k/k!
+            np.stack([a @ d.B[:, 0] for a in Ak]),  # A^k B/k!
+            0.5 * (xg + 1.0),  # nodes on [0, 1] (t = τ·node)
+            0.5 * wg,
+            d.K[0] @ self.left,
+        )
+
+    def _quad_rows(self, tau, s):
+        if self._quad is None:
+            return np.zeros(np.shape(s), dtype=bool)
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            deff = abs(self.mu) * self.rho * tau * np.exp(self.mu * np.asarray(s, float))
+        return np.isfinite(s) & (deff <= FLOW_QUAD_DELTA)
+
+    def _advance_quad(self, tau, s, y, x=None):
+        """x(t+τ) by the variation-of-constants quadrature (see _setup_quadrature)."""
+        Ak, AkB, nodes, wts, Kl = self._quad
+        n = self.design.n
+        mu, rho = self.mu, self.rho
+        x = self.dil.apply(s, y) if x is None else np.asarray(x, dtype=float)
+        powers = tau ** np.arange(n)
+        out = np.einsum("k,kij,Nj->Ni", powers, Ak, x)  # e^{Aτ}x
+        ry = y @ self.right.T
+        with np.errstate(over="ignore", under="ignore"):
+            for c, w in zip(nodes, wts, strict=True):
+                t = tau * c
+                sh, _ = self.shat(t, s)
+                u = np.exp((1.0 + mu) * (s - rho * sh)) * (
+                    (ry * np.exp(-1j * np.multiply.outer(sh, self.om))) @ Kl
+                ).real
+                g = ((tau - t) ** np.arange(n)) @ AkB  # e^{A(τ−t)}B
+                out += (tau * w) * u[:, None] * g[None, :]
         return out
 
     def advance1(self, tau: float, x):
@@ -136,6 +207,8 @@ class Flow:
         sh, alive = self.shat1(float(tau), s)
         if not alive:
             return np.zeros_like(x)
+        if self._quad is not None and self._quad_rows(tau, s):
+            return self._advance_quad(float(tau), np.array([s]), y[None], x[None])[0]
         w = ((self.right @ y) * np.exp(-1j * self.om * sh)) @ self.left.T
         sigma = s - self.rho * sh
         if dil.eigen_ok and dil.real and abs(sigma) * self._lam_max < 600.0:
@@ -148,6 +221,6 @@ class Flow:
         single = x.ndim == 1
         X = np.atleast_2d(x)
         s, y = self.dil.lognorm(X, return_projection=True)
-        out = self.advance_from(tau, s, y)
+        out = self.advance_from(tau, s, y, X)
         return out[0] if single else out
 

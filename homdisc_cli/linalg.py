@@ -78,5 +78,19 @@ def p_opnorm(M: np.ndarray, P: np.ndarray) -> float:
     return float(np.linalg.norm(Ph @ M @ Pmh, 2))
 
 
+def norm2(X, axis: int = -1):
+    """Euclidean norm along ``axis`` without overflow or underflow for entries near the
+    float limits (scaled by max|x_i|); inf only when the norm itself exceeds the range,
+    nan propagates."""
+    X = np.asarray(X, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        m = np.max(np.abs(X), axis=axis, keepdims=True)
+        safe = np.where((m > 0) & np.isfinite(m), m, 1.0)
+        r = np.sqrt(np.sum((X / safe) ** 2, axis=axis, keepdims=True)) * safe
+        r = np.where(np.isfinite(m), r, m)
+        r = np.where(m == 0, 0.0, r)
+    return np.squeeze(r, axis=axis) if X.ndim else float(r)
+
+
 def sym(M: np.ndarray) -> np.ndarray:
     return 0.5 * (M + M.T)

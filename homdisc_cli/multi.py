@@ -51,7 +51,7 @@ import numpy as np
 
 from .design import Design, design_controller
 from .errors import DesignError, HomdiscError, SpecError
-from .linalg import is_nilpotent, nilpotency_residual
+from .linalg import is_nilpotent, nilpotency_residual, norm2
 
 __all__ = [
     "MULTI_SCHEMES",
@@ -747,7 +747,7 @@ def block_metrics(t, X, blocks, tol: float = 1e-9) -> list[dict]:
     out = []
     for i, s in enumerate(block_slices(blocks)):
         with np.errstate(over="ignore", invalid="ignore"):
-            r = np.linalg.norm(X[:, s], axis=1)
+            r = norm2(X[:, s], axis=1)
         bad = ~(r <= tol)  # NaN counts as not settled
         if not np.any(bad):
             ts = float(t[0])

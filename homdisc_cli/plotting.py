@@ -14,6 +14,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure  # a bare Figure renders with Agg; pyplot is not used
 
+from .linalg import norm2
+
 __all__ = ["comparison_figure", "SCHEME_TITLES"]
 
 SCHEME_TITLES = {
@@ -96,11 +98,12 @@ def _column(ax, r, hn, tol):
             fin = np.asarray(v)[np.isfinite(v)]
         if fin.size == 0 or fin.max() == fin.min():
             c = float(fin[0]) if fin.size else 0.0
-            b.set_ylim(c - 1.0, c + 1.0)
+            w = max(1.0, 0.1 * abs(c))
+            b.set_ylim(c - w, c + w)
     # --- log-scale norms
     a = ax[2]
     with np.errstate(over="ignore", invalid="ignore"):
-        nr = np.linalg.norm(r.x, axis=1)
+        nr = norm2(r.x, axis=1)
     pos = np.where(nr > 0, nr, np.nan)
     a.semilogy(r.t, pos, ".-", ms=2.5, lw=0.8, label=r"$\|x_k\|_2$")
     if hn is not None:
@@ -120,8 +123,10 @@ def _column(ax, r, hn, tol):
         # tail) run off the bottom of the axis instead of compressing the rest
         lo = min(fmin, tol) / 10.0 if show_tol else fmin / 10.0
         lo = max(lo, tol * 1e-6, 1e-300)
-        hi = float(finite.max()) * 10.0
-        a.set_ylim(lo, max(hi, lo * 100))
+        big = 1e280  # matplotlib's log-axis margins overflow near the float maximum
+        hi = min(float(finite.max()), big / 10.0) * 10.0
+        with np.errstate(over="ignore"):
+            a.set_ylim(lo, min(max(hi, lo * 100), big))
     else:  # ‖x_k‖ = 0 throughout (x0 = 0): nothing to draw on a log axis
         a.set_ylim(tol * 1e-3, 1.0)
     if show_tol:

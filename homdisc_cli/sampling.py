@@ -25,6 +25,15 @@ from .flow import Flow
 
 SCHEMES = ("explicit", "full", "consistent", "semi_implicit", "continuous")
 
+#: states whose window nh is small relative to their time scale (δ_eff = |μ|ρ·nh·‖x‖_d^μ
+#: at most Sampler.quad_delta ≤ QUAD_DELTA) use the cancellation-free quadrature form of
+#: ũ_h; quad_delta is where the direct formula starts to lose more than QUAD_TOL
+QUAD_DELTA = 0.1
+QUAD_TOL = 1e-11
+QUAD_GRID = (0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)
+#: Gauss–Legendre nodes of that form (error ~ δ_eff^{2q−n}: rounding level)
+QUAD_NODES = 12
+
 
 def zoh(A, B, h: float):
     """(A_h, B_h) of eq:dicrete_model from one expm of the augmented (n+m)×(n+m) matrix."""
@@ -110,6 +119,102 @@ class Sampler:
                 self.wnAhn.tolist(),
                 float(np.max(np.abs(dil.lam))),
             )
+        self._setup_quadrature()
+
+    # ---------------------------------------------------- cancellation-free form
+    def _setup_quadrature(self):
+        """Tables of the quadrature form of eq:hom_consist_full / eq:hom_consist_reduced.
+
+        By variation of constants and eq:Wh (W_h = d_*(ln h) W_1, d_*(−ln h)e^{τA} =
+        e^{(τ/h)A}d_*(−ln h), d_*(−ln h)B = B/h; Lemma lem:main),
+
+            W_h⁻¹(Q_{nh}(‖x‖_d) − A_hⁿ)x = ∫_0^n W_1⁻¹ e^{(n−σ)A} B u(x(hσ)) dσ,
+
+        with u(x(t)) = e^{(1+μ)(s−ρŝ(t))} K e^{Ãŝ(t)} d(−s)x along the exact closed loop
+        (cor:hom_solution; s = ln‖x‖_d, K0 = 0 under Assumption 1). Every factor is well
+        scaled, whereas the direct formula subtracts two terms ~κ times larger than the
+        result, κ ~ δ_eff^{−(n−1)}, δ_eff = |μ|ρ·nh·‖x‖_d^μ (the window nh over the time
+        scale of the state): at ‖x‖ ~ 1e100 (μ < 0) or 1e−100 (μ > 0) it returns noise.
+        Gauss–Legendre in σ is exact to rounding where δ_eff ≤ QUAD_DELTA (the integrand
+        is analytic with its nearest singularity at σ = n/δ_eff).
+        """
+        d = self.design
+        self._quad = None
+        K0_zero = float(np.abs(d.K0).max()) <= 1e-13 * (1.0 + float(np.abs(d.K).max()))
+        if not (d.assumption1 and K0_zero):
+            return
+        from numpy.polynomial.legendre import leggauss
+
+        n = self.n
+        xg, wg = leggauss(QUAD_NODES)
+        sig = 0.5 * n * (xg + 1.0)
+        A1, B1 = zoh(d.A, d.B, 1.0)
+        W1inv = np.linalg.inv(controllability_Wh(A1, B1))
+        G = np.stack([W1inv @ expm((n - sj) * d.A) @ d.B[:, 0] for sj in sig])  # (q, n)
+        fl = self.flow
+        self._quad = (
+            self.h * sig,  # t_j
+            0.5 * n * wg[:, None] * G,  # weights ⊗ W_1⁻¹e^{(n−σ_j)A}B
+            (d.K[0] @ fl.left),  # K·left (complex row)
+        )
+        self._deff_coef = abs(d.mu) * d.rho * self.tau  # δ_eff = coef·e^{μs}
+        self.quad_delta = self._calibrate_quad()
+
+    def _calibrate_quad(self) -> float:
+        """The δ_eff below which the quadrature form is used: the largest grid value
+        (≤ QUAD_DELTA) where the direct formula, measured against the quadrature form on a
+        few fixed unit-sphere states, is off by more than QUAD_TOL relative; the direct
+        formula (cheaper) is kept above it."""
+        d = self.design
+        V = np.random.default_rng(12345).normal(size=(8, self.n))
+        V = V / d.dil.pnorm(V)[:, None]
+        for deff in QUAD_GRID:
+            if deff > QUAD_DELTA:
+                continue
+            s = np.full(V.shape[0], np.log(deff / self._deff_coef) / d.mu)
+            X = d.dil.apply(s, V)
+            if not np.all(np.isfinite(X)):
+                return QUAD_DELTA
+            sx, y = d.dil.lognorm(X, return_projection=True)
+            direct = self.flow.advance_from(self.tau, sx, y) @ self.wn - X @ self.wnAhn
+            quad = self._block_quad(sx, y)[:, -1]
+            if np.max(np.abs(direct - quad)) > QUAD_TOL * np.max(np.abs(quad)):
+                return float(deff)
+        return float(QUAD_GRID[-1])
+
+    def _quad_rows(self, s):
+        """Mask of states (s = ln‖x‖_d) evaluated by the quadrature form."""
+        if self._quad is None:
+            return np.zeros(np.shape(s), dtype=bool)
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            deff = self._deff_coef * np.exp(self.design.mu * np.asarray(s, dtype=float))
+        return np.isfinite(s) & (deff <= self.quad_delta)
+
+    def _block_quad(self, s, y):
+        """W_h⁻¹(Q_{nh}(e^s) − A_hⁿ)x by quadrature, for s (N,), y = d(−s)x (N, n) -> (N, n)."""
+        tj, Gw, Kl = self._quad
+        fl, mu, rho = self.flow, self.design.mu, self.design.rho
+        ry = y @ fl.right.T  # (N, n) rotation coordinates of y
+        out = np.zeros((s.size, self.n))
+        with np.errstate(over="ignore", under="ignore"):
+            for t, g in zip(tj, Gw, strict=True):
+                sh, _ = fl.shat(t, s)
+                uj = np.exp((1.0 + mu) * (s - rho * sh)) * (
+                    (ry * np.exp(-1j * np.multiply.outer(sh, fl.om))) @ Kl
+                ).real
+                out += uj[:, None] * g[None, :]
+        return out
+
+    def _block_quad1(self, s: float, y):
+        """Single-state :meth:`_block_quad` (vectorized over the nodes): (n,)."""
+        tj, Gw, Kl = self._quad
+        fl, mu, rho = self.flow, self.design.mu, self.design.rho
+        with np.errstate(over="ignore", under="ignore"):
+            sh, _ = fl.shat(tj, s)
+            uj = np.exp((1.0 + mu) * (s - rho * sh)) * (
+                np.exp(np.multiply.outer(sh, -1j * fl.om)) @ (Kl * (fl.right @ y))
+            ).real
+        return uj @ Gw
 
     # -------------------------------------------------------------- pieces
     def Qx(self, x):
@@ -117,9 +222,34 @@ class Sampler:
         return self.flow.advance(self.tau, x)
 
     def consistent_u(self, x):
-        """ũ_h(x) = e_nᵀW_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_reduced): (N,) for (N, n)."""
+        """ũ_h(x) = e_nᵀW_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_reduced): (N,) for (N, n).
+
+        States with δ_eff ≤ QUAD_DELTA use the cancellation-free quadrature form
+        (:meth:`_setup_quadrature`), the others the direct formula.
+        """
+        return self._blocks(x, last_only=True)
+
+    def _blocks(self, x, last_only: bool):
         x = np.asarray(x, dtype=float)
-        return self.Qx(x) @ self.wn - x @ self.wnAhn
+        X = np.atleast_2d(x)
+        s, y = self.design.dil.lognorm(X, return_projection=True)
+        q = self._quad_rows(s)
+        if last_only:
+            out = np.empty(X.shape[0])
+        else:
+            out = np.empty_like(X)
+        d = ~q
+        if np.any(d):
+            Qx = self.flow.advance_from(self.tau, s[d], y[d], X[d])
+            out[d] = (
+                Qx @ self.wn - X[d] @ self.wnAhn
+                if last_only
+                else (Qx - X[d] @ self.Ahn.T) @ self.Wh_inv.T
+            )
+        if np.any(q):
+            blk = self._block_quad(s[q], y[q])
+            out[q] = blk[:, -1] if last_only else blk
+        return out[0] if x.ndim == 1 else out
 
     def consistent_u1(self, x) -> float:
         """Single-state fast path of :meth:`consistent_u`: ũ_h(x) for x (n,) as a float.
@@ -139,6 +269,9 @@ class Sampler:
         s, z = self.design.dil.lognorm1_z(x)
         if z is None:
             return 0.0 - lin
+        if self._quad is not None and self._quad_rows(s):
+            y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)
+            return float(self._block_quad1(s, y)[-1])
         fl = self.flow
         sh, alive = fl.shat1(self.tau, s)
         if not alive:
@@ -156,12 +289,16 @@ class Sampler:
     def full_block1(self, x):
         """Single-state fast path of :meth:`full_block`: (n,) -> (n,)."""
         x = np.asarray(x, dtype=float)
+        if self._quad is not None:
+            s, y = self.design.dil.lognorm1(x)
+            if self._quad_rows(s):
+                return self._block_quad1(s, y)
         return self.Wh_inv @ (self.flow.advance1(self.tau, x) - self.Ahn @ x)
 
     def full_block(self, x):
-        """Stacked [u_{k+n−1}; …; u_k] = W_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_full)."""
-        x = np.asarray(x, dtype=float)
-        return (self.Qx(x) - x @ self.Ahn.T) @ self.Wh_inv.T
+        """Stacked [u_{k+n−1}; …; u_k] = W_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_full);
+        quadrature form where δ_eff ≤ QUAD_DELTA, as :meth:`consistent_u`."""
+        return self._blocks(x, last_only=False)
 
     def consistent_gain(self, r):
         """K̃_h(r) = e_nᵀW_h⁻¹(Q_{nh}(r) − A_h^n): (n,) for scalar r, (N, n) for an array."""

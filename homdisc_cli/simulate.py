@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .linalg import norm2
 from .noise import PerturbationEffect, Signal
 from .sampling import zoh
 
@@ -111,7 +112,7 @@ def compute_metrics(
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     with np.errstate(over="ignore", invalid="ignore"):
-        nr = np.linalg.norm(x, axis=1)
+        nr = norm2(x, axis=1)
     settling = None
     residual = None
     if not diverged:
@@ -136,8 +137,7 @@ def compute_metrics(
 
 
 def _norm(v: np.ndarray) -> float:
-    s = float(v @ v)
-    return math.sqrt(s) if s < math.inf else math.inf
+    return float(norm2(v))
 
 
 def simulate(

@@ -319,3 +319,116 @@ def test_lognorm1_extreme_scales(name):
         assert np.isfinite(s1) and s1 == pytest.approx(s_b[i], rel=1e-13)
         assert np.allclose(y1, y_b[i], atol=1e-10)
         assert float(y1 @ d.P @ y1) == pytest.approx(1.0, rel=1e-9)
+
+
+# ------------------------------------------------ cancellation-free quadrature form
+QUAD_CASES = ("paper_si_ft", "paper_si_fxt", "paper_remark_n2", "sdp_chain4_ft",
+              "sdp_nilpotent_rotated")
+
+
+def _at_deff(d, S, deff, N=8, seed=1):
+    """States on one homogeneous sphere where δ_eff = |μ|ρ·nh·‖x‖_d^μ equals ``deff``
+    (clipped so that the states stay inside the float range)."""
+    lam = np.linalg.eigvals(d.Gd).real
+    s = np.log(deff / S._deff_coef) / d.mu
+    s = float(np.clip(s, -650.0 / lam.max(), 650.0 / lam.max()))
+    return d.dil.apply(np.full(N, s), _states(d, N, seed)), S._deff_coef * np.exp(d.mu * s)
+
+
+def _path_rtol(d, X):
+    """Agreement to expect between two evaluation paths of the same float state: the norm
+    of a rounded x is only defined to ~eps·cond(V)·e^{(λmax−λmin)|s|} for a non-normal
+    G_d = VΛV⁻¹ (components along fast directions are tiny next to |x|)."""
+    lam = np.linalg.eigvals(d.Gd).real
+    s = float(np.max(np.abs(d.dil.lognorm(X))))
+    base = 1e-14 * (1.0 + s)  # the root s itself is known to ~eps·|s|
+    if d.dil.diagonal:
+        return base
+    return base * np.linalg.cond(d.dil.V) * np.exp((lam.max() - lam.min()) * s)
+
+
+@pytest.mark.parametrize("name", QUAD_CASES)
+def test_quadrature_form_equals_direct_formula(name):
+    """Where the direct formula is accurate (δ_eff = 0.3) the quadrature form of
+    W_h⁻¹(Q_{nh} − A_hⁿ)x equals it; at small δ_eff the quadrature has converged (12 vs
+    40 Gauss–Legendre nodes) while the direct formula drifts (it cancels large terms)."""
+    import homdisc_cli.sampling as sm
+
+    sp, d = _design(name)
+    S = Sampler(d, sp.h)
+    X, _ = _at_deff(d, S, 0.3)
+    s, y = d.dil.lognorm(X, return_projection=True)
+    direct = (S.flow.advance_from(S.tau, s, y) - X @ S.Ahn.T) @ S.Wh_inv.T
+    np.testing.assert_allclose(S._block_quad(s, y), direct, rtol=1e-8,
+                               atol=1e-8 * np.abs(direct).max())
+    nodes = sm.QUAD_NODES
+    try:
+        sm.QUAD_NODES = 40
+        S40 = Sampler(d, sp.h)
+    finally:
+        sm.QUAD_NODES = nodes
+    X, _ = _at_deff(d, S, 1e-3)
+    s, y = d.dil.lognorm(X, return_projection=True)
+    q12, q40 = S._block_quad(s, y), S40._block_quad(s, y)
+    np.testing.assert_allclose(q12, q40, rtol=1e-12, atol=1e-12 * np.abs(q40).max())
+    assert 1e-3 <= S.quad_delta <= sm.QUAD_DELTA
+
+
+@pytest.mark.parametrize("name", QUAD_CASES)
+@pytest.mark.parametrize("deff", [1e-5, 1e-20, 1e-60])
+def test_consistent_control_at_extreme_scales(name, deff):
+    """Far from the scale of h (‖x‖ up to ~1e300 for μ < 0, down to ~1e-300 for μ > 0) ũ_h
+    is u to O(δ_eff) (Proposition prop:approx with the dilation symmetry), finite, and the
+    single-state, batch and full-scheme paths agree; the direct formula would return
+    rounding noise there (it cancels terms ~δ_eff^{-(n-1)} times larger than ũ_h)."""
+    import warnings
+
+    sp, d = _design(name)
+    S = Sampler(d, sp.h)
+    X, deff = _at_deff(d, S, deff)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ub = S.consistent_u(X)
+        u1 = np.array([S.consistent_u1(x) for x in X])
+        blk = np.array([S.full_block1(x) for x in X])
+        u = continuous_control(d, X)[:, 0]
+    assert np.all(np.isfinite(ub)) and S._quad_rows(d.dil.lognorm(X)).all()
+    tol = _path_rtol(d, X)
+    if tol > 1e-6:  # non-normal G_d far out: the rounded state itself carries no more digits
+        assert np.all(np.isfinite(u1)) and np.all(np.isfinite(blk))
+        return
+    np.testing.assert_allclose(ub, u, rtol=30 * deff + 10 * tol)
+    np.testing.assert_allclose(u1, ub, rtol=tol)
+    np.testing.assert_allclose(blk[:, -1], ub, rtol=tol)
+
+
+@pytest.mark.parametrize("name", QUAD_CASES)
+def test_flow_quadrature_form(name):
+    """The variation-of-constants quadrature of x(t+τ) equals the closed form of eq:Q where
+    both are accurate (δ_eff = 0.1, 1e-2) and gives the open-loop drift e^{Aτ}x to leading
+    order far out (δ_eff = 1e-40), where the closed form amplifies rounding."""
+    import warnings
+
+    sp, d = _design(name)
+    F = Flow(d)
+    tau = 3 * sp.h
+    coef = abs(d.mu) * d.rho * tau
+    lam = np.linalg.eigvals(d.Gd).real
+    for deff in (1e-1, 1e-2, 1e-40):
+        s = float(np.clip(np.log(deff / coef) / d.mu, -650 / lam.max(), 650 / lam.max()))
+        X = d.dil.apply(np.full(8, s), _states(d, 8, 3))
+        sx, y = d.dil.lognorm(X, return_projection=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            quad = F._advance_quad(tau, sx, y, X)
+            both = F.advance(tau, X)
+        assert np.all(np.isfinite(quad))
+        if deff >= 1e-2:
+            sh, _ = F.shat(tau, sx)
+            closed = d.dil.apply(sx - F.rho * sh, F.rotate(sh, y).real)
+            np.testing.assert_allclose(quad, closed, rtol=1e-11, atol=1e-11 * np.abs(closed).max())
+        else:
+            drift = X @ expm(tau * d.A).T
+            np.testing.assert_allclose(quad, drift, rtol=1e-6, atol=1e-9 * np.abs(drift).max())
+        if deff < 1e-2:
+            np.testing.assert_allclose(both, quad, rtol=0, atol=1e-14 * np.abs(quad).max())

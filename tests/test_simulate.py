@@ -543,3 +543,24 @@ def test_run_simulate_from_exact_zero(tmp_path):
     assert code == 0 and (tmp_path / "o" / "comparison.png").stat().st_size > 0
     for m in summary["schemes"].values():
         assert m["settling_time"] == 0 and m["max_norm"] == 0 and not m["diverged"]
+
+
+@pytest.mark.parametrize("scale", [1e100, 1e300])
+def test_finite_time_from_huge_states_reported_not_nan(scale):
+    """μ < 0 from ‖x0‖ ~ 1e300: the consistent, full and continuous loops stay finite, do
+    not report a divergence and do not grow (far out the state drifts on a slow time scale);
+    no RuntimeWarning on the way."""
+    import warnings
+
+    sp = load_spec(CONFIGS / "paper_si_ft.yaml")
+    sp.simulation.x0 = [scale, -scale, 0.0]
+    sp.simulation.t_final = 1.0
+    sp.simulation.divergence_bound = 1e305
+    sp.simulation.schemes = ["consistent", "full", "continuous"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        summary, code = run_simulate(sp, None)
+    assert code == 0
+    for name, m in summary["schemes"].items():
+        assert not m["diverged"], name
+        assert np.isfinite(m["final_norm"]) and m["final_norm"] <= m["max_norm"] <= 1.5 * scale

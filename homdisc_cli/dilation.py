@@ -322,13 +322,24 @@ class Dilation:
             s = 0.5 * (lo + hi)
         tiny, acc = _TINY, self._NEWTON_ACCEPT
         for _ in range(maxiter):
-            # scaled by the largest exponent M: f = e^M f̃, no overflow anywhere
-            M = max(lcc - e * s for _, _, lcc, e in terms)
             f = g = 0.0
+            M = 0.0
             for a, ap, lcc, e in terms:
-                w = exp(lcc - e * s - M)
+                t = lcc - e * s
+                if t > 700.0:
+                    break
+                w = exp(t)
                 f += a * w
                 g += ap * w
+            else:
+                t = None
+            if t is not None:  # would overflow: scale by the largest exponent, f = e^M f̃
+                M = max(lcc - e * s for _, _, lcc, e in terms)
+                f = g = 0.0
+                for a, ap, lcc, e in terms:
+                    w = exp(lcc - e * s - M)
+                    f += a * w
+                    g += ap * w
             lf = M + log(f if f > tiny else tiny)
             step = lf * f / (g if g > tiny else tiny)
             if lf > 0:

@@ -169,11 +169,14 @@ class Flow:
         )
 
     def _quad_rows(self, tau, s):
+        """δ_eff = |μ|ρτ e^{μs} ≤ FLOW_QUAD_DELTA, as μ·s ≤ ln(FLOW_QUAD_DELTA/(|μ|ρτ))."""
         if self._quad is None:
-            return np.zeros(np.shape(s), dtype=bool)
-        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            deff = abs(self.mu) * self.rho * tau * np.exp(self.mu * np.asarray(s, float))
-        return np.isfinite(s) & (deff <= FLOW_QUAD_DELTA)
+            return np.zeros(np.shape(s), dtype=bool) if np.ndim(s) else False
+        lim = math.log(FLOW_QUAD_DELTA / (abs(self.mu) * self.rho * tau))
+        if np.ndim(s) == 0:
+            return math.isfinite(s) and self.mu * s <= lim
+        s = np.asarray(s, dtype=float)
+        return np.isfinite(s) & (self.mu * s <= lim)
 
     def _advance_quad(self, tau, s, y, x=None):
         """x(t+τ) by the variation-of-constants quadrature (see _setup_quadrature)."""

@@ -158,7 +158,9 @@ class Sampler:
             (d.K[0] @ fl.left),  # K·left (complex row)
         )
         self._deff_coef = abs(d.mu) * d.rho * self.tau  # δ_eff = coef·e^{μs}
+        self._mus_switch = math.log(QUAD_DELTA / self._deff_coef)  # used while calibrating
         self.quad_delta = self._calibrate_quad()
+        self._mus_switch = math.log(self.quad_delta / self._deff_coef)
 
     def _calibrate_quad(self) -> float:
         """The δ_eff below which the quadrature form is used: the largest grid value
@@ -183,12 +185,14 @@ class Sampler:
         return float(QUAD_GRID[-1])
 
     def _quad_rows(self, s):
-        """Mask of states (s = ln‖x‖_d) evaluated by the quadrature form."""
+        """Mask of states (s = ln‖x‖_d) evaluated by the quadrature form: δ_eff ≤ quad_delta,
+        i.e. μ·s ≤ ln(quad_delta / coef) (a comparison on s; plain bool for a float s)."""
         if self._quad is None:
-            return np.zeros(np.shape(s), dtype=bool)
-        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            deff = self._deff_coef * np.exp(self.design.mu * np.asarray(s, dtype=float))
-        return np.isfinite(s) & (deff <= self.quad_delta)
+            return np.zeros(np.shape(s), dtype=bool) if np.ndim(s) else False
+        if np.ndim(s) == 0:
+            return math.isfinite(s) and self.design.mu * s <= self._mus_switch
+        s = np.asarray(s, dtype=float)
+        return np.isfinite(s) & (self.design.mu * s <= self._mus_switch)
 
     def _block_quad(self, s, y):
         """W_h⁻¹(Q_{nh}(e^s) − A_hⁿ)x by quadrature, for s (N,), y = d(−s)x (N, n) -> (N, n)."""

@@ -137,6 +137,9 @@ def compute_metrics(
 
 
 def _norm(v: np.ndarray) -> float:
+    s = float(v @ v)
+    if 1e-290 < s < 1e290:  # no overflow or underflow in the squares
+        return math.sqrt(s)
     return float(norm2(v))
 
 

@@ -51,7 +51,7 @@ import numpy as np
 
 from .design import Design, design_controller
 from .errors import DesignError, HomdiscError, SpecError
-from .linalg import is_nilpotent, nilpotency_residual, norm2
+from .linalg import controllability_index, is_nilpotent, nilpotency_residual, norm2
 
 __all__ = [
     "MULTI_SCHEMES",
@@ -169,9 +169,8 @@ def check_assumption2(A, B, blocks, nilpotent_tol: float = 1e-6):
                 f"(residual ‖A_i^n_i‖ = {nilpotency_residual(Ai):.3g}); Assumption 2 needs "
                 "nilpotent diagonal blocks"
             )
-        C = np.hstack([np.linalg.matrix_power(Ai, k) @ Bi for k in range(ni)])
-        r = _rank(C / np.maximum(np.linalg.norm(C, axis=0), 1e-300))
-        if r < ni:
+        k_i, r = controllability_index(Ai, Bi)
+        if k_i is None:
             raise DesignError(
                 f"block {i + 1}: the pair (A_{i + 1}, B_{i + 1}) is not controllable "
                 f"(rank of [B_i, A_i B_i, ...] is {r} < n_{i + 1} = {ni})"

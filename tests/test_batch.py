@@ -263,7 +263,7 @@ def test_group_length_mismatch_and_case_limit(monkeypatch):
     d["rho"] = {"sweep": [1, 2, 3], "group": "g"}
     with pytest.raises(SpecError, match="equal lengths"):
         B.expand_sweeps(d, "x")
-    monkeypatch.setattr(B, "MAX_CASES", 5)
+    monkeypatch.setattr(B.sweeps, "MAX_CASES", 5)
     d = _data()
     d["h"] = {"sweep": [0.1, 0.2, 0.3]}
     d["rho"] = {"sweep": [1, 2]}
@@ -326,7 +326,7 @@ def _fake_stages(monkeypatch, certify_code=0, simulate_diverged=False, raise_in=
             return {"lmi_residual": 0.0}, 0
         return fn
 
-    monkeypatch.setattr(B, "_stage_func", fake)
+    monkeypatch.setattr(B.worker, "_stage_func", fake)
 
 
 def test_certificate_failure_is_exit_1_and_junit_failure(specs: Path, tmp_path: Path,

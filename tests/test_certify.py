@@ -18,7 +18,6 @@ from conftest import CONFIGS, chain3
 
 from homdisc_cli.certify import (
     AssumptionError,
-    _Kernel,
     certify_design,
     delta_grid,
     lower_minus_radius,
@@ -26,6 +25,7 @@ from homdisc_cli.certify import (
     theta_norms,
     upper_plus_radius,
 )
+from homdisc_cli.certify.kernel import _Kernel
 from homdisc_cli.config import load_spec
 from homdisc_cli.design import design_controller, remark_XY
 from homdisc_cli.flow import Flow
@@ -429,7 +429,7 @@ def test_small_delta_no_cancellation(name):
 @pytest.mark.parametrize("name", ["paper_si_ft", "paper_si_fxt", "sdp_chain4_ft"])
 def test_quadrature_and_direct_forms_agree(name, monkeypatch):
     """Where both are accurate (moderate δ) the two forms of ũ_h give the same Θ_k."""
-    import homdisc_cli.certify as cm
+    import homdisc_cli.certify.kernel as cm
 
     d = _design(name)
     V = sphere_samples(d.P, 20, seed=2)

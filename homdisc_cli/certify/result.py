@@ -1,0 +1,269 @@
+"""The result objects of a certificate: :class:`Radius` and :class:`Certificate`. No I/O."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Radius", "Certificate", "ROUNDING_SAFETY"]
+
+#: safety factor of the rounding estimate of ‖Θ_k v‖_d (see Certificate.rounding)
+ROUNDING_SAFETY = 16.0
+
+
+@dataclass
+class Radius:
+    """The radius of Lemma 2 that defines r*."""
+
+    name: str  # "r_lower_minus" | "r_upper_plus_bound"
+    value: float
+    is_bound: bool
+    description: str
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "value": self.value,
+            "is_bound": self.is_bound,
+            "description": self.description,
+        }
+
+
+@dataclass
+class Certificate:
+    """Everything :func:`certify_design` computed; ``to_dict()`` gives the keys of certificate.json.
+
+    δ values are in units of ĥ (the sampling step is δĥ), whatever the base step.
+    """
+
+    n: int
+    mu: float
+    rho: float
+    hhat: float
+    base_step: float
+    r_star: float
+    radius: Radius
+    F_nilpotency_residual: float
+    deltas: np.ndarray  # (N_δ,)
+    lambda_min: np.ndarray  # (N_δ,) λ_min(Δ(δ))
+    M_norm: np.ndarray  # (N_δ,) ‖M_{δĥ}(1)‖ (P-induced)
+    kappa: np.ndarray  # (N_δ,) ‖F_{δĥ}‖ + ‖L_{δĥ}‖ (P-induced): cancellation factor
+    worst: np.ndarray  # (k_max, N_δ) max over samples of ‖Θ_k(δ, v)v‖_d
+    diverged: np.ndarray  # (k_max, N_δ) number of diverged samples
+    delta_points: int
+    sphere_points: int
+    k_max: int
+    seed: int
+    delta_min_fraction: float
+    radius_at_h: dict | None = None
+    extra_points_per_delta: int = 1
+    timings: dict = field(default_factory=dict)
+
+    # ---- k* = 1 (exact over the sphere at each grid δ)
+    @property
+    def k1_holds(self) -> bool:
+        return bool(np.all(self.lambda_min > 0))
+
+    @property
+    def k1_index_at_min(self) -> int:
+        return int(np.argmin(self.lambda_min))
+
+    @property
+    def lambda_min_min(self) -> float:
+        return float(self.lambda_min[self.k1_index_at_min])
+
+    @property
+    def delta_at_min(self) -> float:
+        return float(self.deltas[self.k1_index_at_min])
+
+    @property
+    def k1_fail_deltas(self) -> np.ndarray:
+        return self.deltas[~(self.lambda_min > 0)]
+
+    # ---- k > 1 (sampled)
+    @property
+    def per_k_worst(self) -> np.ndarray:
+        """(k_max,) max over δ and samples of ‖Θ_k v‖_d (+inf if any diverged)."""
+        return np.max(self.worst, axis=1)
+
+    @property
+    def per_k_delta_at_worst(self) -> np.ndarray:
+        return self.deltas[np.argmax(self.worst, axis=1)]
+
+    def rounding(self, k: int) -> np.ndarray:
+        """(N_δ,) estimate of the rounding error of ‖Θ_k v‖_d: ROUNDING_SAFETY·k·eps·κ(δ),
+        κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖ (the two terms of M_{δĥ} cancel as δ → 0, where both
+        grow like δ^{−(n−1)} while M_{δĥ} → I)."""
+        return ROUNDING_SAFETY * k * np.finfo(float).eps * self.kappa
+
+    def unresolved(self, k: int) -> np.ndarray:
+        """Grid points where max ‖Θ_k v‖_d < 1 but by less than the rounding estimate."""
+        w = self.worst[k - 1]
+        return (w < 1.0) & (w >= 1.0 - self.rounding(k))
+
+    def k_ok(self, k: int) -> bool:
+        """Every grid value ‖Θ_k v‖_d < 1 by more than its rounding estimate (k = 1 also
+        needs λ_min(Δ) > 0)."""
+        ok = bool(np.all(self.worst[k - 1] < 1.0 - self.rounding(k)))
+        return ok and (self.k1_holds if k == 1 else True)
+
+    @property
+    def kstar(self) -> int | None:
+        for k in range(1, self.k_max + 1):
+            if self.k_ok(k):
+                return k
+        return None
+
+    @property
+    def margin(self) -> float | None:
+        k = self.kstar
+        return None if k is None else float(self.per_k_worst[k - 1])
+
+    @property
+    def holds(self) -> bool:
+        return self.kstar is not None
+
+    def set_sampling_period(self, h: float) -> None:
+        """Fill ``radius_at_h``: the radius of Lemma 2 for the sampling
+        period h, r·(ĥ/h)^{1/μ} (Lemma 1)."""
+        h = float(h)
+        self.radius_at_h = {
+            "h": h,
+            "value": self.radius.value * (self.hhat / h) ** (1.0 / self.mu),
+            "meaning": (
+                "‖x0‖_d ≤ value ⇒ x_k = 0 for all k ≥ n (Lemma 2, item 1)"
+                if self.mu < 0
+                else "‖x_k‖_d ≤ value for all k ≥ n, from any x0 (Lemma 2, "
+                "item 3; from the bound r̄⁺)"
+            ),
+        }
+
+    def decrease_ratio(self, k: int) -> np.ndarray:
+        """(1 − max_v ‖Θ_k v‖_d) / (1 − ‖x(kδĥ)‖_d of the continuous loop) per δ: 1 when
+        the sampled loop decreases the norm as fast as the continuous one, ≤ 0 where it
+        does not decrease it at all."""
+        from ..certify_plots import continuous_reference
+
+        cont = continuous_reference(self.mu, self.n, k, self.deltas)
+        with np.errstate(invalid="ignore", over="ignore"):
+            return (1.0 - self.worst[k - 1]) / (1.0 - cont)
+
+    @property
+    def grid_text(self) -> str:
+        return f"{self.delta_points} δ × {self.sphere_points} sphere points"
+
+    @property
+    def verdict(self) -> str:
+        lo, hi = float(self.deltas[0]), float(self.deltas[-1])
+        rng = f"δ ∈ [{lo:.3g}, {hi:.4g}] (r* = {self.r_star:.4g}; step δĥ, ĥ = {self.hhat:.4g})"
+        k = self.kstar
+        if self.k1_holds:
+            ratio = self.lambda_min / self.deltas
+            j = int(np.argmin(ratio))
+            k1 = (
+                f"k* = 1: λ_min(Δ(δ)) > 0 at all {self.delta_points} grid points "
+                f"(smallest {self.lambda_min_min:.3g} at δ = {self.delta_at_min:.3g}; "
+                f"λ_min → 0 as δ → 0 is expected, min λ_min/δ = {ratio[j]:.3g} at "
+                f"δ = {self.deltas[j]:.3g})"
+            )
+        else:
+            bad = self.k1_fail_deltas
+            k1 = (
+                f"k* = 1 fails: λ_min(Δ(δ)) ≤ 0 at {bad.size} of {self.delta_points} grid points "
+                f"(δ ∈ [{bad.min():.3g}, {bad.max():.3g}], smallest λ_min "
+                f"{self.lambda_min_min:.3g} at δ = {self.delta_at_min:.3g})"
+            )
+        if k is not None:
+            what = "finite-time" if self.mu < 0 else "nearly fixed-time"
+            return (
+                f"The consistency condition of Theorem 5 holds on a grid of "
+                f"{self.grid_text} with k* = {k} (max ‖Θ_{k}(δ,v)v‖_d = {self.margin:.6g} < 1), "
+                f"{rng}; {k1}. The consistent discretization keeps {what} stability on this "
+                f"grid; this is numerical evidence on a grid, not a proof."
+            )
+        best = int(np.argmin(self.per_k_worst)) + 1
+        div = int(self.diverged.sum())
+        dtext = f"; {div} sampled trajectories diverged" if div else ""
+        unres = [k for k in range(1, self.k_max + 1)
+                 if np.any(self.unresolved(k)) and np.all(self.worst[k - 1] < 1.0)]
+        utext = (
+            f"; for k = {', '.join(map(str, unres))} every value is < 1 but at some small δ "
+            "by less than the rounding estimate (raise certify.delta_min_fraction)"
+            if unres else ""
+        )
+        return (
+            f"The consistency condition of Theorem 5 does not hold on a grid of "
+            f"{self.grid_text} for any k ≤ k_max = {self.k_max}, {rng}: for every k some grid "
+            f"point has ‖Θ_k(δ,v)v‖_d ≥ 1 (smallest worst value {self.per_k_worst[best - 1]:.6g} "
+            f"at k = {best}){dtext}{utext}; {k1}. No k* was found up to k_max."
+        )
+
+    def to_dict(self) -> dict:
+        per_k = []
+        for k in range(1, self.k_max + 1):
+            ratio = self.decrease_ratio(k)
+            j = int(np.nanargmin(np.where(np.isnan(ratio), np.inf, ratio)))
+            per_k.append(
+                {
+                    "k": k,
+                    "worst": _finite_or_none(self.per_k_worst[k - 1]),
+                    "delta_at_worst": float(self.per_k_delta_at_worst[k - 1]),
+                    "all_below_one": self.k_ok(k),
+                    "unresolved_points": int(np.sum(self.unresolved(k))),
+                    "diverged": int(self.diverged[k - 1].sum()),
+                    "decrease_ratio_min": _finite_or_none(ratio[j]),
+                    "delta_at_decrease_ratio_min": float(self.deltas[j]),
+                }
+            )
+        return {
+            "n": self.n,
+            "mu": self.mu,
+            "rho": self.rho,
+            "hhat": self.hhat,
+            "base_step": self.base_step,
+            "r_star": self.r_star,
+            "radius": self.radius.to_dict(),
+            "radius_at_h": self.radius_at_h,
+            "F_nilpotency_residual": self.F_nilpotency_residual,
+            "delta_grid": {
+                "min": float(self.deltas[0]),
+                "max": float(self.deltas[-1]),
+                "points": self.delta_points,
+                "spacing": "geometric",
+                "min_fraction_of_r_star": self.delta_min_fraction,
+                "units": "hhat (sampling step = delta * hhat)",
+            },
+            "k1": {
+                "holds": self.k1_holds,
+                "lambda_min_min": self.lambda_min_min,
+                "delta_at_min": self.delta_at_min,
+                "lambda_min_over_delta_min": float(np.min(self.lambda_min / self.deltas)),
+                "delta_at_lambda_min_over_delta_min": float(
+                    self.deltas[int(np.argmin(self.lambda_min / self.deltas))]
+                ),
+                "M_norm_max": float(np.max(self.M_norm)),
+                "cancellation_factor_max": float(np.max(self.kappa)),
+                "delta_at_M_norm_max": float(self.deltas[int(np.argmax(self.M_norm))]),
+                "failing_points": int(self.k1_fail_deltas.size),
+            },
+            "kstar": {
+                "found": self.kstar,
+                "margin": self.margin,
+                "delta_points": self.delta_points,
+                "sphere_points": self.sphere_points,
+                "extra_points_per_delta": self.extra_points_per_delta,
+                "k_max": self.k_max,
+                "seed": self.seed,
+                "per_k": per_k,
+            },
+            "verdict": self.verdict,
+            "holds": self.holds,
+        }
+
+
+def _finite_or_none(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+

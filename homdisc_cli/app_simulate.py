@@ -34,6 +34,7 @@ from .errors import SpecError
 from .noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
 from .output import OutputDir
 from .simulate import SimResult, simulate
+from .tables import vec
 
 __all__ = [
     "FORMATS",
@@ -167,19 +168,13 @@ def compute_simulate(
         md = extra["multi"]
         for nm, res in results.items():
             summary["schemes"][nm]["blocks"] = _block_metrics(md, res, sim.settle_tol)
-    title = f"{spec.name}: μ = {_fmt(spec.mu)}, ρ = {_fmt(spec.rho)}, h = {h:g}"
+    title = f"{spec.name}: μ = {vec(spec.mu)}, ρ = {vec(spec.rho)}, h = {h:g}"
     if pert is not None or meas is not None:
         title += " (with " + " and ".join(
             w for w, s in (("perturbation", pert), ("measurement noise", meas)) if s
         ) + ")"
     return SimulateRun(name=str(spec.name), h=h, t_final=T, results=results, summary=summary,
                        hnorms=hnorms, warnings=warnings, title=title)
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, list):
-        return "[" + ", ".join(f"{e:g}" for e in v) + "]"
-    return f"{v:g}"
 
 
 def summary_of(spec, results, h, t_final, intersample, pert, meas, warnings) -> dict[str, Any]:

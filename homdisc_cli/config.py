@@ -31,6 +31,7 @@ from pydantic import (
 
 from .errors import SpecError
 from .linalg import controllability_index as _controllability_index
+from .tables import field_path, num, one_line
 
 __all__ = [
     "SCHEMES",
@@ -80,10 +81,6 @@ def _cfg(**extra: Any) -> ConfigDict:
 
 # ----------------------------------------------------------------------------
 # small validation helpers (pure numpy)
-
-
-def _fmt(x: float) -> str:
-    return f"{x:.6g}"
 
 
 def _shape_of(rows: Matrix, field: str) -> tuple[int, int]:
@@ -159,7 +156,7 @@ def _check_xy_pair(X: Matrix | None, Y: Matrix | None) -> None:
             raise _FieldError("X", "must be symmetric")
         w = np.linalg.eigvalsh(0.5 * (Xa + Xa.T))
         if w[0] <= 0:
-            raise _FieldError("X", f"must be positive definite (smallest eigenvalue {_fmt(w[0])})")
+            raise _FieldError("X", f"must be positive definite (smallest eigenvalue {num(w[0])})")
 
 
 class DesignSpec(BaseModel):
@@ -392,7 +389,7 @@ class Spec(BaseModel):
         rhos = self._per_block("rho", self.rho, nblk)
         for i, r in enumerate(rhos):
             if not r > 0:
-                raise _FieldError(self._idx("rho", i, nblk), f"must be > 0, got {_fmt(r)}")
+                raise _FieldError(self._idx("rho", i, nblk), f"must be > 0, got {num(r)}")
 
         if blocks is None:
             bounds = [n_tilde]
@@ -429,8 +426,8 @@ class Spec(BaseModel):
             if not -1.0 <= mu <= 1.0 / nt:
                 which = "ñ" if blocks is None else f"n_{i + 1}"
                 raise _FieldError(
-                    f, f"must lie in [-1, 1/{which}] = [-1, {_fmt(1.0 / nt)}] "
-                    f"({which} = {nt}), got {_fmt(mu)}",
+                    f, f"must lie in [-1, 1/{which}] = [-1, {num(1.0 / nt)}] "
+                    f"({which} = {nt}), got {num(mu)}",
                 )
 
         if len(self.simulation.x0) != n:
@@ -440,8 +437,8 @@ class Spec(BaseModel):
         if self.simulation.t_final < self.h:
             raise _FieldError(
                 "simulation.t_final",
-                f"must be at least one sampling period h = {_fmt(self.h)}, "
-                f"got {_fmt(self.simulation.t_final)}",
+                f"must be at least one sampling period h = {num(self.h)}, "
+                f"got {num(self.simulation.t_final)}",
             )
         self._check_design(n, m, blocks)
         return self
@@ -619,24 +616,10 @@ def _check_xy_shapes(X: Matrix, Y: Matrix | None, n: int, m: int, prefix: str) -
 # loading
 
 
-def _loc_str(loc: tuple[Any, ...]) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out
-
-
-def _one_line(s: str) -> str:
-    return " ".join(str(s).split())
-
-
 def _validation_message(err: ValidationError, source: str) -> str:
     errors = err.errors()
     first = errors[0]
-    loc = _loc_str(tuple(first.get("loc", ())))
+    loc = field_path(first.get("loc", ()))
     exc = (first.get("ctx") or {}).get("error")
     if isinstance(exc, _FieldError):
         field = f"{loc}.{exc.field}" if loc else exc.field
@@ -651,7 +634,7 @@ def _validation_message(err: ValidationError, source: str) -> str:
         elif first.get("type") == "missing":
             reason = "required key is missing"
     more = f" (and {len(errors) - 1} more error(s))" if len(errors) > 1 else ""
-    return _one_line(f"{source}: {field}: {reason}{more}")
+    return one_line(f"{source}: {field}: {reason}{more}")
 
 
 def _yaml_message(err: yaml.YAMLError, source: str) -> str:
@@ -660,7 +643,7 @@ def _yaml_message(err: yaml.YAMLError, source: str) -> str:
     problem = getattr(err, "problem", None) or str(err)
     if isinstance(err, yaml.constructor.ConstructorError) and "tag" in str(problem):
         problem = f"unsupported YAML tag ({problem}); only plain YAML data is allowed"
-    return _one_line(f"{source}: invalid YAML{where}: {problem}")
+    return one_line(f"{source}: invalid YAML{where}: {problem}")
 
 
 class SpecLoader(yaml.SafeLoader):
@@ -728,7 +711,7 @@ def load_spec(path: str | Path) -> Spec:
     except UnicodeDecodeError:
         raise SpecError(f"{source}: not a UTF-8 text file") from None
     except OSError as e:
-        raise SpecError(_one_line(f"{source}: cannot read: {e.strerror or e}")) from None
+        raise SpecError(one_line(f"{source}: cannot read: {e.strerror or e}")) from None
     try:
         data = yaml.load(text, Loader=SpecLoader)  # noqa: S506 (a SafeLoader subclass)
         dup = _duplicate_key(yaml.compose(text, Loader=SpecLoader)) if data else None

@@ -52,6 +52,7 @@ import numpy as np
 from .design import Design, design_controller
 from .errors import DesignError, HomdiscError, SpecError
 from .linalg import controllability_index, is_nilpotent, nilpotency_residual, norm2
+from .tables import vec
 
 __all__ = [
     "MULTI_SCHEMES",
@@ -103,11 +104,6 @@ def _rank(M, rtol=1e-9) -> int:
         return 0
     s = np.linalg.svd(M, compute_uv=False)
     return int(np.sum(s > rtol * max(s[0], 1e-300))) if s[0] > 0 else 0
-
-
-def _fmt_mat(M, digits: int = 6) -> str:
-    M = np.atleast_2d(M)
-    return "[" + ", ".join("[" + ", ".join(f"{v:.{digits}g}" for v in r) + "]" for r in M) + "]"
 
 
 # ----------------------------------------------------------------------------- structure
@@ -338,7 +334,7 @@ def block_form_hint(A, B, blocks=None) -> str:
     order = [k + 1 for k in bf.order]
     tail = f"; one exists: blocks {bf.blocks}, input order {order}"
     if A.shape[0] <= 8:
-        tail += f", T = {_fmt_mat(bf.T)}"
+        tail += f", T = {vec(vec(r) for r in np.atleast_2d(bf.T))}"
     return base + tail + " (homdisc_cli.multi.find_block_form(A, B) computes it)"
 
 

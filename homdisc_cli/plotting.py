@@ -15,6 +15,7 @@ import numpy as np
 from matplotlib.figure import Figure  # a bare Figure renders with Agg; pyplot is not used
 
 from .linalg import norm2
+from .tables import num
 
 __all__ = ["comparison_figure", "SCHEME_TITLES"]
 
@@ -28,10 +29,6 @@ SCHEME_TITLES = {
 
 _DIVERGED = "tab:red"
 _SETTLED = "tab:green"
-
-
-def _fmt_t(v: float) -> str:
-    return f"{v:.6g}"
 
 
 def comparison_figure(
@@ -135,7 +132,7 @@ def _column(ax, r, hn, tol):
     if st is not None:
         for b in ax:
             b.axvline(st, color=_SETTLED, lw=0.9, ls="--")
-        a.text(0.98, 0.95, f"‖x‖₂ ≤ {tol:.0e} for t ≥ {_fmt_t(st)}", transform=a.transAxes,
+        a.text(0.98, 0.95, f"‖x‖₂ ≤ {tol:.0e} for t ≥ {num(st)}", transform=a.transAxes,
                ha="right", va="top", fontsize=8, color=_SETTLED)
     elif not met.get("diverged"):
         res = met.get("residual_amplitude")
@@ -147,7 +144,7 @@ def _column(ax, r, hn, tol):
         td = t_end if td is None else td
         for b in ax:
             b.axvline(td, color=_DIVERGED, lw=1.2)
-        ax[0].text(0.02, 0.04, f"DIVERGED at t = {_fmt_t(td)}", transform=ax[0].transAxes,
+        ax[0].text(0.02, 0.04, f"DIVERGED at t = {num(td)}", transform=ax[0].transAxes,
                    ha="left", va="bottom", fontsize=9, color=_DIVERGED, fontweight="bold")
         ax[0].text(0.02, 0.13, met.get("diverged_reason") or "", transform=ax[0].transAxes,
                    ha="left", va="bottom", fontsize=7, color=_DIVERGED)

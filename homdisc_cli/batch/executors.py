@@ -6,7 +6,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..errors import HomdiscError
-from .worker import EXIT_ERROR, _one_line, _run_task, _worker_init, run_case
+from ..tables import one_line
+from .worker import EXIT_ERROR, _run_task, _worker_init, run_case
 
 
 def _crash_row(case: dict[str, Any], stages: Sequence[str], exc: BaseException):
@@ -14,7 +15,7 @@ def _crash_row(case: dict[str, Any], stages: Sequence[str], exc: BaseException):
         "name": case["name"], "dir": case["dir"], "source": case.get("source"),
         "params": case.get("params", {}), "status": "error", "exit_code": EXIT_ERROR,
         "stages": {st: {"status": "skipped"} for st in stages},
-        "error": _one_line(f"worker failed: {type(exc).__name__}: {exc}"),
+        "error": one_line(f"worker failed: {type(exc).__name__}: {exc}"),
         "wall_time_s": None,
     }
     return row, {}
@@ -58,7 +59,7 @@ def _dask_client(scheduler: str):
     try:
         return Client(scheduler, timeout="20s")
     except (OSError, TimeoutError, ValueError) as e:
-        raise HomdiscError(f"--scheduler {scheduler}: cannot connect: {_one_line(e)}") from None
+        raise HomdiscError(f"--scheduler {scheduler}: cannot connect: {one_line(e)}") from None
 
 
 def _run_dask(cases, stages, options, client, on_done):

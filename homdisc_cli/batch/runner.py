@@ -10,10 +10,11 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import HomdiscError, SpecError
+from ..tables import one_line
 from .cases import make_cases, parse_stages
 from .executors import _dask_client, _run_dask, _run_local
 from .reports import junit_xml, summary_csv, summary_md
-from .worker import EXIT_ERROR, EXIT_FAILED, EXIT_OK, _one_line
+from .worker import EXIT_ERROR, EXIT_FAILED, EXIT_OK
 
 
 class BatchResult(dict):
@@ -92,7 +93,7 @@ def run_batch(
             _write_case(out_root, row, files)
         except (OSError, HomdiscError) as e:
             row.update(status="error", exit_code=EXIT_ERROR,
-                       error=_one_line(f"writing outputs: {e}"))
+                       error=one_line(f"writing outputs: {e}"))
         rows_by_dir[row["dir"]] = row
         if bar is not None:
             from rich.markup import escape

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..errors import SpecError
+from ..tables import field_path
 
 #: largest number of cases one file may expand to
 MAX_CASES = 10_000
@@ -20,13 +21,6 @@ _MARKER_KEYS = {"sweep", "group"}
 
 def _is_marker(v: Any) -> bool:
     return isinstance(v, dict) and "sweep" in v
-
-
-def _path_str(path: Sequence[str | int]) -> str:
-    out = ""
-    for part in path:
-        out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + str(part)
-    return out
 
 
 def _range_values(spec: dict[str, Any], where: str) -> list[float]:
@@ -70,7 +64,7 @@ def find_sweeps(data: Any) -> list[tuple[tuple[str | int, ...], list[Any], str |
 
     def walk(v: Any, path: tuple[str | int, ...]) -> None:
         if _is_marker(v):
-            where = _path_str(path) or "spec"
+            where = field_path(path) or "spec"
             if not path:
                 raise SpecError("the whole spec cannot be a sweep marker")
             extra = sorted(set(v) - _MARKER_KEYS)
@@ -136,10 +130,11 @@ def _labels(paths: list[tuple[str | int, ...]]) -> list[str]:
         i = len(p) - 1
         while i > 0 and isinstance(p[i], int):
             i -= 1
-        return _path_str(p[i:]) if not isinstance(p[i], int) else _path_str(p)
+        return field_path(p[i:]) if not isinstance(p[i], int) else field_path(p)
 
     shorts = [short(p) for p in paths]
-    return [s if shorts.count(s) == 1 else _path_str(p) for s, p in zip(shorts, paths, strict=True)]
+    return [s if shorts.count(s) == 1 else field_path(p)
+            for s, p in zip(shorts, paths, strict=True)]
 
 
 def expand_sweeps(data: Any, base_name: str) -> list[tuple[str, Any, dict[str, Any]]]:
@@ -160,8 +155,8 @@ def expand_sweeps(data: Any, base_name: str) -> list[tuple[str, Any, dict[str, A
             first = axes[group_axis[group]][0]
             if len(sweeps[first][1]) != len(vals):
                 raise SpecError(
-                    f"{_path_str(path)}: sweep group {group!r}: {len(vals)} values, but "
-                    f"{_path_str(sweeps[first][0])} has {len(sweeps[first][1])} "
+                    f"{field_path(path)}: sweep group {group!r}: {len(vals)} values, but "
+                    f"{field_path(sweeps[first][0])} has {len(sweeps[first][1])} "
                     "(grouped sweeps are zipped and need equal lengths)"
                 )
             axes[group_axis[group]].append(i)
@@ -181,7 +176,7 @@ def expand_sweeps(data: Any, base_name: str) -> list[tuple[str, Any, dict[str, A
             for i in ax:
                 path, vals, _ = sweeps[i]
                 _set_path(d, path, vals[j])
-                params[_path_str(path)] = vals[j]
+                params[field_path(path)] = vals[j]
                 parts.append(f"{labels[i]}={_fmt_value(vals[j])}")
         name = f"{base_name}[{','.join(parts)}]"
         if isinstance(d, dict):

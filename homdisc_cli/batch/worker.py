@@ -14,6 +14,7 @@ from typing import Any
 import yaml
 
 from ..errors import HomdiscError
+from ..tables import one_line
 from .sweeps import dir_name
 
 #: the function of each stage: ``(module, function)``
@@ -50,10 +51,6 @@ def _expected_errors() -> tuple[type[BaseException], ...]:
     from pydantic import ValidationError
 
     return (HomdiscError, ValidationError, yaml.YAMLError, OSError)
-
-
-def _one_line(msg: Any) -> str:
-    return " ".join(str(msg).split()) or "unknown error"
 
 
 def _extract(stage: str, res: Any, row: dict[str, Any]) -> None:
@@ -136,7 +133,7 @@ def run_case(case: dict[str, Any], stages: Sequence[str], options: dict[str, Any
     files: dict[str, bytes] = {}
 
     def set_error(msg: str, tb: str | None = None) -> None:
-        row["status"], row["exit_code"], row["error"] = "error", EXIT_ERROR, _one_line(msg)
+        row["status"], row["exit_code"], row["error"] = "error", EXIT_ERROR, one_line(msg)
         if tb:
             row["traceback"] = tb
 
@@ -182,10 +179,10 @@ def run_case(case: dict[str, Any], stages: Sequence[str], options: dict[str, Any
                 elif code not in (EXIT_OK, EXIT_FAILED):
                     set_error(f"{st}: exit code {code}")
             except expected as e:
-                info["status"], info["error"] = "error", _one_line(e)
+                info["status"], info["error"] = "error", one_line(e)
                 set_error(f"{st}: {e}")
             except Exception as e:
-                info["status"], info["error"] = "error", _one_line(e)
+                info["status"], info["error"] = "error", one_line(e)
                 set_error(f"{st}: internal error: {type(e).__name__}: {e}",
                           traceback.format_exc())
             info["time_s"] = time.perf_counter() - ts

@@ -1,0 +1,59 @@
+"""``homdisc batch``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from . import app, guarded
+from .options import NO_PROGRESS_OPT, OUT_OPT, fail_on_divergence_opt
+
+
+@app.command()
+@guarded
+def batch(
+    paths: list[str] = typer.Argument(
+        ..., help="Spec files, directories (their *.yaml / *.yml) or globs.", show_default=False
+    ),
+    out: Path = OUT_OPT,
+    stages: str = typer.Option(
+        "design,certify,simulate", "--stages", help="Comma-separated stages to run per case."
+    ),
+    jobs: int | None = typer.Option(
+        None, "--jobs", "-j", help="Local worker processes (default: all cores; 1 = in-process)."
+    ),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="Dask scheduler address (needs the `dask` extra)."
+    ),
+    fail_on_divergence: bool = fail_on_divergence_opt(
+        "A diverging simulation fails its case (exit 1)."
+    ),
+    no_progress: bool = NO_PROGRESS_OPT,
+) -> None:
+    """Run design + certify + simulate for many specs (and sweeps), in parallel.
+
+    Writes OUT/<case>/ per case, OUT/summary.{csv,json,md} and OUT/junit.xml
+    (one testcase per case). Exit 2 if any case errored (bad spec, stage error),
+    else 1 if any certificate fails (or, with --fail-on-divergence, a simulation
+    diverges), else 0.
+    """
+    from ..batch import run_batch
+
+    result = run_batch(
+        paths, out, stages=stages, jobs=jobs, scheduler=scheduler,
+        fail_on_divergence=fail_on_divergence, progress=not no_progress,
+    )
+    t = result["totals"]
+    typer.echo(
+        f"{t['cases']} case(s): {t['ok']} ok, {t['failed']} failed, {t['error']} error "
+        f"({t['wall_time_s']:.1f} s); wrote {out / 'summary.md'}, {out / 'junit.xml'}"
+    )
+    for row in result["cases"]:
+        if row["status"] != "ok":
+            msg = str(row.get("error") or row.get("failure"))
+            named = msg.startswith((row["name"], str(row.get("source"))))
+            where = "" if named else f"{row['name']}: "
+            typer.echo(f"{row['status']}: {where}{msg}", err=True)
+    if result.exit_code:
+        raise typer.Exit(result.exit_code)

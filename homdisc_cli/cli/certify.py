@@ -1,0 +1,54 @@
+"""``homdisc certify``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from . import EXIT_CHECK_FAILED, app, console, fail, guarded
+from .options import NO_PROGRESS_OPT, OUT_OPT, SPEC_ARG
+
+
+@app.command()
+@guarded
+def certify(
+    spec: Path = SPEC_ARG,
+    out: Path = OUT_OPT,
+    delta_points: int | None = typer.Option(
+        None, "--delta-points", min=2, help="δ grid points on (0, r*] (spec: certify.delta_points)."
+    ),
+    sphere_points: int | None = typer.Option(
+        None, "--sphere-points", min=1, help="Unit-sphere samples (spec: certify.sphere_points)."
+    ),
+    k_max: int | None = typer.Option(
+        None, "--k-max", min=1, help="Largest k tried for k* (spec: certify.k_max)."
+    ),
+    seed: int | None = typer.Option(
+        None, "--seed", min=0, help="Seed of the sphere samples (spec: certify.seed)."
+    ),
+    no_progress: bool = NO_PROGRESS_OPT,
+) -> None:
+    """Certify the consistent discretization (Theorem 5, Remark 3).
+
+    Prints ĥ, the radius and r*, the k* = 1 test (λ_min(Δ(δ)) on the δ grid) and the
+    k* found from the sampled trajectories Θ_k(δ,v)v with its margin; writes
+    certificate.json, lambda_min.csv/png and theta_worst.csv/png. Exit 0: the condition
+    holds on the grid; 1: no k* ≤ k_max found; 2: bad input or a plant outside
+    Assumptions 1-2.
+    """
+    from ..app_certify import run_certify
+    from ..config import load_spec
+    from ..tables import certificate_table
+
+    s = load_spec(spec)
+    cert, code = run_certify(
+        s, out, delta_points=delta_points, sphere_points=sphere_points, k_max=k_max,
+        seed=seed, progress=not no_progress,
+    )
+    con = console()
+    con.print(certificate_table(cert, f"certify: {s.name}"))
+    con.print(cert["verdict"])
+    typer.echo(f"wrote {out}/ ({cert['wall_time_s']:.2f} s)")
+    if code:
+        fail("certificate does not hold on the grid (no k* <= k_max found)", EXIT_CHECK_FAILED)

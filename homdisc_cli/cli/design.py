@@ -1,0 +1,31 @@
+"""``homdisc design``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from . import app, console, guarded
+from .options import OUT_OPT, SPEC_ARG
+
+
+@app.command()
+@guarded
+def design(spec: Path = SPEC_ARG, out: Path = OUT_OPT) -> None:
+    """Design the homogeneous controller (Theorem 3).
+
+    Writes gains.json and gains.yaml (mu, rho, G0, Gd, K0, K, P, X, Y, alpha,
+    beta, lmi_residual, n_tilde; per block under `blocks` for multi-input).
+    """
+    from ..app_design import run_design
+    from ..config import load_spec
+    from ..tables import design_table
+
+    s = load_spec(spec)
+    gains, code = run_design(s, out)
+    con = console()
+    con.print(design_table(f"design: {s.name}", gains))
+    con.print("wrote " + ", ".join(str(out / f) for f in ("gains.json", "gains.yaml")))
+    if code:
+        raise typer.Exit(code)

@@ -1,0 +1,282 @@
+"""Terminal tables and number formatting (presentation only; no math).
+
+One place for how numbers look in messages, plot titles and the tables the CLI prints:
+:func:`num` (a scalar), :func:`vec` (a list), :func:`mat` (a matrix, ``diag(...)`` when
+diagonal), :func:`one_line` (a message on one line), and the rich tables
+:func:`design_table`, :func:`simulate_table`, :func:`certificate_table` built from the
+JSON-ready dicts of the app layer. ``rich`` is imported only inside the table builders.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
+
+__all__ = [
+    "num",
+    "vec",
+    "mat",
+    "one_line",
+    "field_path",
+    "design_table",
+    "simulate_table",
+    "certificate_table",
+]
+
+
+def num(x: Any, fmt: str = ".6g") -> str:
+    """A scalar for display: ``-`` for None, ``yes``/``no`` for a bool, else ``format``.
+
+    Parameters
+    ----------
+    x : Any
+        The value (None, bool, int, float, or anything with a ``str``).
+    fmt : str, optional
+        Format spec for numbers (default ``".6g"``: 6 significant digits).
+
+    Returns
+    -------
+    str
+    """
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, (int, float)):
+        return format(x, fmt)
+    return str(x)
+
+
+def vec(v: Iterable[Any], fmt: str = ".6g") -> str:
+    """A list for display: ``[a, b, ...]`` with :func:`num` entries (strings pass through).
+
+    Parameters
+    ----------
+    v : iterable
+        The entries; a scalar is shown as by :func:`num`.
+    fmt : str, optional
+        Format spec for the numbers.
+
+    Returns
+    -------
+    str
+    """
+    if isinstance(v, (int, float, str)) or v is None:
+        return num(v, fmt)
+    return "[" + ", ".join(num(e, fmt) for e in v) + "]"
+
+
+def mat(M: Iterable[Iterable[Any]]) -> str:
+    """A matrix for display: ``0 (r×c)``, ``diag(...)`` when diagonal, else ``[a, b; c, d]``.
+
+    Parameters
+    ----------
+    M : sequence of sequences
+        The rows.
+
+    Returns
+    -------
+    str
+    """
+    rows = [list(r) for r in M]
+    if all(e == 0 for r in rows for e in r):
+        return f"0 ({len(rows)}×{len(rows[0]) if rows else 0})"
+    k = len(rows)
+    square = all(len(r) == k for r in rows)
+    if square and all(rows[i][j] == 0 for i in range(k) for j in range(k) if i != j):
+        return "diag(" + ", ".join(num(rows[i][i]) for i in range(len(rows))) + ")"
+    return "[" + "; ".join(", ".join(num(e) for e in r) for r in rows) + "]"
+
+
+def one_line(msg: Any) -> str:
+    """``str(msg)`` with all whitespace runs collapsed to one space (``unknown error`` if
+    empty): the form of every error line the CLI and the batch reports print.
+
+    Parameters
+    ----------
+    msg : Any
+        A message or an exception.
+
+    Returns
+    -------
+    str
+    """
+    return " ".join(str(msg).split()) or "unknown error"
+
+
+def field_path(parts: Iterable[str | int]) -> str:
+    """A field's location for messages: ``("simulation", "x0", 0)`` -> ``simulation.x0[0]``.
+
+    Parameters
+    ----------
+    parts : iterable of str or int
+        Mapping keys (str) and list indices (int), outermost first.
+
+    Returns
+    -------
+    str
+        Empty for an empty path.
+    """
+    out = ""
+    for part in parts:
+        out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + str(part)
+    return out
+
+
+def _parts(d: Mapping[str, Any], multi: bool) -> list[Mapping[str, Any]]:
+    blocks = d.get("blocks")
+    return list(blocks) if multi and isinstance(blocks, list) and blocks else [d]
+
+
+def _table(title: str | None, parts: list, no_wrap: bool, **kw: Any) -> Any:
+    """A quantity/value table (one value column per block)."""
+    from rich.table import Table
+
+    table = Table(title=title, title_justify="left", **kw)
+    table.add_column("quantity", style="bold", no_wrap=no_wrap)
+    for i in range(len(parts)):
+        table.add_column(f"block {i + 1}" if len(parts) > 1 else "value", overflow="fold")
+    return table
+
+
+def _rows(table: Any, parts: list, rows: Iterable[tuple[str, Callable[[Any], str]]]) -> None:
+    for label, fn in rows:
+        cells = []
+        for p in parts:
+            try:
+                cells.append(fn(p))
+            except (KeyError, TypeError, IndexError, ValueError):
+                cells.append("-")
+        table.add_row(label, *cells)
+
+
+_DESIGN_ROWS: list[tuple[str, str, Callable[[Any], str]]] = [
+    ("source", "source", num),
+    ("objective", "objective", num),
+    ("mu", "mu", num),
+    ("rho", "rho", num),
+    ("n_tilde", "n_tilde", num),
+    ("G_d", "Gd", mat),
+    ("K0", "K0", mat),
+    ("K", "K", mat),
+    ("alpha", "alpha", num),
+    ("beta", "beta", num),
+    ("LMI residual", "lmi_residual", num),
+    ("LMI residual (given X, Y)", "lmi_residual_given", num),
+    ("min eig X", "x_min_eig", num),
+    ("min eig G_dX+XG_dᵀ", "gdx_min_eig", num),
+    ("Assumption 1", "assumption1", num),
+]
+
+
+def design_table(title: str, gains: Mapping[str, Any]) -> Any:
+    """A rich Table of a ``gains`` dict (one column per block for a multi-input design).
+
+    Parameters
+    ----------
+    title : str
+        Table title.
+    gains : mapping
+        The ``gains.json`` content (``homdisc_cli.app_design.design_gains``).
+
+    Returns
+    -------
+    rich.table.Table
+    """
+    parts = _parts(gains, multi=True)
+    table = _table(title, parts, no_wrap=False, show_header=len(parts) > 1)
+
+    def cell(key: str, fmt: Callable[[Any], str]) -> Callable[[Any], str]:
+        def f(p: Mapping[str, Any]) -> str:
+            v = p.get(key)
+            try:
+                return "-" if v is None else fmt(v)
+            except (TypeError, ValueError, IndexError):
+                return str(v)
+
+        return f
+
+    _rows(table, parts, [(label, cell(key, fmt)) for label, key, fmt in _DESIGN_ROWS
+                         if any(key in p for p in parts)])
+    return table
+
+
+def simulate_table(title: str, summary: Mapping[str, Any]) -> Any:
+    """A rich Table of a simulation ``summary`` (one row per scheme).
+
+    Parameters
+    ----------
+    title : str
+        Table title.
+    summary : mapping
+        The ``summary.json`` content (``homdisc_cli.app_simulate``).
+
+    Returns
+    -------
+    rich.table.Table
+    """
+    from rich import box
+    from rich.table import Table
+
+    def g(x: Any) -> str:
+        return num(x, ".4g")
+
+    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, padding=(0, 1),
+                  pad_edge=False)
+    for col in ("scheme", "settled at", "final ‖x‖₂", "max ‖x‖₂", "residual", "diverged"):
+        table.add_column(col, justify="left" if col == "scheme" else "right", no_wrap=True)
+    for name, m in summary.get("schemes", {}).items():
+        div = f"at t = {g(m.get('diverged_at'))}" if m.get("diverged") else "no"
+        table.add_row(
+            name, g(m.get("settling_time")), g(m.get("final_norm")), g(m.get("max_norm")),
+            g(m.get("residual_amplitude")), div,
+        )
+    return table
+
+
+def certificate_table(cert: Mapping[str, Any], title: str | None = None) -> Any:
+    """A rich Table with the quantities of the consistency theorem (one column per block
+    for a multi-input certificate).
+
+    Parameters
+    ----------
+    cert : mapping
+        The ``certificate.json`` content (``homdisc_cli.app_certify``).
+    title : str, optional
+        Table title.
+
+    Returns
+    -------
+    rich.table.Table
+    """
+    from rich import box
+
+    parts = _parts(cert, multi=bool(cert.get("multi_input")))
+    table = _table(title, parts, no_wrap=True, box=box.SIMPLE_HEAD, padding=(0, 1),
+                   pad_edge=False)
+    g = num
+    _rows(table, parts, [
+        ("mu, rho", lambda p: f"{g(p['mu'])}, {g(p['rho'])}"),
+        ("ĥ = 1/(|μ|ρn)", lambda p: g(p["hhat"])),
+        ("‖F_ĥ^n‖ (nilpotency residual)", lambda p: g(p["F_nilpotency_residual"], ".3g")),
+        ("radius", lambda p: f"{p['radius']['name']} = {g(p['radius']['value'])}"
+         + (" (a bound)" if p["radius"]["is_bound"] else "")),
+        ("r*", lambda p: g(p["r_star"])),
+        ("radius at h", lambda p: "-" if not p.get("radius_at_h") else
+         f"{g(p['radius_at_h']['value'])} (h = {g(p['radius_at_h']['h'])})"),
+        ("δ grid", lambda p: f"{p['delta_grid']['points']} pts, geometric "
+         f"[{g(p['delta_grid']['min'], '.3g')}, {g(p['delta_grid']['max'], '.4g')}]"),
+        ("k* = 1 (λ_min(Δ(δ)) > 0)", lambda p: g(p["k1"]["holds"])),
+        ("min λ_min(Δ(δ)) at δ", lambda p: f"{g(p['k1']['lambda_min_min'], '.4g')} at "
+         f"{g(p['k1']['delta_at_min'], '.4g')}"),
+        ("k* found", lambda p: g(p["kstar"]["found"]) if p["kstar"]["found"] is not None
+         else f"none ≤ {p['kstar']['k_max']}"),
+        ("margin max‖Θ_k* v‖_d", lambda p: g(p["kstar"]["margin"])),
+        ("worst ‖Θ_k v‖_d per k", lambda p: ", ".join(
+            f"{e['k']}: " + ("inf" if e["worst"] is None else format(e["worst"], ".6g"))
+            + ("" if e["all_below_one"] else " ✗") for e in p["kstar"]["per_k"])),
+        ("samples", lambda p: f"{p['kstar']['sphere_points']} "
+         f"(+{p['kstar']['extra_points_per_delta']} per δ), seed {p['kstar']['seed']}"),
+        ("holds", lambda p: g(p["holds"])),
+    ])
+    return table

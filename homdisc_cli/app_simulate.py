@@ -33,6 +33,7 @@ from . import multi
 from .errors import SpecError
 from .noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
 from .output import OutputDir
+from .registry import SAMPLER_SCHEMES, SCHEMES, check_name
 from .simulate import SimResult, simulate
 from .tables import vec
 
@@ -48,7 +49,7 @@ __all__ = [
 
 FORMATS = ("png", "pdf")
 #: the schemes known to the simulator, in the order they are reported
-SCHEME_ORDER = ("explicit", "full", "consistent", "semi_implicit", "continuous")
+SCHEME_ORDER = SCHEMES  # (the registry's order)
 EXPLICIT_VS_CONSISTENT = ("explicit", "consistent")
 METRIC_KEYS = (
     "settling_time", "final_norm", "max_norm", "residual_amplitude", "diverged", "diverged_at",
@@ -92,8 +93,7 @@ def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False
         names = list(spec.simulation.schemes)
     out: list[str] = []
     for s in names:
-        if s not in SCHEME_ORDER:
-            raise SpecError(f"--scheme: unknown scheme {s!r}; use one of {', '.join(SCHEME_ORDER)}")
+        check_name(s, SCHEMES, "scheme", field="--scheme")
         if s not in out:
             out.append(s)
     return out
@@ -112,7 +112,7 @@ def _build(spec: Any, names: list[str], warnings: list[str]):
     d = design_controller(**spec.design_kwargs())
     if not d.nilpotent:
         warnings.append(NOT_NILPOTENT_WARNING)
-    sampler = Sampler(d, h) if any(nm in ("full", "consistent") for nm in names) else None
+    sampler = Sampler(d, h) if any(nm in SAMPLER_SCHEMES for nm in names) else None
     schemes = {nm: make_scheme(nm, d, h, sampler) for nm in names}
 
     def hnorm(x):

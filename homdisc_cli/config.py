@@ -29,8 +29,10 @@ from pydantic import (
     model_validator,
 )
 
-from .errors import SpecError
+from .blockform import block_form_hint, block_form_violation, block_slices
+from .errors import FieldError, SpecError
 from .linalg import controllability_index as _controllability_index
+from .registry import NOISE_KINDS, NORMALIZATIONS, OBJECTIVES, SCHEMES
 from .tables import field_path, num, one_line
 
 __all__ = [
@@ -51,28 +53,11 @@ __all__ = [
     "controllability_index",
 ]
 
-# Names accepted by the numeric core (kept here so loading a spec does not
-# import cvxpy / scipy).  sampling.SCHEMES must list the same names.
-SCHEMES: tuple[str, ...] = ("explicit", "full", "consistent", "semi_implicit", "continuous")
-# design.OBJECTIVES / design.NORMALIZATIONS (tests check they agree).
-OBJECTIVES: tuple[str, ...] = ("max_margin", "min_cond", "feasibility")
-NORMALIZATIONS: tuple[str, ...] = ("x11", "trace", "none")
-NOISE_KINDS: tuple[str, ...] = ("none", "uniform", "sinusoid", "gaussian")
 
-#: relative tolerance of the rank test used for ñ / controllability
 #: relative tolerance of the symmetry test of a user-given X
 SYM_RTOL = 1e-8
 
 Matrix = list[list[float]]
-
-
-class _FieldError(ValueError):
-    """A validation error about ``field`` (dotted path relative to the model)."""
-
-    def __init__(self, field: str, reason: str):
-        super().__init__(f"{field}: {reason}")
-        self.field = field
-        self.reason = reason
 
 
 def _cfg(**extra: Any) -> ConfigDict:
@@ -85,13 +70,13 @@ def _cfg(**extra: Any) -> ConfigDict:
 
 def _shape_of(rows: Matrix, field: str) -> tuple[int, int]:
     if len(rows) == 0:
-        raise _FieldError(field, "must be a non-empty matrix (list of rows)")
+        raise FieldError(field, "must be a non-empty matrix (list of rows)")
     lengths = {len(r) for r in rows}
     if len(lengths) != 1:
-        raise _FieldError(field, f"rows have different lengths {sorted(lengths)}")
+        raise FieldError(field, f"rows have different lengths {sorted(lengths)}")
     (ncols,) = lengths
     if ncols == 0:
-        raise _FieldError(field, "rows must be non-empty")
+        raise FieldError(field, "rows must be non-empty")
     return len(rows), ncols
 
 
@@ -104,7 +89,7 @@ def controllability_index(A: np.ndarray, B: np.ndarray) -> tuple[int | None, int
     try:
         return _controllability_index(A, B)
     except OverflowError as exc:
-        raise _FieldError("A, B", str(exc)) from None
+        raise FieldError("A, B", str(exc)) from None
 
 
 # ----------------------------------------------------------------------------
@@ -144,19 +129,19 @@ def _is_number(v: Any) -> bool:
 def _check_xy_pair(X: Matrix | None, Y: Matrix | None) -> None:
     if (X is None) != (Y is None):
         missing = "Y" if Y is None else "X"
-        raise _FieldError(missing, "X and Y must be given together (or neither, to solve the SDP)")
+        raise FieldError(missing, "X and Y must be given together (or neither, to solve the SDP)")
     if X is not None:
         r, c = _shape_of(X, "X")
         if r != c:
-            raise _FieldError("X", f"must be square, got {_shape_str((r, c))}")
+            raise FieldError("X", f"must be square, got {_shape_str((r, c))}")
         _shape_of(Y, "Y")
         Xa = np.asarray(X, dtype=float)
         scale = max(float(np.max(np.abs(Xa))), 1e-300)
         if float(np.max(np.abs(Xa - Xa.T))) > SYM_RTOL * scale:
-            raise _FieldError("X", "must be symmetric")
+            raise FieldError("X", "must be symmetric")
         w = np.linalg.eigvalsh(0.5 * (Xa + Xa.T))
         if w[0] <= 0:
-            raise _FieldError("X", f"must be positive definite (smallest eigenvalue {num(w[0])})")
+            raise FieldError("X", f"must be positive definite (smallest eigenvalue {num(w[0])})")
 
 
 class DesignSpec(BaseModel):
@@ -252,9 +237,9 @@ class NoiseSignal(BaseModel):
         given = {f for f in ("amplitude", "frequency", "phase", "std", "clip", "seed")
                  if getattr(self, f) is not None}
         for f in sorted(required - given):
-            raise _FieldError(f, f"required for kind '{self.kind}'")
+            raise FieldError(f, f"required for kind '{self.kind}'")
         for f in sorted(given - required - optional):
-            raise _FieldError(f, f"not used by kind '{self.kind}'")
+            raise FieldError(f, f"not used by kind '{self.kind}'")
         return self
 
     @property
@@ -349,10 +334,10 @@ class Spec(BaseModel):
     def _check(self) -> Spec:
         n, nc = _shape_of(self.A, "A")
         if n != nc:
-            raise _FieldError("A", f"must be square, got {_shape_str((n, nc))}")
+            raise FieldError("A", f"must be square, got {_shape_str((n, nc))}")
         nb, m = _shape_of(self.B, "B")
         if nb != n:
-            raise _FieldError(
+            raise FieldError(
                 "B", f"must have n = {n} rows (A is {n}×{n}), got {_shape_str((nb, m))}"
             )
 
@@ -360,14 +345,14 @@ class Spec(BaseModel):
         B = np.asarray(self.B, dtype=float)
         n_tilde, rank = controllability_index(A, B)
         if n_tilde is None:
-            raise _FieldError(
+            raise FieldError(
                 "A, B", f"pair is not controllable (rank of [B, AB, ...] is {rank} < {n})"
             )
         self._n_tilde = n_tilde
 
         blocks = self.blocks
         if blocks is None and m > 1:
-            raise _FieldError(
+            raise FieldError(
                 "blocks",
                 f"required for multi-input (B has m = {m} columns): give the block sizes n_i "
                 "of Assumption 2, one single-input block per column of B"
@@ -375,11 +360,11 @@ class Spec(BaseModel):
             )
         if blocks is not None:
             if sum(blocks) != n:
-                raise _FieldError(
+                raise FieldError(
                     "blocks", f"sizes {blocks} sum to {sum(blocks)}, expected n = {n}"
                 )
             if len(blocks) != m:
-                raise _FieldError(
+                raise FieldError(
                     "blocks",
                     f"{len(blocks)} blocks but B has m = {m} columns (one input per block)",
                 )
@@ -389,53 +374,42 @@ class Spec(BaseModel):
         rhos = self._per_block("rho", self.rho, nblk)
         for i, r in enumerate(rhos):
             if not r > 0:
-                raise _FieldError(self._idx("rho", i, nblk), f"must be > 0, got {num(r)}")
+                raise FieldError(self._idx("rho", i, nblk), f"must be > 0, got {num(r)}")
 
         if blocks is None:
             bounds = [n_tilde]
         else:
             bounds = list(blocks)
-            offs = np.cumsum([0] + blocks)
-            for i, (a, b) in enumerate(zip(offs[:-1], offs[1:], strict=True)):
-                # A block upper triangular, B block diagonal (Assumption 2)
-                if np.any(A[b:, a:b] != 0):
-                    raise _FieldError(
-                        "A", f"must be block upper triangular for blocks {blocks} "
-                        f"(nonzero entries below diagonal block {i + 1})"
-                        + _block_form_hint(A, B, blocks)
-                    )
-                col = np.delete(B[:, i], np.arange(a, b))
-                if np.any(col != 0):
-                    raise _FieldError(
-                        "B", f"must be block diagonal for blocks {blocks} "
-                        f"(column {i + 1} is nonzero outside rows {a + 1}..{b})"
-                        + _block_form_hint(A, B, blocks)
-                    )
-                k_i, r_i = controllability_index(A[a:b, a:b], B[a:b, i : i + 1])
+            # A block upper triangular, B block diagonal (Assumption 2): the one check
+            bad = block_form_violation(A, B, blocks)
+            if bad is not None:
+                raise FieldError(bad[0], bad[1] + _block_form_hint(A, B, blocks))
+            for i, s in enumerate(block_slices(blocks)):
+                k_i, r_i = controllability_index(A[s, s], B[s, i : i + 1])
                 if k_i is None:
-                    raise _FieldError(
+                    raise FieldError(
                         "A, B", f"block {i + 1} pair is not controllable "
-                        f"(rank of [B_i, A_i B_i, ...] is {r_i} < {b - a})"
+                        f"(rank of [B_i, A_i B_i, ...] is {r_i} < {s.stop - s.start})"
                     )
         for i, (mu, nt) in enumerate(zip(mus, bounds, strict=True)):
             f = self._idx("mu", i, nblk)
             if mu == 0:
-                raise _FieldError(
+                raise FieldError(
                     f, "must be nonzero (mu = 0 is linear feedback; the schemes need mu != 0)"
                 )
             if not -1.0 <= mu <= 1.0 / nt:
                 which = "ñ" if blocks is None else f"n_{i + 1}"
-                raise _FieldError(
+                raise FieldError(
                     f, f"must lie in [-1, 1/{which}] = [-1, {num(1.0 / nt)}] "
                     f"({which} = {nt}), got {num(mu)}",
                 )
 
         if len(self.simulation.x0) != n:
-            raise _FieldError(
+            raise FieldError(
                 "simulation.x0", f"must have length n = {n}, got {len(self.simulation.x0)}"
             )
         if self.simulation.t_final < self.h:
-            raise _FieldError(
+            raise FieldError(
                 "simulation.t_final",
                 f"must be at least one sampling period h = {num(self.h)}, "
                 f"got {num(self.simulation.t_final)}",
@@ -450,11 +424,11 @@ class Spec(BaseModel):
     def _per_block(self, field: str, v: float | list[float], nblk: int) -> list[float]:
         if isinstance(v, list):
             if self.blocks is None and len(v) != 1:
-                raise _FieldError(
+                raise FieldError(
                     field, f"a list of {len(v)} values needs `blocks` (one per block)"
                 )
             if len(v) != nblk:
-                raise _FieldError(
+                raise FieldError(
                     field, f"expected {nblk} values (one per block), got {len(v)}"
                 )
             return [float(e) for e in v]
@@ -465,12 +439,12 @@ class Spec(BaseModel):
         multi = blocks is not None and len(blocks) > 1
         if multi:
             if d.X is not None:
-                raise _FieldError(
+                raise FieldError(
                     "design.X", "multi-input spec: give X, Y per block under design.blocks_override"
                 )
             if d.blocks_override is not None:
                 if len(d.blocks_override) != len(blocks):
-                    raise _FieldError(
+                    raise FieldError(
                         "design.blocks_override",
                         f"expected {len(blocks)} entries (one per block), "
                         f"got {len(d.blocks_override)}",
@@ -480,7 +454,7 @@ class Spec(BaseModel):
                         _check_xy_shapes(bd.X, bd.Y, ni, 1, f"design.blocks_override[{i}]")
         else:
             if d.blocks_override is not None:
-                raise _FieldError(
+                raise FieldError(
                     "design.blocks_override", "only for multi-input specs (blocks with > 1 block)"
                 )
             if d.X is not None:
@@ -540,16 +514,12 @@ class Spec(BaseModel):
     def Y_array(self) -> np.ndarray | None:
         return None if self.design.Y is None else np.array(self.design.Y, dtype=float)
 
-    def block_slices(self) -> list[slice]:
-        offs = np.cumsum([0] + self.block_sizes)
-        return [slice(int(a), int(b)) for a, b in zip(offs[:-1], offs[1:], strict=True)]
-
     def block_arrays(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """[(A_i, B_i)] of the diagonal blocks (one block = (A, B))."""
         A, B = self.A_array(), self.B_array()
         if not self.is_multi:
             return [(A, B)]
-        return [(A[s, s], B[s, i : i + 1]) for i, s in enumerate(self.block_slices())]
+        return [(A[s, s], B[s, i : i + 1]) for i, s in enumerate(block_slices(self.block_sizes))]
 
     def design_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``design.design_controller`` (single-input spec)."""
@@ -592,11 +562,9 @@ class Spec(BaseModel):
 
 def _block_form_hint(A: np.ndarray, B: np.ndarray, blocks: list[int] | None) -> str:
     """'; ' + what to provide instead (and a detected block form, if any), from
-    :func:`homdisc_cli.multi.block_form_hint`; '' if that fails (a hint never breaks
+    :func:`homdisc_cli.blockform.block_form_hint`; '' if that fails (a hint never breaks
     validation). Only evaluated on the error path."""
     try:
-        from .multi import block_form_hint
-
         return "; " + block_form_hint(A, B, blocks)
     except Exception:  # noqa: BLE001 - best-effort hint
         return ""
@@ -605,11 +573,11 @@ def _block_form_hint(A: np.ndarray, B: np.ndarray, blocks: list[int] | None) -> 
 def _check_xy_shapes(X: Matrix, Y: Matrix | None, n: int, m: int, prefix: str) -> None:
     sx = _shape_of(X, f"{prefix}.X")
     if sx != (n, n):
-        raise _FieldError(f"{prefix}.X", f"must be {n}×{n} (n×n), got {_shape_str(sx)}")
+        raise FieldError(f"{prefix}.X", f"must be {n}×{n} (n×n), got {_shape_str(sx)}")
     assert Y is not None
     sy = _shape_of(Y, f"{prefix}.Y")
     if sy != (m, n):
-        raise _FieldError(f"{prefix}.Y", f"must be {m}×{n} (m×n), got {_shape_str(sy)}")
+        raise FieldError(f"{prefix}.Y", f"must be {m}×{n} (m×n), got {_shape_str(sy)}")
 
 
 # ----------------------------------------------------------------------------
@@ -621,7 +589,7 @@ def _validation_message(err: ValidationError, source: str) -> str:
     first = errors[0]
     loc = field_path(first.get("loc", ()))
     exc = (first.get("ctx") or {}).get("error")
-    if isinstance(exc, _FieldError):
+    if isinstance(exc, FieldError):
         field = f"{loc}.{exc.field}" if loc else exc.field
         reason = exc.reason
     else:

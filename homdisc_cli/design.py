@@ -36,11 +36,14 @@ import numpy as np
 from .dilation import Dilation
 from .errors import DesignError
 from .linalg import ctrb_index, is_nilpotent, nilpotency_residual, sym
+from .registry import (
+    DEFAULT_NORMALIZATION,
+    DEFAULT_OBJECTIVE,
+    NORMALIZATIONS,
+    OBJECTIVES,
+    check_name,
+)
 
-OBJECTIVES = ("max_margin", "min_cond", "feasibility")
-NORMALIZATIONS = ("x11", "trace", "none")
-DEFAULT_OBJECTIVE = "max_margin"
-DEFAULT_NORMALIZATION = "x11"
 # given X, Y off the eq:LMI equality by more than this are rejected, not polished
 GIVEN_RESIDUAL_MAX = 1e-3
 
@@ -176,6 +179,7 @@ def polish_XY(A0, B, Gd, rho, X, Y):
 
 def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1e-6):
     """Solve eq:LMI as an SDP with cvxpy/Clarabel. Returns (X, Y) before normalization."""
+    check_name(objective, OBJECTIVES, "objective", field="design.objective", error=DesignError)
     import cvxpy as cp
 
     n, m = B.shape
@@ -194,13 +198,9 @@ def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1
         k = cp.Variable()
         cons += [X >> eye, X << k * eye, GXs >> eps * eye]
         prob = cp.Problem(cp.Minimize(k), cons)
-    elif objective == "feasibility":
+    else:  # "feasibility"
         cons += [X >> eye, GXs >> eye]
         prob = cp.Problem(cp.Minimize(0), cons)
-    else:
-        raise DesignError(
-            f"design.objective: unknown objective {objective!r}; use one of {OBJECTIVES}"
-        )
     try:
         prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError as exc:  # pragma: no cover - solver failure path
@@ -233,10 +233,8 @@ def design_controller(
     B = np.asarray(B, dtype=float).reshape(n, -1)
     m = B.shape[1]
     mu, rho = float(mu), float(rho)
-    if normalization not in NORMALIZATIONS:
-        raise DesignError(
-            f"design.normalization: unknown {normalization!r}; use one of {NORMALIZATIONS}"
-        )
+    check_name(normalization, NORMALIZATIONS, "normalization", field="design.normalization",
+               error=DesignError)
     if not rho > 0:
         raise DesignError(f"rho: must be > 0 (got {rho})")
     n_tilde = ctrb_index(A, B)

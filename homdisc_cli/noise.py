@@ -37,8 +37,9 @@ import numpy as np
 from scipy.linalg import expm
 
 from .errors import SpecError
+from .registry import NOISE_KINDS, check_name
 
-KINDS = ("none", "uniform", "sinusoid", "gaussian")
+KINDS = NOISE_KINDS
 ROLE_PERTURBATION = 0
 ROLE_MEASUREMENT = 1
 
@@ -66,10 +67,7 @@ class Signal:
     role: int = ROLE_PERTURBATION
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise SpecError(
-                f"noise.kind: unknown kind {self.kind!r}; use one of {', '.join(KINDS)}"
-            )
+        check_name(self.kind, NOISE_KINDS, "kind", field="noise.kind")
         for f in ("amplitude", "frequency", "phase", "std"):
             v = getattr(self, f)
             if not math.isfinite(v):

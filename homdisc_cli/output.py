@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .errors import HomdiscError
+from .errors import OutputError
 
 __all__ = [
     "OutputDir",
@@ -43,10 +43,6 @@ __all__ = [
     "write_yaml",
     "yaml_text",
 ]
-
-
-class OutputError(HomdiscError):
-    """An output location cannot be used (not a directory, not writable, ...)."""
 
 
 # ----------------------------------------------------------------------------

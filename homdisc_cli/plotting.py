@@ -15,17 +15,11 @@ import numpy as np
 from matplotlib.figure import Figure  # a bare Figure renders with Agg; pyplot is not used
 
 from .linalg import norm2
+from .registry import SCHEME_TITLES
 from .tables import num
 
 __all__ = ["comparison_figure", "SCHEME_TITLES"]
 
-SCHEME_TITLES = {
-    "explicit": "explicit (eq:exp_dicr)",
-    "full": "full (eq:hom_consist_full)",
-    "consistent": "consistent (eq:hom_consist_reduced)",
-    "semi_implicit": "semi-implicit (HCS si_hpc)",
-    "continuous": "continuous (no sampling)",
-}
 
 _DIVERGED = "tab:red"
 _SETTLED = "tab:green"

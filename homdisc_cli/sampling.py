@@ -22,8 +22,7 @@ from scipy.linalg import expm
 from .control import continuous_control, continuous_control1, gain_matrix
 from .errors import DesignError
 from .flow import Flow
-
-SCHEMES = ("explicit", "full", "consistent", "semi_implicit", "continuous")
+from .registry import SAMPLER_SCHEMES, SCHEMES, check_name
 
 #: states whose window nh is small relative to their time scale (δ_eff = |μ|ρ·nh·‖x‖_d^μ
 #: at most Sampler.quad_delta ≤ QUAD_DELTA) use the cancellation-free quadrature form of
@@ -463,9 +462,8 @@ _CLASSES = {
 
 def make_scheme(name: str, design, h: float, sampler: Sampler | None = None) -> Scheme:
     """Build scheme ``name`` (one of :data:`SCHEMES`) for (design, h)."""
-    if name not in _CLASSES:
-        raise DesignError(f"unknown scheme {name!r}; use one of {', '.join(SCHEMES)}")
-    needs_sampler = name in ("full", "consistent")
+    check_name(name, SCHEMES, "scheme", error=DesignError)
+    needs_sampler = name in SAMPLER_SCHEMES
     if needs_sampler and sampler is None:
         sampler = Sampler(design, h)
     if name == "continuous" and design.mu == 0:

@@ -8,13 +8,12 @@ import math
 import time
 from typing import Any
 
-#: scheme order used for report columns
-_SCHEME_ORDER = ("explicit", "full", "consistent", "semi_implicit", "continuous")
+from ..registry import SCHEMES
 
 
 def _schemes_in(rows: list[dict[str, Any]]) -> list[str]:
     found = {s for r in rows for s in (r.get("settling_time") or {})}
-    return [s for s in _SCHEME_ORDER if s in found] + sorted(found - set(_SCHEME_ORDER))
+    return [s for s in SCHEMES if s in found] + sorted(found - set(SCHEMES))
 
 
 def _csv_cell(v: Any) -> str:

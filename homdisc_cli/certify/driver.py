@@ -8,7 +8,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..errors import HomdiscError
+from ..errors import AssumptionError, HomdiscError
 from ..flow import Flow
 from ..sampling import Sampler
 from .kernel import CHUNK_STATES, _Kernel, _trajectories
@@ -20,10 +20,6 @@ __all__ = ["certify_design", "check_assumptions", "sphere_samples", "delta_grid"
 
 #: grid sizes and k_max of the ``certify:`` section of the spec
 DEFAULTS = dict(delta_points=200, sphere_points=2000, k_max=10, seed=0, delta_min_fraction=1e-3)
-
-
-class AssumptionError(HomdiscError):
-    """The plant/design is outside the assumptions under which the certificate applies."""
 
 
 def check_assumptions(design) -> None:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from ..registry import SCHEMES
 from . import EXIT_CHECK_FAILED, app, console, fail, guarded
 from .options import OUT_OPT, SPEC_ARG, fail_on_divergence_opt
 
@@ -17,8 +18,8 @@ def simulate(
     out: Path = OUT_OPT,
     scheme: list[str] | None = typer.Option(
         None, "--scheme", "-s",
-        help="Scheme to simulate (repeatable): explicit, full, consistent, semi_implicit, "
-        "continuous. Default: the spec's simulation.schemes.",
+        help=f"Scheme to simulate (repeatable): {', '.join(SCHEMES)}. "
+        "Default: the spec's simulation.schemes.",
     ),
     explicit_vs_consistent: bool = typer.Option(
         False, "--explicit-vs-consistent",

@@ -1,0 +1,98 @@
+"""The registry of names, the exception hierarchy and the one block-form check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from homdisc_cli import errors, registry
+from homdisc_cli.blockform import TOL, block_form_violation
+from homdisc_cli.config import parse_spec
+from homdisc_cli.errors import DesignError, HomdiscError, SpecError
+from homdisc_cli.multi import check_assumption2, design_blocks
+
+
+def test_every_registered_scheme_is_implemented():
+    from homdisc_cli import sampling
+
+    assert set(sampling._CLASSES) == set(registry.SCHEMES)
+    assert set(registry.SCHEME_TITLES) == set(registry.SCHEMES)
+    assert set(registry.SAMPLER_SCHEMES) <= set(registry.SCHEMES)
+
+
+def test_unknown_names_list_the_valid_ones():
+    from homdisc_cli.design import design_controller
+    from homdisc_cli.noise import Signal
+    from homdisc_cli.sampling import make_scheme
+
+    A, B = np.diag([1.0], 1), np.array([[0.0], [1.0]])
+    with pytest.raises(DesignError) as ei:
+        make_scheme("implicit", None, 0.1)
+    assert "unknown scheme 'implicit'" in str(ei.value)
+    assert ", ".join(registry.SCHEMES) in str(ei.value)
+    with pytest.raises(DesignError, match="design.normalization: unknown normalization 'x'; "
+                       "use one of x11, trace, none"):
+        design_controller(A, B, -0.5, 1.0, normalization="x")
+    with pytest.raises(DesignError, match="unknown objective 'y'; use one of max_margin"):
+        design_controller(A, B, -0.5, 1.0, objective="y")
+    with pytest.raises(SpecError, match="noise.kind: unknown kind 'pink'; use one of none"):
+        Signal("pink")
+    # a registry name that is not a str is refused as well
+    with pytest.raises(SpecError, match="unknown scheme 3"):
+        registry.check_name(3, registry.SCHEMES, "scheme")
+
+
+def test_exceptions_live_in_errors_and_are_value_errors():
+    from homdisc_cli import certify, config, output
+
+    assert issubclass(SpecError, ValueError) and issubclass(DesignError, ValueError)
+    assert issubclass(SpecError, HomdiscError) and issubclass(DesignError, HomdiscError)
+    assert certify.AssumptionError is errors.AssumptionError
+    assert output.OutputError is errors.OutputError
+    assert config.FieldError is errors.FieldError
+
+
+# --- one block-form check: config and multi agree --------------------------------------
+
+
+def _cascade(a30: float) -> tuple[np.ndarray, np.ndarray]:
+    A = np.zeros((5, 5))
+    A[0, 1] = A[1, 2] = A[3, 4] = 1.0
+    A[0, 3] = 1.0
+    A[3, 0] = a30  # below diagonal block 1
+    B = np.zeros((5, 2))
+    B[2, 0] = B[4, 1] = 1.0
+    return A, B
+
+
+def _spec(A, B) -> dict:
+    return {"name": "c", "A": A.tolist(), "B": B.tolist(), "blocks": [3, 2],
+            "mu": [-0.25, -1.0], "rho": [1.0, 2.0], "h": 0.05,
+            "simulation": {"x0": [1.0, -1.0, 0.0, 1.0, 0.0], "t_final": 1.0}}
+
+
+def test_rounding_noise_below_a_block_is_accepted_by_config_and_multi():
+    """A[3,0] = 1e-17 (rounding noise of a computed cascade): both the spec loader and the
+    library accept the block form (it used to be refused by the loader's exact test, with a
+    message telling the user to transform a plant already in block form)."""
+    A, B = _cascade(1e-17)
+    assert block_form_violation(A, B, [3, 2]) is None
+    spec = parse_spec(_spec(A, B))
+    assert spec.is_multi
+    (A1, _), (A2, _) = check_assumption2(A, B, [3, 2])
+    np.testing.assert_array_equal(A1, np.diag([1.0, 1.0], 1))
+    md = design_blocks(**spec.multi_design_kwargs())
+    assert md.blocks == [3, 2]
+
+
+@pytest.mark.parametrize("a30", [1e-3, 100 * TOL])
+def test_a_real_coupling_is_refused_by_both_with_the_same_reason(a30):
+    A, B = _cascade(a30)
+    field, reason = block_form_violation(A, B, [3, 2])
+    assert field == "A" and "below diagonal block 1" in reason and "A[3][0]" in reason
+    with pytest.raises(SpecError) as e_multi:
+        check_assumption2(A, B, [3, 2])
+    with pytest.raises(SpecError) as e_spec:
+        parse_spec(_spec(A, B))
+    assert f"A: {reason}" in str(e_multi.value)
+    assert f"A: {reason}" in str(e_spec.value)

@@ -1,4 +1,4 @@
-# Paper, Remark rem:feas: double integrator, mu = -1, rho = 2 (G_d = diag(2, 1)).
+# Paper, Remark 3: double integrator, mu = -1, rho = 2 (G_d = diag(2, 1)).
 # X, Y from the Remark's closed form with x11 = 1:
 #   X = [[1, -rho(1-mu)], [-rho(1-mu), 7 (2-mu)^2 rho^2 (1-mu) / 8]]   = [[1, -4], [-4, 63]]
 #   Y = rho^2 (2-mu)(1-mu) [ (8 - 7(2-mu))/8, -7 rho (2-mu)/8 ]

@@ -1,5 +1,5 @@
 # Not in the paper: a nilpotent, controllable single-input plant that is NOT in
-# chain form, to exercise the general G0 solve (SPEC §3 step 1).
+# chain form, to exercise the general G0 solve (equation (8) of the paper).
 # Made as A = T J T^{-1}, B = T e3, with J the 3-integrator chain
 # (J = [[0,1,0],[0,0,1],[0,0,0]]) and the unimodular integer matrix
 #   T = L U = [[1,0,0],[1,1,0],[0,-1,1]] @ [[1,0,1],[0,1,1],[0,0,1]]

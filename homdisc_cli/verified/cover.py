@@ -1,0 +1,206 @@
+"""The k* = 1 condition of Theorem 4 proven on a cover of (0, R] (no I/O).
+
+Δ(δ) = P − M_{δĥ}(1)ᵀ P M_{δĥ}(1) ≻ 0 for all δ in an interval is proven from a ball
+enclosure of Δ over the interval (a rigorous LDLᵀ: every pivot certainly > 0). On
+[0, δ_s] (δ_s < 1, when the homogeneity identities hold exactly) the enclosure is of the
+scaled, cancellation-free D(δ) = Δ(δ)/(δĥ) (ArbModel.D_series), which stays away from 0
+as δ → 0; above δ_s the direct form (ArbModel.Delta_direct). Intervals that are neither
+proven nor disproven are bisected, widest first, until the time or box budget runs out.
+
+Every interval of the final cover is one of
+
+- ``proven``: Δ(δ) ≻ 0 for every δ in it, with a proven lower bound of λ_min(Δ(δ))/δ;
+- ``failed``: one vector v with vᵀΔ(δ)v < 0 for every δ in it (Δ(δ) is not positive
+  definite anywhere in the interval: the k = 1 condition is false there);
+- ``open``: undecided within the budget.
+
+The intervals are disjoint and their union is [0, R] (checked by :func:`check_cover`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import arb as ab
+
+PROVEN, FAILED, OPEN = "proven", "failed", "open"
+
+
+@dataclass
+class Piece:
+    lo: float
+    hi: float
+    status: str
+    form: str  # "scaled series" | "direct"
+    margin: float | None = None  # proven lower bound of λ_min(Δ(δ))/δ on the piece
+    witness: list | None = None  # v with vᵀΔv < 0 (failed pieces)
+    witness_value: float | None = None  # an upper bound of vᵀΔ(δ)v/(vᵀv·δ) < 0
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if v is not None}
+
+
+@dataclass
+class Cover:
+    pieces: list[Piece]
+    R: float
+    delta_split: float
+    boxes: int  # intervals evaluated
+    wall_s: float
+    exhausted: str | None  # "time" | "boxes" | None
+
+    @property
+    def proven(self) -> bool:
+        return all(p.status == PROVEN for p in self.pieces)
+
+    @property
+    def failed(self) -> list[Piece]:
+        return [p for p in self.pieces if p.status == FAILED]
+
+    def covered(self, status: str = PROVEN) -> list[list[float]]:
+        """Merged [lo, hi] ranges with the given status."""
+        out: list[list[float]] = []
+        for p in self.pieces:
+            if p.status != status:
+                continue
+            if out and out[-1][1] == p.lo:
+                out[-1][1] = p.hi
+            else:
+                out.append([p.lo, p.hi])
+        return out
+
+    def measure(self, status: str) -> float:
+        return float(sum(p.hi - p.lo for p in self.pieces if p.status == status))
+
+    @property
+    def margin(self) -> float | None:
+        ms = [p.margin for p in self.pieces if p.status == PROVEN and p.margin is not None]
+        return min(ms) if ms else None
+
+
+def check_cover(cover: Cover) -> None:
+    """Raise AssertionError unless the pieces tile [0, R] without gaps or overlaps."""
+    ps = cover.pieces
+    assert ps and ps[0].lo == 0.0 and ps[-1].hi == cover.R, "cover does not span [0, R]"
+    for a, b in zip(ps, ps[1:], strict=False):
+        assert a.hi == b.lo, f"gap or overlap at {a.hi} / {b.lo}"
+    for p in ps:
+        assert p.lo < p.hi, f"empty piece [{p.lo}, {p.hi}]"
+
+
+def _evaluate(model, lo: float, hi: float, use_series: bool) -> Piece:
+    if use_series:
+        S = model.D_series(lo, hi)
+        form = "scaled series"  # D = Δ/(δĥ): λ_min(Δ)/δ ≥ ĥ·λ_min(D)
+    else:
+        S = model.Delta_direct(lo, hi)
+        form = "direct"
+    if S is None or not ab.finite(S):
+        return Piece(lo, hi, OPEN, form)
+    t = ab.pd_lower_bound(S)
+    hhat = float(model.hhat.lower())
+    if t is not None:
+        # rounded down (1 − 1e-12): a lower bound of λ_min(Δ(δ))/δ on the piece
+        margin = (hhat * t if use_series else t / hi) * (1 - 1e-12)
+        return Piece(lo, hi, PROVEN, form, margin=margin)
+    neg = ab.neg_direction(S)
+    if neg is not None and (lo > 0 or not use_series):
+        v, q = neg
+        vv = float(v @ v)
+        if use_series:
+            val = ab.upper(q) * float(model.hhat.upper()) / vv  # vᵀΔv/(vᵀv δ) = ĥ vᵀDv/vᵀv
+        else:
+            val = ab.upper(q) / (vv * hi)
+        return Piece(lo, hi, FAILED, form, witness=[float(x) for x in v], witness_value=val)
+    return Piece(lo, hi, OPEN, form)
+
+
+def prove_k1(model, R: float, delta_split: float | None = None, time_budget: float = 60.0,
+             max_boxes: int = 200_000, initial_pieces: int = 64,
+             min_rel_width: float = 1e-10,
+             progress: Callable[[float, float], None] | None = None) -> Cover:
+    """Cover [0, R] (units of ĥ) and classify each piece (see the module docstring).
+
+    ``delta_split``: where the scaled series form hands over to the direct form (default
+    min(0.5, R); no series part when the homogeneity identities are not exact).
+    ``progress(proven_or_failed_measure, R)`` is called now and then."""
+    t0 = time.perf_counter()
+    R = float(R)
+    use_series_ok = model.series is not None
+    ds = min(0.5, R) if delta_split is None else min(float(delta_split), R)
+    if not use_series_ok:
+        ds = 0.0
+    # initial pieces: uniform on [0, ds] and geometric on [ds, R]
+    edges: list[float] = []
+    if ds > 0:
+        k = max(1, initial_pieces // 4)
+        edges += list(np.linspace(0.0, ds, k + 1))
+    lo_direct = ds if ds > 0 else R * 1e-6
+    if ds < R:
+        k = max(1, initial_pieces - len(edges))
+        g = list(np.geomspace(lo_direct, R, k + 1))
+        g[-1] = R
+        if ds > 0:
+            edges += g[1:]
+        else:
+            edges = [0.0] + g
+    edges[-1] = R
+    edges = sorted(set(float(e) for e in edges))
+    heap: list[tuple[float, float, float]] = []
+    done: list[Piece] = []
+    for a, b in zip(edges, edges[1:], strict=False):
+        heapq.heappush(heap, (-(b - a), a, b))
+    boxes = 0
+    exhausted = None
+    settled = 0.0
+    last_cb = 0.0
+    while heap:
+        if boxes >= max_boxes:
+            exhausted = "boxes"
+            break
+        if time.perf_counter() - t0 > time_budget:
+            exhausted = "time"
+            break
+        _, a, b = heapq.heappop(heap)
+        series = use_series_ok and b <= ds
+        if a == 0.0 and not series:
+            piece = Piece(a, b, OPEN, "direct")  # the direct form is singular at δ = 0
+        else:
+            piece = _evaluate(model, a, b, series)
+        boxes += 1
+        if piece.status == OPEN and (b - a) > min_rel_width * max(b, 1e-300):
+            m = 0.5 * (a + b)
+            if a < m < b:
+                heapq.heappush(heap, (-(m - a), a, m))
+                heapq.heappush(heap, (-(b - m), m, b))
+                continue
+        done.append(piece)
+        if piece.status != OPEN:
+            settled += b - a
+        if progress is not None and time.perf_counter() - last_cb > 0.2:
+            progress(settled, R)
+            last_cb = time.perf_counter()
+    for _, a, b in heap:
+        done.append(Piece(a, b, OPEN, "scaled series" if use_series_ok and b <= ds else
+                          "direct"))
+    done.sort(key=lambda p: p.lo)
+    # merge neighbours of the same status and form (keep the smallest margin)
+    merged: list[Piece] = []
+    for p in done:
+        q = merged[-1] if merged else None
+        if (q is not None and q.status == p.status == PROVEN and q.form == p.form
+                and q.hi == p.lo):
+            q.hi = p.hi
+            q.margin = min(q.margin, p.margin)
+        elif q is not None and q.status == p.status == OPEN and q.hi == p.lo:
+            q.hi = p.hi
+        else:
+            merged.append(p)
+    if progress is not None:
+        progress(settled, R)
+    return Cover(merged, R, ds, boxes, time.perf_counter() - t0, exhausted)

@@ -53,6 +53,7 @@ class CertifyRun:
     labels: list[str]  # "" for a single-input spec, "_block<i>" per block
     wall_time_s: float = 0.0
     options: dict[str, Any] = field(default_factory=dict)
+    verified: list | None = None  # VerifiedReport per block (certify --verified)
 
     @property
     def holds(self) -> bool:
@@ -60,6 +61,8 @@ class CertifyRun:
 
     @property
     def exit_code(self) -> int:
+        if self.verified is not None:  # --verified: 0 only for a proof
+            return EXIT_HOLDS if all(r.proven for r in self.verified) else EXIT_FAILS
         return EXIT_HOLDS if self.holds else EXIT_FAILS
 
 
@@ -126,9 +129,16 @@ def compute_certify(
     k_max: int | None = None,
     seed: int | None = None,
     progress: bool | Callable[[int, int], None] | None = True,
+    verified: dict[str, Any] | None = None,
 ) -> CertifyRun:
-    """Design + certificate for a loaded spec (nothing is written)."""
+    """Design + certificate for a loaded spec (nothing is written). ``verified``: the
+    options of ``--verified`` (:func:`homdisc_cli.verified.app.verified_options`), or None."""
     from .certify import certify_design
+
+    if verified is not None:
+        from .verified import require_flint
+
+        require_flint()  # fail (exit 2) before the grid computation
 
     opts = certify_options(spec, delta_points, sphere_points, k_max, seed)
     t0 = time.perf_counter()
@@ -154,6 +164,7 @@ def compute_certify(
                 c.set_sampling_period(spec.h)
             body = multi.mimo_certificate(md, certs)
             labels = [f"_block{i + 1}" for i in range(len(certs))]
+            designs = list(md.designs)
         else:
             from .design import design_controller
 
@@ -162,14 +173,22 @@ def compute_certify(
             cert.set_sampling_period(spec.h)
             certs, labels = [cert], [""]
             body = cert.to_dict()
-    wall = time.perf_counter() - t0
+            designs = [design]
     certificate = {
         "name": spec.name,
         "h": spec.h,
         **body,
         "options": dict(opts),
     }
-    return CertifyRun(spec.name, certificate, certs, labels, wall, opts)
+    run = CertifyRun(spec.name, certificate, certs, labels, 0.0, opts)
+    if verified is not None:
+        from .verified.app import attach_verified
+
+        cb_ctx = progress_bar(bool(progress)) if not callable(progress) else _given(progress)
+        with cb_ctx as cb:
+            run.verified = attach_verified(run, designs, verified, cb)
+    run.wall_time_s = time.perf_counter() - t0
+    return run
 
 
 def _given(cb):
@@ -196,6 +215,14 @@ def stage_files(run: CertifyRun, od: OutputDir) -> None:
         od.text(f"theta_worst{lab}.csv", _csv_with_blanks(header, cert.deltas, W))
         od.figure(f"lambda_min{lab}.png", lambda_min_figure(cert, title), dpi=120)
         od.figure(f"theta_worst{lab}.png", theta_figure(cert, title), dpi=120)
+    if run.verified is not None:
+        from .verified.plots import cover_figure
+
+        for rep, cert, lab in zip(run.verified, run.certs, run.labels, strict=True):
+            title = run.name + (f" (block {lab.split('block')[-1]})" if lab else "")
+            od.figure(f"verified_cover{lab}.png",
+                      cover_figure(rep, cert, f"{title}: proof of k* = 1 over (0, R]"),
+                      dpi=120)
 
 
 def _csv_with_blanks(header, deltas, W) -> str:
@@ -214,16 +241,19 @@ def run_certify(
     k_max: int | None = None,
     progress: bool | Callable[[int, int], None] | None = True,
     seed: int | None = None,
+    verified: dict[str, Any] | None = None,
 ) -> tuple[dict[str, Any], int]:
     """Certify ``spec`` and write the files above into ``out_dir`` (nothing is written when
     it is None, or when the computation fails).
 
     Returns ``(certificate dict, exit code)``: 0 the condition of Theorem thm:consistency
-    holds on the grid, 1 it does not. Raises HomdiscError (exit 2) for bad input or a plant
-    outside Assumptions 1–2.
+    holds on the grid, 1 it does not; with ``verified`` (options of ``--verified``) 0 only
+    when the condition is proven. Raises HomdiscError (exit 2) for bad input or a plant
+    outside Assumptions 1–2 (or python-flint missing with ``verified``).
     """
     od = OutputDir(out_dir) if out_dir is not None else None
-    run = compute_certify(spec, delta_points, sphere_points, k_max, seed, progress)
+    run = compute_certify(spec, delta_points, sphere_points, k_max, seed, progress,
+                          verified=verified)
     if od is not None:
         stage_files(run, od)
         od.commit()

@@ -27,6 +27,20 @@ def certify(
     seed: int | None = typer.Option(
         None, "--seed", min=0, help="Seed of the sphere samples (spec: certify.seed)."
     ),
+    verified: bool = typer.Option(
+        False, "--verified",
+        help="Also prove the k* = 1 condition on all of (0, r*] by ball arithmetic "
+        "(needs the extra: pip install 'homdisc[verified]'); exit 0 only if proven.",
+    ),
+    precision: int = typer.Option(
+        128, "--precision", min=53, help="--verified: working precision in bits."
+    ),
+    time_budget: float = typer.Option(
+        60.0, "--time-budget", min=0.001, help="--verified: time budget of the proof (s)."
+    ),
+    max_boxes: int = typer.Option(
+        200_000, "--max-boxes", min=1, help="--verified: most δ-intervals evaluated."
+    ),
     no_progress: bool = NO_PROGRESS_OPT,
 ) -> None:
     """Certify the consistent discretization (Theorem 5, Remark 3).
@@ -36,19 +50,32 @@ def certify(
     certificate.json, lambda_min.csv/png and theta_worst.csv/png. Exit 0: the condition
     holds on the grid; 1: no k* ≤ k_max found; 2: bad input or a plant outside
     Assumptions 1-2.
+
+    With --verified the k* = 1 condition (Remark 3) is also proven or disproven for every
+    δ in (0, r*] by ball arithmetic (r* itself proven); certificate.json gains a
+    "verified" section, verified_cover.png shows the covering, and the verdict says
+    "proven" only when everything is proven. Exit 0 then means proven, 1 not proven.
     """
     from ..app_certify import run_certify
     from ..config import load_spec
     from ..tables import certificate_table
 
+    vopts = None
+    if verified:
+        from ..verified.app import verified_options
+
+        vopts = verified_options(precision, time_budget, max_boxes)
     s = load_spec(spec)
     cert, code = run_certify(
         s, out, delta_points=delta_points, sphere_points=sphere_points, k_max=k_max,
-        seed=seed, progress=not no_progress,
+        seed=seed, progress=not no_progress, verified=vopts,
     )
     con = console()
     con.print(certificate_table(cert, f"certify: {s.name}"))
     con.print(cert["verdict"])
     typer.echo(f"wrote {out}/ ({cert['wall_time_s']:.2f} s)")
+    if code and verified:
+        fail("the consistency condition is not proven (see the verified section)",
+             EXIT_CHECK_FAILED)
     if code:
         fail("certificate does not hold on the grid (no k* <= k_max found)", EXIT_CHECK_FAILED)

@@ -61,13 +61,17 @@ def rad(M: arb_mat) -> np.ndarray:
 def upper(x: arb) -> float:
     """A float ≥ every point of the ball."""
     u = float(x.upper())
-    return math.nextafter(u, math.inf) if math.isfinite(u) else u
+    if not math.isfinite(u) or arb(u) >= x:
+        return u
+    return math.nextafter(u, math.inf)
 
 
 def lower(x: arb) -> float:
     """A float ≤ every point of the ball."""
     v = float(x.lower())
-    return math.nextafter(v, -math.inf) if math.isfinite(v) else v
+    if not math.isfinite(v) or arb(v) <= x:
+        return v
+    return math.nextafter(v, -math.inf)
 
 
 def finite(M: arb_mat) -> bool:
@@ -225,10 +229,10 @@ def q_is_zero(M: fmpq_mat) -> bool:
 
 
 def exact_G0(A, B) -> fmpq_mat | None:
-    """The exact rational solution G0 of A G0 − G0 A = A, G0 B = 0 (equation (3) with
-    Y0 = 0, Assumption 1) for the doubles A, B taken as exact, or None if it has no
-    unique solution. Normal equations in exact arithmetic, then the residual is checked
-    to be exactly 0."""
+    """The exact rational solution G0 of A G0 − G0 A = A, G0 B = 0 (the design equations
+    of Theorem 3 with Y0 = 0, Assumption 1) for the doubles A, B taken as exact, or None
+    if it has no unique solution. Normal equations in exact arithmetic, then the residual
+    is checked to be exactly 0."""
     Aq, Bq = qmat(A), qmat(B)
     n = Aq.nrows()
     m = Bq.ncols()

@@ -1,4 +1,4 @@
-"""The k* = 1 condition of Theorem 4 proven on a cover of (0, R] (no I/O).
+"""The k* = 1 condition of Theorem 5 proven on a cover of (0, R] (no I/O).
 
 Δ(δ) = P − M_{δĥ}(1)ᵀ P M_{δĥ}(1) ≻ 0 for all δ in an interval is proven from a ball
 enclosure of Δ over the interval (a rigorous LDLᵀ: every pivot certainly > 0). On
@@ -40,6 +40,7 @@ class Piece:
     margin: float | None = None  # proven lower bound of λ_min(Δ(δ))/δ on the piece
     witness: list | None = None  # v with vᵀΔv < 0 (failed pieces)
     witness_value: float | None = None  # an upper bound of vᵀΔ(δ)v/(vᵀv·δ) < 0
+    estimate: float | None = None  # float λ_min/δ of the enclosure's midpoint (not proven)
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if v is not None}
@@ -53,6 +54,7 @@ class Cover:
     boxes: int  # intervals evaluated
     wall_s: float
     exhausted: str | None  # "time" | "boxes" | None
+    failure_points: list = None  # [{delta, v, value}] point proofs that Δ(δ) ⊁ 0
 
     @property
     def proven(self) -> bool:
@@ -107,7 +109,10 @@ def _evaluate(model, lo: float, hi: float, use_series: bool) -> Piece:
     if t is not None:
         # rounded down (1 − 1e-12): a lower bound of λ_min(Δ(δ))/δ on the piece
         margin = (hhat * t if use_series else t / hi) * (1 - 1e-12)
-        return Piece(lo, hi, PROVEN, form, margin=margin)
+        m = ab.mid(S)
+        lam = float(np.linalg.eigvalsh(0.5 * (m + m.T))[0])
+        est = hhat * lam if use_series else lam / (0.5 * (lo + hi))
+        return Piece(lo, hi, PROVEN, form, margin=margin, estimate=est)
     neg = ab.neg_direction(S)
     if neg is not None and (lo > 0 or not use_series):
         v, q = neg
@@ -120,11 +125,47 @@ def _evaluate(model, lo: float, hi: float, use_series: bool) -> Piece:
     return Piece(lo, hi, OPEN, form)
 
 
+def _push_or_keep(heap, done, piece: Piece, refine: float, min_rel_width: float) -> None:
+    """A decided piece goes to ``done``, or (proven with a margin below ``refine`` × its
+    float estimate) back to the heap for refinement (phase 1)."""
+    a, b = piece.lo, piece.hi
+    m = 0.5 * (a + b)
+    if (piece.status == PROVEN and refine > 0 and piece.estimate is not None
+            and piece.margin < refine * piece.estimate
+            and (b - a) > min_rel_width * max(b, 1e-300) and a < m < b):
+        heapq.heappush(heap, (1, -(b - a), a, b, piece))
+    else:
+        done.append(piece)
+
+
+def failure_points(model, R: float, count: int = 24) -> list[dict]:
+    """Point proofs of failure: at δ on a geometric grid of [R/1000, R], a vector v (the
+    float eigenvector of λ_min of the enclosure's midpoint) with vᵀΔ(δ)v certainly < 0
+    (the enclosure of the point value is entirely negative). Sorted by δ."""
+    out = []
+    for x in np.geomspace(R * 1e-3, R, count):
+        x = float(x)
+        S = model.Delta_direct(x, x)
+        if S is None or not ab.finite(S):
+            continue
+        neg = ab.neg_direction(S)
+        if neg is not None:
+            v, q = neg
+            out.append({"delta": x, "v": [float(t) for t in v],
+                        "vT_Delta_v_upper": ab.upper(q), "vT_v": float(v @ v)})
+    return out
+
+
 def prove_k1(model, R: float, delta_split: float | None = None, time_budget: float = 60.0,
              max_boxes: int = 200_000, initial_pieces: int = 64,
-             min_rel_width: float = 1e-10,
+             min_rel_width: float = 1e-10, refine: float = 0.5,
              progress: Callable[[float, float], None] | None = None) -> Cover:
     """Cover [0, R] (units of ĥ) and classify each piece (see the module docstring).
+
+    Once nothing is left open, proven pieces whose proven margin is below ``refine`` ×
+    the float estimate at the piece are bisected again (widest first) while the budget
+    lasts, so that the reported smallest margin means something (a piece is proven as
+    soon as its LDLᵀ pivots are > 0, i.e. usually with a margin near 0).
 
     ``delta_split``: where the scaled series form hands over to the direct form (default
     min(0.5, R); no series part when the homogeneity identities are not exact).
@@ -132,7 +173,7 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
     t0 = time.perf_counter()
     R = float(R)
     use_series_ok = model.series is not None
-    ds = min(0.5, R) if delta_split is None else min(float(delta_split), R)
+    ds = min(model.series_delta, R) if delta_split is None else min(float(delta_split), R)
     if not use_series_ok:
         ds = 0.0
     # initial pieces: uniform on [0, ds] and geometric on [ds, R]
@@ -151,10 +192,12 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
             edges = [0.0] + g
     edges[-1] = R
     edges = sorted(set(float(e) for e in edges))
-    heap: list[tuple[float, float, float]] = []
+    # heap entries (phase, −width, lo, hi, piece): phase 0 = undecided, 1 = proven but
+    # to be refined for a better margin (its piece stays valid if the budget runs out)
+    heap: list = []
     done: list[Piece] = []
     for a, b in zip(edges, edges[1:], strict=False):
-        heapq.heappush(heap, (-(b - a), a, b))
+        heapq.heappush(heap, (0, -(b - a), a, b, None))
     boxes = 0
     exhausted = None
     settled = 0.0
@@ -166,28 +209,40 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
         if time.perf_counter() - t0 > time_budget:
             exhausted = "time"
             break
-        _, a, b = heapq.heappop(heap)
+        phase, _, a, b, old = heapq.heappop(heap)
+        m = 0.5 * (a + b)
+        if old is not None:
+            # refinement of a proven piece: both halves must be proven again, else keep it
+            halves = [_evaluate(model, a, m, use_series_ok and m <= ds),
+                      _evaluate(model, m, b, use_series_ok and b <= ds)]
+            boxes += 2
+            if all(h.status == PROVEN for h in halves) and min(
+                    h.margin for h in halves) >= old.margin:
+                for h in halves:
+                    _push_or_keep(heap, done, h, refine, min_rel_width)
+            else:
+                done.append(old)
+            continue
         series = use_series_ok and b <= ds
         if a == 0.0 and not series:
             piece = Piece(a, b, OPEN, "direct")  # the direct form is singular at δ = 0
         else:
             piece = _evaluate(model, a, b, series)
         boxes += 1
-        if piece.status == OPEN and (b - a) > min_rel_width * max(b, 1e-300):
-            m = 0.5 * (a + b)
-            if a < m < b:
-                heapq.heappush(heap, (-(m - a), a, m))
-                heapq.heappush(heap, (-(b - m), m, b))
-                continue
-        done.append(piece)
+        wide = (b - a) > min_rel_width * max(b, 1e-300)
+        if piece.status == OPEN and wide and a < m < b:
+            heapq.heappush(heap, (0, -(m - a), a, m, None))
+            heapq.heappush(heap, (0, -(b - m), m, b, None))
+            continue
         if piece.status != OPEN:
             settled += b - a
+        _push_or_keep(heap, done, piece, refine, min_rel_width)
         if progress is not None and time.perf_counter() - last_cb > 0.2:
             progress(settled, R)
             last_cb = time.perf_counter()
-    for _, a, b in heap:
-        done.append(Piece(a, b, OPEN, "scaled series" if use_series_ok and b <= ds else
-                          "direct"))
+    for _, _, a, b, old in heap:
+        done.append(old if old is not None else Piece(
+            a, b, OPEN, "scaled series" if use_series_ok and b <= ds else "direct"))
     done.sort(key=lambda p: p.lo)
     # merge neighbours of the same status and form (keep the smallest margin)
     merged: list[Piece] = []
@@ -203,4 +258,5 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
             merged.append(p)
     if progress is not None:
         progress(settled, R)
-    return Cover(merged, R, ds, boxes, time.perf_counter() - t0, exhausted)
+    fpts = failure_points(model, R) if any(p.status != PROVEN for p in merged) else []
+    return Cover(merged, R, ds, boxes, time.perf_counter() - t0, exhausted, fpts)

@@ -4,9 +4,9 @@
 the exact number it represents: the proof is about the design *as stored*) and encloses,
 for a δ-interval [δ] (units of ĥ, sampling step h = δĥ):
 
-- the direct form (equation (14), the matrices L_h, F_h and M_h(1) of the closed loop):
+- the direct form (the matrices L_h, F_h and M_h(1) of the closed loop):
   E(δ) = M_{δĥ}(1) − I = (A_h − I) + L_h (Q_{nh}(1) − A_hⁿ) and
-  Δ(δ) = P − M_{δĥ}(1)ᵀ P M_{δĥ}(1) = −(EᵀP + PE + EᵀPE)   (Remark 5, with the
+  Δ(δ) = P − M_{δĥ}(1)ᵀ P M_{δĥ}(1) = −(EᵀP + PE + EᵀPE)   (Remark 3, with the
   misprint Mᵀ X⁻¹ Mᵀ read as Mᵀ X⁻¹ M);
 - the cancellation-free scaled form, valid when the homogeneity identities hold exactly
   for the stored matrices (A nilpotent, G_d A − A G_d = −μA, G_d B = B, K0 = 0):
@@ -38,7 +38,8 @@ from . import arb as ab
 class ArbModel:
     """Exact-ball data of one Assumption-1 design (use inside :func:`arb.precision`)."""
 
-    def __init__(self, design, series_order: int = 80):
+    def __init__(self, design, series_order: int | None = None, series_delta: float = 0.5,
+                 series_tol: float = 1e-30):
         n = design.n
         self.n = n
         self.mu_f, self.rho_f = float(design.mu), float(design.rho)
@@ -47,7 +48,8 @@ class ArbModel:
         self.hhat = arb(1) / (abs(self.mu) * self.rho * n)  # ĥ = 1/(|μ|ρn), equation (21)
         self.A = ab.mat(design.A)
         self.B = ab.mat(np.asarray(design.B, dtype=float).reshape(n, 1))
-        # G_d = I + μ G0 with G0 the exact solution of equation (3) for the spec's A, B
+        # G_d = I + μ G0 with G0 the exact solution of the design equations (Theorem 3,
+        # Y0 = 0) for the spec's A, B
         # (the stored G_d carries the round-off of a float solve); else the stored G_d
         G0q = ab.exact_G0(design.A, np.asarray(design.B, dtype=float).reshape(n, 1))
         self.Gd_source = "stored"
@@ -96,8 +98,18 @@ class ArbModel:
         self.exact_homogeneity = all(self.identities.values())
         self._setup_bounds()
         self.series = None
-        if self.exact_homogeneity:
-            self._setup_series(series_order)
+        self.series_delta = float(series_delta)
+        if self.exact_homogeneity and self.a is not None:
+            M = series_order
+            if M is None:  # smallest order whose majorant tail at series_delta is tiny
+                gamma = self.a / (abs(self.mu) * self.rho) + abs(arb(-1) - arb(1) / self.mu)
+                M = 20
+                while M < 600:
+                    t = _majorant_tail(gamma, M, self.series_delta)
+                    if t is not None and t < series_tol:
+                        break
+                    M += 20
+            self._setup_series(int(M))
 
     # ------------------------------------------------------------ proven constants
     def _setup_bounds(self):
@@ -159,7 +171,7 @@ class ArbModel:
         return Ah_m_I, Ah, phi * self.B * h, phi
 
     def Q1(self, delta: arb, lo: float, hi: float) -> arb_mat:
-        """Q_{nh}(1) of the closed-form flow (equation (9)) for h = δĥ, δ ∈ [lo, hi]:
+        """Q_{nh}(1) of the closed-form flow (Corollary 1) for h = δĥ, δ ∈ [lo, hi]:
         d(−ρŝ) e^{Ãŝ}, ŝ = ln(1 + sgn(μ)δ)/(ρμ) (|μ|ρnĥ = 1); Q = 0 where 1 − δ ≤ 0
         (μ < 0: the origin is reached). Where ŝ is unbounded or wide (μ < 0, δ → 1) the
         enclosure is the P-norm ball ‖Q‖_P ≤ e^{−(ρβ − ε) ŝ(lo)}."""
@@ -280,17 +292,7 @@ class ArbModel:
     def series_tail(self, dhi: float) -> arb | None:
         """Upper bound of Σ_{m>M} (γ)_m/m! δ^m/(m+1) for 0 ≤ δ ≤ dhi, or None."""
         s = self.series
-        M, gamma = s["M"], s["gamma"]
-        d = arb(dhi)
-        T = arb(1)
-        for m in range(1, M + 2):
-            T = T * (gamma + (m - 1)) / m * d
-        q1 = d * (gamma + M + 1) / (M + 2)
-        q = q1 if q1 > d else d
-        q = arb(ab.upper(q.union(d)))
-        if not q < 1:
-            return None
-        return T / (1 - q) / (M + 2)
+        return _majorant_tail(s["gamma"], s["M"], dhi)
 
     def Ktilde_series(self, lo: float, hi: float) -> arb_mat | None:
         s = self.series
@@ -340,3 +342,17 @@ class ArbModel:
         h = ab.interval(lo, hi) * self.hhat
         _, _, _, phi = self.zoh(h)
         return (self.A * phi + phi * self.B * Kt) * h
+
+
+def _majorant_tail(gamma: arb, M: int, dhi: float) -> arb | None:
+    """Σ_{m>M} T_m/(m+1) ≤ T_{M+1}/((1 − q)(M+2)) with T_m = (γ)_m/m! δ^m and q ≥ every
+    ratio T_{m+1}/T_m = δ(γ+m)/(m+1), m > M (monotone in m); None if q ≥ 1."""
+    d = arb(dhi)
+    T = arb(1)
+    for m in range(1, M + 2):
+        T = T * (gamma + (m - 1)) / m * d
+    q1 = d * (gamma + M + 1) / (M + 2)
+    q = arb(ab.upper(q1.union(d)))
+    if not q < 1:
+        return None
+    return T / (1 - q) / (M + 2)

@@ -1,6 +1,6 @@
-"""Proven radii of the local-stability lemma (Lemma 3) and a proven r* (no I/O).
+"""Proven radii of the local-stability lemma (Lemma 2) and a proven r* (no I/O).
 
-Which side matters. Theorem 4 asks for the condition on (0, r*] with r* = (r̲⁻)^μ
+Which side matters. Theorem 5 asks for the condition on (0, r*] with r* = (r̲⁻)^μ
 (μ < 0) or (r̄⁺)^μ (μ > 0), for radii that satisfy the lemma's inequality. Any radius
 that *provably* satisfies it gives a valid r*; proving the condition on (0, R] for any
 R ≥ that r* proves it on (0, r*]. So what is needed is
@@ -107,7 +107,7 @@ def verified_radius(model, r_float: float, r_star_float: float) -> VerifiedRadiu
         return VerifiedRadius(
             "r_lower_minus", r, R, float(r_star_float), r_min,
             f"max_(i=1..n) ||F_hhat^(i-1) d(ln r)|| <= 1 proven for r = {r:.17g} "
-            f"(Lemma 3, item 1), so r* = r^mu <= {R:.17g}",
+            f"(Lemma 2, item 1), so r* = r^mu <= {R:.17g}",
         )
     terms = [Fp[i] * L for i in range(n)]
 
@@ -133,7 +133,7 @@ def verified_radius(model, r_float: float, r_star_float: float) -> VerifiedRadiu
     return VerifiedRadius(
         "r_upper_plus_bound", r, R, float(r_star_float), None,
         f"sum_(i=1..n) ||d(-ln r) F_hhat^(i-1) L_hhat|| < 1 proven for r = {r:.17g}, so r "
-        f"exceeds max ||sum F^(i-1) L v_i||_d (Lemma 3, item 3) and r* = r^mu <= {R:.17g}",
+        f"exceeds max ||sum F^(i-1) L v_i||_d (Lemma 2, item 3) and r* = r^mu <= {R:.17g}",
     )
 
 

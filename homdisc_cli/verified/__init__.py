@@ -1,0 +1,231 @@
+"""A proof of the consistency condition of Theorem 5 by ball (interval) arithmetic.
+
+``homdisc certify --verified``: with python-flint (the Arb library; optional extra
+``verified``) the k* = 1 condition
+
+    ‖Θ_1(δ, v)v‖_d < 1 for all δ ∈ (0, r*] and all v with ‖v‖ = 1,
+    i.e. Δ(δ) = P − M_{δĥ}(1)ᵀ P M_{δĥ}(1) ≻ 0 on (0, r*]   (Remark 3)
+
+is proven on a cover of (0, R] (R ≥ r* proven, see :mod:`.radius`) by rigorous
+enclosures (:mod:`.model`) and LDLᵀ positive-definiteness proofs (:mod:`.cover`), or
+disproven by an interval on which one vector v has vᵀΔ(δ)v < 0. The k* > 1 condition is
+not attempted by the proof: where k* = 1 fails, the verdict says so and that the k* > 1
+statement rests on the sampled grid only.
+
+What is proven is about the design as stored: the doubles of K and P taken as exact
+numbers, A, B from the spec, and G_d = I + μG0 with G0 the exact rational solution of the
+design equations (the stored G_d differs from it by round-off, reported).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from ..errors import HomdiscError
+
+__all__ = ["VerifiedReport", "verify_design", "require_flint", "MISSING_EXTRA", "DEFAULTS"]
+
+#: options of ``--verified`` (precision in bits, time budget in s, most boxes)
+DEFAULTS = dict(precision=128, time_budget=60.0, max_boxes=200_000)
+
+MISSING_EXTRA = (
+    "certify --verified needs python-flint (ball arithmetic): "
+    "pip install 'homdisc[verified]'"
+)
+
+
+class MissingExtraError(HomdiscError):
+    """The optional dependency of --verified is not installed."""
+
+
+def require_flint():
+    """Import python-flint or raise :class:`MissingExtraError` (exit 2 in the CLI)."""
+    try:
+        import flint  # noqa: F401
+    except ImportError as exc:
+        raise MissingExtraError(MISSING_EXTRA) from exc
+    return flint
+
+
+@dataclass
+class VerifiedReport:
+    """The proof's result; ``to_dict()`` is the ``verified`` section of certificate.json."""
+
+    method: str
+    statement: str
+    verdict: str  # "proven" | "not proven: k* = 1 disproven" | "not proven"
+    covered: dict
+    boxes: int
+    precision: int
+    margin: float | None
+    wall_s: float
+    radius: dict | None
+    identities: dict
+    Gd_source: str
+    Gd_deviation: float
+    failure: dict | None
+    k1_proven: bool
+    exhausted: str | None
+    pieces: list = field(default_factory=list)  # (lo, hi, status) for plots
+    k_gt1: str = ("not attempted by the proof: the k* > 1 statement rests on the sampled "
+                  "grid only")
+
+    @property
+    def proven(self) -> bool:
+        return self.verdict == "proven"
+
+    def summary(self) -> str:
+        """One sentence: what the proof covers (used in the top-level verdict)."""
+        pr = self.covered.get("proven", [])
+        fl = self.covered.get("failed", [])
+        op = self.covered.get("open", [])
+        R = self.covered.get("R")
+
+        def rng(lst):
+            if not lst:
+                return "nothing"
+            return " ∪ ".join(f"[{a:.4g}, {b:.4g}]" for a, b in lst[:4]) + (
+                f" ∪ … ({len(lst)} ranges)" if len(lst) > 4 else "")
+
+        if self.proven:
+            return (f"k* = 1 proven for every δ ∈ (0, {R:.6g}] and every v on the unit "
+                    f"sphere ({self.boxes} boxes, {self.precision} bits, {self.wall_s:.1f} s)")
+        parts = [f"k* = 1 proven on {rng(pr)}"]
+        if fl:
+            parts.append(f"k* = 1 disproven on {rng(fl)}")
+        if op:
+            parts.append(f"open on {rng(op)}")
+        return (f"proof covers (0, {R:.6g}]: " + "; ".join(parts)
+                + f"; k* > 1 {self.k_gt1.split(':')[0]}")
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method,
+            "statement": self.statement,
+            "verdict": self.verdict,
+            "covered": self.covered,
+            "boxes": self.boxes,
+            "precision": self.precision,
+            "margin": self.margin,
+            "margin_meaning": "proven lower bound of λ_min(Δ(δ))/δ over the proven δ",
+            "wall_s": self.wall_s,
+            "radius": self.radius,
+            "identities_exact": self.identities,
+            "Gd_source": self.Gd_source,
+            "Gd_deviation_from_stored": self.Gd_deviation,
+            "failure": self.failure,
+            "k1_proven": self.k1_proven,
+            "budget_exhausted": self.exhausted,
+            "k_gt1": self.k_gt1,
+            "summary": self.summary(),
+        }
+
+
+METHOD = (
+    "ball arithmetic (Arb, python-flint): Δ(δ) enclosed over δ-intervals and proven "
+    "positive definite by a rigorous LDLᵀ; on [0, δ_s] the scaled form Δ(δ)/δ "
+    "(cancellation-free: variation of constants and a Taylor series in δ with a "
+    "majorant remainder), above δ_s the direct form M_{δĥ}(1) = F + L Q_{nδĥ}(1); "
+    "failure = one v with vᵀΔ(δ)v < 0 on a whole interval; radius proven separately"
+)
+
+
+def verify_design(design, r_float: float, r_star_float: float,
+                  precision: int = DEFAULTS["precision"],
+                  time_budget: float = DEFAULTS["time_budget"],
+                  max_boxes: int = DEFAULTS["max_boxes"],
+                  series_order: int | None = None, refine: float = 0.5,
+                  progress: Callable[[float, float], None] | None = None) -> VerifiedReport:
+    """Prove (or disprove) the k* = 1 condition of Theorem 5 on (0, R] for one
+    Assumption-1 design (see the package docstring). ``r_float``, ``r_star_float``: the
+    float certificate's radius and r* (the proven radius starts from them)."""
+    require_flint()
+    from . import arb as ab
+    from .cover import FAILED, OPEN, PROVEN, check_cover, prove_k1
+    from .model import ArbModel
+    from .radius import verified_radius
+
+    if int(precision) < 53:
+        raise HomdiscError(f"certify --verified: precision must be >= 53 bits (got {precision})")
+    if not time_budget > 0:
+        raise HomdiscError(f"certify --verified: time budget must be > 0 (got {time_budget})")
+    if int(max_boxes) < 1:
+        raise HomdiscError(f"certify --verified: max boxes must be >= 1 (got {max_boxes})")
+    t0 = time.perf_counter()
+    with ab.precision(int(precision)):
+        model = ArbModel(design, series_order=series_order)
+        rad = verified_radius(model, r_float, r_star_float)
+        if rad is None:
+            wall = time.perf_counter() - t0
+            return VerifiedReport(
+                METHOD, "nothing proven: the radius of Lemma 2 could not be proven",
+                "not proven", {"R": None, "proven": [], "failed": [], "open": []}, 0,
+                int(precision), None, wall, None, model.identities, model.Gd_source,
+                model.Gd_deviation, None, False, None)
+        budget = max(0.0, time_budget - (time.perf_counter() - t0))
+        cover = prove_k1(model, rad.R, time_budget=budget, max_boxes=int(max_boxes),
+                         refine=refine, progress=progress)
+        check_cover(cover)
+    wall = time.perf_counter() - t0
+    covered = {
+        "R": rad.R,
+        "units": "hhat (sampling step = delta * hhat)",
+        PROVEN: cover.covered(PROVEN),
+        FAILED: cover.covered(FAILED),
+        OPEN: cover.covered(OPEN),
+        "measure": {s: cover.measure(s) for s in (PROVEN, FAILED, OPEN)},
+        "delta_split": cover.delta_split,
+    }
+    failure = None
+    pts = cover.failure_points or []
+    if pts:
+        f0 = pts[0]
+        failure = {
+            "delta": f0["delta"],
+            "delta_interval": [f0["delta"], f0["delta"]],
+            "v": f0["v"],
+            "vT_Delta_v_upper": f0["vT_Delta_v_upper"],
+            "form": "direct (point enclosure)",
+            "points": len(pts),
+        }
+    if cover.failed:
+        p = cover.failed[0]
+        failure = {
+            "delta_interval": [p.lo, p.hi],
+            "v": p.witness,
+            "vT_Delta_v_over_vTv_delta_upper": p.witness_value,
+            "form": p.form,
+            "points": len(pts),
+        }
+    if failure is not None:
+        lo = failure["delta_interval"][0]
+        everywhere = rad.r_star_min is not None and lo <= rad.r_star_min
+        failure["for_every_admissible_radius"] = bool(everywhere)
+        failure["meaning"] = (
+            "for every δ in the interval, vᵀΔ(δ)v < 0: λ_min(Δ(δ)) < 0, so some v on the "
+            "unit sphere has ‖Θ_1(δ,v)v‖_d > 1 — the k* = 1 condition is false"
+            + (" for every admissible radius (δ ≤ the smallest admissible r*)" if everywhere
+               else " inside (0, R]"))
+    if cover.proven:
+        verdict = "proven"
+        statement = (f"for all δ ∈ (0, {rad.R:.17g}] and all v with ‖v‖ = 1: "
+                     f"‖Θ_1(δ,v)v‖_d < 1 (Δ(δ) ≻ 0), with r* ≤ {rad.R:.17g} proven "
+                     f"({rad.statement}); so Theorem 5 holds with k* = 1")
+    else:
+        verdict = "not proven: k* = 1 disproven" if failure is not None else "not proven"
+        fi = failure["delta_interval"] if failure else None
+        pr = cover.covered(PROVEN)
+        statement = ("Δ(δ) ≻ 0 (‖Θ_1(δ,v)v‖_d < 1 for all v with ‖v‖ = 1) proven for δ in "
+                     + (" ∪ ".join(f"({a:.6g}, {b:.6g}]" if a == 0 else f"[{a:.6g}, {b:.6g}]"
+                                   for a, b in pr) or "no interval")
+                     + ((f"; k* = 1 disproven at δ = {fi[0]:.6g}" if fi[0] == fi[1] else
+                         f"; k* = 1 disproven on [{fi[0]:.6g}, {fi[1]:.6g}]") if fi else "")
+                     + "; nothing is proven for k* > 1")
+    return VerifiedReport(
+        METHOD, statement, verdict, covered, cover.boxes, int(precision), cover.margin,
+        wall, rad.to_dict(), model.identities, model.Gd_source, model.Gd_deviation,
+        failure, cover.proven, cover.exhausted,
+        pieces=[(p.lo, p.hi, p.status) for p in cover.pieces],
+    )

@@ -1,0 +1,78 @@
+"""``certify --verified``: attach the proof to a computed certify run (no typer; the files
+are staged by :func:`homdisc_cli.app_certify.stage_files`).
+
+The ``verified`` section of certificate.json (one per block under ``blocks`` for a
+multi-input spec, and a combined one at the top) has the keys ``method, statement,
+covered, boxes, precision, margin, wall_s, verdict`` and diagnostics. The top-level
+``verdict`` starts with "proven" only when every part (every block) is proven; otherwise
+it starts with "holds on the grid; proof covers …" (or, when the grid check also
+fails, "does not hold on the grid; proof covers …").
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from . import DEFAULTS, VerifiedReport, require_flint, verify_design
+
+
+def verified_options(precision=None, time_budget=None, max_boxes=None) -> dict[str, Any]:
+    out = dict(DEFAULTS)
+    for k, v in (("precision", precision), ("time_budget", time_budget),
+                 ("max_boxes", max_boxes)):
+        if v is not None:
+            out[k] = v
+    return out
+
+
+def attach_verified(run, designs: list, options: dict[str, Any], progress=None) -> list:
+    """Run :func:`verify_design` for every design of ``run`` (one per block), write the
+    ``verified`` sections and the top-level verdict into ``run.certificate``. The time
+    budget is shared equally by the blocks. Returns the reports."""
+    require_flint()
+    nb = len(designs)
+    reports: list[VerifiedReport] = []
+    for i, (d, cert) in enumerate(zip(designs, run.certs, strict=True)):
+        cb = None
+        if progress is not None:
+            def cb(done, total, i=i):
+                progress(int(1000 * (i + done / total)), 1000 * nb,
+                         f"proof{f' block {i + 1}/{nb}' if nb > 1 else ''}: "
+                         f"{done / total:.0%} of (0, R] settled")
+        rep = verify_design(d, cert.radius.value, cert.r_star,
+                            precision=options["precision"],
+                            time_budget=float(options["time_budget"]) / nb,
+                            max_boxes=int(options["max_boxes"]), progress=cb)
+        reports.append(rep)
+    c = run.certificate
+    if nb == 1:
+        c["verified"] = reports[0].to_dict()
+    else:
+        for b, rep in zip(c["blocks"], reports, strict=True):
+            b["verified"] = rep.to_dict()
+        c["verified"] = combined(reports)
+    c["verified"]["options"] = dict(options)
+    all_proven = all(r.proven for r in reports)
+    text = "; ".join((f"block {i + 1}: " if nb > 1 else "") + r.summary()
+                     for i, r in enumerate(reports))
+    c["verdict_grid"] = c.get("verdict", "")
+    if all_proven:
+        c["verdict"] = f"proven: {text}."
+    else:
+        head = "holds on the grid" if c.get("holds") else "does not hold on the grid"
+        c["verdict"] = f"{head}; {text}."
+    c["proven"] = all_proven
+    return reports
+
+
+def combined(reports: list[VerifiedReport]) -> dict:
+    return {
+        "method": reports[0].method,
+        "statement": " | ".join(f"block {i + 1}: {r.statement}" for i, r in enumerate(reports)),
+        "covered": [r.covered for r in reports],
+        "boxes": sum(r.boxes for r in reports),
+        "precision": reports[0].precision,
+        "margin": min((r.margin for r in reports if r.margin is not None), default=None),
+        "wall_s": sum(r.wall_s for r in reports),
+        "verdict": "proven" if all(r.proven for r in reports) else "not proven",
+    }

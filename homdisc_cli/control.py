@@ -1,4 +1,4 @@
-"""Continuous-time homogeneous feedback, eq:hom_control.
+"""Continuous-time homogeneous feedback, equation (11).
 
 u(x) = K0 x + ‖x‖_d^{1+μ} K d(−ln‖x‖_d) x, with u(0) = 0.
 """
@@ -11,7 +11,7 @@ import numpy as np
 
 
 def continuous_control(design, x):
-    """u(x) of eq:hom_control for x (n,) -> (m,) or (N, n) -> (N, m).
+    """u(x) of equation (11) for x (n,) -> (m,) or (N, n) -> (N, m).
 
     Computed as K0 x + exp((1+μ)s) K y with s = ln‖x‖_d and y = d(−s)x (‖y‖ = 1),
     so no intermediate overflows.

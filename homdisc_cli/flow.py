@@ -1,4 +1,4 @@
-"""Closed-form flow of the continuous closed loop, Corollary cor:hom_solution (eq:Q, eq:hatQ).
+"""Closed-form flow of the continuous closed loop, Corollary 1 (equations (15), (16)).
 
 x(t+τ) = Q_τ(‖x(t)‖_d) x(t) with, for r > 0 and 1 + μρτ r^μ > 0,
 
@@ -8,10 +8,10 @@ x(t+τ) = Q_τ(‖x(t)‖_d) x(t) with, for r > 0 and 1 + μρτ r^μ > 0,
 
 Since d(ln r) and expm(−ρG_dŝ) commute, Q_τ(r) = d(σ) expm(Ãŝ) d(−ln r) with
 σ = ln r − ρŝ, which keeps every factor well scaled for huge or tiny r.
-From eq:LMI, ÃX + XÃᵀ = 0, so S = X^{-1/2} Ã X^{1/2} is skew-symmetric and
-expm(Ãφ) = X^{1/2} R(φ) X^{-1/2} with the rotation R(φ) = expm(Sφ) (eq:R(phi), with the
-misprint of SPEC §12.7 corrected). iS is Hermitian: its eigendecomposition
-iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of φ.
+From equation (10), ÃX + XÃᵀ = 0, so S = X^{-1/2} Ã X^{1/2} is skew-symmetric and
+expm(Ãφ) = X^{1/2} R(φ) X^{-1/2} with the rotation R(φ) = expm(Sφ) (equation (17), with
+its misprint corrected: X^{-1/2}ÃX^{1/2}, not X^{1/2}ÃX^{-1/2}, is skew). iS is Hermitian:
+its eigendecomposition iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of φ.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ class Flow:
 
     # ----------------------------------------------------------------- pieces
     def shat(self, tau, s):
-        """ŝ(τ, r) with s = ln r, and a mask of where Q_τ(r) ≠ 0 (eq:Q). Overflow-safe."""
+        """ŝ(τ, r) with s = ln r, and a mask of where Q_τ(r) ≠ 0 (equation (15)). Overflow-safe."""
         mu, rho = self.mu, self.rho
         s = np.asarray(s, dtype=float)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
@@ -99,7 +99,7 @@ class Flow:
 
     # ----------------------------------------------------------------- Q_τ
     def Q(self, tau, r):
-        """Q_τ(r) of eq:Q: (n, n) for scalar r, (N, n, n) for an array r."""
+        """Q_τ(r) of equation (15): (n, n) for scalar r, (N, n, n) for an array r."""
         r = np.asarray(r, dtype=float)
         flat = r.reshape(-1)
         n = self.design.n
@@ -219,7 +219,7 @@ class Flow:
         return dil.apply(sigma, w.real)
 
     def advance(self, tau, x):
-        """x(t+τ) = Q_τ(‖x‖_d) x (eq:hom_sol) for x (n,) or (N, n)."""
+        """x(t+τ) = Q_τ(‖x‖_d) x (equation (14)) for x (n,) or (N, n)."""
         x = np.asarray(x, dtype=float)
         single = x.ndim == 1
         X = np.atleast_2d(x)

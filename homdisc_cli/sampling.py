@@ -1,10 +1,10 @@
 """Sampled-time implementations of the homogeneous controller (section "Discretization of
-Homogeneous Control" of the paper; SPEC §6).
+Homogeneous Control" of the paper, section 4).
 
-- zero-order hold (eq:dicrete_model): A_h = e^{hA}, B_h = ∫₀ʰ e^{sA} B ds;
-- W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] (eq:W);
-- schemes: ``explicit`` (eq:exp_dicr), ``full`` (eq:hom_consist_full), ``consistent``
-  (eq:hom_consist_reduced), ``semi_implicit`` (HCS Toolbox ``si_hpc``, a comparator),
+- zero-order hold (equation (18)): A_h = e^{hA}, B_h = ∫₀ʰ e^{sA} B ds;
+- W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] (equation (20));
+- schemes: ``explicit`` (equation (41)), ``full`` (equation (21)), ``consistent``
+  (equation (22)), ``semi_implicit`` (HCS Toolbox ``si_hpc``, a comparator),
   ``continuous`` (sampling-free reference, exact via Q_τ).
 
 Everything that depends only on (design, h) is computed once in :class:`Sampler`.
@@ -35,7 +35,7 @@ QUAD_NODES = 12
 
 
 def zoh(A, B, h: float):
-    """(A_h, B_h) of eq:dicrete_model from one expm of the augmented (n+m)×(n+m) matrix."""
+    """(A_h, B_h) of equation (18) from one expm of the augmented (n+m)×(n+m) matrix."""
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     B = np.asarray(B, dtype=float).reshape(n, -1)
@@ -53,7 +53,7 @@ def zoh_integral(A, h: float):
 
 
 def controllability_Wh(Ah, Bh):
-    """W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] of eq:W."""
+    """W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] of equation (20)."""
     n = Ah.shape[0]
     cols, c = [], Bh
     for _ in range(n):
@@ -66,8 +66,8 @@ class Sampler:
     """Everything of the consistent discretization that depends only on (design, h).
 
     Attributes: ``h``, ``Ah``, ``Bh``, ``Wh``, ``Wh_inv``, ``Ahn`` (A_h^n), ``wn``
-    (e_nᵀW_h⁻¹), ``wnAhn`` (e_nᵀW_h⁻¹A_h^n), ``Lh``, ``Fh`` (eq:Lh_Fh), ``flow``,
-    ``hhat`` (eq:hat_h), ``F_nilpotency_residual`` (‖F_h^n‖ in the P-norm).
+    (e_nᵀW_h⁻¹), ``wnAhn`` (e_nᵀW_h⁻¹A_h^n), ``Lh``, ``Fh`` (equation (24)), ``flow``,
+    ``hhat`` (equation (29)), ``F_nilpotency_residual`` (‖F_h^n‖ in the P-norm).
     """
 
     def __init__(self, design, h: float, flow: Flow | None = None):
@@ -122,15 +122,15 @@ class Sampler:
 
     # ---------------------------------------------------- cancellation-free form
     def _setup_quadrature(self):
-        """Tables of the quadrature form of eq:hom_consist_full / eq:hom_consist_reduced.
+        """Tables of the quadrature form of equations (21) / (22).
 
-        By variation of constants and eq:Wh (W_h = d_*(ln h) W_1, d_*(−ln h)e^{τA} =
-        e^{(τ/h)A}d_*(−ln h), d_*(−ln h)B = B/h; Lemma lem:main),
+        By variation of constants and equation (44) (W_h = d_*(ln h) W_1, d_*(−ln h)e^{τA} =
+        e^{(τ/h)A}d_*(−ln h), d_*(−ln h)B = B/h; Lemma 5),
 
             W_h⁻¹(Q_{nh}(‖x‖_d) − A_hⁿ)x = ∫_0^n W_1⁻¹ e^{(n−σ)A} B u(x(hσ)) dσ,
 
         with u(x(t)) = e^{(1+μ)(s−ρŝ(t))} K e^{Ãŝ(t)} d(−s)x along the exact closed loop
-        (cor:hom_solution; s = ln‖x‖_d, K0 = 0 under Assumption 1). Every factor is well
+        (Corollary 1; s = ln‖x‖_d, K0 = 0 under Assumption 1). Every factor is well
         scaled, whereas the direct formula subtracts two terms ~κ times larger than the
         result, κ ~ δ_eff^{−(n−1)}, δ_eff = |μ|ρ·nh·‖x‖_d^μ (the window nh over the time
         scale of the state): at ‖x‖ ~ 1e100 (μ < 0) or 1e−100 (μ > 0) it returns noise.
@@ -225,7 +225,7 @@ class Sampler:
         return self.flow.advance(self.tau, x)
 
     def consistent_u(self, x):
-        """ũ_h(x) = e_nᵀW_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_reduced): (N,) for (N, n).
+        """ũ_h(x) = e_nᵀW_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (equation (22)): (N,) for (N, n).
 
         States with δ_eff ≤ QUAD_DELTA use the cancellation-free quadrature form
         (:meth:`_setup_quadrature`), the others the direct formula.
@@ -299,7 +299,7 @@ class Sampler:
         return self.Wh_inv @ (self.flow.advance1(self.tau, x) - self.Ahn @ x)
 
     def full_block(self, x):
-        """Stacked [u_{k+n−1}; …; u_k] = W_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_full);
+        """Stacked [u_{k+n−1}; …; u_k] = W_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (equation (21));
         quadrature form where δ_eff ≤ QUAD_DELTA, as :meth:`consistent_u`."""
         return self._blocks(x, last_only=False)
 
@@ -314,7 +314,7 @@ class Sampler:
         return self.Fh + np.einsum("ij,...jk->...ik", self.Lh, Q)
 
     def z(self, x):
-        """One step of the consistent closed loop, eq:disc_time_z: z_h(x) = M_h(‖x‖_d) x."""
+        """One step of the consistent closed loop, equation (26): z_h(x) = M_h(‖x‖_d) x."""
         x = np.asarray(x, dtype=float)
         X = np.atleast_2d(x)
         out = X @ self.Fh.T + (self.Qx(X) @ self.wn)[:, None] * self.Bh[:, 0]
@@ -349,7 +349,7 @@ class Scheme:
 
 
 class ExplicitScheme(Scheme):
-    """u_k = u(x_k), eq:exp_dicr."""
+    """u_k = u(x_k), equation (41)."""
 
     name = "explicit"
 
@@ -363,7 +363,7 @@ class ExplicitScheme(Scheme):
 class ContinuousScheme(ExplicitScheme):
     """Sampling-free closed loop (reference): u(t) = u(x(t)), propagated exactly by Q_τ.
 
-    ``advance(tau, x)`` is the exact closed-loop flow x(t+τ) = Q_τ(‖x‖_d)x (cor:hom_solution);
+    ``advance(tau, x)`` is the exact closed-loop flow x(t+τ) = Q_τ(‖x‖_d)x (Corollary 1);
     ``continuous(x)`` is u(x), for simulators that must integrate the loop themselves
     (e.g. under an additive perturbation).
     """
@@ -385,7 +385,7 @@ class ContinuousScheme(ExplicitScheme):
 
 
 class ConsistentScheme(Scheme):
-    """u_k = ũ_h(x_k) = K̃_h(‖x_k‖_d) x_k, eq:hom_consist_reduced."""
+    """u_k = ũ_h(x_k) = K̃_h(‖x_k‖_d) x_k, equation (22)."""
 
     name = "consistent"
 
@@ -397,7 +397,7 @@ class ConsistentScheme(Scheme):
 
 
 class FullScheme(Scheme):
-    """eq:hom_consist_full: every n samples, the n inputs computed from x_k."""
+    """Equation (21): every n samples, the n inputs computed from x_k."""
 
     name = "full"
     stateful = True

@@ -1,0 +1,203 @@
+"""The numbers the generated C code bakes in, read from the Python reference objects.
+
+Nothing here re-derives the math: every table is read from (or is the same one-line
+product of) attributes of :class:`~homdisc_cli.dilation.Dilation`,
+:class:`~homdisc_cli.flow.Flow` and :class:`~homdisc_cli.sampling.Sampler`, in the form in
+which their single-state fast paths (``Dilation.lognorm1_z``, ``Sampler.consistent_u1``,
+``Sampler._block_quad1``) use them, so that the C code can repeat the same floating-point
+operations in the same order (see :mod:`homdisc_cli.export.codegen`).
+
+A few values are private attributes of the reference objects; each is read by one small
+accessor below (``_quadrature_tables``, ``_quad_switch``) so that a change of the core's
+internals has to be followed in one place only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import DesignError
+
+__all__ = ["BlockTables", "block_tables", "plant_tables", "PlantTables", "SINGLE_QUAD_DELTA"]
+
+#: single precision: the quadrature form is used up to δ_eff = SINGLE_QUAD_DELTA (instead of
+#: the Sampler's double-precision switch), because the direct formula loses κ·eps_float with
+#: κ ~ δ_eff^-(n-1); 12 Gauss–Legendre nodes are still exact to ~1e-18 there (the integrand's
+#: nearest singularity is at t = τ/δ_eff)
+SINGLE_QUAD_DELTA = 0.5
+
+
+@dataclass
+class BlockTables:
+    """Everything the C code of one single-input block needs (all plain Python values)."""
+
+    n: int
+    offset: int  # first state of the block in x (0-based)
+    index: int  # input index of the block (0-based)
+    mu: float
+    rho: float
+    h: float
+    tau: float  # n h
+    # ---- homogeneous norm (Dilation.lognorm1_z)
+    v_identity: bool
+    V: list  # n×n (G_d = V Λ V⁻¹)
+    Vinv: list
+    lam: list  # Λ
+    pairs: list  # (i, j, w_ij H_ij, w_ij H'_ij, λ_i + λ_j), i ≤ j
+    P: list
+    alpha: float
+    beta: float
+    # ---- explicit scheme: u(x) = K0 x + e^{(1+μ)s} K y
+    K: list
+    K0: list
+    # ---- consistent scheme, direct formula (Sampler.consistent_u1)
+    a: list = field(default_factory=list)  # e_nᵀW_h⁻¹ V
+    Mc: list = field(default_factory=list)  # V⁻¹ left (complex)
+    R: list = field(default_factory=list)  # right V (complex)
+    k: list = field(default_factory=list)  # −iω (complex)
+    wl: list = field(default_factory=list)  # e_nᵀW_h⁻¹A_hⁿ
+    lam_max: float = 0.0
+    log_coef: float = 0.0  # ln(|μ| ρ τ)
+    rho_mu: float = 0.0  # ρ μ
+    # ---- consistent scheme, quadrature form (Sampler._block_quad1)
+    has_quad: bool = False
+    quad_delta: float | None = None
+    mus_switch: float = 0.0  # quadrature where μ s ≤ mus_switch
+    mus_switch_single: float = 0.0  # the same for single precision (SINGLE_QUAD_DELTA)
+    tq: list = field(default_factory=list)  # nodes t_j
+    lq: list = field(default_factory=list)  # ln(|μ| ρ t_j)
+    gq: list = field(default_factory=list)  # weights of the last row
+    crow: list = field(default_factory=list)  # K·left_k ⊗ right_k (complex n×n)
+
+    @property
+    def npairs(self) -> int:
+        return len(self.pairs)
+
+
+@dataclass
+class PlantTables:
+    n: int
+    m: int
+    h: float
+    name: str
+    blocks: list[BlockTables]
+    multi: bool
+    reference: object = None  # the Design or MultiDesign the tables were read from
+
+
+def _quadrature_tables(sampler):
+    """(t_j, W_j, K·left) of the quadrature form of ũ_h, or None when the sampler has none
+    (reads the private ``Sampler._quad``: nodes t_j = hσ_j, weights ⊗ W_1⁻¹e^{(n−σ_j)A}B,
+    and the complex row K·left of the rotation form)."""
+    q = getattr(sampler, "_quad", None)
+    if q is None:
+        return None
+    tj, Gw, Kl = q
+    return np.asarray(tj, dtype=float), np.asarray(Gw, dtype=float), np.asarray(Kl)
+
+
+def _quad_switch(sampler) -> float:
+    """μ·s at and below which the sampler uses the quadrature form (private
+    ``Sampler._mus_switch``; else recomputed from the public ``quad_delta``)."""
+    v = getattr(sampler, "_mus_switch", None)
+    if v is not None:
+        return float(v)
+    d = sampler.design
+    return math.log(sampler.quad_delta / (abs(d.mu) * d.rho * sampler.tau))
+
+
+def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0,
+                 need_consistent: bool = True) -> BlockTables:
+    """Tables of one single-input design at sampling period h (the consistent-scheme part
+    only when ``need_consistent``)."""
+    dil = design.dil
+    if not (dil.eigen_ok and dil.real):
+        raise DesignError(
+            "export: G_d has no real, well-conditioned eigendecomposition; the generated code "
+            "evaluates d(-s)x through it (always available under Assumptions 1 and 2)"
+        )
+    n = design.n
+    lam = [float(v) for v in dil.lam]
+    H, Hp = dil.H, dil.Hp
+    pairs = [
+        (i, j, (1.0 if i == j else 2.0) * float(H[i, j]), (1.0 if i == j else 2.0) * float(Hp[i, j]),
+         float(dil.lam[i] + dil.lam[j]))
+        for i in range(n) for j in range(i, n)
+    ]
+    bt = BlockTables(
+        n=n, offset=offset, index=index, mu=float(design.mu), rho=float(design.rho), h=float(h),
+        tau=n * float(h),
+        v_identity=bool(np.array_equal(dil.V, np.eye(n))),
+        V=dil.V.tolist(), Vinv=dil.Vinv.tolist(), lam=lam, pairs=pairs, P=dil.P.tolist(),
+        alpha=float(dil.alpha), beta=float(dil.beta),
+        K=np.asarray(design.K, dtype=float).reshape(-1).tolist(),
+        K0=np.asarray(design.K0, dtype=float).reshape(-1).tolist(),
+    )
+    if not need_consistent:
+        return bt
+    from ..sampling import Sampler
+
+    S = sampler if sampler is not None else Sampler(design, h)
+    fl = S.flow
+    # the same products as Sampler.__init__ builds for consistent_u1
+    bt.a = (S.wn @ dil.V).tolist()
+    bt.Mc = (dil.Vinv @ fl.left).astype(complex).tolist()
+    bt.R = (fl.right @ dil.V).astype(complex).tolist()
+    bt.k = [complex(-1j * o) for o in np.asarray(fl.om).tolist()]
+    bt.wl = S.wnAhn.tolist()
+    bt.lam_max = float(np.max(np.abs(dil.lam)))
+    bt.log_coef = math.log(abs(design.mu) * design.rho * S.tau)
+    bt.rho_mu = fl.rho * fl.mu
+    q = _quadrature_tables(S)
+    if q is not None:
+        tj, Gw, Kl = q
+        bt.has_quad = True
+        bt.quad_delta = float(S.quad_delta)
+        bt.mus_switch = _quad_switch(S)
+        bt.mus_switch_single = max(
+            bt.mus_switch, math.log(SINGLE_QUAD_DELTA / (abs(design.mu) * design.rho * S.tau)))
+        bt.tq = tj.tolist()
+        bt.lq = np.log(abs(design.mu) * design.rho * tj).tolist()
+        bt.gq = Gw[:, -1].tolist()
+        bt.crow = (Kl[:, None] * fl.right).tolist()  # c_k = Σ_l crow_kl y_l
+    return bt
+
+
+def plant_tables(spec=None, *, design=None, multi_design=None, h=None, scheme="consistent",
+                 name="homdisc") -> PlantTables:
+    """Tables of the whole plant: from a loaded spec, or from a single-input ``design`` or
+    a ``multi_design`` (:class:`~homdisc_cli.multi.MultiDesign`) with ``h``."""
+    need = scheme == "consistent"
+    if spec is not None:
+        h = float(spec.h)
+        name = str(spec.name or name)
+        if spec.is_multi:
+            from ..multi import design_blocks
+
+            multi_design = design_blocks(**spec.multi_design_kwargs())
+        else:
+            from ..design import design_controller
+
+            design = design_controller(**spec.design_kwargs())
+    if h is None:
+        raise DesignError("export: the sampling period h is required")
+    if multi_design is not None:
+        md = multi_design
+        if md.transform is not None:
+            raise DesignError("export: the plant must be given in block form (no transform)")
+        blocks = [
+            block_tables(d, h, offset=s.start, index=i, need_consistent=need)
+            for i, (d, s) in enumerate(zip(md.designs, md.slices, strict=True))
+        ]
+        return PlantTables(n=md.n, m=md.m, h=float(h), name=name, blocks=blocks, multi=True,
+                           reference=md)
+    if design is None:
+        raise DesignError("export: give a spec, a design or a multi-input design")
+    if design.m != 1:
+        raise DesignError("export: a multi-input plant needs the block form (Assumption 2)")
+    return PlantTables(n=design.n, m=1, h=float(h), name=name,
+                       blocks=[block_tables(design, h, need_consistent=need)], multi=False,
+                       reference=design)

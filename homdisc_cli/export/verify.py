@@ -1,0 +1,383 @@
+"""Compile the generated C and check it against the Python reference.
+
+- :func:`find_compiler`: the system C compiler (``$CC`` or ``cc``), or None;
+- :func:`compile_c`: build the harness (and a shared library for ctypes) with
+  ``-std=c99 -Wall -Wextra -pedantic -Werror -O2``;
+- :func:`verification_states`: ≥ 1e4 states spread log-uniformly over ‖x‖ from 1e-300 to
+  1e300 (per block, independently), plus 0, axis-aligned states and zero blocks;
+- :func:`compare`: the harness's u against the reference scheme's ``control`` (the
+  Python single-state path), element by element;
+- :func:`closed_loop`: the compiled controller (ctypes) inside
+  :func:`homdisc_cli.simulate.simulate` against the reference scheme on the spec's run;
+- :func:`verify_export`: all of it, with the timing of the harness (ns per call).
+
+This module runs subprocesses and writes only to a temporary directory.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import HomdiscError
+
+__all__ = [
+    "CFLAGS",
+    "TOL_DOUBLE",
+    "TOL_SINGLE",
+    "find_compiler",
+    "compile_c",
+    "verification_states",
+    "reference_scheme",
+    "run_harness",
+    "compare",
+    "closed_loop",
+    "bench_harness",
+    "verify_export",
+    "VerifyReport",
+]
+
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2")
+#: required element-wise relative agreement with the Python reference
+TOL_DOUBLE = 1e-12
+TOL_SINGLE = 1e-3
+DBL_MIN = float(np.finfo(float).tiny)
+
+
+class CompileError(HomdiscError):
+    """The generated code did not compile (a bug of the generator: report it)."""
+
+
+def find_compiler() -> str | None:
+    """``$CC`` if set and found, else ``cc`` on PATH, else None."""
+    for c in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if c and shutil.which(c):
+            return shutil.which(c)
+    return None
+
+
+def compile_c(gen, workdir: Path, cc: str | None = None, shared: bool = True) -> dict:
+    """Write the generated files to ``workdir`` and build ``<prefix>_test`` (and
+    ``lib<prefix>.so`` when ``shared``). Returns paths and the compiler's warnings (none
+    expected: -Werror)."""
+    cc = cc or find_compiler()
+    if cc is None:
+        raise CompileError("no C compiler found (set CC or install cc)")
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    for name, text in gen.files.items():
+        (workdir / name).write_text(text)
+    p = gen.prefix
+    exe = workdir / f"{p}_test"
+    cmds = [[cc, *CFLAGS, f"{p}.c", f"{p}_test.c", "-o", exe.name, "-lm"]]
+    lib = None
+    if shared:
+        lib = workdir / f"lib{p}.so"
+        cmds.append([cc, *CFLAGS, "-shared", "-fPIC", f"{p}.c", "-o", lib.name, "-lm"])
+    for cmd in cmds:
+        r = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True)
+        if r.returncode != 0 or r.stderr.strip():
+            raise CompileError(f"{' '.join(cmd)} failed:\n{r.stderr.strip()}")
+    return {"exe": exe, "lib": lib, "cc": cc, "cflags": " ".join(CFLAGS)}
+
+
+# ----------------------------------------------------------------------------- states
+def verification_states(pt, count: int = 10000, seed: int = 20261214,
+                        lo: float = -300.0, hi: float = 300.0) -> np.ndarray:
+    """(N, n) states: per block a random direction (unit max-norm) times 10^e with e
+    uniform in [lo, hi]; then x = 0, each block alone zero, axis-aligned states at a few
+    scales, and the first rows at exactly ±1e±300."""
+    rng = np.random.default_rng(seed)
+    X = np.zeros((count, pt.n))
+    for b in pt.blocks:
+        sl = slice(b.offset, b.offset + b.n)
+        v = rng.normal(size=(count, b.n))
+        v /= np.abs(v).max(axis=1, keepdims=True)
+        e = rng.uniform(lo, hi, size=count)
+        e[:4] = [lo, hi, lo, hi]
+        X[:, sl] = v * 10.0 ** e[:, None]
+    extra = [np.zeros(pt.n)]
+    for b in pt.blocks:  # one block zero, others at scale 1
+        if pt.multi:
+            x = rng.normal(size=pt.n)
+            x[b.offset:b.offset + b.n] = 0.0
+            extra.append(x)
+    for e in (-300, -100, -10, 0, 10, 100, 300):
+        for i in range(pt.n):
+            x = np.zeros(pt.n)
+            x[i] = (-1.0) ** i * 10.0 ** e
+            extra.append(x)
+    return np.vstack([np.array(extra), X])
+
+
+def reference_scheme(pt, scheme: str):
+    """The Python reference of the exported controller (same design objects)."""
+    from ..sampling import make_scheme
+
+    if pt.multi:
+        from ..multi import make_multi_scheme
+
+        return make_multi_scheme(scheme, pt.reference, pt.h)
+    return make_scheme(scheme, pt.reference, pt.h)
+
+
+def _reference_u(ref, X) -> np.ndarray:
+    U = np.full((X.shape[0], ref_m(ref)), np.nan)
+    with np.errstate(all="ignore"):
+        for k, x in enumerate(X):
+            try:
+                U[k] = np.asarray(ref.control(x), dtype=float).reshape(-1)
+            except (OverflowError, ValueError, HomdiscError):
+                pass
+    return U
+
+
+def ref_m(ref) -> int:
+    md = getattr(ref, "md", None)
+    return md.m if md is not None else ref.design.m
+
+
+def run_harness(exe: Path, X: np.ndarray, m: int) -> dict:
+    """Run the harness on the states X; returns status (N,), u (N, m), iters, path."""
+    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
+        for x in X:
+            f.write(" ".join(repr(float(v)) for v in x) + "\n")
+        name = f.name
+    try:
+        r = subprocess.run([str(exe), name], capture_output=True, text=True, check=True)
+    finally:
+        os.unlink(name)
+    rows = [line.split() for line in r.stdout.splitlines()]
+    A = np.array([[float(v) for v in row] for row in rows])
+    return {"status": A[:, 0].astype(int), "u": A[:, 1:1 + m],
+            "iters": A[:, 1 + m:1 + 2 * m].astype(int), "path": A[:, 1 + 2 * m:].astype(int)}
+
+
+def compare(out: dict, U_ref: np.ndarray, X: np.ndarray) -> dict:
+    """Element-wise relative error |u_C − u_py| / max(|u_py|, DBL_MIN) over the states where
+    the C status is OK and the reference is finite (below the smallest normal double,
+    2.2e-308, a result has fewer significant bits: there the error counts relative to
+    DBL_MIN)."""
+    st, U = out["status"], out["u"]
+    fin_ref = np.all(np.isfinite(U_ref), axis=1)
+    ok = (st == 0) & fin_ref
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = np.maximum(np.abs(U_ref), DBL_MIN)
+        diff = np.abs(U - U_ref)
+        rel = np.where(diff == 0, 0.0, diff / den)
+    rel = np.where(np.isnan(rel), np.inf, rel)
+    relmax_row = np.max(rel, axis=1)
+    relmax_row[~ok] = 0.0
+    worst = int(np.argmax(relmax_row))
+    # a C error status is right where the reference itself is not finite
+    overflow_ok = int(np.count_nonzero((st == 3) & ~fin_ref))
+    mismatch = int(np.count_nonzero((st != 0) & fin_ref)) + int(
+        np.count_nonzero((st == 0) & ~fin_ref))
+    return {
+        "states": int(X.shape[0]),
+        "compared": int(np.count_nonzero(ok)),
+        "max_rel_error": float(relmax_row.max()) if ok.any() else None,
+        "worst_state": X[worst].tolist(),
+        "overflow_both": overflow_ok,
+        "status_mismatch": mismatch,
+        "status_counts": {int(k): int(v) for k, v in zip(*np.unique(st, return_counts=True),
+                                                           strict=True)},
+        "path_counts": {int(k): int(v) for k, v in zip(*np.unique(out["path"],
+                                                                   return_counts=True),
+                                                         strict=True)},
+        "max_newton_iters": int(out["iters"].max()),
+        "norm_range": [float(np.abs(X).max(axis=1)[np.abs(X).max(axis=1) > 0].min()),
+                       float(np.abs(X).max())],
+    }
+
+
+# ----------------------------------------------------------------------------- closed loop
+class CController:
+    """The compiled controller as a simulator scheme (ctypes)."""
+
+    exact_flow = False
+    stateful = False
+
+    def __init__(self, lib_path: Path, prefix: str, n: int, m: int, name: str):
+        self._lib = ctypes.CDLL(str(lib_path))
+        self._f = getattr(self._lib, f"{prefix}_control")
+        arr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+        self._f.argtypes = [arr, arr]
+        self._f.restype = ctypes.c_int
+        self.n, self.m, self.name = n, m, name
+        self.statuses: list[int] = []
+
+    def reset(self):
+        self.statuses = []
+
+    def control(self, x):
+        x = np.ascontiguousarray(x, dtype=np.float64).reshape(self.n)
+        u = np.zeros(self.m)
+        self.statuses.append(int(self._f(x, u)))
+        return u
+
+
+def closed_loop(spec, pt, lib_path: Path, prefix: str, scheme: str) -> dict:
+    """Simulate the spec's run (x0, t_final, noise) with the C controller and with the
+    Python scheme; compare the trajectories and the settling times."""
+    from ..noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
+    from ..simulate import simulate
+
+    sim = spec.simulation
+    noise = spec.noise
+    pert = signal_from_spec(noise.perturbation if noise else None, ROLE_PERTURBATION)
+    meas = signal_from_spec(noise.measurement if noise else None, ROLE_MEASUREMENT)
+    A = np.asarray(pt.reference.A, dtype=float)
+    B = np.asarray(pt.reference.B, dtype=float)
+    kw = dict(perturbation=pert, measurement=meas, settle_tol=sim.settle_tol,
+              divergence_bound=sim.divergence_bound)
+    x0, T = spec.x0_array(), float(sim.t_final)
+    ref = simulate(A, B, pt.h, reference_scheme(pt, scheme), x0, T, **kw)
+    cc = CController(lib_path, prefix, pt.n, pt.m, scheme)
+    res = simulate(A, B, pt.h, cc, x0, T, **kw)
+    K = min(len(ref.t), len(res.t))
+    scale = max(float(np.abs(ref.x[:K]).max()), 1e-300)
+    dev = float(np.abs(res.x[:K] - ref.x[:K]).max() / scale)
+    return {
+        "steps": int(len(res.t) - 1),
+        "settling_time_c": res.metrics.get("settling_time"),
+        "settling_time_python": ref.metrics.get("settling_time"),
+        "diverged_c": bool(res.metrics.get("diverged")),
+        "diverged_python": bool(ref.metrics.get("diverged")),
+        "max_state_deviation": dev,  # relative to max |x| of the run
+        "nonzero_status": int(sum(1 for s in cc.statuses if s != 0)),
+        "same": bool(res.metrics.get("settling_time") == ref.metrics.get("settling_time")
+                     and len(res.t) == len(ref.t)
+                     and bool(res.metrics.get("diverged")) == bool(ref.metrics.get("diverged"))),
+    }
+
+
+# ----------------------------------------------------------------------------- timing
+def bench_harness(exe: Path, X: np.ndarray, seconds: float = 0.3, repeats: int = 5) -> dict:
+    """ns per call of the compiled controller over the states X (min/median/max of
+    ``repeats`` runs of the harness's --bench loop, each ~``seconds`` of CPU time)."""
+    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
+        for x in X:
+            f.write(" ".join(repr(float(v)) for v in x) + "\n")
+        name = f.name
+    try:
+        def run(reps):
+            r = subprocess.run([str(exe), "--bench", name, str(reps)], capture_output=True,
+                               text=True, check=True)
+            return float(r.stdout.split()[0])
+
+        ns = run(max(1, int(2e4 / len(X))))  # calibrate
+        reps = max(1, int(seconds / (ns * 1e-9 * len(X))))
+        vals = sorted(run(reps) for _ in range(repeats))
+    finally:
+        os.unlink(name)
+    return {"min": vals[0], "median": vals[len(vals) // 2], "max": vals[-1],
+            "calls_per_run": reps * len(X)}
+
+
+def typical_states(pt, count: int = 2000, seed: int = 7) -> np.ndarray:
+    """States with ‖x‖ log-uniform in [1e-3, 1e3] (the operating range of a loop)."""
+    return verification_states(pt, count=count, seed=seed, lo=-3.0, hi=3.0)[-count:]
+
+
+# ----------------------------------------------------------------------------- all
+@dataclass
+class VerifyReport:
+    skipped: str | None = None
+    compiler: str | None = None
+    cflags: str = ""
+    precision: str = "double"
+    tolerance: float = TOL_DOUBLE
+    comparison: dict = field(default_factory=dict)
+    closed_loop: dict | None = None
+    ns_per_call: dict = field(default_factory=dict)
+    passed: bool = False
+
+    def to_dict(self) -> dict:
+        return {
+            "skipped": self.skipped,
+            "compiler": self.compiler,
+            "cflags": self.cflags,
+            "precision": self.precision,
+            "tolerance": self.tolerance,
+            "comparison": self.comparison,
+            "closed_loop": self.closed_loop,
+            "ns_per_call": self.ns_per_call,
+            "passed": self.passed,
+        }
+
+    def summary_lines(self) -> list[str]:
+        if self.skipped:
+            return [f"verify: skipped: {self.skipped}"]
+        c = self.comparison
+        lines = [
+            f"verify: {c['compared']} of {c['states']} states (‖x‖ from "
+            f"{c['norm_range'][0]:.3g} to {c['norm_range'][1]:.3g}, and 0): max relative error "
+            f"{c['max_rel_error']:.3g} (tolerance {self.tolerance:g}, {self.precision}); "
+            f"worst-case Newton iterations {c['max_newton_iters']}",
+        ]
+        if c["overflow_both"]:
+            lines.append(f"verify: {c['overflow_both']} states where u overflows in both "
+                         "(status ERR_OVERFLOW)")
+        if c["status_mismatch"]:
+            lines.append(f"verify: {c['status_mismatch']} states where the C status disagrees "
+                         "with the reference")
+        t = self.ns_per_call
+        lines.append(
+            f"verify: {t['typical']['median']:.0f} ns per call (median; min "
+            f"{t['typical']['min']:.0f}, max {t['typical']['max']:.0f}) for ‖x‖ in 1e-3..1e3, "
+            f"{t['full_range']['median']:.0f} ns over the whole test set ({self.cflags})")
+        cl = self.closed_loop
+        if cl is not None:
+            lines.append(
+                f"verify: closed loop ({cl['steps']} samples): settling time C "
+                f"{_fmt(cl['settling_time_c'])}, Python {_fmt(cl['settling_time_python'])}; "
+                f"max state deviation {cl['max_state_deviation']:.3g} (relative to max|x|)"
+            )
+        lines.append("verify: " + ("passed" if self.passed else "FAILED"))
+        return lines
+
+
+def _fmt(v) -> str:
+    return "none" if v is None else f"{v:g}"
+
+
+def verify_export(gen, pt, spec=None, count: int = 10000, timing: bool = True,
+                  cc: str | None = None) -> VerifyReport:
+    """Compile ``gen`` in a temporary directory, compare it with the Python reference on
+    ``count`` states (+ special states), run the spec's closed loop, time it."""
+    rep = VerifyReport(precision=gen.precision,
+                       tolerance=TOL_SINGLE if gen.precision == "single" else TOL_DOUBLE)
+    cc = cc or find_compiler()
+    if cc is None:
+        rep.skipped = "no C compiler found (set CC, or install cc/gcc/clang)"
+        return rep
+    with tempfile.TemporaryDirectory(prefix="homdisc-export-") as tmp:
+        built = compile_c(gen, Path(tmp), cc)
+        rep.compiler, rep.cflags = built["cc"], built["cflags"]
+        X = verification_states(pt, count=count)
+        out = run_harness(built["exe"], X, pt.m)
+        U_ref = _reference_u(reference_scheme(pt, gen.scheme), X)
+        rep.comparison = compare(out, U_ref, X)
+        if spec is not None and spec.simulation is not None:
+            rep.closed_loop = closed_loop(spec, pt, built["lib"], gen.prefix, gen.scheme)
+        if timing:
+            rep.ns_per_call = {
+                "typical": bench_harness(built["exe"], typical_states(pt)),
+                "full_range": bench_harness(built["exe"], X[:2000], repeats=3),
+            }
+    c = rep.comparison
+    err = c["max_rel_error"]
+    rep.passed = bool(
+        err is not None and err <= rep.tolerance and c["status_mismatch"] == 0
+        and (rep.closed_loop is None or rep.closed_loop["same"] or gen.precision == "single")
+    )
+    return rep
+

@@ -122,11 +122,12 @@ def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0
     n = design.n
     lam = [float(v) for v in dil.lam]
     H, Hp = dil.H, dil.Hp
-    pairs = [
-        (i, j, (1.0 if i == j else 2.0) * float(H[i, j]), (1.0 if i == j else 2.0) * float(Hp[i, j]),
-         float(dil.lam[i] + dil.lam[j]))
-        for i in range(n) for j in range(i, n)
-    ]
+    pairs = []  # as Dilation._pairs: w = 1 on, 2 off the diagonal
+    for i in range(n):
+        for j in range(i, n):
+            w = 1.0 if i == j else 2.0
+            pairs.append((i, j, w * float(H[i, j]), w * float(Hp[i, j]),
+                          float(dil.lam[i] + dil.lam[j])))
     bt = BlockTables(
         n=n, offset=offset, index=index, mu=float(design.mu), rho=float(design.rho), h=float(h),
         tau=n * float(h),

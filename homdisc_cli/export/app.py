@@ -1,0 +1,106 @@
+"""The ``export`` command's logic, callable without the CLI (no typer here).
+
+:func:`run_export` designs the controller of a loaded spec, generates ``NAME.h``,
+``NAME.c``, ``NAME_test.c`` and ``README.md`` (:mod:`.codegen`), optionally verifies them
+(:mod:`.verify`: compiled with the system C compiler in a temporary directory, compared with
+the Python reference, closed loop, ns per call; the result also goes to ``verify.json`` and
+the README), and writes the files through :class:`~homdisc_cli.output.OutputDir` only after
+everything succeeded.
+
+Exit code: 1 when ``verify`` ran and a check failed, else 0 (also when verification was
+skipped because no C compiler exists; the summary says why).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..output import OutputDir
+from .codegen import Generated, check_options, check_prefix, default_prefix, generate
+from .readme import readme_text
+from .tables import PlantTables, plant_tables
+
+__all__ = ["ExportRun", "compute_export", "run_export"]
+
+
+@dataclass
+class ExportRun:
+    generated: Generated
+    tables: PlantTables
+    verify: Any  # VerifyReport or None
+    summary: dict
+
+
+def compute_export(spec: Any, scheme: str = "consistent", precision: str = "double",
+                   prefix: str | None = None, verify: bool = False, source: str | None = None,
+                   states: int = 10000, timing: bool = True) -> ExportRun:
+    """Generate (and with ``verify`` check) the C code of ``spec``'s controller; no I/O
+    outside a temporary directory."""
+    prefix = check_prefix(prefix) if prefix else default_prefix(spec.name)
+    src = source or str(getattr(spec, "source", None) or spec.name or "a spec")
+    check_options(scheme, precision)
+    pt = plant_tables(spec, scheme=scheme)
+    gen = generate(pt, prefix, scheme, precision, source=src)
+    rep = None
+    if verify:
+        from .verify import verify_export
+
+        rep = verify_export(gen, pt, spec, count=states, timing=timing)
+        gen.files["README.md"] = readme_text(pt, prefix, scheme, precision, src,
+                                             verify=_readme_verify(rep))
+    summary: dict[str, Any] = {
+        "name": spec.name,
+        "prefix": prefix,
+        "scheme": scheme,
+        "precision": precision,
+        "n": pt.n,
+        "m": pt.m,
+        "h": pt.h,
+        "entry_point": f"int {prefix}_control(const double x[{pt.n}], double u[{pt.m}])",
+        "files": list(gen.files) + (["verify.json"] if rep is not None else []),
+        "verify": rep.to_dict() if rep is not None else None,
+    }
+    return ExportRun(generated=gen, tables=pt, verify=rep, summary=summary)
+
+
+def _readme_verify(rep) -> dict:
+    if rep.skipped:
+        return {"skipped": rep.skipped}
+    c, t = rep.comparison, rep.ns_per_call
+    out = {
+        "states compared": f"{c['compared']} of {c['states']} (‖x‖ from "
+                           f"{c['norm_range'][0]:.3g} to {c['norm_range'][1]:.3g}, and 0)",
+        "max relative error vs the Python reference": f"{c['max_rel_error']:.3g} "
+                                                      f"(tolerance {rep.tolerance:g})",
+        "worst-case Newton iterations measured": c["max_newton_iters"],
+        "compiler": f"{rep.compiler} {rep.cflags}",
+    }
+    if t:
+        out["ns per call (median, ‖x‖ in 1e-3..1e3)"] = f"{t['typical']['median']:.0f}"
+    if rep.closed_loop is not None:
+        cl = rep.closed_loop
+        out["closed loop settling time (C / Python)"] = (
+            f"{cl['settling_time_c']} / {cl['settling_time_python']}")
+    out["verdict"] = "passed" if rep.passed else "FAILED"
+    return out
+
+
+def run_export(spec: Any, out_dir: str | Path | None, scheme: str = "consistent",
+               precision: str = "double", prefix: str | None = None, verify: bool = False,
+               source: str | None = None, states: int = 10000,
+               timing: bool = True) -> tuple[dict[str, Any], int]:
+    """Export ``spec``'s controller as C to ``out_dir`` (nothing is written when it is None
+    or when anything fails). Returns ``(summary, exit_code)``."""
+    od = OutputDir(out_dir) if out_dir is not None else None
+    run = compute_export(spec, scheme=scheme, precision=precision, prefix=prefix,
+                         verify=verify, source=source, states=states, timing=timing)
+    if od is not None:
+        for name, text in run.generated.files.items():
+            od.text(name, text)
+        if run.verify is not None:
+            od.json("verify.json", run.verify.to_dict())
+        od.commit()
+    code = 1 if (run.verify is not None and not run.verify.skipped and not run.verify.passed) else 0
+    return run.summary, code

@@ -1,0 +1,225 @@
+"""homdisc export: the generated C controller against the Python reference.
+
+Needs a C compiler (``cc``); every test that compiles is skipped with the reason when there
+is none. The default run uses 1000 random states per config (+ special states); the slow
+test covers every shipped config with the full 1e4 states of ``--verify``.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+
+import numpy as np
+import pytest
+
+from homdisc_cli.config import load_spec
+from homdisc_cli.errors import SpecError
+from homdisc_cli.export import generate, plant_tables, run_export
+from homdisc_cli.export.codegen import default_prefix
+from homdisc_cli.export.verify import (
+    CFLAGS,
+    TOL_DOUBLE,
+    TOL_SINGLE,
+    closed_loop,
+    compare,
+    compile_c,
+    find_compiler,
+    reference_scheme,
+    run_harness,
+    verification_states,
+    verify_export,
+)
+
+from conftest import CONFIGS
+
+CC = find_compiler()
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """Compile the exports once per (config, scheme, precision) for the module."""
+    cache = {}
+
+    def get(cfg, scheme="consistent", precision="double"):
+        key = (cfg, scheme, precision)
+        if key not in cache:
+            spec = load_spec(CONFIGS / f"{cfg}.yaml")
+            pt = plant_tables(spec, scheme=scheme)
+            gen = generate(pt, "ctl", scheme, precision, source=cfg)
+            d = tmp_path_factory.mktemp(f"{cfg}_{scheme}_{precision}")
+            cache[key] = (spec, pt, gen, compile_c(gen, d, CC))
+        return cache[key]
+
+    return get
+
+
+def _check(built, cfg, scheme="consistent", precision="double", count=1000):
+    spec, pt, gen, b = built(cfg, scheme, precision)
+    X = verification_states(pt, count=count)
+    out = run_harness(b["exe"], X, pt.m)
+    ref = reference_scheme(pt, scheme)
+    U = np.array([np.asarray(ref.control(x), dtype=float) for x in X])
+    return compare(out, U, X), out, X, U
+
+
+# ----------------------------------------------------------------------- generated text
+def test_generated_source_is_dependency_free():
+    spec = load_spec(CONFIGS / "paper_cascade.yaml")
+    gen = generate(plant_tables(spec), "casc", "consistent", "double")
+    c = gen.files["casc.c"]
+    assert re.findall(r"#include\s*[<\"]([^>\"]+)", c) == ["math.h", "casc.h"]
+    for bad in ("malloc", "calloc", "free(", "printf", "stdlib"):
+        assert bad not in c
+    # every file-scope static object is const (no global mutable state)
+    for line in c.splitlines():
+        if line.startswith("static ") and "(" not in line.split("=")[0]:
+            assert line.startswith("static const "), line
+    h = gen.files["casc.h"]
+    assert "int casc_control(const double x[CASC_N], double u[CASC_M]);" in h
+    assert "#define CASC_N 5" in h and "#define CASC_M 2" in h
+    assert set(gen.files) == {"casc.h", "casc.c", "casc_test.c", "README.md"}
+
+
+def test_prefix_and_options_are_checked():
+    spec = load_spec(CONFIGS / "paper_si_ft.yaml")
+    pt = plant_tables(spec)
+    for bad in ("1abc", "a-b", "int", ""):
+        with pytest.raises(SpecError, match="--prefix"):
+            generate(pt, bad)
+    with pytest.raises(SpecError, match="--scheme: must be one of consistent, explicit"):
+        generate(pt, "ok", scheme="full")
+    with pytest.raises(SpecError, match="--precision"):
+        generate(pt, "ok", precision="half")
+    assert default_prefix("paper-si-ft") == "paper_si_ft"
+    assert default_prefix("3x") == "homdisc_3x"
+
+
+# ----------------------------------------------------------------------- compiled
+@needs_cc
+@pytest.mark.parametrize("scheme", ["consistent", "explicit"])
+@pytest.mark.parametrize("precision", ["double", "single"])
+def test_compiles_warning_free(tmp_path, scheme, precision):
+    spec = load_spec(CONFIGS / "multi_three_block_fxt.yaml")
+    gen = generate(plant_tables(spec, scheme=scheme), "ctl", scheme, precision)
+    (tmp_path / "ctl.c").write_text(gen.files["ctl.c"])
+    (tmp_path / "ctl.h").write_text(gen.files["ctl.h"])
+    r = subprocess.run([CC, *CFLAGS, "-c", "ctl.c"], cwd=tmp_path, capture_output=True,
+                       text=True)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert "-Werror" in CFLAGS and "-pedantic" in CFLAGS
+
+
+@needs_cc
+@pytest.mark.parametrize("cfg", ["paper_si_ft", "paper_si_fxt", "paper_cascade",
+                                 "sdp_nilpotent_rotated"])
+def test_consistent_matches_python_reference(built, cfg):
+    c, out, X, U = _check(built, cfg)
+    assert c["status_mismatch"] == 0
+    assert c["compared"] == X.shape[0]
+    assert c["max_rel_error"] <= TOL_DOUBLE, c
+    # both formulas and (μ < 0) the origin-reached case are exercised
+    paths = set(np.unique(out["path"]).tolist())
+    assert {1, 2} <= paths
+    if "ft" in cfg or "cascade" in cfg or "rotated" in cfg:
+        assert 3 in paths
+    assert c["max_newton_iters"] <= 10
+
+
+@needs_cc
+def test_explicit_matches_python_reference(built):
+    c, out, X, U = _check(built, "paper_si_ft", "explicit")
+    assert c["max_rel_error"] <= TOL_DOUBLE, c
+    assert set(np.unique(out["path"]).tolist()) <= {0, 5}
+
+
+@needs_cc
+def test_single_precision_bound(built):
+    c, *_ = _check(built, "paper_si_ft", "consistent", "single")
+    assert c["status_mismatch"] == 0
+    assert c["max_rel_error"] <= TOL_SINGLE, c
+
+
+@needs_cc
+def test_zero_nonfinite_and_extremes(built):
+    spec, pt, gen, b = built("paper_cascade")
+    X = np.array([
+        [0, 0, 0, 0, 0],
+        [np.nan, 1, 0, 0, 0],
+        [0, 0, 0, np.inf, 0],
+        [0, 0, -np.inf, 0, 1],
+        [1e300, -1e300, 1e300, 1e-300, 0],
+        [0, 0, 0, 1, 0],
+    ], dtype=float)
+    out = run_harness(b["exe"], X, pt.m)
+    assert out["status"].tolist() == [0, 1, 1, 1, 0, 0]
+    assert np.array_equal(out["u"][0], [0.0, 0.0])
+    assert np.all(out["u"][1:4] == 0.0)  # u = 0 on a non-finite input
+    assert np.all(np.isfinite(out["u"][4]))
+    ref = reference_scheme(pt, "consistent")
+    for k in (4, 5):
+        np.testing.assert_allclose(out["u"][k], ref.control(X[k]), rtol=TOL_DOUBLE, atol=0)
+    assert out["u"][5][0] == 0.0  # block 1 at 0: u_1 = 0 (u_1 depends on x_1 only)
+
+
+@needs_cc
+def test_overflow_status_explicit_fxt(built):
+    # explicit scheme, μ > 0: u ~ ‖x‖_d^{1+μ} leaves the double range for huge x
+    spec, pt, gen, b = built("paper_si_fxt", "explicit")
+    X = np.array([[1e300, 0, 0], [1.0, 2.0, 3.0]])
+    out = run_harness(b["exe"], X, pt.m)
+    assert out["status"].tolist() == [3, 0]
+    assert out["u"][0][0] == 0.0
+    with np.errstate(all="ignore"):
+        assert not np.isfinite(reference_scheme(pt, "explicit").control(X[0])).all()
+
+
+@needs_cc
+@pytest.mark.parametrize("cfg", ["paper_si_ft", "paper_si_fxt"])
+def test_closed_loop_reproduces_simulate(built, cfg):
+    spec, pt, gen, b = built(cfg)
+    cl = closed_loop(spec, pt, b["lib"], "ctl", "consistent")
+    assert cl["same"] and cl["nonzero_status"] == 0
+    assert cl["max_state_deviation"] <= 1e-12
+    if cfg == "paper_si_ft":  # the paper: x = 0 for t >= 4.65
+        assert cl["settling_time_c"] == pytest.approx(4.65)
+    else:  # nearly fixed time from [110, -110, 0]: bounded, converging, not diverged
+        assert not cl["diverged_c"]
+
+
+@needs_cc
+def test_run_export_writes_files_and_verify(tmp_path):
+    spec = load_spec(CONFIGS / "paper_remark_n2.yaml")
+    out = tmp_path / "c"
+    summary, code = run_export(spec, out, prefix="rem", verify=True, states=500, timing=False)
+    assert code == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["rem.h", "rem.c", "rem_test.c", "README.md", "verify.json"])
+    v = summary["verify"]
+    assert v["passed"] and v["comparison"]["max_rel_error"] <= TOL_DOUBLE
+    assert "max relative error" in (out / "README.md").read_text()
+    # the harness builds from the written files alone (README's command)
+    r = subprocess.run([CC, "-std=c99", "-O2", "rem.c", "rem_test.c", "-o", "t", "-lm"],
+                       cwd=out, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run(["./t"], cwd=out, input="1 0\n0 0\n", capture_output=True, text=True)
+    rows = [line.split() for line in r.stdout.splitlines()]
+    assert rows[1][:2] == ["0", "0"]
+
+
+def test_run_export_bad_prefix_writes_nothing(tmp_path):
+    spec = load_spec(CONFIGS / "paper_si_ft.yaml")
+    with pytest.raises(SpecError):
+        run_export(spec, tmp_path / "c", prefix="9bad")
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("cfg", sorted(p.stem for p in CONFIGS.glob("*.yaml")))
+def test_verify_every_shipped_config(cfg):
+    spec = load_spec(CONFIGS / f"{cfg}.yaml")
+    pt = plant_tables(spec)
+    rep = verify_export(generate(pt, "ctl"), pt, spec, timing=False)
+    assert rep.passed, rep.to_dict()

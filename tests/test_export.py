@@ -223,3 +223,27 @@ def test_verify_every_shipped_config(cfg):
     pt = plant_tables(spec)
     rep = verify_export(generate(pt, "ctl"), pt, spec, timing=False)
     assert rep.passed, rep.to_dict()
+
+
+# ----------------------------------------------------------------------- CLI
+def test_cli_export_writes_files(cli, tmp_path):
+    out = tmp_path / "c"
+    r = cli("export", str(CONFIGS / "paper_si_fxt.yaml"), "-o", str(out), "--prefix", "fxt",
+            "--precision", "single")
+    assert r.exit_code == 0, r.output
+    assert "int fxt_control(const double x[3], double u[1])" in r.output
+    assert sorted(p.name for p in out.iterdir()) == ["README.md", "fxt.c", "fxt.h", "fxt_test.c"]
+    assert "typedef float hd_real;" in (out / "fxt.c").read_text()
+
+
+@pytest.mark.parametrize("args, text", [
+    (["--prefix", "9x"], "error: --prefix"),
+    (["--scheme", "full"], "error: --scheme: must be one of consistent, explicit"),
+    (["--precision", "quad"], "error: --precision"),
+])
+def test_cli_export_bad_options_exit_2(cli, tmp_path, args, text):
+    out = tmp_path / "c"
+    r = cli("export", str(CONFIGS / "paper_si_ft.yaml"), "-o", str(out), *args)
+    assert r.exit_code == 2
+    assert text in r.output
+    assert not out.exists()

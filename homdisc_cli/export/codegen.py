@@ -3,7 +3,7 @@
 The generated ``NAME.c`` repeats, operation by operation, the single-state reference paths
 of the Python core:
 
-- the homogeneous norm ‖x‖_d (equation (8) of the paper, the bracket of Theorem 2):
+- the canonical homogeneous norm ‖x‖_d (the bracket of Theorem 1):
   ``Dilation.lognorm1_z`` — safeguarded Newton on ln f(s), f(s) = ‖d(−s)x‖², in log space
   (x = m·x̂ with m = max|x_i|; every exponential is of a logarithm), inside the bracket
   [ln‖x‖/α, ln‖x‖/β], bisection when a Newton step leaves it, at most ``MAX_NEWTON``
@@ -14,7 +14,7 @@ of the Python core:
   the formula cancels) and ``Sampler._block_quad1`` (the cancellation-free quadrature form
   used where δ_eff is small, with the same switching rule μ·s ≤ ln(δ_switch/(|μ|ρnh)));
 - the explicit scheme u(x) = K0x + ‖x‖_d^{1+μ}K d(−ln‖x‖_d)x (homogeneous feedback of
-  Theorem 1 held over the sample): ``control.continuous_control1``.
+  Theorem 3 held over the sample): ``control.continuous_control1``.
 
 Multi-input plants (Assumption 2) get one function for the whole plant; input i is computed
 from the states of block i only, with the block's own tables.
@@ -60,7 +60,7 @@ STATUS = (
      "cannot return a previous value: hold or saturate in the caller)"),
     (2, "ERR_NEWTON", f"the norm's Newton iteration hit the cap of {MAX_NEWTON} iterations "
      "without meeting its stopping rule (never observed)",
-     "u from the last iterate, which lies inside the Theorem 2 bracket: usable, but check"),
+     "u from the last iterate, which lies inside the Theorem 1 bracket: usable, but check"),
     (3, "ERR_OVERFLOW", "x is finite but a component of u is not representable (|u| beyond "
      "the double range, e.g. the explicit scheme with μ > 0 at ‖x‖ ~ 1e300)",
      "u = 0"),
@@ -221,7 +221,7 @@ typedef ${real} hd_real;
 #define HD_MAXIT ${PREFIX}_MAX_NEWTON
 #define HD_TOL ${tol}          /* Newton stops when |s_new - s| <= HD_TOL (1 + |s|) */
 #define HD_ACC ${acc}          /* ... or when an accepted step is below HD_ACC (1 + |s|) */
-#define HD_PAD ${pad}          /* relative widening of the Theorem 2 bracket */
+#define HD_PAD ${pad}          /* relative widening of the Theorem 1 bracket */
 #define HD_TMAX ${tmax}        /* exponents above this: sums are scaled by the largest one */
 #define HD_CLIP ${clip}        /* exp saturates to HUGE_VAL above this */
 #define HD_SIGMA_MAX ${sigmax} /* |sigma| lam_max beyond this: log-scaled direct formula */
@@ -241,7 +241,7 @@ typedef struct {
     const hd_real *V, *Vinv, *lam, *P;  /* G_d = V diag(lam) V^-1, weight P */
     const int *pi, *pj;                 /* pairs i <= j of f(s) = sum w_ij H_ij z_i z_j */
     const hd_real *ph, *php, *pe;       /* w_ij H_ij, w_ij H'_ij, lam_i + lam_j */
-    hd_real alpha, beta;                /* Theorem 2 bracket slopes */
+    hd_real alpha, beta;                /* Theorem 1 bracket slopes */
     const hd_real *K, *K0;
     const hd_real *a, *mcr, *mci, *rr, *ri, *kr, *ki, *wl; /* direct formula */
     hd_real lam_max, mu, rho, log_coef, rho_mu, mus_switch;

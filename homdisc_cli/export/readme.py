@@ -58,7 +58,7 @@ def readme_text(pt: PlantTables, prefix: str, scheme: str, precision: str, sourc
             "changes.**",
             "",
             "The homogeneous norm ‖x‖_d is found by a safeguarded Newton iteration on "
-            "ln‖d(−s)x‖² inside the bracket of Theorem 2, entirely in log space: any finite "
+            "ln‖d(−s)x‖² inside the bracket of Theorem 1, entirely in log space: any finite "
             "state (‖x‖ from 1e-300 to 1e300 and beyond) works without overflow; x = 0 gives "
             "u = 0.",
         ]

@@ -21,6 +21,7 @@ lint:
 
 bench:
 	$(PYTHON) benchmarks/bench.py
+	$(PYTHON) benchmarks/bench_export.py
 
 # the paper's examples (configs/paper_*.yaml): design, certify, simulate each into
 # $(PAPER_OUT)/<config>/; stops at the first failing command (exit 1 = a certificate

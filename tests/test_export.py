@@ -12,6 +12,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import CONFIGS
 
 from homdisc_cli.config import load_spec
 from homdisc_cli.errors import SpecError
@@ -30,8 +31,6 @@ from homdisc_cli.export.verify import (
     verification_states,
     verify_export,
 )
-
-from conftest import CONFIGS
 
 CC = find_compiler()
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")

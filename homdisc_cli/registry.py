@@ -28,6 +28,8 @@ __all__ = [
     "NOISE_KINDS",
     "DESIGN_METHODS",
     "DEFAULT_DESIGN_METHOD",
+    "EXPORT_SCHEMES",
+    "EXPORT_PRECISIONS",
     "check_name",
 ]
 
@@ -45,6 +47,10 @@ SCHEMES: tuple[str, ...] = tuple(SCHEME_TITLES)
 SAMPLER_SCHEMES: tuple[str, ...] = ("full", "consistent")
 #: multi-input (Assumption 2) schemes: the same names, one scheme per block
 MULTI_SCHEMES: tuple[str, ...] = SCHEMES
+
+#: schemes ``homdisc export`` generates as C (``export.codegen``), and its arithmetic
+EXPORT_SCHEMES: tuple[str, ...] = ("consistent", "explicit")
+EXPORT_PRECISIONS: tuple[str, ...] = ("double", "single")
 
 #: SDP objectives of the design LMI (``design.solve_lmi``)
 OBJECTIVES: tuple[str, ...] = ("max_margin", "min_cond", "feasibility")

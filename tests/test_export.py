@@ -87,7 +87,8 @@ def test_prefix_and_options_are_checked():
     for bad in ("1abc", "a-b", "int", ""):
         with pytest.raises(SpecError, match="--prefix"):
             generate(pt, bad)
-    with pytest.raises(SpecError, match="--scheme: must be one of consistent, explicit"):
+    with pytest.raises(SpecError, match="--scheme: unknown export scheme 'full'; use one of "
+                                        "consistent, explicit"):
         generate(pt, "ok", scheme="full")
     with pytest.raises(SpecError, match="--precision"):
         generate(pt, "ok", precision="half")
@@ -237,7 +238,8 @@ def test_cli_export_writes_files(cli, tmp_path):
 
 @pytest.mark.parametrize("args, text", [
     (["--prefix", "9x"], "error: --prefix"),
-    (["--scheme", "full"], "error: --scheme: must be one of consistent, explicit"),
+    (["--scheme", "full"],
+     "error: --scheme: unknown export scheme 'full'; use one of consistent, explicit"),
     (["--precision", "quad"], "error: --precision"),
 ])
 def test_cli_export_bad_options_exit_2(cli, tmp_path, args, text):

@@ -96,3 +96,11 @@ def test_a_real_coupling_is_refused_by_both_with_the_same_reason(a30):
         parse_spec(_spec(A, B))
     assert f"A: {reason}" in str(e_multi.value)
     assert f"A: {reason}" in str(e_spec.value)
+
+
+def test_export_names_are_implemented():
+    from homdisc_cli.export import codegen
+
+    assert set(registry.EXPORT_SCHEMES) <= set(registry.SCHEMES)
+    assert codegen.EXPORT_SCHEMES is registry.EXPORT_SCHEMES
+    assert set(codegen.PRECISIONS) == {"double", "single"}

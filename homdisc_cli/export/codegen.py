@@ -30,6 +30,7 @@ import re
 from dataclasses import dataclass
 from string import Template
 
+from .. import registry
 from ..errors import SpecError
 from .tables import BlockTables, PlantTables
 
@@ -46,8 +47,8 @@ __all__ = [
     "default_prefix",
 ]
 
-EXPORT_SCHEMES = ("consistent", "explicit")
-PRECISIONS = ("double", "single")
+EXPORT_SCHEMES = registry.EXPORT_SCHEMES
+PRECISIONS = registry.EXPORT_PRECISIONS
 #: Newton iteration cap of the generated norm (the Python core's ``maxiter``): a hard bound
 #: for the worst-case execution time; a call that hits it returns ``NAME_ERR_NEWTON``
 MAX_NEWTON = 80
@@ -97,12 +98,8 @@ def check_prefix(prefix: str) -> str:
 
 def check_options(scheme: str, precision: str) -> None:
     """SpecError naming the valid values unless scheme and precision are known."""
-    if scheme not in EXPORT_SCHEMES:
-        raise SpecError(f"--scheme: must be one of {', '.join(EXPORT_SCHEMES)} (got {scheme!r})")
-    if precision not in PRECISIONS:
-        raise SpecError(
-            f"--precision: must be one of {', '.join(PRECISIONS)} (got {precision!r})"
-        )
+    registry.check_name(scheme, EXPORT_SCHEMES, "export scheme", "--scheme")
+    registry.check_name(precision, PRECISIONS, "precision", "--precision")
 
 
 def default_prefix(name: str | None) -> str:

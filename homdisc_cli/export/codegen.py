@@ -32,7 +32,7 @@ from string import Template
 
 from .. import registry
 from ..errors import SpecError
-from .tables import BlockTables, PlantTables
+from .tables import BlockTables, PlantTables, newton_constants
 
 __all__ = [
     "EXPORT_SCHEMES",
@@ -51,7 +51,7 @@ EXPORT_SCHEMES = registry.EXPORT_SCHEMES
 PRECISIONS = registry.EXPORT_PRECISIONS
 #: Newton iteration cap of the generated norm (the Python core's ``maxiter``): a hard bound
 #: for the worst-case execution time; a call that hits it returns ``NAME_ERR_NEWTON``
-MAX_NEWTON = 80
+MAX_NEWTON = newton_constants()["maxiter"]
 
 #: status codes of NAME_control (value, macro suffix, meaning, what u holds)
 STATUS = (
@@ -807,7 +807,9 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
                       "max|x_i|, ln max|x_i|, the linear term and the final exponential "
                       "scale of u in double, as u and x may lie outside the float range)")
     else:
-        consts = dict(tol="4e-16", acc="1e-9", pad="1e-9", tmax="700.0", clip="709.0",
+        nc = newton_constants()
+        consts = dict(tol=repr(nc["tol"]), acc=repr(nc["accept"]), pad=repr(nc["pad"]),
+                      tmax="700.0", clip="709.0",
                       sigmax="600.0", tiny="2.2250738585072014e-308", single_note="")
     if pt.multi:
         design_line = ("Multi-input plant in the block form of Assumption 2: blocks of sizes "

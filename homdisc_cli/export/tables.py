@@ -21,7 +21,8 @@ import numpy as np
 
 from ..errors import DesignError
 
-__all__ = ["BlockTables", "block_tables", "plant_tables", "PlantTables", "SINGLE_QUAD_DELTA"]
+__all__ = ["BlockTables", "block_tables", "plant_tables", "PlantTables", "SINGLE_QUAD_DELTA",
+           "newton_constants"]
 
 #: single precision: the quadrature form is used up to δ_eff = SINGLE_QUAD_DELTA (instead of
 #: the Sampler's double-precision switch), because the direct formula loses κ·eps_float with
@@ -86,6 +87,23 @@ class PlantTables:
     blocks: list[BlockTables]
     multi: bool
     reference: object = None  # the Design or MultiDesign the tables were read from
+
+
+def newton_constants() -> dict:
+    """The constants of the core's Newton iteration for ln‖x‖_d (``Dilation.lognorm1_z``):
+    tol (stop when a step is below tol·(1 + |s|)), accept (a Newton step below
+    accept·(1 + |s|) is the last), maxiter, pad (relative widening of the Theorem 1
+    bracket). Read from ``homdisc_cli.dilation`` (module constants ``NEWTON_*``,
+    ``BRACKET_PAD`` when it has them, else the values its single-state path uses)."""
+    from .. import dilation
+
+    return {
+        "tol": float(getattr(dilation, "NEWTON_TOL", 4e-16)),
+        "accept": float(getattr(dilation, "NEWTON_ACCEPT",
+                                getattr(dilation.Dilation, "_NEWTON_ACCEPT", 1e-9))),
+        "maxiter": int(getattr(dilation, "NEWTON_MAXITER", 80)),
+        "pad": float(getattr(dilation, "BRACKET_PAD", 1e-9)),
+    }
 
 
 def _quadrature_tables(sampler):

@@ -110,8 +110,13 @@ def _quadrature_tables(sampler):
     """(t_j, W_j, K·left) of the quadrature form of ũ_h, or None when the sampler has none
     (reads the private ``Sampler._quad``: nodes t_j = hσ_j, weights ⊗ W_1⁻¹e^{(n−σ_j)A}B,
     and the complex row K·left of the rotation form)."""
-    q = getattr(sampler, "_quad", None)
-    if q is None:
+    if not hasattr(sampler, "_quad"):
+        raise DesignError(
+            "export: the Sampler has no quadrature tables where the exporter reads them "
+            "(homdisc_cli/export/tables.py, _quadrature_tables must follow the core)"
+        )
+    q = sampler._quad
+    if q is None:  # no quadrature form for this design (outside Assumption 1, K0 != 0)
         return None
     tj, Gw, Kl = q
     return np.asarray(tj, dtype=float), np.asarray(Gw, dtype=float), np.asarray(Kl)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -36,34 +35,12 @@ import numpy as np
 from . import multi
 from .errors import HomdiscError
 from .output import OutputDir
+from .runs import CertifyRun
 
 __all__ = ["CertifyRun", "certify_options", "compute_certify", "run_certify", "progress_bar"]
 
 EXIT_HOLDS = 0
 EXIT_FAILS = 1
-
-
-@dataclass
-class CertifyRun:
-    """Everything ``certify`` computed, before anything is written."""
-
-    name: str
-    certificate: dict[str, Any]
-    certs: list  # Certificate objects (one, or one per block)
-    labels: list[str]  # "" for a single-input spec, "_block<i>" per block
-    wall_time_s: float = 0.0
-    options: dict[str, Any] = field(default_factory=dict)
-    verified: list | None = None  # VerifiedReport per block (certify --verified)
-
-    @property
-    def holds(self) -> bool:
-        return bool(self.certificate.get("holds"))
-
-    @property
-    def exit_code(self) -> int:
-        if self.verified is not None:  # --verified: 0 only for a proof
-            return EXIT_HOLDS if all(r.proven for r in self.verified) else EXIT_FAILS
-        return EXIT_HOLDS if self.holds else EXIT_FAILS
 
 
 def certify_options(spec: Any, delta_points=None, sphere_points=None, k_max=None,
@@ -180,7 +157,8 @@ def compute_certify(
         **body,
         "options": dict(opts),
     }
-    run = CertifyRun(spec.name, certificate, certs, labels, 0.0, opts)
+    run = CertifyRun(name=str(spec.name), summary=certificate, certs=certs, labels=labels,
+                     options=opts)
     if verified is not None:
         from .verified.app import attach_verified
 
@@ -201,11 +179,25 @@ def _given(cb):
     return _ctx()
 
 
-def stage_files(run: CertifyRun, od: OutputDir) -> None:
-    """Stage the output files of a computed run into ``od`` (nothing written yet)."""
+def stage_files(run: CertifyRun, od: OutputDir) -> list[str]:
+    """Stage the output files of a computed run into ``od`` (nothing written yet).
+
+    Parameters
+    ----------
+    run : CertifyRun
+        A computed run.
+    od : OutputDir
+        Where the files are staged.
+
+    Returns
+    -------
+    list of str
+        The staged file names.
+    """
     from .certify_plots import lambda_min_figure, theta_figure
 
     od.json("certificate.json", run.certificate)
+    names = ["certificate.json"]
     for cert, lab in zip(run.certs, run.labels, strict=True):
         title = run.name + (f" (block {lab.split('block')[-1]})" if lab else "")
         od.csv(f"lambda_min{lab}.csv", "delta,lambda_min",
@@ -215,6 +207,8 @@ def stage_files(run: CertifyRun, od: OutputDir) -> None:
         od.text(f"theta_worst{lab}.csv", _csv_with_blanks(header, cert.deltas, W))
         od.figure(f"lambda_min{lab}.png", lambda_min_figure(cert, title), dpi=120)
         od.figure(f"theta_worst{lab}.png", theta_figure(cert, title), dpi=120)
+        names += [f"lambda_min{lab}.csv", f"theta_worst{lab}.csv", f"lambda_min{lab}.png",
+                  f"theta_worst{lab}.png"]
     if run.verified is not None:
         from .verified.plots import cover_figure
 
@@ -223,6 +217,8 @@ def stage_files(run: CertifyRun, od: OutputDir) -> None:
             od.figure(f"verified_cover{lab}.png",
                       cover_figure(rep, cert, f"{title}: proof of k* = 1 over (0, R]"),
                       dpi=120)
+            names.append(f"verified_cover{lab}.png")
+    return names
 
 
 def _csv_with_blanks(header, deltas, W) -> str:
@@ -242,22 +238,42 @@ def run_certify(
     progress: bool | Callable[[int, int], None] | None = True,
     seed: int | None = None,
     verified: dict[str, Any] | None = None,
-) -> tuple[dict[str, Any], int]:
-    """Certify ``spec`` and write the files above into ``out_dir`` (nothing is written when
-    it is None, or when the computation fails).
+) -> CertifyRun:
+    """Certify ``spec`` and write the files above into ``out_dir``.
 
-    Returns ``(certificate dict, exit code)``: 0 the condition of Theorem thm:consistency
-    holds on the grid, 1 it does not; with ``verified`` (options of ``--verified``) 0 only
-    when the condition is proven. Raises HomdiscError (exit 2) for bad input or a plant
-    outside Assumptions 1–2 (or python-flint missing with ``verified``).
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+        A loaded spec.
+    out_dir : str or Path or None
+        Output directory; nothing is written when None (or when the computation fails).
+    delta_points, sphere_points, k_max, seed : int, optional
+        Override the spec's ``certify:`` section.
+    progress : bool or callable, optional
+        A progress bar on a terminal (True), none (False), or a ``progress(done, total)``
+        callback.
+    verified : dict, optional
+        The options of ``--verified`` (``homdisc_cli.verified.app.verified_options``):
+        also prove the k* = 1 condition by ball arithmetic.
+
+    Returns
+    -------
+    CertifyRun
+        ``exit_code`` 0: the condition of the consistency theorem (Theorem 5) holds on the
+        grid, 1: it does not (with ``verified``: 0 only when the condition is proven).
+        Unpacks as ``certificate, exit_code``.
+
+    Raises
+    ------
+    HomdiscError
+        Bad input, or a plant outside Assumptions 1–2, or python-flint missing with
+        ``verified`` (the CLI maps it to exit 2).
     """
     od = OutputDir(out_dir) if out_dir is not None else None
     run = compute_certify(spec, delta_points, sphere_points, k_max, seed, progress,
                           verified=verified)
     if od is not None:
-        stage_files(run, od)
+        run.files = stage_files(run, od)
         od.commit()
-    out = dict(run.certificate)
-    out["wall_time_s"] = run.wall_time_s
-    return out, run.exit_code
+    return run
 

@@ -8,38 +8,89 @@ block for a multi-input spec) and writes ``gains.json`` and ``gains.yaml`` (SPEC
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
 from .output import OutputDir
+from .runs import DesignRun
 
-__all__ = ["design_gains", "run_design"]
+__all__ = ["DesignRun", "compute_design", "design_gains", "run_design"]
 
 
-def design_gains(spec: Any) -> dict[str, Any]:
-    """Run the design for a loaded spec; returns the gains dict (SPEC §14) with ``name``."""
+def compute_design(spec: Any) -> DesignRun:
+    """Design the controller of a loaded spec (nothing is written).
+
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+        A loaded spec (single- or multi-input).
+
+    Returns
+    -------
+    DesignRun
+        ``summary`` is the gains dict with ``name``; ``design`` the ``Design`` (or
+        ``MultiDesign``).
+
+    Raises
+    ------
+    HomdiscError
+        When the design cannot be done (the CLI maps it to exit 2).
+    """
+    t0 = time.perf_counter()
     if spec.is_multi:
         from .multi import design_blocks
 
-        gains = design_blocks(**spec.multi_design_kwargs()).to_dict()
+        design: Any = design_blocks(**spec.multi_design_kwargs())
     else:
         from .design import design_controller
 
-        gains = design_controller(**spec.design_kwargs()).to_dict()
-    return {"name": spec.name, **gains}
+        design = design_controller(**spec.design_kwargs())
+    gains = {"name": spec.name, **design.to_dict()}
+    return DesignRun(name=str(spec.name), summary=gains, design=design,
+                     wall_time_s=time.perf_counter() - t0)
 
 
-def run_design(spec: Any, out_dir: str | Path | None) -> tuple[dict[str, Any], int]:
-    """Design the controller of ``spec`` and write gains.json / gains.yaml to ``out_dir``
-    (nothing is written when ``out_dir`` is None).
+def design_gains(spec: Any) -> dict[str, Any]:
+    """The gains dict of a loaded spec (``gains.json`` content, with ``name``).
 
-    Returns ``(gains, exit_code)``; the exit code is 0 (a design that cannot be done raises
-    :class:`~homdisc_cli.errors.HomdiscError`, which the CLI maps to exit 2).
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+        A loaded spec.
+
+    Returns
+    -------
+    dict
+    """
+    return compute_design(spec).summary
+
+
+def run_design(spec: Any, out_dir: str | Path | None) -> DesignRun:
+    """Design the controller of ``spec`` and write gains.json / gains.yaml to ``out_dir``.
+
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+        A loaded spec.
+    out_dir : str or Path or None
+        Output directory; nothing is written when None (or when the design fails).
+
+    Returns
+    -------
+    DesignRun
+        ``exit_code`` is 0 (unpacks as ``gains, exit_code``).
+
+    Raises
+    ------
+    HomdiscError
+        When the design cannot be done (the CLI maps it to exit 2).
     """
     od = OutputDir(out_dir) if out_dir is not None else None
-    gains = design_gains(spec)
+    run = compute_design(spec)
     if od is not None:
-        od.json("gains.json", gains)
-        od.yaml("gains.yaml", gains)
+        od.json("gains.json", run.summary)
+        od.yaml("gains.yaml", run.summary)
         od.commit()
-    return gains, 0
+        run.files = ["gains.json", "gains.yaml"]
+    return run

@@ -23,7 +23,7 @@ raises :class:`~homdisc_cli.errors.HomdiscError`; the CLI maps it to exit 2).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ from .errors import SpecError
 from .noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
 from .output import OutputDir
 from .registry import SAMPLER_SCHEMES, SCHEMES, check_name
+from .runs import SimulateRun
 from .simulate import SimResult, simulate
 from .tables import vec
 
@@ -60,24 +61,6 @@ NOT_NILPOTENT_WARNING = (
     "A is not nilpotent: the consistency theory of the paper (Assumption 1) does not cover "
     "this plant; the full/consistent schemes are simulated, but no property is guaranteed"
 )
-
-
-@dataclass
-class SimulateRun:
-    """Everything ``simulate`` computed, before anything is written."""
-
-    name: str
-    h: float
-    t_final: float
-    results: dict[str, SimResult]
-    summary: dict[str, Any]
-    hnorms: dict[str, np.ndarray] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-    title: str = ""
-
-    @property
-    def any_diverged(self) -> bool:
-        return any(r.diverged for r in self.results.values())
 
 
 def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False) -> list[str]:
@@ -134,7 +117,31 @@ def compute_simulate(
     t_final: float | None = None,
     explicit_vs_consistent: bool = False,
 ) -> SimulateRun:
-    """Design, build the schemes and simulate them (no I/O). See the module docstring."""
+    """Design, build the schemes and simulate them (no I/O). See the module docstring.
+
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+        A loaded spec.
+    schemes : list of str, optional
+        Schemes to run (default: the spec's ``simulation.schemes``).
+    intersample : int, optional
+        Exact points recorded inside each sample (overrides ``simulation.intersample``).
+    t_final : float, optional
+        Horizon (overrides ``simulation.t_final``).
+    explicit_vs_consistent : bool, optional
+        Run the explicit and the consistent schemes first.
+
+    Returns
+    -------
+    SimulateRun
+
+    Raises
+    ------
+    HomdiscError
+        Bad input, or a design / scheme that cannot be built.
+    """
+    t0 = time.perf_counter()
     sim = spec.simulation
     h = float(spec.h)
     names = select_schemes(spec, schemes, explicit_vs_consistent)
@@ -173,8 +180,9 @@ def compute_simulate(
         title += " (with " + " and ".join(
             w for w, s in (("perturbation", pert), ("measurement noise", meas)) if s
         ) + ")"
-    return SimulateRun(name=str(spec.name), h=h, t_final=T, results=results, summary=summary,
-                       hnorms=hnorms, warnings=warnings, title=title)
+    return SimulateRun(name=str(spec.name), summary=summary, h=h, t_final=T, results=results,
+                       hnorms=hnorms, warnings=warnings, title=title,
+                       wall_time_s=time.perf_counter() - t0)
 
 
 def summary_of(spec, results, h, t_final, intersample, pert, meas, warnings) -> dict[str, Any]:
@@ -234,20 +242,48 @@ def run_simulate(
     intersample: int | None = None,
     t_final: float | None = None,
     explicit_vs_consistent: bool = False,
-) -> tuple[dict[str, Any], int]:
-    """Simulate ``spec`` and write the outputs to ``out_dir`` (nothing is written when it is
-    None, or when the computation fails). Returns ``(summary, exit_code)``."""
+) -> SimulateRun:
+    """Simulate ``spec`` and write the outputs to ``out_dir``.
+
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+        A loaded spec.
+    out_dir : str or Path or None
+        Output directory; nothing is written when None (or when the computation fails).
+    schemes : list of str, optional
+        Schemes to run (default: the spec's ``simulation.schemes``).
+    fmt : str, optional
+        Figure format, ``png`` or ``pdf``.
+    fail_on_divergence : bool, optional
+        A diverging scheme makes the exit code 1.
+    intersample : int, optional
+        Exact points recorded inside each sample.
+    t_final : float, optional
+        Horizon (overrides ``simulation.t_final``).
+    explicit_vs_consistent : bool, optional
+        Run the explicit and the consistent schemes first.
+
+    Returns
+    -------
+    SimulateRun
+        Unpacks as ``summary, exit_code``.
+
+    Raises
+    ------
+    HomdiscError
+        Bad input, or a design / scheme that cannot be built.
+    """
     fmt = str(fmt).lower()
     if fmt not in FORMATS:
         raise SpecError(f"--format: must be one of {', '.join(FORMATS)} (got {fmt!r})")
     od = OutputDir(out_dir) if out_dir is not None else None
     run = compute_simulate(spec, schemes=schemes, intersample=intersample, t_final=t_final,
                            explicit_vs_consistent=explicit_vs_consistent)
-    summary = run.summary
+    run.fail_on_divergence = bool(fail_on_divergence)
     if od is not None:
-        files = _stage(run, od, fmt)
-        summary["files"] = files + ["summary.json"]
-        od.json("summary.json", summary)
+        run.files = _stage(run, od, fmt) + ["summary.json"]
+        run.summary["files"] = run.files
+        od.json("summary.json", run.summary)
         od.commit()
-    code = 1 if (fail_on_divergence and run.any_diverged) else 0
-    return summary, code
+    return run

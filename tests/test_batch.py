@@ -306,27 +306,29 @@ def test_malformed_sweep_in_file_is_an_error_case(tmp_path: Path):
 
 
 def _fake_stages(monkeypatch, certify_code=0, simulate_diverged=False, raise_in=None):
+    from homdisc_cli.runs import CertifyRun, DesignRun, SimulateRun
+
     def fake(stage):
-        def fn(spec, out_dir, **kw):
+        def fn(spec, out_dir, options):
             if stage == raise_in:
                 raise ZeroDivisionError("boom")
             Path(out_dir).mkdir(parents=True, exist_ok=True)
             (Path(out_dir) / f"{stage}.txt").write_text(stage)
             if stage == "certify":
-                return {"verdict": "holds" if certify_code == 0 else "fails",
-                        "holds": certify_code == 0,
-                        "kstar": {"found": 2, "margin": 0.5}, "k1": {"holds": False}}, \
-                    certify_code
+                return CertifyRun("x", {"verdict": "holds" if certify_code == 0 else "fails",
+                                        "holds": certify_code == 0,
+                                        "kstar": {"found": 2, "margin": 0.5},
+                                        "k1": {"holds": False}})
             if stage == "simulate":
-                code = 1 if (simulate_diverged and kw.get("fail_on_divergence")) else 0
-                return {"schemes": {"explicit": {"settling_time": None,
-                                                 "diverged": simulate_diverged},
-                                    "consistent": {"settling_time": 0.5,
-                                                   "diverged": False}}}, code
-            return {"lmi_residual": 0.0}, 0
+                return SimulateRun("x", {"schemes": {
+                    "explicit": {"settling_time": None, "diverged": simulate_diverged},
+                    "consistent": {"settling_time": 0.5, "diverged": False}}},
+                    fail_on_divergence=options.fail_on_divergence)
+            return DesignRun("x", {"lmi_residual": 0.0})
         return fn
 
-    monkeypatch.setattr(B.worker, "_stage_func", fake)
+    for stage in B.STAGES:
+        monkeypatch.setitem(B.worker.STAGE_FUNCS, stage, fake(stage))
 
 
 def test_certificate_failure_is_exit_1_and_junit_failure(specs: Path, tmp_path: Path,

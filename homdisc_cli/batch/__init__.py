@@ -68,7 +68,7 @@ from .discovery import discover
 from .reports import junit_xml, summary_csv, summary_md
 from .runner import BatchResult, run_batch
 from .sweeps import MAX_CASES, dir_name, expand_sweeps, find_sweeps
-from .worker import EXIT_ERROR, EXIT_FAILED, EXIT_OK, run_case
+from .worker import EXIT_ERROR, EXIT_FAILED, EXIT_OK, STAGE_FUNCS, CaseOptions, run_case
 
 __all__ = [
     "STAGES",
@@ -85,6 +85,8 @@ __all__ = [
     "summary_csv",
     "summary_md",
     "dir_name",
+    "CaseOptions",
+    "STAGE_FUNCS",
     "EXIT_OK",
     "EXIT_FAILED",
     "EXIT_ERROR",

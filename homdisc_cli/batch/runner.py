@@ -14,7 +14,7 @@ from ..tables import one_line
 from .cases import make_cases, parse_stages
 from .executors import _dask_client, _run_dask, _run_local
 from .reports import junit_xml, summary_csv, summary_md
-from .worker import EXIT_ERROR, EXIT_FAILED, EXIT_OK
+from .worker import EXIT_ERROR, EXIT_FAILED, EXIT_OK, CaseOptions
 
 
 class BatchResult(dict):
@@ -67,7 +67,7 @@ def run_batch(
     if out_root.exists() and not out_root.is_dir():
         raise OutputError(f"{out_root}: exists and is not a directory")
     cases = make_cases(paths)
-    options = {"fail_on_divergence": bool(fail_on_divergence)}
+    options = CaseOptions(fail_on_divergence=bool(fail_on_divergence))
     client = _dask_client(scheduler) if scheduler else None  # connect before anything runs
     rows_by_dir: dict[str, dict[str, Any]] = {}
 

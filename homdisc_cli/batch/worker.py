@@ -2,105 +2,71 @@
 
 from __future__ import annotations
 
-import importlib
 import os
 import tempfile
 import time
 import traceback
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from ..errors import HomdiscError
+from ..runs import StageRun
 from ..tables import one_line
 from .sweeps import dir_name
 
-#: the function of each stage: ``(module, function)``
-_STAGE_FUNCS: dict[str, tuple[str, str]] = {
-    "design": ("homdisc_cli.app_design", "run_design"),
-    "certify": ("homdisc_cli.app_certify", "run_certify"),
-    "simulate": ("homdisc_cli.app_simulate", "run_simulate"),
-}
+if TYPE_CHECKING:
+    from ..config import Spec
 
 EXIT_OK, EXIT_FAILED, EXIT_ERROR = 0, 1, 2
 
 
-def _stage_func(stage: str) -> Callable[..., tuple[dict[str, Any], int]]:
-    mod_name, fn_name = _STAGE_FUNCS[stage]
-    try:
-        mod = importlib.import_module(mod_name)
-    except ModuleNotFoundError as e:
-        if e.name == mod_name:
-            raise HomdiscError(f"stage {stage}: not available ({mod_name} is missing)") from None
-        raise
-    return getattr(mod, fn_name)
+@dataclass(frozen=True)
+class CaseOptions:
+    """Options of the batch that every case's stages see (picklable: sent to workers).
+
+    Parameters
+    ----------
+    fail_on_divergence : bool
+        A diverging simulation makes the case ``failed``.
+    """
+
+    fail_on_divergence: bool = False
 
 
-def _call_stage(stage: str, spec: Any, out_dir: Path, options: dict[str, Any]):
-    fn = _stage_func(stage)
-    if stage == "design":
-        return fn(spec, out_dir)
-    if stage == "certify":
-        return fn(spec, out_dir, progress=False)
-    return fn(spec, out_dir, fail_on_divergence=bool(options.get("fail_on_divergence")))
+def _design(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
+    from ..app_design import run_design
+
+    return run_design(spec, out)
+
+
+def _certify(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
+    from ..app_certify import run_certify
+
+    return run_certify(spec, out, progress=False)
+
+
+def _simulate(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
+    from ..app_simulate import run_simulate
+
+    return run_simulate(spec, out, fail_on_divergence=options.fail_on_divergence)
+
+
+#: the function of each stage, ``(spec, out_dir, options) -> StageRun``, in run order
+STAGE_FUNCS: dict[str, Callable[[Spec, Path, CaseOptions], StageRun]] = {
+    "design": _design,
+    "certify": _certify,
+    "simulate": _simulate,
+}
 
 
 def _expected_errors() -> tuple[type[BaseException], ...]:
     from pydantic import ValidationError
 
     return (HomdiscError, ValidationError, yaml.YAMLError, OSError)
-
-
-def _extract(stage: str, res: Any, row: dict[str, Any]) -> None:
-    """Copy the report fields of a stage result into the case row."""
-    if not isinstance(res, dict):
-        return
-    if stage == "certify":
-        cert = res.get("certificate", res)
-        row["verdict"] = cert.get("verdict")
-        if "holds" in cert:
-            row["holds"] = bool(cert["holds"])
-        blocks = cert.get("blocks") if cert.get("multi_input") else None
-        parts = blocks if isinstance(blocks, list) and blocks else [cert]
-        ks, margins, k1s, rs = [], [], [], []
-        for p in parts:
-            kd = p.get("kstar") if isinstance(p, dict) else None
-            kd = kd if isinstance(kd, dict) else {}
-            k = kd.get("found")
-            ks.append(k if isinstance(k, int) and not isinstance(k, bool) else None)
-            margins.append(kd.get("margin"))
-            k1 = p.get("k1") if isinstance(p, dict) else None
-            k1s.append(k1.get("holds") if isinstance(k1, dict) else None)
-            rs.append(p.get("r_star") if isinstance(p, dict) else None)
-        one = len(parts) == 1  # multi-input: one value per block
-        row["k_star"] = ks[0] if one else ks
-        row["kstar_margin"] = margins[0] if one else margins
-        row["k1_holds"] = k1s[0] if one else k1s
-        row["r_star"] = rs[0] if one else rs
-    elif stage == "simulate":
-        schemes = res.get("schemes", {})
-        if isinstance(schemes, dict):
-            row["settling_time"] = {
-                s: (v.get("settling_time") if isinstance(v, dict) else None)
-                for s, v in schemes.items()
-            }
-            row["diverged"] = {
-                s: bool(v.get("diverged")) if isinstance(v, dict) else None
-                for s, v in schemes.items()
-            }
-    elif stage == "design":
-        row["lmi_residual"] = res.get("lmi_residual")
-
-
-def _failure_text(stage: str, row: dict[str, Any]) -> str:
-    if stage == "certify":
-        return f"certificate does not hold (verdict: {row.get('verdict')})"
-    if stage == "simulate":
-        div = [s for s, d in (row.get("diverged") or {}).items() if d]
-        return "divergence: " + (", ".join(div) if div else "(see summary.json)")
-    return f"{stage}: checked property failed"
 
 
 def _collect_files(root: Path) -> dict[str, bytes]:
@@ -111,14 +77,32 @@ def _collect_files(root: Path) -> dict[str, bytes]:
     return files
 
 
-def run_case(case: dict[str, Any], stages: Sequence[str], options: dict[str, Any] | None = None):
+def run_case(case: dict[str, Any], stages: Sequence[str],
+             options: CaseOptions | None = None) -> tuple[dict[str, Any], dict[str, bytes]]:
     """Run ``stages`` for one case description (from :func:`make_cases`).
 
-    Never raises for a problem of the case: returns ``(row, files)`` with the summary
-    row (``status`` ok / failed / error, ``exit_code``, per-stage status and times,
-    report fields) and the output files ``{relative name: bytes}``.
+    Parameters
+    ----------
+    case : dict
+        A case description (``name``, ``dir``, ``source``, ``data``, ``params``, ``error``).
+    stages : sequence of str
+        Stage names (keys of :data:`STAGE_FUNCS`), in run order.
+    options : CaseOptions, optional
+        The batch's options.
+
+    Returns
+    -------
+    row : dict
+        The summary row (``status`` ok / failed / error, ``exit_code``, per-stage status
+        and times, the stages' report fields).
+    files : dict
+        The output files ``{relative name: bytes}``.
+
+    Notes
+    -----
+    Never raises for a problem of the case: it becomes the row's ``error``.
     """
-    options = options or {}
+    options = options or CaseOptions()
     t0 = time.perf_counter()
     row: dict[str, Any] = {
         "name": case["name"],
@@ -168,16 +152,13 @@ def run_case(case: dict[str, Any], stages: Sequence[str], options: dict[str, Any
             ts = time.perf_counter()
             info: dict[str, Any] = {}
             try:
-                res, code = _call_stage(st, spec, out, options)
-                code = int(code)
-                info["exit_code"] = code
-                info["status"] = {0: "ok", 1: "failed"}.get(code, "error")
-                _extract(st, res, row)
-                if code == EXIT_FAILED and row["status"] == "ok":
+                run = STAGE_FUNCS[st](spec, out, options)
+                info["exit_code"] = run.exit_code
+                info["status"] = "failed" if run.exit_code == EXIT_FAILED else "ok"
+                row.update(run.report_fields())
+                if run.exit_code == EXIT_FAILED and row["status"] == "ok":
                     row["status"], row["exit_code"] = "failed", EXIT_FAILED
-                    row["failure"] = _failure_text(st, row)
-                elif code not in (EXIT_OK, EXIT_FAILED):
-                    set_error(f"{st}: exit code {code}")
+                    row["failure"] = run.failure
             except expected as e:
                 info["status"], info["error"] = "error", one_line(e)
                 set_error(f"{st}: {e}")
@@ -200,6 +181,6 @@ def _worker_init() -> None:
     os.environ.setdefault("MPLBACKEND", "Agg")
 
 
-def _run_task(args: tuple[dict[str, Any], list[str], dict[str, Any]]):
+def _run_task(args: tuple[dict[str, Any], list[str], CaseOptions]):
     case, stages, options = args
     return run_case(case, stages, options)

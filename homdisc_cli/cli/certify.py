@@ -66,16 +66,16 @@ def certify(
 
         vopts = verified_options(precision, time_budget, max_boxes)
     s = load_spec(spec)
-    cert, code = run_certify(
+    run = run_certify(
         s, out, delta_points=delta_points, sphere_points=sphere_points, k_max=k_max,
         seed=seed, progress=not no_progress, verified=vopts,
     )
     con = console()
-    con.print(certificate_table(cert, f"certify: {s.name}"))
-    con.print(cert["verdict"])
-    typer.echo(f"wrote {out}/ ({cert['wall_time_s']:.2f} s)")
-    if code and verified:
+    con.print(certificate_table(run.certificate, f"certify: {s.name}"))
+    con.print(run.certificate["verdict"])
+    typer.echo(f"wrote {out}/ ({run.wall_time_s:.2f} s)")
+    if run.exit_code and verified:
         fail("the consistency condition is not proven (see the verified section)",
              EXIT_CHECK_FAILED)
-    if code:
+    if run.exit_code:
         fail("certificate does not hold on the grid (no k* <= k_max found)", EXIT_CHECK_FAILED)

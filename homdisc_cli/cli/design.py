@@ -23,9 +23,9 @@ def design(spec: Path = SPEC_ARG, out: Path = OUT_OPT) -> None:
     from ..tables import design_table
 
     s = load_spec(spec)
-    gains, code = run_design(s, out)
+    run = run_design(s, out)
     con = console()
-    con.print(design_table(f"design: {s.name}", gains))
-    con.print("wrote " + ", ".join(str(out / f) for f in ("gains.json", "gains.yaml")))
-    if code:
-        raise typer.Exit(code)
+    con.print(design_table(f"design: {s.name}", run.gains))
+    con.print("wrote " + ", ".join(str(out / f) for f in run.files))
+    if run.exit_code:
+        raise typer.Exit(run.exit_code)

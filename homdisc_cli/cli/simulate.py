@@ -50,15 +50,15 @@ def simulate(
     from ..tables import num, simulate_table
 
     s = load_spec(spec)
-    summary, code = run_simulate(
+    run = run_simulate(
         s, out, schemes=scheme, fmt=fmt, fail_on_divergence=fail_on_divergence,
         intersample=intersample, t_final=t_final, explicit_vs_consistent=explicit_vs_consistent,
     )
-    for w in summary.get("warnings", []):
+    for w in run.warnings:
         typer.echo(f"warning: {w}", err=True)
     con = console()
-    con.print(simulate_table(f"simulate: {s.name} (h = {num(summary.get('h'))})", summary))
-    typer.echo(f"wrote {out}/: " + ", ".join(summary.get("files", [])))
-    if code:
-        div = [k for k, m in summary.get("schemes", {}).items() if m.get("diverged")]
-        fail("diverged: " + ", ".join(div), EXIT_CHECK_FAILED)
+    con.print(simulate_table(f"simulate: {s.name} (h = {num(run.h)})", run.summary))
+    typer.echo(f"wrote {out}/: " + ", ".join(run.files))
+    if run.exit_code:
+        fail("diverged: " + ", ".join(s for s, d in run.diverged.items() if d),
+             EXIT_CHECK_FAILED)

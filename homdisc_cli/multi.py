@@ -51,6 +51,7 @@ from .design import Design, design_controller
 from .errors import DesignError, HomdiscError, SpecError
 from .linalg import controllability_index, is_nilpotent, nilpotency_residual, norm2
 from .registry import MULTI_SCHEMES, SAMPLER_SCHEMES, check_name
+from .scheme import ExactFlowScheme, Scheme
 
 __all__ = [
     "MULTI_SCHEMES",
@@ -254,10 +255,10 @@ def design_blocks(
 
 
 # ----------------------------------------------------------------------------- schemes
-class MultiScheme:
+class MultiScheme(Scheme):
     """u = (u_1(x_1), …, u_m(x_m)) with one single-input scheme per block (SPEC §10).
 
-    Same interface as :class:`homdisc_cli.sampling.Scheme`: ``name``, ``reset()``,
+    Implements :class:`homdisc_cli.scheme.Scheme`: ``name``, ``h``, ``stateful``, ``reset()``,
     ``control(x)`` (one state (n,) -> (m,), in the user's coordinates and input order),
     ``batch(X)`` for stateless schemes, ``exact_flow`` (False), and ``subschemes``.
     """
@@ -316,8 +317,9 @@ class MultiScheme:
         return self._u(uz)
 
 
-class MultiContinuous:
+class MultiContinuous(ExactFlowScheme):
     """Sampling-free closed loop of the coupled plant, u = (u_1(x_1), …, u_m(x_m)).
+    Implements :class:`homdisc_cli.scheme.ExactFlowScheme`.
 
     ``advance(tau, x)`` propagates it: a block whose drivers are identically zero (all later
     blocks it is coupled to are at 0 and undriven themselves) follows its exact flow Q_τ

@@ -23,6 +23,7 @@ from .control import continuous_control, continuous_control1, gain_matrix
 from .errors import DesignError
 from .flow import Flow
 from .registry import SAMPLER_SCHEMES, SCHEMES, check_name
+from .scheme import Scheme as SchemeProtocol
 
 #: states whose window nh is small relative to their time scale (δ_eff = |μ|ρ·nh·‖x‖_d^μ
 #: at most Sampler.quad_delta ≤ QUAD_DELTA) use the cancellation-free quadrature form of
@@ -322,8 +323,10 @@ class Sampler:
 
 
 # ---------------------------------------------------------------------- schemes
-class Scheme:
-    """A sampled-time controller: ``control(x)`` gives u_k for the measured x_k.
+class Scheme(SchemeProtocol):
+    """Base of the single-input schemes; implements :class:`homdisc_cli.scheme.Scheme`.
+
+    A sampled-time controller: ``control(x)`` gives u_k for the measured x_k.
 
     ``batch(X)`` evaluates a stateless scheme on (N, n) states -> (N, m).
     ``exact_flow`` marks the sampling-free reference (the simulator then propagates

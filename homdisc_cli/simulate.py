@@ -5,10 +5,10 @@ u_k = scheme.control(x_k + q_m(t_k)). Between samples the plant is propagated ex
 (zero-order hold): x_{k+1} = A_h x_k + B_h u_k + w_k, with w_k the exact one-sample
 effect of q_p (:class:`~homdisc_cli.noise.PerturbationEffect`).
 
-The simulator is plant-level: ``scheme`` is any object with ``name``, ``reset()``,
-``control(x) -> (m,)``, ``exact_flow`` (bool) and, for ``exact_flow`` schemes (the
-sampling-free reference), ``advance(tau, x)`` (exact closed-loop flow x(t+τ)) and
-``continuous(x)`` (u(x) of the sampling-free loop).
+The simulator is plant-level: ``scheme`` is any :class:`homdisc_cli.scheme.Scheme`
+(``name``, ``reset()``, ``control(x) -> (m,)``, ``exact_flow``) and, for ``exact_flow``
+schemes (the sampling-free reference), an :class:`~homdisc_cli.scheme.ExactFlowScheme`
+(``advance(tau, x)``: exact closed-loop flow x(t+τ); ``continuous(x)``: u(x)).
 
 Exact-flow schemes: without noise, x_{k+1} = advance(h, x_k) (and the dense points
 advance(τ, x_k)). With a perturbation or measurement noise there is no closed form;
@@ -34,6 +34,7 @@ import numpy as np
 from .linalg import norm2
 from .noise import PerturbationEffect, Signal
 from .sampling import zoh
+from .scheme import Scheme
 
 __all__ = ["SimResult", "simulate", "compute_metrics", "n_samples", "sample_times"]
 
@@ -147,7 +148,7 @@ def simulate(
     A,
     B,
     h: float,
-    scheme,
+    scheme: Scheme,
     x0,
     t_final: float,
     perturbation: Signal | None = None,
@@ -180,7 +181,7 @@ def simulate(
     taus = h * np.arange(1, J + 1) / (J + 1)
 
     scheme.reset()
-    exact = bool(getattr(scheme, "exact_flow", False))
+    exact = bool(scheme.exact_flow)
     if exact and perturbation is None and measurement is None:
         run = _run_flow(scheme, x0, t, h, divergence_bound, taus)
     elif exact:
@@ -202,7 +203,7 @@ def simulate(
         t_dense = np.concatenate([tb, t[k_int: k_end + 1]])
         x_dense = np.concatenate([xb, xs[k_int: k_end + 1]])
     return SimResult(
-        name=getattr(scheme, "name", "scheme"), h=h, t=t[: k_end + 1], x=xs,
+        name=scheme.name, h=h, t=t[: k_end + 1], x=xs,
         u=np.asarray(us, dtype=float).reshape(-1, m), metrics=metrics,
         t_dense=t_dense, x_dense=x_dense, xm=np.asarray(xms, dtype=float).reshape(-1, n),
     )

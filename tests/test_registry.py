@@ -104,3 +104,33 @@ def test_export_names_are_implemented():
     assert set(registry.EXPORT_SCHEMES) <= set(registry.SCHEMES)
     assert codegen.EXPORT_SCHEMES is registry.EXPORT_SCHEMES
     assert set(codegen.PRECISIONS) == {"double", "single"}
+
+
+# --- the Scheme protocol ---------------------------------------------------------------
+
+
+def test_every_scheme_implements_the_protocol():
+    from conftest import CONFIGS
+
+    from homdisc_cli.config import load_spec
+    from homdisc_cli.design import design_controller
+    from homdisc_cli.multi import make_multi_scheme
+    from homdisc_cli.sampling import make_scheme
+    from homdisc_cli.scheme import ExactFlowScheme, Scheme
+
+    d = design_controller(np.diag([1.0, 1.0], 1), np.array([[0.0], [0.0], [1.0]]), -0.5, 1.0)
+    md = design_blocks(**load_spec(CONFIGS / "paper_cascade.yaml").multi_design_kwargs())
+    for name in registry.SCHEMES:
+        for s, n, m in ((make_scheme(name, d, 0.1), 3, 1),
+                        (make_multi_scheme(name, md, 0.1), 5, 2)):
+            assert isinstance(s, Scheme) and s.name == name and s.h == 0.1
+            assert s.stateful == (name == "full")
+            assert isinstance(s, ExactFlowScheme) == s.exact_flow == (name == "continuous")
+            s.reset()
+            x = np.linspace(1.0, 2.0, n)
+            assert np.asarray(s.control(x)).shape == (m,)
+            if not s.stateful:
+                u = np.asarray(s.batch(np.stack([x, 2 * x])))
+                assert u.shape == (2, m)
+                s.reset()
+                np.testing.assert_allclose(u[0], s.control(x), rtol=1e-12, atol=1e-15)

@@ -1,8 +1,11 @@
 #!/usr/bin/env python
 """homdisc benchmarks (``make bench``): speed of the numeric core against a naive baseline.
 
-Measured (time.perf_counter, warm-up first, median of repeats):
+Measured (time.perf_counter, warm-up first; every row reports min / median / max of its
+repeats), with every BLAS / OpenMP thread pool pinned to one thread (threadpoolctl), so
+that the numbers do not swing with the load of a shared machine's other cores:
 
+- homogeneous norm of one 3-vector (public ``Dilation.norm`` and ``hnorm``);
 - homogeneous norm throughput on batches of 1e5 states (n = 3 and n = 6);
 - the consistent controller ũ_h: one call on one state (``Scheme.control``), and per
   state in a batch of 1e4 (``Scheme.batch``);
@@ -15,6 +18,10 @@ on s with ``scipy.linalg.expm`` at every evaluation; the consistent control with
 zero-order hold (A_h, B_h), W_h and its inverse recomputed at every call, Q_{nh} from
 four ``expm`` and the naive norm. It is timed on a subset and extrapolated per state.
 Every naive result is checked against the fast one.
+
+Reference rows: per-call figures of the HCS Toolbox (Octave ``hnorm_newton`` and
+``c_hpc``, and its C++ port's norm), measured elsewhere, not by this run; they are
+fixed numbers reported for comparison only.
 
 Usage: ``python benchmarks/bench.py [--out out/bench.json] [--quick]``.
 """
@@ -43,11 +50,31 @@ from homdisc_cli.design import design_controller  # noqa: E402
 from homdisc_cli.sampling import Sampler, make_scheme  # noqa: E402
 
 TARGETS = {
-    "norm_rate_n3": 1e6,  # states/s
+    "norm_rate_n3": 4e6,  # states/s, batch 1e5
+    "norm_one_us": 10.0,  # µs, one 3-vector through Dilation.norm
     "norm_speedup_n3": 1000.0,  # × naive
     "control_one_us": 20.0,  # µs per call
+    "simulate_s": 0.2,  # s, 1e4 steps paper_si_fxt consistent
     "certify_s": 5.0,  # s
 }
+
+#: per-call figures of the HCS Toolbox measured elsewhere (not by this script)
+EXTERNAL_REFERENCE = [
+    {"what": "HCS Toolbox (Octave) hnorm_newton, one state", "per_call_s": 0.16e-3},
+    {"what": "HCS Toolbox (Octave) c_hpc, one control call", "per_call_s": 0.49e-3},
+    {"what": "HCS Toolbox C++ port, homogeneous norm of one state", "per_call_s": 15e-6},
+]
+
+
+def _pinned():
+    """Context manager pinning every BLAS / OpenMP pool to one thread (threadpoolctl)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # not installed: leave the pools alone, say so in the report
+        import contextlib
+
+        return contextlib.nullcontext(), False
+    return threadpool_limits(limits=1), True
 
 
 # ----------------------------------------------------------------------------
@@ -157,21 +184,59 @@ def random_states(N: int, n: int, seed: int = 0) -> np.ndarray:
 # benchmarks
 
 
+def _stats(t: dict, scale: float = 1.0) -> dict:
+    """min / median / max of a timeit result, times ``scale``."""
+    out = {"min": t["min"] * scale, "median": t["median"] * scale, "max": t["max"] * scale}
+    if "cpu_median" in t:  # process CPU time: less sensitive to other processes' load
+        out["cpu_median"] = t["cpu_median"] * scale
+    return out
+
+
+def timeit_each(fn, items, repeats: int = 3) -> dict:
+    """Per-item time of ``for x in items: fn(x)`` (min / median / max over repeats)."""
+    fn(items[0])  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for x in items:
+            fn(x)
+        times.append((time.perf_counter() - t0) / len(items))
+    return {"median": statistics.median(times), "min": min(times), "max": max(times),
+            "repeats": repeats}
+
+
+def bench_norm_one(design, repeats: int) -> dict:
+    """One 3-vector through the public Dilation.norm and hnorm."""
+    from homdisc_cli.dilation import hnorm
+
+    dil = design.dil
+    x = np.array([0.3, -0.7, 0.2])
+    t = timeit(lambda: dil.norm(x), repeats=3 * repeats, min_time=0.1, warmup_time=0.2)
+    th = timeit(lambda: hnorm(x, design.Gd, design.P), repeats=3 * repeats, min_time=0.1,
+                warmup_time=0.2)
+    tn = timeit_each(lambda v: naive_lognorm(v, design.Gd, design.P, dil.alpha, dil.beta),
+                     [x] * 20, repeats=repeats)
+    return {"case": "paper-si-ft (n=3)", "norm": _stats(t), "hnorm": _stats(th),
+            "naive": _stats(tn), "speedup": tn["median"] / t["median"]}
+
+
 def bench_norm(design, label: str, N: int, N_naive: int, repeats: int) -> dict:
     dil = design.dil
     X = random_states(N, design.n, seed=1)
     t = timeit(lambda: dil.lognorm(X), repeats=repeats)
     rate = N / t["median"]
     sub = X[:N_naive]
-    naive_lognorm(sub[0], design.Gd, design.P, dil.alpha, dil.beta)  # warm-up
-    t0 = time.perf_counter()
+    tn = timeit_each(lambda x: naive_lognorm(x, design.Gd, design.P, dil.alpha, dil.beta),
+                     sub, repeats=3)
+    t_naive = tn["median"]
     s_naive = np.array([naive_lognorm(x, design.Gd, design.P, dil.alpha, dil.beta) for x in sub])
-    t_naive = (time.perf_counter() - t0) / N_naive
     s_fast = dil.lognorm(sub)
     err = float(np.max(np.abs(s_fast - s_naive) / (1.0 + np.abs(s_naive))))
     return {
-        "case": label, "n": design.n, "N": N, "time_s": t["median"], "time_min_s": t["min"],
-        "cpu_time_s": t["cpu_median"], "rate_states_per_s": rate, "naive_per_state_s": t_naive,
+        "case": label, "n": design.n, "N": N, "time_s": t["median"], "time": _stats(t),
+        "cpu_time_s": t["cpu_median"], "rate_states_per_s": rate,
+        "rate": {"min": N / t["max"], "median": rate, "max": N / t["min"]},
+        "naive_per_state_s": t_naive, "naive_per_state": _stats(tn),
         "naive_rate_states_per_s": 1.0 / t_naive, "naive_states_timed": N_naive,
         "speedup": rate * t_naive, "max_rel_diff_vs_naive": err,
     }
@@ -184,10 +249,9 @@ def bench_control(design, h: float, label: str, N: int, N_naive: int, repeats: i
     X = random_states(N, design.n, seed=2)
     tb = timeit(lambda: sch.batch(X), repeats=repeats)
     sub = X[:N_naive]
-    naive_consistent_u(design, h, sub[0])  # warm-up
-    t0 = time.perf_counter()
+    tn = timeit_each(lambda xi: naive_consistent_u(design, h, xi), sub, repeats=3)
+    t_naive = tn["median"]
     u_naive = np.array([naive_consistent_u(design, h, xi) for xi in sub])
-    t_naive = (time.perf_counter() - t0) / N_naive
     u_fast = sch.batch(sub)[:, 0]
     u_one = np.array([sch.control(xi)[0] for xi in sub[:20]])
     scale = np.maximum(1.0, np.abs(u_naive))
@@ -195,8 +259,10 @@ def bench_control(design, h: float, label: str, N: int, N_naive: int, repeats: i
         "case": label, "n": design.n, "h": h,
         "one_call_s": t1["median"], "one_call_min_s": t1["min"],
         "one_call_max_s": t1["max"],
-        "one_call_cpu_s": t1["cpu_median"], "batch_N": N, "batch_time_s": tb["median"],
+        "one_call_cpu_s": t1["cpu_median"], "one_call": _stats(t1), "batch_N": N,
+        "batch_time_s": tb["median"], "batch_per_state": _stats(tb, 1.0 / N),
         "batch_per_state_s": tb["median"] / N, "naive_per_call_s": t_naive,
+        "naive_per_call": _stats(tn),
         "naive_calls_timed": N_naive,
         "speedup_one": t_naive / t1["median"], "speedup_batch": t_naive * N / tb["median"],
         "max_rel_diff_vs_naive": float(np.max(np.abs(u_fast - u_naive) / scale)),
@@ -235,13 +301,17 @@ def bench_simulate(design, spec, steps: int, naive_steps: int, repeats: int) -> 
     from homdisc_cli.sampling import zoh
 
     Ah, Bh = zoh(design.A, design.B, h)
-    x = x0.copy()
-    t0 = time.perf_counter()
-    for _ in range(naive_steps):
-        x = Ah @ x + Bh[:, 0] * naive_consistent_u(design, h, x)
-    t_naive_step = (time.perf_counter() - t0) / naive_steps
+
+    def naive_run():
+        x = x0.copy()
+        for _ in range(naive_steps):
+            x = Ah @ x + Bh[:, 0] * naive_consistent_u(design, h, x)
+
+    tn = timeit(naive_run, repeats=3, warmup=0)
+    t_naive_step = tn["median"] / naive_steps
     return {
         "case": spec.name, "steps": steps, "h": h, "how": how, "time_s": t["median"],
+        "time": _stats(t), "naive_per_step": _stats(tn, 1.0 / naive_steps),
         "per_step_s": t["median"] / steps, "naive_per_step_s": t_naive_step,
         "naive_steps_timed": naive_steps, "naive_extrapolated_s": t_naive_step * steps,
         "speedup": t_naive_step * steps / t["median"],
@@ -264,7 +334,7 @@ def bench_certify(design, h, delta_points, sphere_points, k_max, repeats, naive_
     steps = delta_points * sphere_points * k_max
     return {
         "delta_points": delta_points, "sphere_points": sphere_points, "k_max": k_max,
-        "time_s": t["median"], "trajectory_steps": steps,
+        "time_s": t["median"], "time": _stats(t), "trajectory_steps": steps,
         "per_step_s": t["median"] / steps,
         "naive_extrapolated_s": naive_step_s * steps,
         "speedup": naive_step_s * steps / t["median"],
@@ -283,7 +353,7 @@ def bench_design(ns, mu: float, repeats: int) -> list[dict]:
             t = timeit(lambda A=A, B=B: design_controller(A, B, mu, 1.0), repeats=repeats,
                        warmup=0)
             d = design_controller(A, B, mu, 1.0)
-            row.update(time_s=t["median"], lmi_residual=d.lmi_residual,
+            row.update(time_s=t["median"], time=_stats(t), lmi_residual=d.lmi_residual,
                        x_min_eig=d.x_min_eig, ok=True)
         except Exception as e:  # a failed SDP is a result, not a crash of the benchmark
             row.update(time_s=None, ok=False, error=" ".join(str(e).split()))
@@ -339,27 +409,34 @@ def main(argv=None) -> int:
     A6, B6 = chain(6)
     d6 = design_controller(A6, B6, -0.2, 1.0)
 
-    print("norm ...", file=sys.stderr, flush=True)
-    norm = [bench_norm(d3, "paper-si-ft (n=3, mu=-0.25)", N_norm, N_norm_naive, rep),
-            bench_norm(d6, "chain n=6 (mu=-0.2, SDP)", N_norm, N_norm_naive, rep)]
-    print("controller ...", file=sys.stderr, flush=True)
-    ctrl = [bench_control(d3, spec_ft.h, "paper-si-ft (n=3)", N_ctrl, N_ctrl_naive, rep),
-            bench_control(d6, 0.05, "chain n=6", N_ctrl, N_ctrl_naive, rep)]
-    print("simulate ...", file=sys.stderr, flush=True)
-    sim = bench_simulate(d_fxt, spec_fxt, steps, naive_steps, 3 if not q else 1)
-    print("certify ...", file=sys.stderr, flush=True)
-    cer = bench_certify(d3, spec_ft.h, *cert, repeats=3 if not q else 1,
-                        naive_step_s=ctrl[0]["naive_per_call_s"])
-    print("design ...", file=sys.stderr, flush=True)
-    des = bench_design(ns, -0.2, 3 if not q else 1)
+    pin, pinned = _pinned()
+    with pin:
+        print("norm ...", file=sys.stderr, flush=True)
+        one = bench_norm_one(d3, rep)
+        norm = [bench_norm(d3, "paper-si-ft (n=3, mu=-0.25)", N_norm, N_norm_naive, rep),
+                bench_norm(d6, "chain n=6 (mu=-0.2, SDP)", N_norm, N_norm_naive, rep)]
+        print("controller ...", file=sys.stderr, flush=True)
+        ctrl = [bench_control(d3, spec_ft.h, "paper-si-ft (n=3)", N_ctrl, N_ctrl_naive, rep),
+                bench_control(d6, 0.05, "chain n=6", N_ctrl, N_ctrl_naive, rep)]
+        print("simulate ...", file=sys.stderr, flush=True)
+        sim = bench_simulate(d_fxt, spec_fxt, steps, naive_steps, 3 if not q else 1)
+        print("certify ...", file=sys.stderr, flush=True)
+        cer = bench_certify(d3, spec_ft.h, *cert, repeats=3 if not q else 1,
+                            naive_step_s=ctrl[0]["naive_per_call_s"])
+        print("design ...", file=sys.stderr, flush=True)
+        des = bench_design(ns, -0.2, 3 if not q else 1)
 
     targets = [
-        target_line("norm n=3 states/s", norm[0]["rate_states_per_s"],
+        target_line("norm, one 3-vector via Dilation.norm (µs)", one["norm"]["median"] * 1e6,
+                    TARGETS["norm_one_us"], False),
+        target_line("norm n=3 batch 1e5 (states/s)", norm[0]["rate_states_per_s"],
                     TARGETS["norm_rate_n3"], True),
         target_line("norm n=3 speedup vs naive", norm[0]["speedup"],
                     TARGETS["norm_speedup_n3"], True),
         target_line("consistent control, one call (µs)", ctrl[0]["one_call_s"] * 1e6,
                     TARGETS["control_one_us"], False),
+        target_line(f"simulate {steps} steps paper_si_fxt consistent (s)", sim["time_s"],
+                    TARGETS["simulate_s"], False),
     ]
     if "time_s" in cer:
         targets.append(target_line("certify 200×2000×10 (s)", cer["time_s"],
@@ -369,10 +446,11 @@ def main(argv=None) -> int:
     result = {
         "machine": {"python": platform.python_version(), "numpy": np.__version__,
                     "scipy": scipy.__version__, "platform": platform.platform(),
-                    "cpus": os.cpu_count(),
+                    "cpus": os.cpu_count(), "threads_pinned_to_1": pinned,
                     "loadavg_1_5_15": load_start, "loadavg_end": _loadavg()},
-        "quick": q, "norm": norm, "control": ctrl, "simulate": sim, "certify": cer,
-        "design": des, "targets": targets, "total_time_s": time.perf_counter() - t_start,
+        "quick": q, "norm_one": one, "norm": norm, "control": ctrl, "simulate": sim,
+        "certify": cer, "design": des, "external_reference": EXTERNAL_REFERENCE,
+        "targets": targets, "total_time_s": time.perf_counter() - t_start,
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -385,43 +463,61 @@ def main(argv=None) -> int:
     return 0
 
 
+def _mmm(st: dict | None, f=None) -> str:
+    """'median (min … max)' of a stats dict, plus the CPU-time median where recorded."""
+    f = f or fmt_t
+    if not st:
+        return "-"
+    cpu = f"; CPU {fmt_t(st['cpu_median'])}" if f is fmt_t and "cpu_median" in st else ""
+    return f"{f(st['median'])} ({f(st['min'])} … {f(st['max'])}{cpu})"
+
+
 def print_table(r: dict) -> None:
+    rate = lambda v: f"{v:.3g}/s"  # noqa: E731
     rows = []
+    o = r.get("norm_one")
+    if o:
+        rows.append((f"norm, {o['case']}, one 3-vector, Dilation.norm", _mmm(o["norm"]),
+                     _mmm(o["naive"]), f"{o['speedup']:.0f}×"))
+        rows.append((f"norm, {o['case']}, one 3-vector, hnorm(x, Gd, P)", _mmm(o["hnorm"]),
+                     _mmm(o["naive"]), f"{o['naive']['median'] / o['hnorm']['median']:.0f}×"))
     for b in r["norm"]:
-        rows.append((f"norm, {b['case']}, batch {b['N']:.0e}",
-                     f"{b['rate_states_per_s']:.3g} states/s "
-                     f"(CPU {b['N'] / b['cpu_time_s']:.3g})",
-                     f"{b['naive_rate_states_per_s']:.3g} states/s", f"{b['speedup']:.0f}×"))
+        rows.append((f"norm, {b['case']}, batch {b['N']:.0e} (states/s)",
+                     _mmm(b["rate"], rate) + f" CPU {b['N'] / b['cpu_time_s']:.3g}/s",
+                     rate(b["naive_rate_states_per_s"]), f"{b['speedup']:.0f}×"))
     for b in r["control"]:
-        rows.append((f"consistent u, {b['case']}, one call",
-                     f"{fmt_t(b['one_call_s'])} (min {fmt_t(b['one_call_min_s'])}, "
-                     f"max {fmt_t(b['one_call_max_s'])})",
-                     fmt_t(b["naive_per_call_s"]), f"{b['speedup_one']:.0f}×"))
+        rows.append((f"consistent u, {b['case']}, one call", _mmm(b["one_call"]),
+                     _mmm(b["naive_per_call"]), f"{b['speedup_one']:.0f}×"))
         rows.append((f"consistent u, {b['case']}, per state in batch {b['batch_N']:.0e}",
-                     fmt_t(b["batch_per_state_s"]), fmt_t(b["naive_per_call_s"]),
+                     _mmm(b["batch_per_state"]), fmt_t(b["naive_per_call_s"]),
                      f"{b['speedup_batch']:.0f}×"))
     s = r["simulate"]
-    rows.append((f"simulate {s['steps']} steps ({s['case']}, consistent)", fmt_t(s["time_s"]),
+    rows.append((f"simulate {s['steps']} steps ({s['case']}, consistent)", _mmm(s["time"]),
                  fmt_t(s["naive_extrapolated_s"]) + " (extrap.)", f"{s['speedup']:.0f}×"))
     c = r["certify"]
     if "time_s" in c:
         rows.append((f"certify {c['delta_points']}δ × {c['sphere_points']}v × k_max "
-                     f"{c['k_max']}", fmt_t(c["time_s"]),
+                     f"{c['k_max']}", _mmm(c["time"]),
                      fmt_t(c["naive_extrapolated_s"]) + " (extrap.)", f"{c['speedup']:.0f}×"))
     else:
         rows.append(("certify", c.get("skipped", "-"), "-", "-"))
     for d in r["design"]:
         rows.append((f"SDP design, chain n={d['n']} (mu={d['mu']})",
-                     fmt_t(d["time_s"]) if d["ok"] else "FAILED: " + d["error"][:40], "-", "-"))
-    w = [max(len(x[i]) for x in rows + [("benchmark", "homdisc", "naive", "ratio")])
-         for i in range(4)]
+                     _mmm(d.get("time")) if d["ok"] else "FAILED: " + d["error"][:40], "-", "-"))
+    for e in r.get("external_reference", []):
+        rows.append((f"reference (external, not measured here): {e['what']}",
+                     fmt_t(e["per_call_s"]), "-", "-"))
+    head = ("benchmark", "homdisc: median (min … max)", "naive", "ratio")
+    w = [max(len(x[i]) for x in rows + [head]) for i in range(4)]
     line = lambda x: "| " + " | ".join(v.ljust(w[i]) for i, v in enumerate(x)) + " |"  # noqa: E731
     mach = r["machine"]
     la = mach.get("loadavg_1_5_15")
     print(f"python {mach['python']}, numpy {mach['numpy']}, scipy {mach['scipy']}, "
           f"{mach['cpus']} cpus" + (f", load average {la[0]:.2f} at start" if la else "")
-          + "; times are wall-clock medians (perf_counter); CPU = process_time")
-    print(line(("benchmark", "homdisc", "naive", "ratio")))
+          + ("; BLAS/OpenMP threads pinned to 1" if mach.get("threads_pinned_to_1")
+             else "; threads NOT pinned (threadpoolctl missing)")
+          + "; wall-clock (perf_counter)")
+    print(line(head))
     print("|" + "|".join("-" * (k + 2) for k in w) + "|")
     for x in rows:
         print(line(x))

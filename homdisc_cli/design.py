@@ -88,6 +88,17 @@ class Design:
         """Ã = A + B(K0 + K) + ρ G_d (eq:hatQ)."""
         return self.A + self.B @ (self.K0 + self.K) + self.rho * self.Gd
 
+    @property
+    def hhat(self) -> float:
+        """ĥ = 1/(|μ|ρn), the base sampling step of the consistency analysis (inf for μ = 0)."""
+        return 1.0 / (abs(self.mu) * self.rho * self.n) if self.mu != 0 else float("inf")
+
+    @property
+    def K0_zero(self) -> bool:
+        """K0 = 0 up to rounding (max|K0| ≤ 1e-13·(1 + max|K|)), as under Assumption 1: the
+        one test used wherever the closed loop is written without the linear part."""
+        return float(np.abs(self.K0).max()) <= 1e-13 * (1.0 + float(np.abs(self.K).max()))
+
     def to_dict(self) -> dict:
         """JSON-ready dict with the keys of SPEC §14 (gains.json) and diagnostics."""
         out = {

@@ -1,4 +1,4 @@
-"""Closed-form flow of the continuous closed loop, Corollary 1 (equations (15), (16)).
+"""Closed-form flow of the continuous closed loop, Corollary cor:hom_solution (eq:Q, eq:hatQ).
 
 x(t+τ) = Q_τ(‖x(t)‖_d) x(t) with, for r > 0 and 1 + μρτ r^μ > 0,
 
@@ -8,10 +8,10 @@ x(t+τ) = Q_τ(‖x(t)‖_d) x(t) with, for r > 0 and 1 + μρτ r^μ > 0,
 
 Since d(ln r) and expm(−ρG_dŝ) commute, Q_τ(r) = d(σ) expm(Ãŝ) d(−ln r) with
 σ = ln r − ρŝ, which keeps every factor well scaled for huge or tiny r.
-From equation (10), ÃX + XÃᵀ = 0, so S = X^{-1/2} Ã X^{1/2} is skew-symmetric and
-expm(Ãφ) = X^{1/2} R(φ) X^{-1/2} with the rotation R(φ) = expm(Sφ) (equation (17), with
-its misprint corrected: X^{-1/2}ÃX^{1/2}, not X^{1/2}ÃX^{-1/2}, is skew). iS is Hermitian:
-its eigendecomposition iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of φ.
+From eq:LMI, ÃX + XÃᵀ = 0, so S = X^{-1/2} Ã X^{1/2} is skew-symmetric and
+expm(Ãφ) = X^{1/2} R(φ) X^{-1/2} with the rotation R(φ) = expm(Sφ) (eq:R(phi), with the
+misprint of SPEC §12.7 corrected). iS is Hermitian: its eigendecomposition
+iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of φ.
 """
 
 from __future__ import annotations
@@ -22,10 +22,13 @@ import numpy as np
 
 from .linalg import spd_sqrt
 
-#: states with δ_eff = |μ|ρτ‖x‖_d^μ at most this are advanced by the variation-of-constants
-#: quadrature (Flow._setup_quadrature) instead of the closed form
-FLOW_QUAD_DELTA = 1e-2
-FLOW_QUAD_NODES = 12
+#: the quadrature form is used where the direct formula loses more than this (relative):
+#: eps·κ(δ_eff) > QUAD_TOL (see :class:`ClosedLoopQuadrature`)
+QUAD_TOL = 1e-12
+#: ... but never above this δ_eff (the quadrature's own range of accuracy)
+QUAD_DELTA_MAX = 0.2
+#: most Gauss–Legendre nodes (chosen per design for an error ≤ 1e-18 at the largest δ_eff)
+QUAD_NODES_MAX = 16
 
 
 class Flow:
@@ -54,26 +57,37 @@ class Flow:
             self.om = 1j * w  # e^{wφ} = e^{-i(iw)φ}
             self.left, self.right = V, np.linalg.inv(V)
             self.exact_rotation = False
-        self._setup_quadrature()
+        self.quad = ClosedLoopQuadrature.build(self)
         self._lam_max = float(np.max(np.abs(self.dil.lam)))
 
     # ----------------------------------------------------------------- pieces
-    def shat(self, tau, s):
-        """ŝ(τ, r) with s = ln r, and a mask of where Q_τ(r) ≠ 0 (equation (15)). Overflow-safe."""
+    def shat_log(self, a):
+        """ŝ from a = ln(|μ|ρτ r^μ) = ln δ_eff, and the mask where Q_τ(r) ≠ 0.
+
+        ŝ = ln(1 + μρτ r^μ)/(ρμ) of Corollary 1, evaluated without overflow or
+        cancellation (``logaddexp`` for μ > 0, ``expm1`` for μ < 0); 0 where Q_τ(r) = 0
+        (μ < 0 and δ_eff ≥ 1: the origin is reached) or r = 0.
+        """
         mu, rho = self.mu, self.rho
-        s = np.asarray(s, dtype=float)
+        a = np.asarray(a, dtype=float)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            a = mu * s + np.log(abs(mu) * rho * tau)  # ln(|μ|ρτ r^μ)
             if mu > 0:
+                alive = np.isfinite(a)
                 lg = np.logaddexp(0.0, a)  # ln(1 + e^a)
-                alive = np.isfinite(s)
             else:
-                alive = (a < 0) & np.isfinite(s)
-                lg = np.where(alive, np.log(-np.expm1(np.minimum(a, -1e-300))), -np.inf)
-        return lg / (rho * mu), alive
+                alive = (a < 0) & np.isfinite(a)
+                lg = np.log(-np.expm1(np.minimum(a, -1e-300)))
+        return np.where(alive, lg / (rho * mu), 0.0), alive
+
+    def shat(self, tau, s):
+        """ŝ(τ, r) with s = ln r, and a mask of where Q_τ(r) ≠ 0 (see :meth:`shat_log`)."""
+        s = np.asarray(s, dtype=float)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self.shat_log(self.mu * s + np.log(abs(self.mu) * self.rho * tau))
 
     def shat1(self, tau: float, s: float) -> tuple[float, bool]:
-        """Scalar :meth:`shat` (one τ, one s = ln r) in plain floats: (ŝ, alive)."""
+        """Scalar :meth:`shat` (one τ, one s = ln r) in plain floats: (ŝ, alive), the same
+        formula as :meth:`shat_log` for the single-state fast paths."""
         mu, rho = self.mu, self.rho
         if not math.isfinite(s):
             return 0.0, False
@@ -82,7 +96,7 @@ class Flow:
             lg = a + math.log1p(math.exp(-a)) if a > 0 else math.log1p(math.exp(a))
             return lg / (rho * mu), True
         if a >= 0:
-            return -math.inf, False
+            return 0.0, False
         return math.log(-math.expm1(a)) / (rho * mu), True
 
     def expm_Atilde(self, phi):
@@ -97,9 +111,20 @@ class Flow:
         E = np.exp(-1j * np.multiply.outer(phi, self.om))
         return ((v @ self.right.T) * E) @ self.left.T
 
+    def quad_rows(self, tau, s):
+        """Where the quadrature form is used: δ_eff = |μ|ρτe^{μs} ≤ quad.delta_switch (as
+        μ·s ≤ ln(delta_switch/(|μ|ρτ)); a plain bool for a float s)."""
+        if self.quad is None:
+            return np.zeros(np.shape(s), dtype=bool) if np.ndim(s) else False
+        lim = self.quad.mus_limit(tau)
+        if np.ndim(s) == 0:
+            return math.isfinite(s) and self.mu * s <= lim
+        s = np.asarray(s, dtype=float)
+        return np.isfinite(s) & (self.mu * s <= lim)
+
     # ----------------------------------------------------------------- Q_τ
     def Q(self, tau, r):
-        """Q_τ(r) of equation (15): (n, n) for scalar r, (N, n, n) for an array r."""
+        """Q_τ(r) of eq:Q: (n, n) for scalar r, (N, n, n) for an array r."""
         r = np.asarray(r, dtype=float)
         flat = r.reshape(-1)
         n = self.design.n
@@ -120,83 +145,33 @@ class Flow:
     def advance_from(self, tau, s, y, x=None):
         """Q_τ(e^s) x where y = d(−s)x (unit P-norm), s = ln‖x‖_d; batched (N,), (N, n).
 
-        Returns x(t+τ) (zeros where the trajectory has reached the origin). States whose
-        δ_eff = |μ|ρτ‖x‖_d^μ ≤ FLOW_QUAD_DELTA go through :meth:`_advance_quad`, which uses
-        ``x`` itself when given (else d(s)y).
+        Returns x(t+τ) (zeros where the trajectory has reached the origin). States where
+        :meth:`quad_rows` holds go through the quadrature form, which uses ``x`` itself
+        when given (else d(s)y).
         """
         s = np.asarray(s, dtype=float)
         y = np.asarray(y, dtype=float)
         sh, alive = self.shat(tau, s)
         out = np.zeros_like(y)
-        q = alive & self._quad_rows(tau, s)
+        q = alive & self.quad_rows(tau, s)
         d = alive & ~q
         if np.any(d):
             w = self.rotate(sh[d], y[d]).real
             out[d] = self.dil.apply(s[d] - self.rho * sh[d], w)
         if np.any(q):
-            out[q] = self._advance_quad(tau, s[q], y[q], None if x is None else x[q])
+            xq = self.dil.apply(s[q], y[q]) if x is None else x[q]
+            out[q] = self._advance_quad(tau, s[q], y[q], xq)
         return out
 
     # ------------------------------------------------- variation-of-constants form
-    def _setup_quadrature(self):
-        """x(t+τ) = e^{Aτ}x + ∫_0^τ e^{A(τ−t)} B u(x(t)) dt with u(x(t)) =
-        e^{(1+μ)(s−ρŝ(t))} K e^{Ãŝ(t)} d(−s)x (K0 = 0, A nilpotent: Assumption 1).
-
-        For a state far from the time scale τ (δ_eff = |μ|ρτ‖x‖_d^μ small: ‖x‖ huge for
-        μ < 0, tiny for μ > 0) the closed form d(σ)e^{Ãŝ}d(−s)x amplifies the rounding of
-        its slow components by up to e^{(λmax−λmin)|s|}; this form is well scaled (the
-        state barely moves on its own time scale), and e^{At} = Σ_{k<n} t^k A^k/k! is exact.
-        Gauss–Legendre in t (the integrand is analytic, nearest singularity at t/τ = 1/δ_eff).
-        """
-        d = self.design
-        self._quad = None
-        K0_zero = float(np.abs(d.K0).max()) <= 1e-13 * (1.0 + float(np.abs(d.K).max()))
-        if not (d.assumption1 and K0_zero and d.m == 1):
-            return
-        from math import factorial
-
-        from numpy.polynomial.legendre import leggauss
-
-        n = d.n
-        Ak = [np.linalg.matrix_power(d.A, k) / factorial(k) for k in range(n)]
-        xg, wg = leggauss(FLOW_QUAD_NODES)
-        self._quad = (
-            np.stack(Ak),  # A^k/k!
-            np.stack([a @ d.B[:, 0] for a in Ak]),  # A^k B/k!
-            0.5 * (xg + 1.0),  # nodes on [0, 1] (t = τ·node)
-            0.5 * wg,
-            d.K[0] @ self.left,
-        )
-
-    def _quad_rows(self, tau, s):
-        """δ_eff = |μ|ρτ e^{μs} ≤ FLOW_QUAD_DELTA, as μ·s ≤ ln(FLOW_QUAD_DELTA/(|μ|ρτ))."""
-        if self._quad is None:
-            return np.zeros(np.shape(s), dtype=bool) if np.ndim(s) else False
-        lim = math.log(FLOW_QUAD_DELTA / (abs(self.mu) * self.rho * tau))
-        if np.ndim(s) == 0:
-            return math.isfinite(s) and self.mu * s <= lim
-        s = np.asarray(s, dtype=float)
-        return np.isfinite(s) & (self.mu * s <= lim)
-
-    def _advance_quad(self, tau, s, y, x=None):
-        """x(t+τ) by the variation-of-constants quadrature (see _setup_quadrature)."""
-        Ak, AkB, nodes, wts, Kl = self._quad
-        n = self.design.n
-        mu, rho = self.mu, self.rho
-        x = self.dil.apply(s, y) if x is None else np.asarray(x, dtype=float)
-        powers = tau ** np.arange(n)
-        out = np.einsum("k,kij,Nj->Ni", powers, Ak, x)  # e^{Aτ}x
-        ry = y @ self.right.T
-        with np.errstate(over="ignore", under="ignore"):
-            for c, w in zip(nodes, wts, strict=True):
-                t = tau * c
-                sh, _ = self.shat(t, s)
-                u = np.exp((1.0 + mu) * (s - rho * sh)) * (
-                    (ry * np.exp(-1j * np.multiply.outer(sh, self.om))) @ Kl
-                ).real
-                g = ((tau - t) ** np.arange(n)) @ AkB  # e^{A(τ−t)}B
-                out += (tau * w) * u[:, None] * g[None, :]
-        return out
+    def _advance_quad(self, tau, s, y, x):
+        """x(t+τ) = e^{Aτ}x + ∫_0^τ e^{A(τ−t)}B u(x(t)) dt by :class:`ClosedLoopQuadrature`
+        (e^{At} = Σ_{k<n} t^k A^k/k! exactly, A nilpotent)."""
+        q = self.quad
+        out = x @ q.expA(tau).T  # e^{Aτ}x
+        # ∫_0^τ e^{A(τ−t)}B u dt = τ Σ_j w_j e^{Aτ(1−c_j)}B u_j
+        G = tau * q.weights[:, None] * q.expA_B(tau * (1.0 - q.nodes))  # (q, n)
+        return out + q.integrate(tau, s, y, G)
 
     def advance1(self, tau: float, x):
         """Single-state fast path of :meth:`advance`: x (n,), scalar τ -> x(t+τ) (n,).
@@ -210,7 +185,7 @@ class Flow:
         sh, alive = self.shat1(float(tau), s)
         if not alive:
             return np.zeros_like(x)
-        if self._quad is not None and self._quad_rows(tau, s):
+        if self.quad_rows(tau, s):
             return self._advance_quad(float(tau), np.array([s]), y[None], x[None])[0]
         w = ((self.right @ y) * np.exp(-1j * self.om * sh)) @ self.left.T
         sigma = s - self.rho * sh
@@ -219,7 +194,7 @@ class Flow:
         return dil.apply(sigma, w.real)
 
     def advance(self, tau, x):
-        """x(t+τ) = Q_τ(‖x‖_d) x (equation (14)) for x (n,) or (N, n)."""
+        """x(t+τ) = Q_τ(‖x‖_d) x (eq:hom_sol) for x (n,) or (N, n)."""
         x = np.asarray(x, dtype=float)
         single = x.ndim == 1
         X = np.atleast_2d(x)
@@ -227,3 +202,137 @@ class Flow:
         out = self.advance_from(tau, s, y, X)
         return out[0] if single else out
 
+
+
+class ClosedLoopQuadrature:
+    """Cancellation-free integrals along the exact closed loop (one object per design).
+
+    For a state x with s = ln‖x‖_d and y = d(−s)x, the sampling-free input along the
+    exact closed loop from x is (Corollary 1, K0 = 0 under Assumption 1)
+
+        u(x(t)) = e^{(1+μ)(s − ρŝ(t))} K e^{Ãŝ(t)} y,
+
+    and what the schemes need over a window [0, τ] is ∫_0^τ G(t) u(x(t)) dt for a
+    smooth G: the flow x(t+τ) − e^{Aτ}x (G = e^{A(τ−t)}B, :class:`Flow`), and the
+    block W_h⁻¹(Q_{nh} − A_hⁿ)x of the full scheme, whose last row is ũ_h (G =
+    W_1⁻¹e^{(n−t/h)A}B/h by variation of constants and W_h = d_*(ln h)W_1, Lemma 5;
+    :class:`~homdisc_cli.sampling.Sampler` and the certificate kernel). Every factor is
+    well scaled, whereas the direct formulas subtract terms up to κ times larger than
+    the result. Gauss–Legendre nodes τ·c_j, weights τ·w_j (``nodes``, ``weights`` on
+    [0, 1]): the integrand is analytic with its nearest singularity at t/τ = 1/δ_eff.
+
+    The switching rule (the only one): a state is evaluated this way iff
+    δ_eff = |μ|ρτ‖x‖_d^μ ≤ ``delta_switch``, where ``delta_switch`` is the largest δ
+    at which the cancellation factor of the direct formula, κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖
+    (P-induced; by homogeneity the factor of any state with that δ_eff), exceeds
+    :data:`QUAD_TOL`/eps, capped at ``delta_max`` = min(QUAD_DELTA_MAX, 2|μ|ρ/ω_max)
+    (the rotation e^{Ãŝ} turns by at most 2 rad over the window). The node count is the
+    smallest (at most :data:`QUAD_NODES_MAX`) whose estimated error at ``delta_nodes`` =
+    min(delta_max, 2·delta_switch) is below 1e-18 (``nodes`` overrides it).
+    """
+
+    def __init__(self, flow: Flow, nodes: int | None = None):
+        from numpy.polynomial.legendre import leggauss
+
+        d = flow.design
+        self.flow, self.n, self.mu, self.rho = flow, d.n, d.mu, d.rho
+        n = d.n
+        self.Ak = np.stack([np.linalg.matrix_power(d.A, k) / math.factorial(k) for k in range(n)])
+        self.AkB = self.Ak @ d.B[:, 0]  # A^k B / k!
+        self.Kl = d.K[0] @ flow.left  # K·left: u = Re Σ_i Kl_i (right y)_i e^{−iω_i ŝ}
+        omax = float(np.max(np.abs(flow.om))) if np.size(flow.om) else 0.0
+        self.omega_max = omax
+        self.delta_max = QUAD_DELTA_MAX
+        if omax > 0:
+            self.delta_max = min(QUAD_DELTA_MAX, 2.0 * abs(d.mu) * d.rho / omax)
+        self.deltas = np.geomspace(self.delta_max, 1e-8, 81)
+        self.kappa_grid = self.kappa(self.deltas)
+        over = np.finfo(float).eps * self.kappa_grid > QUAD_TOL
+        self.delta_switch = float(self.deltas[np.argmax(over)]) if np.any(over) else 0.0
+        # nodes: error ~ max(ϱ^{−2q}, (φ/4)^{2q}/(2q)!), ϱ ≈ 4/δ the Bernstein ellipse
+        # through the singularity, φ the rotation phase over the window
+        self.delta_nodes = dq = min(self.delta_max, 2.0 * self.delta_switch) or self.delta_max
+        phase = omax * dq / (abs(d.mu) * d.rho)
+        q = max(4, (n + 1) // 2 + 2)
+        while q < QUAD_NODES_MAX and max(
+            (4.0 / dq) ** (-2 * q), (phase / 4.0) ** (2 * q) / math.factorial(2 * q)
+        ) > 1e-18:
+            q += 1
+        x, w = leggauss(q if nodes is None else int(nodes))
+        self.nodes, self.weights = 0.5 * (x + 1.0), 0.5 * w
+        self.lnc = np.log(self.nodes)
+
+    @classmethod
+    def build(cls, flow: Flow) -> ClosedLoopQuadrature | None:
+        """The quadrature of ``flow``'s design, or None outside its setting (single input,
+        Assumption 1 and K0 = 0)."""
+        d = flow.design
+        if not (d.assumption1 and d.K0_zero and d.m == 1):
+            return None
+        return cls(flow)
+
+    def kappa(self, deltas: np.ndarray) -> np.ndarray:
+        """κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖ (P-induced), the cancellation factor of the direct
+        formula F y + L Q y at the step δĥ, from one ZOH at ĥ and the dilation identities
+        F_{e^{−μs}h} = d(s)F_h d(−s), L likewise (proof of Lemma 1)."""
+        from .sampling import closed_loop_matrices
+
+        d = self.flow.design
+        dil = d.dil
+        cl = closed_loop_matrices(d, d.hhat)
+        s = -np.log(np.asarray(deltas, dtype=float)) / d.mu
+        D, Dm = dil.d(s), dil.d(-s)
+        return dil.opnorm(D @ cl.Fh @ Dm) + dil.opnorm(D @ cl.Lh @ Dm)
+
+    def mus_limit(self, tau: float) -> float:
+        """ln(delta_switch / (|μ|ρτ)): the quadrature is used where μ·s ≤ this."""
+        if self.delta_switch <= 0:
+            return -math.inf
+        return math.log(self.delta_switch / (abs(self.mu) * self.rho * tau))
+
+    def expA(self, t):
+        """e^{At} = Σ_{k<n} t^k A^k/k! (A nilpotent) for scalar t: (n, n)."""
+        return np.tensordot(float(t) ** np.arange(self.n), self.Ak, axes=1)
+
+    def expA_B(self, t):
+        """e^{At}B for an array t (q,): (q, n)."""
+        return np.power.outer(np.asarray(t, dtype=float), np.arange(self.n)) @ self.AkB
+
+    def inputs(self, tau, s, y, kval=None):
+        """u(x(τc_j)) at every node for states s (N,) (or any shape), y = d(−s)x.
+
+        ``kval(ŝ)`` gives K e^{Ãŝ}y for the states (same shape as s); by default from
+        the flow's rotation coordinates of ``y`` (N, n). Returns (q, *s.shape)."""
+        fl = self.flow
+        if kval is None:
+            ry = np.asarray(y) @ fl.right.T
+
+            def kval(sh):
+                return ((ry * np.exp(-1j * sh[..., None] * fl.om)) @ self.Kl).real
+
+        s = np.asarray(s, dtype=float)
+        a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
+        out = np.empty((self.nodes.size,) + np.broadcast(s, a).shape)
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            for j, lc in enumerate(self.lnc):
+                sh, _ = fl.shat_log(a + lc)
+                out[j] = np.exp((1.0 + self.mu) * (s - self.rho * sh)) * kval(sh)
+        return out
+
+    def integrate(self, tau, s, y, G, kval=None):
+        """Σ_j G_j u(x(τc_j)): ``G`` (q,) or (q, m) includes the weights and the interval
+        length. Returns s.shape or (*s.shape, m)."""
+        U = self.inputs(tau, s, y, kval)
+        return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
+
+    def integrate1(self, tau: float, s: float, y, G):
+        """Single-state :meth:`integrate` (vectorized over the nodes): (m,)."""
+        fl, mu = self.flow, self.mu
+        a = mu * s + math.log(abs(mu) * self.rho * tau)  # ln δ_eff
+        if not (a < 0.0 and (1.0 + mu) * s < 700.0):  # outside the quadrature's range
+            return self.integrate(tau, np.array([s]), np.asarray(y)[None], G)[0]
+        aj = a + self.lnc
+        lg = np.logaddexp(0.0, aj) if mu > 0 else np.log(-np.expm1(aj))  # ρμ·ŝ(τc_j)
+        rot = np.exp(np.multiply.outer(lg * (1.0 / (self.rho * mu)), -1j * fl.om))
+        u = np.exp((1.0 + mu) * (s - lg / mu)) * (rot @ (self.Kl * (fl.right @ y))).real
+        return u @ G

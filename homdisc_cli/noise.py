@@ -38,6 +38,7 @@ from scipy.linalg import expm
 
 from .errors import SpecError
 from .registry import NOISE_KINDS, check_name
+from .sampling import zoh_integral
 
 KINDS = NOISE_KINDS
 ROLE_PERTURBATION = 0
@@ -95,15 +96,6 @@ class Signal:
     @property
     def clip_value(self) -> float:
         return self.clip if self.clip is not None else 3.0 * self.std
-
-    @property
-    def bound(self) -> float:
-        """sup_t ‖q(t)‖_∞."""
-        if self.is_zero:
-            return 0.0
-        if self.kind == "gaussian":
-            return self.clip_value
-        return self.amplitude
 
     def describe(self) -> dict:
         d = {"kind": self.kind}
@@ -173,10 +165,8 @@ class PerturbationEffect:
         self.taus = np.concatenate([[self.h], np.asarray(taus, dtype=float)])
         n = self.n
         if signal.held:
-            # Γ(τ) = ∫₀^τ e^{As} ds from expm([[A, I], [0, 0]] τ)
-            M = np.zeros((2 * n, 2 * n))
-            M[:n, :n], M[:n, n:] = A, np.eye(n)
-            self.G = np.stack([expm(M * t)[:n, n:] for t in self.taus])  # (J+1, n, n)
+            # Γ(τ) = ∫₀^τ e^{As} ds (the zero-order hold of an additive input)
+            self.G = np.stack([zoh_integral(A, t) for t in self.taus])  # (J+1, n, n)
         else:
             w = signal.frequency
             M = np.zeros((n + 2, n + 2))

@@ -1,10 +1,10 @@
 """Sampled-time implementations of the homogeneous controller (section "Discretization of
-Homogeneous Control" of the paper, section 4).
+Homogeneous Control" of the paper; SPEC §6).
 
-- zero-order hold (equation (18)): A_h = e^{hA}, B_h = ∫₀ʰ e^{sA} B ds;
-- W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] (equation (20));
-- schemes: ``explicit`` (equation (41)), ``full`` (equation (21)), ``consistent``
-  (equation (22)), ``semi_implicit`` (HCS Toolbox ``si_hpc``, a comparator),
+- zero-order hold (eq:dicrete_model): A_h = e^{hA}, B_h = ∫₀ʰ e^{sA} B ds;
+- W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] (eq:W);
+- schemes: ``explicit`` (eq:exp_dicr), ``full`` (eq:hom_consist_full), ``consistent``
+  (eq:hom_consist_reduced), ``semi_implicit`` (HCS Toolbox ``si_hpc``, a comparator),
   ``continuous`` (sampling-free reference, exact via Q_τ).
 
 Everything that depends only on (design, h) is computed once in :class:`Sampler`.
@@ -15,6 +15,8 @@ from __future__ import annotations
 import cmath
 import math
 import operator
+from dataclasses import dataclass
+from dataclasses import fields as dataclass_fields
 
 import numpy as np
 from scipy.linalg import expm
@@ -25,18 +27,9 @@ from .flow import Flow
 from .registry import SAMPLER_SCHEMES, SCHEMES, check_name
 from .scheme import Scheme as SchemeProtocol
 
-#: states whose window nh is small relative to their time scale (δ_eff = |μ|ρ·nh·‖x‖_d^μ
-#: at most Sampler.quad_delta ≤ QUAD_DELTA) use the cancellation-free quadrature form of
-#: ũ_h; quad_delta is where the direct formula starts to lose more than QUAD_TOL
-QUAD_DELTA = 0.1
-QUAD_TOL = 1e-11
-QUAD_GRID = (0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)
-#: Gauss–Legendre nodes of that form (error ~ δ_eff^{2q−n}: rounding level)
-QUAD_NODES = 12
-
 
 def zoh(A, B, h: float):
-    """(A_h, B_h) of equation (18) from one expm of the augmented (n+m)×(n+m) matrix."""
+    """(A_h, B_h) of eq:dicrete_model from one expm of the augmented (n+m)×(n+m) matrix."""
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     B = np.asarray(B, dtype=float).reshape(n, -1)
@@ -54,7 +47,7 @@ def zoh_integral(A, h: float):
 
 
 def controllability_Wh(Ah, Bh):
-    """W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] of equation (20)."""
+    """W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] of eq:W."""
     n = Ah.shape[0]
     cols, c = [], Bh
     for _ in range(n):
@@ -63,12 +56,87 @@ def controllability_Wh(Ah, Bh):
     return np.hstack(cols)
 
 
+@dataclass(frozen=True)
+class ClosedLoopMatrices:
+    """The matrices of the consistent discretization at one step h (single input).
+
+    ``Ah``, ``Bh`` (zero-order hold), ``Wh`` = [B_h, A_hB_h, …, A_h^{n−1}B_h] and its
+    inverse, ``W1`` (W_h at h = 1, None outside Assumption 1), ``Ahn`` = A_hⁿ, ``wn`` =
+    e_nᵀW_h⁻¹, ``wnAhn`` = e_nᵀW_h⁻¹A_hⁿ, ``Lh`` = B_h e_nᵀW_h⁻¹, ``Fh`` = A_h − L_hA_hⁿ.
+    """
+
+    Ah: np.ndarray
+    Bh: np.ndarray
+    Wh: np.ndarray
+    Wh_inv: np.ndarray
+    W1: np.ndarray | None
+    Ahn: np.ndarray
+    wn: np.ndarray
+    wnAhn: np.ndarray
+    Lh: np.ndarray
+    Fh: np.ndarray
+
+
+def closed_loop_matrices(design, h: float) -> ClosedLoopMatrices:
+    """The :class:`ClosedLoopMatrices` of ``design`` at the step ``h``.
+
+    Under Assumption 1, W_h⁻¹ = W_1⁻¹ d_*(−ln h) with d_* the dilation of generator
+    I − G0 (Lemma 5): a well-conditioned inverse even for tiny h.
+
+    Parameters
+    ----------
+    design : Design
+        A single-input design.
+    h : float
+        Sampling step, > 0.
+
+    Returns
+    -------
+    ClosedLoopMatrices
+
+    Raises
+    ------
+    DesignError
+        When W_h is singular to working precision (outside Assumption 1).
+    """
+    n = design.n
+    Ah, Bh = zoh(design.A, design.B, h)
+    Wh = controllability_Wh(Ah, Bh)
+    W1 = None
+    if design.assumption1:
+        W1 = controllability_Wh(*zoh(design.A, design.B, 1.0))
+        Wh_inv = np.linalg.solve(W1, expm(-np.log(h) * (np.eye(n) - design.G0)))
+    else:
+        if np.linalg.cond(Wh) > 1e14:
+            raise DesignError("W_h is singular to working precision (uncontrollable sampled pair)")
+        Wh_inv = np.linalg.inv(Wh)
+    Ahn = np.linalg.matrix_power(Ah, n)
+    wn = Wh_inv[-1].copy()
+    Lh = np.outer(Bh[:, 0], wn)
+    return ClosedLoopMatrices(Ah=Ah, Bh=Bh, Wh=Wh, Wh_inv=Wh_inv, W1=W1, Ahn=Ahn, wn=wn,
+                              wnAhn=wn @ Ahn, Lh=Lh, Fh=Ah - Lh @ Ahn)
+
+
 class Sampler:
     """Everything of the consistent discretization that depends only on (design, h).
 
-    Attributes: ``h``, ``Ah``, ``Bh``, ``Wh``, ``Wh_inv``, ``Ahn`` (A_h^n), ``wn``
-    (e_nᵀW_h⁻¹), ``wnAhn`` (e_nᵀW_h⁻¹A_h^n), ``Lh``, ``Fh`` (equation (24)), ``flow``,
-    ``hhat`` (equation (29)), ``F_nilpotency_residual`` (‖F_h^n‖ in the P-norm).
+    Attributes: ``h``, ``tau`` (= nh), the :class:`ClosedLoopMatrices` fields (``Ah``,
+    ``Bh``, ``Wh``, ``Wh_inv``, ``W1``, ``Ahn``, ``wn``, ``wnAhn``, ``Lh``, ``Fh``),
+    ``flow``, ``hhat`` (ĥ), ``F_nilpotency_residual`` (‖F_hⁿ‖ in the P-norm).
+
+    Parameters
+    ----------
+    design : Design
+        A single-input design.
+    h : float
+        Sampling period, > 0.
+    flow : Flow, optional
+        The design's closed-form flow (built when not given).
+
+    Raises
+    ------
+    DesignError
+        For h ≤ 0, a multi-input design or a singular W_h.
     """
 
     def __init__(self, design, h: float, flow: Flow | None = None):
@@ -78,32 +146,13 @@ class Sampler:
             raise DesignError("the full/consistent schemes are single-input; use homdisc_cli.multi")
         self.design, self.h, self.n = design, float(h), design.n
         n = self.n
-        self.Ah, self.Bh = zoh(design.A, design.B, h)
-        self.Wh = controllability_Wh(self.Ah, self.Bh)
-        if design.assumption1:
-            # Lemma lem:main, eq:Wh: W_h = d_*(ln h) W_1 with d_* the dilation for mu = -1
-            # (generator I - G0): a well-conditioned inverse even for tiny h.
-            A1, B1 = zoh(design.A, design.B, 1.0)
-            W1 = controllability_Wh(A1, B1)
-            self.Wh_inv = np.linalg.solve(W1, expm(-np.log(h) * (np.eye(n) - design.G0)))
-        else:
-            if np.linalg.cond(self.Wh) > 1e14:
-                raise DesignError(
-                    "W_h is singular to working precision (uncontrollable sampled pair)"
-                )
-            self.Wh_inv = np.linalg.inv(self.Wh)
-        self.Ahn = np.linalg.matrix_power(self.Ah, n)
-        self.wn = self.Wh_inv[-1].copy()
-        self.wnAhn = self.wn @ self.Ahn
-        self.Lh = np.outer(self.Bh[:, 0], self.wn)
-        self.Fh = self.Ah - self.Lh @ self.Ahn
+        cl = closed_loop_matrices(design, self.h)
+        for f in dataclass_fields(cl):
+            setattr(self, f.name, getattr(cl, f.name))
         self.flow = flow if flow is not None else Flow(design)
         self.tau = n * self.h
-        self.hhat = 1.0 / (abs(design.mu) * design.rho * n)
-        Fn = np.linalg.matrix_power(self.Fh, n)
-        self.F_nilpotency_residual = float(
-            np.linalg.norm(design.dil.Ph @ Fn @ design.dil.Pmh, 2)
-        )
+        self.hhat = design.hhat
+        self.F_nilpotency_residual = design.dil.opnorm(np.linalg.matrix_power(self.Fh, n))
         # plain-Python tables of consistent_u1: with y = V z (Dilation.lognorm1_z),
         # e_nᵀW_h⁻¹ Q_τ(e^s) x = Re Σ_i a_i e^{λ_i σ} Σ_j Mc_ij e^{k_j ŝ} Σ_l R_jl z_l,
         # a = e_nᵀW_h⁻¹ V, Mc = V⁻¹ left, R = right V, k = −iω (Flow.expm_Atilde)
@@ -119,76 +168,20 @@ class Sampler:
                 self.wnAhn.tolist(),
                 float(np.max(np.abs(dil.lam))),
             )
-        self._setup_quadrature()
-
-    # ---------------------------------------------------- cancellation-free form
-    def _setup_quadrature(self):
-        """Tables of the quadrature form of equations (21) / (22).
-
-        By variation of constants and equation (44) (W_h = d_*(ln h) W_1, d_*(−ln h)e^{τA} =
-        e^{(τ/h)A}d_*(−ln h), d_*(−ln h)B = B/h; Lemma 5),
-
-            W_h⁻¹(Q_{nh}(‖x‖_d) − A_hⁿ)x = ∫_0^n W_1⁻¹ e^{(n−σ)A} B u(x(hσ)) dσ,
-
-        with u(x(t)) = e^{(1+μ)(s−ρŝ(t))} K e^{Ãŝ(t)} d(−s)x along the exact closed loop
-        (Corollary 1; s = ln‖x‖_d, K0 = 0 under Assumption 1). Every factor is well
-        scaled, whereas the direct formula subtracts two terms ~κ times larger than the
-        result, κ ~ δ_eff^{−(n−1)}, δ_eff = |μ|ρ·nh·‖x‖_d^μ (the window nh over the time
-        scale of the state): at ‖x‖ ~ 1e100 (μ < 0) or 1e−100 (μ > 0) it returns noise.
-        Gauss–Legendre in σ is exact to rounding where δ_eff ≤ QUAD_DELTA (the integrand
-        is analytic with its nearest singularity at σ = n/δ_eff).
-        """
-        d = self.design
-        self._quad = None
-        K0_zero = float(np.abs(d.K0).max()) <= 1e-13 * (1.0 + float(np.abs(d.K).max()))
-        if not (d.assumption1 and K0_zero):
-            return
-        from numpy.polynomial.legendre import leggauss
-
-        n = self.n
-        xg, wg = leggauss(QUAD_NODES)
-        sig = 0.5 * n * (xg + 1.0)
-        A1, B1 = zoh(d.A, d.B, 1.0)
-        W1inv = np.linalg.inv(controllability_Wh(A1, B1))
-        G = np.stack([W1inv @ expm((n - sj) * d.A) @ d.B[:, 0] for sj in sig])  # (q, n)
-        fl = self.flow
-        self._quad = (
-            self.h * sig,  # t_j
-            0.5 * n * wg[:, None] * G,  # weights ⊗ W_1⁻¹e^{(n−σ_j)A}B
-            (d.K[0] @ fl.left),  # K·left (complex row)
-        )
-        self._deff_coef = abs(d.mu) * d.rho * self.tau  # δ_eff = coef·e^{μs}
-        self._mus_switch = math.log(QUAD_DELTA / self._deff_coef)  # used while calibrating
-        self.quad_delta = self._calibrate_quad()
-        self._mus_switch = math.log(self.quad_delta / self._deff_coef)
-
-    def _calibrate_quad(self) -> float:
-        """The δ_eff below which the quadrature form is used: the largest grid value
-        (≤ QUAD_DELTA) where the direct formula, measured against the quadrature form on a
-        few fixed unit-sphere states, is off by more than QUAD_TOL relative; the direct
-        formula (cheaper) is kept above it."""
-        d = self.design
-        V = np.random.default_rng(12345).normal(size=(8, self.n))
-        V = V / d.dil.pnorm(V)[:, None]
-        for deff in QUAD_GRID:
-            if deff > QUAD_DELTA:
-                continue
-            s = np.full(V.shape[0], np.log(deff / self._deff_coef) / d.mu)
-            X = d.dil.apply(s, V)
-            if not np.all(np.isfinite(X)):
-                return QUAD_DELTA
-            sx, y = d.dil.lognorm(X, return_projection=True)
-            direct = self.flow.advance_from(self.tau, sx, y) @ self.wn - X @ self.wnAhn
-            quad = self._block_quad(sx, y)[:, -1]
-            if np.max(np.abs(direct - quad)) > QUAD_TOL * np.max(np.abs(quad)):
-                return float(deff)
-        return float(QUAD_GRID[-1])
+        # the cancellation-free form of the blocks (Flow.quad): by variation of constants
+        # and W_h = d_*(ln h)W_1, W_h⁻¹(Q_{nh} − A_hⁿ)x = ∫_0^n W_1⁻¹e^{(n−σ)A}B u(x(hσ))dσ
+        q = self.flow.quad
+        self._mus_switch = -math.inf
+        self.quad_G = None
+        if q is not None:
+            E = q.expA_B(n * (1.0 - q.nodes))  # e^{(n−σ_j)A}B, σ_j = n c_j
+            self.quad_G = n * q.weights[:, None] * np.linalg.solve(self.W1, E.T).T  # (q, n)
+            self._mus_switch = q.mus_limit(self.tau)
 
     def _quad_rows(self, s):
-        """Mask of states (s = ln‖x‖_d) evaluated by the quadrature form: δ_eff ≤ quad_delta,
-        i.e. μ·s ≤ ln(quad_delta / coef) (a comparison on s; plain bool for a float s)."""
-        if self._quad is None:
-            return np.zeros(np.shape(s), dtype=bool) if np.ndim(s) else False
+        """Mask of states (s = ln‖x‖_d) evaluated by the quadrature form: the switching rule
+        of :class:`~homdisc_cli.flow.ClosedLoopQuadrature` for the window nh (a comparison
+        on s; plain bool for a float s)."""
         if np.ndim(s) == 0:
             return math.isfinite(s) and self.design.mu * s <= self._mus_switch
         s = np.asarray(s, dtype=float)
@@ -196,29 +189,11 @@ class Sampler:
 
     def _block_quad(self, s, y):
         """W_h⁻¹(Q_{nh}(e^s) − A_hⁿ)x by quadrature, for s (N,), y = d(−s)x (N, n) -> (N, n)."""
-        tj, Gw, Kl = self._quad
-        fl, mu, rho = self.flow, self.design.mu, self.design.rho
-        ry = y @ fl.right.T  # (N, n) rotation coordinates of y
-        out = np.zeros((s.size, self.n))
-        with np.errstate(over="ignore", under="ignore"):
-            for t, g in zip(tj, Gw, strict=True):
-                sh, _ = fl.shat(t, s)
-                uj = np.exp((1.0 + mu) * (s - rho * sh)) * (
-                    (ry * np.exp(-1j * np.multiply.outer(sh, fl.om))) @ Kl
-                ).real
-                out += uj[:, None] * g[None, :]
-        return out
+        return self.flow.quad.integrate(self.tau, s, y, self.quad_G)
 
     def _block_quad1(self, s: float, y):
-        """Single-state :meth:`_block_quad` (vectorized over the nodes): (n,)."""
-        tj, Gw, Kl = self._quad
-        fl, mu, rho = self.flow, self.design.mu, self.design.rho
-        with np.errstate(over="ignore", under="ignore"):
-            sh, _ = fl.shat(tj, s)
-            uj = np.exp((1.0 + mu) * (s - rho * sh)) * (
-                np.exp(np.multiply.outer(sh, -1j * fl.om)) @ (Kl * (fl.right @ y))
-            ).real
-        return uj @ Gw
+        """Single-state :meth:`_block_quad`: (n,)."""
+        return self.flow.quad.integrate1(self.tau, s, y, self.quad_G)
 
     # -------------------------------------------------------------- pieces
     def Qx(self, x):
@@ -226,10 +201,11 @@ class Sampler:
         return self.flow.advance(self.tau, x)
 
     def consistent_u(self, x):
-        """ũ_h(x) = e_nᵀW_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (equation (22)): (N,) for (N, n).
+        """ũ_h(x) = e_nᵀW_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_reduced): (N,) for (N, n).
 
-        States with δ_eff ≤ QUAD_DELTA use the cancellation-free quadrature form
-        (:meth:`_setup_quadrature`), the others the direct formula.
+        States far from the time scale of the window nh use the cancellation-free
+        quadrature form (:class:`~homdisc_cli.flow.ClosedLoopQuadrature`), the others the
+        direct formula.
         """
         return self._blocks(x, last_only=True)
 
@@ -273,7 +249,7 @@ class Sampler:
         s, z = self.design.dil.lognorm1_z(x)
         if z is None:
             return 0.0 - lin
-        if self._quad is not None and self._quad_rows(s):
+        if self._quad_rows(s):
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)
             return float(self._block_quad1(s, y)[-1])
         fl = self.flow
@@ -293,15 +269,15 @@ class Sampler:
     def full_block1(self, x):
         """Single-state fast path of :meth:`full_block`: (n,) -> (n,)."""
         x = np.asarray(x, dtype=float)
-        if self._quad is not None:
+        if self.quad_G is not None:
             s, y = self.design.dil.lognorm1(x)
             if self._quad_rows(s):
                 return self._block_quad1(s, y)
         return self.Wh_inv @ (self.flow.advance1(self.tau, x) - self.Ahn @ x)
 
     def full_block(self, x):
-        """Stacked [u_{k+n−1}; …; u_k] = W_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (equation (21));
-        quadrature form where δ_eff ≤ QUAD_DELTA, as :meth:`consistent_u`."""
+        """Stacked [u_{k+n−1}; …; u_k] = W_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_full);
+        quadrature form by the same rule as :meth:`consistent_u`."""
         return self._blocks(x, last_only=False)
 
     def consistent_gain(self, r):
@@ -315,7 +291,7 @@ class Sampler:
         return self.Fh + np.einsum("ij,...jk->...ik", self.Lh, Q)
 
     def z(self, x):
-        """One step of the consistent closed loop, equation (26): z_h(x) = M_h(‖x‖_d) x."""
+        """One step of the consistent closed loop, eq:disc_time_z: z_h(x) = M_h(‖x‖_d) x."""
         x = np.asarray(x, dtype=float)
         X = np.atleast_2d(x)
         out = X @ self.Fh.T + (self.Qx(X) @ self.wn)[:, None] * self.Bh[:, 0]
@@ -352,7 +328,7 @@ class Scheme(SchemeProtocol):
 
 
 class ExplicitScheme(Scheme):
-    """u_k = u(x_k), equation (41)."""
+    """u_k = u(x_k), eq:exp_dicr."""
 
     name = "explicit"
 
@@ -366,7 +342,7 @@ class ExplicitScheme(Scheme):
 class ContinuousScheme(ExplicitScheme):
     """Sampling-free closed loop (reference): u(t) = u(x(t)), propagated exactly by Q_τ.
 
-    ``advance(tau, x)`` is the exact closed-loop flow x(t+τ) = Q_τ(‖x‖_d)x (Corollary 1);
+    ``advance(tau, x)`` is the exact closed-loop flow x(t+τ) = Q_τ(‖x‖_d)x (cor:hom_solution);
     ``continuous(x)`` is u(x), for simulators that must integrate the loop themselves
     (e.g. under an additive perturbation).
     """
@@ -388,7 +364,7 @@ class ContinuousScheme(ExplicitScheme):
 
 
 class ConsistentScheme(Scheme):
-    """u_k = ũ_h(x_k) = K̃_h(‖x_k‖_d) x_k, equation (22)."""
+    """u_k = ũ_h(x_k) = K̃_h(‖x_k‖_d) x_k, eq:hom_consist_reduced."""
 
     name = "consistent"
 
@@ -400,7 +376,7 @@ class ConsistentScheme(Scheme):
 
 
 class FullScheme(Scheme):
-    """Equation (21): every n samples, the n inputs computed from x_k."""
+    """eq:hom_consist_full: every n samples, the n inputs computed from x_k."""
 
     name = "full"
     stateful = True

@@ -137,13 +137,6 @@ def compute_metrics(
     }
 
 
-def _norm(v: np.ndarray) -> float:
-    s = float(v @ v)
-    if 1e-290 < s < 1e290:  # no overflow or underflow in the squares
-        return math.sqrt(s)
-    return float(norm2(v))
-
-
 def simulate(
     A,
     B,
@@ -210,10 +203,16 @@ def simulate(
 
 
 def _check_state(v: np.ndarray, bound: float) -> str | None:
-    nr = _norm(v) if np.all(np.isfinite(v)) else math.nan
-    if not math.isfinite(nr):
+    """None while v is finite with ‖v‖₂ ≤ bound, else the reason the run stops.
+
+    One dot product per step: the squares can only underflow for states far below the
+    bound, and overflow or NaN fall through to the exact, overflow-safe check."""
+    vv = float(v @ v)
+    if vv <= bound * bound and vv < math.inf:
+        return None
+    if not np.all(np.isfinite(v)):
         return "state not finite"
-    if nr > bound:
+    if float(norm2(v)) > bound:
         return f"‖x‖₂ exceeded the divergence bound {bound:.3g}"
     return None
 
@@ -244,11 +243,12 @@ def _run_zoh(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus):
             except (np.linalg.LinAlgError, OverflowError, FloatingPointError):
                 u = np.full(m, np.nan)
             us[k] = u
-            if not np.all(np.isfinite(u)):
+            if not (math.isfinite(u[0]) if m == 1 else np.all(np.isfinite(u))):
                 k_end, ku_end = k, k + 1
                 diverged_at, reason = float(t[k]), "control not finite"
                 break
-            xn = Ah @ x + Bh @ u
+            xn = Ah @ x
+            xn += (Bh[:, 0] * u[0]) if m == 1 else Bh @ u
             if w is not None:
                 xn = xn + w[k, 0]
             r = _check_state(xn, bound)

@@ -429,14 +429,14 @@ def test_small_delta_no_cancellation(name):
 @pytest.mark.parametrize("name", ["paper_si_ft", "paper_si_fxt", "sdp_chain4_ft"])
 def test_quadrature_and_direct_forms_agree(name, monkeypatch):
     """Where both are accurate (moderate δ) the two forms of ũ_h give the same Θ_k."""
-    import homdisc_cli.certify.kernel as cm
+    import homdisc_cli.flow as fm
 
     d = _design(name)
     V = sphere_samples(d.P, 20, seed=2)
     deltas = np.array([0.003, 0.01, 0.03])
-    monkeypatch.setattr(cm, "QUAD_SWITCH", math.inf)
+    monkeypatch.setattr(fm, "QUAD_TOL", math.inf)  # never the quadrature form
     Td = theta_norms(d, deltas, V, 6)
-    monkeypatch.setattr(cm, "QUAD_SWITCH", -1.0)
+    monkeypatch.setattr(fm, "QUAD_TOL", -1.0)  # wherever it is accurate
     Tq = theta_norms(d, deltas, V, 6)
     tol = 1e-9 if d.n == 3 else 1e-6
     np.testing.assert_allclose(Tq, Td, atol=tol, rtol=0)

@@ -167,3 +167,74 @@ def test_widely_spread_generator_extremes(n, mu, scale):
     assert np.all(np.isfinite(y))
     np.testing.assert_allclose(d.dil.pnorm(y), 1.0, rtol=1e-12)
     np.testing.assert_allclose(s1, s, rtol=1e-14, atol=1e-12)
+
+
+# ------------------------------------------------------------- the one Newton iteration
+def _bisect_expm(x, d, tol=1e-15):
+    """ln‖x‖_d by bisection on s with scipy expm, inside the Theorem 1 bracket padded by 1
+    (independent of Dilation: the P-norm is taken on the scaled state)."""
+    m = float(np.max(np.abs(x)))
+    xh = x / m
+    lp = np.log(m) + 0.5 * np.log(xh @ d.P @ xh)
+    lo = min(lp / d.alpha, lp / d.beta) - 1.0
+    hi = max(lp / d.alpha, lp / d.beta) + 1.0
+    while hi - lo > tol * (1.0 + abs(lo)):
+        mid = 0.5 * (lo + hi)
+        y = expm(-mid * d.Gd) @ xh  # d(−s)x = m·d(−s)x̂: compare ‖d(−s)x̂‖² with 1/m²
+        if np.log(y @ d.P @ y) + 2.0 * np.log(m) > 0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@pytest.mark.parametrize("scale", [1e-30, 1e-5, 1.0, 1e5, 1e30])
+def test_newton_matches_expm_bisection(ft, rotated, scale):
+    rng = np.random.default_rng(11)
+    for d in (ft, rotated):
+        X = rng.standard_normal((6, d.n)) * scale
+        ref = np.array([_bisect_expm(x, d) for x in X])
+        np.testing.assert_allclose(d.dil.lognorm(X), ref, rtol=1e-13, atol=1e-13)
+        one = np.array([d.dil.lognorm(x) for x in X])  # single-state path
+        np.testing.assert_allclose(one, ref, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1.0, 1e300])
+def test_newton_warm_start_and_zero(ft, rotated, scale):
+    """Any warm start (good, far off, NaN) gives the same root, for states up to the float
+    limits (where the expm reference cannot be formed); the single-state path agrees;
+    x = 0 gives −inf."""
+    rng = np.random.default_rng(5)
+    for d in (ft, rotated):
+        X = rng.standard_normal((50, d.n)) * np.exp(rng.uniform(-5, 5, (50, 1))) * scale
+        X[7] = 0.0
+        ref = d.dil.lognorm(X)
+        assert ref[7] == -np.inf
+        for s0 in (ref + 1e-3, ref - 5.0, np.full(50, 300.0), np.full(50, np.nan)):
+            s = d.dil.lognorm(X, s0=s0)
+            assert s[7] == -np.inf
+            np.testing.assert_allclose(s, ref, rtol=1e-14, atol=1e-14)
+        one = np.array([d.dil.lognorm(x) for x in X])
+        np.testing.assert_allclose(one, ref, rtol=1e-14, atol=1e-14)
+
+
+def test_newton_four_iterations_for_typical_states(ft, monkeypatch):
+    """From the Rayleigh-quotient start, 4 iterations reach rounding level for states with
+    ‖x‖ in [1e-3, 1e3]."""
+    import homdisc_cli.dilation as dm
+
+    rng = np.random.default_rng(2)
+    X = rng.standard_normal((2000, 3))
+    X *= 10.0 ** rng.uniform(-3, 3, (2000, 1)) / np.linalg.norm(X, axis=1, keepdims=True)
+    ref = ft.dil.lognorm(X)
+    monkeypatch.setattr(dm, "NEWTON_MAXITER", 4)
+    s = ft.dil.lognorm(X)
+    assert np.max(np.abs(s - ref) / (1.0 + np.abs(ref))) <= 4e-16
+
+
+def test_hnorm_cache_and_opnorm(ft):
+    x = np.array([0.3, -0.2, 0.9])
+    a = hnorm(x, ft.Gd, ft.P)
+    assert hnorm(x, ft.Gd.copy(), ft.P.copy()) == a == ft.dil.norm(x)
+    M = np.arange(9.0).reshape(3, 3)
+    np.testing.assert_allclose(ft.dil.opnorm(np.stack([M, 2 * M]))[1], 2 * ft.dil.opnorm(M))

@@ -330,9 +330,10 @@ def _at_deff(d, S, deff, N=8, seed=1):
     """States on one homogeneous sphere where δ_eff = |μ|ρ·nh·‖x‖_d^μ equals ``deff``
     (clipped so that the states stay inside the float range)."""
     lam = np.linalg.eigvals(d.Gd).real
-    s = np.log(deff / S._deff_coef) / d.mu
+    coef = abs(d.mu) * d.rho * S.tau
+    s = np.log(deff / coef) / d.mu
     s = float(np.clip(s, -650.0 / lam.max(), 650.0 / lam.max()))
-    return d.dil.apply(np.full(N, s), _states(d, N, seed)), S._deff_coef * np.exp(d.mu * s)
+    return d.dil.apply(np.full(N, s), _states(d, N, seed)), coef * np.exp(d.mu * s)
 
 
 def _path_rtol(d, X):
@@ -349,29 +350,27 @@ def _path_rtol(d, X):
 
 @pytest.mark.parametrize("name", QUAD_CASES)
 def test_quadrature_form_equals_direct_formula(name):
-    """Where the direct formula is accurate (δ_eff = 0.3) the quadrature form of
-    W_h⁻¹(Q_{nh} − A_hⁿ)x equals it; at small δ_eff the quadrature has converged (12 vs
-    40 Gauss–Legendre nodes) while the direct formula drifts (it cancels large terms)."""
-    import homdisc_cli.sampling as sm
+    """Where the direct formula is accurate (2× the switching δ_eff) the quadrature form
+    of W_h⁻¹(Q_{nh} − A_hⁿ)x equals it; at small δ_eff the quadrature has converged (the
+    design's node count vs 40 Gauss–Legendre nodes) while the direct formula drifts (it
+    cancels large terms)."""
+    from homdisc_cli.flow import ClosedLoopQuadrature
 
     sp, d = _design(name)
     S = Sampler(d, sp.h)
-    X, _ = _at_deff(d, S, 0.3)
+    X, _ = _at_deff(d, S, S.flow.quad.delta_nodes)
     s, y = d.dil.lognorm(X, return_projection=True)
     direct = (S.flow.advance_from(S.tau, s, y) - X @ S.Ahn.T) @ S.Wh_inv.T
     np.testing.assert_allclose(S._block_quad(s, y), direct, rtol=1e-8,
                                atol=1e-8 * np.abs(direct).max())
-    nodes = sm.QUAD_NODES
-    try:
-        sm.QUAD_NODES = 40
-        S40 = Sampler(d, sp.h)
-    finally:
-        sm.QUAD_NODES = nodes
+    fl40 = Flow(d)
+    fl40.quad = ClosedLoopQuadrature(fl40, nodes=40)
+    S40 = Sampler(d, sp.h, flow=fl40)
     X, _ = _at_deff(d, S, 1e-3)
     s, y = d.dil.lognorm(X, return_projection=True)
     q12, q40 = S._block_quad(s, y), S40._block_quad(s, y)
     np.testing.assert_allclose(q12, q40, rtol=1e-12, atol=1e-12 * np.abs(q40).max())
-    assert 1e-3 <= S.quad_delta <= sm.QUAD_DELTA
+    assert 0 < S.flow.quad.delta_switch <= S.flow.quad.delta_nodes <= S.flow.quad.delta_max
 
 
 @pytest.mark.parametrize("name", QUAD_CASES)
@@ -405,8 +404,9 @@ def test_consistent_control_at_extreme_scales(name, deff):
 @pytest.mark.parametrize("name", QUAD_CASES)
 def test_flow_quadrature_form(name):
     """The variation-of-constants quadrature of x(t+τ) equals the closed form of eq:Q where
-    both are accurate (δ_eff = 0.1, 1e-2) and gives the open-loop drift e^{Aτ}x to leading
-    order far out (δ_eff = 1e-40), where the closed form amplifies rounding."""
+    both are accurate (δ_eff at the switch and at the top of the quadrature's range) and
+    gives the open-loop drift e^{Aτ}x to leading order far out (δ_eff = 1e-40), where the
+    closed form amplifies rounding; past the switch Flow.advance takes the quadrature."""
     import warnings
 
     sp, d = _design(name)
@@ -414,7 +414,8 @@ def test_flow_quadrature_form(name):
     tau = 3 * sp.h
     coef = abs(d.mu) * d.rho * tau
     lam = np.linalg.eigvals(d.Gd).real
-    for deff in (1e-1, 1e-2, 1e-40):
+    q = F.quad
+    for deff in (q.delta_nodes, q.delta_switch, 1e-40):
         s = float(np.clip(np.log(deff / coef) / d.mu, -650 / lam.max(), 650 / lam.max()))
         X = d.dil.apply(np.full(8, s), _states(d, 8, 3))
         sx, y = d.dil.lognorm(X, return_projection=True)
@@ -423,12 +424,12 @@ def test_flow_quadrature_form(name):
             quad = F._advance_quad(tau, sx, y, X)
             both = F.advance(tau, X)
         assert np.all(np.isfinite(quad))
-        if deff >= 1e-2:
+        if deff > 1e-30:
             sh, _ = F.shat(tau, sx)
             closed = d.dil.apply(sx - F.rho * sh, F.rotate(sh, y).real)
             np.testing.assert_allclose(quad, closed, rtol=1e-11, atol=1e-11 * np.abs(closed).max())
         else:
             drift = X @ expm(tau * d.A).T
             np.testing.assert_allclose(quad, drift, rtol=1e-6, atol=1e-9 * np.abs(drift).max())
-        if deff < 1e-2:
+        if deff < q.delta_switch:
             np.testing.assert_allclose(both, quad, rtol=0, atol=1e-14 * np.abs(quad).max())

@@ -12,7 +12,7 @@ from ..errors import AssumptionError, HomdiscError
 from ..flow import Flow
 from ..sampling import Sampler
 from .kernel import CHUNK_STATES, _Kernel, _trajectories
-from .radii import lower_minus_radius, opnorms, upper_plus_radius
+from .radii import lower_minus_radius, upper_plus_radius
 from .result import Certificate, Radius
 
 __all__ = ["certify_design", "check_assumptions", "sphere_samples", "delta_grid",
@@ -163,7 +163,7 @@ def certify_design(
     T = np.einsum("ij,djk,kl->dil", dil.Ph, M1, dil.Pmh)
     _U, sig, Wt = np.linalg.svd(T)
     M_norm = sig[:, 0]
-    kappa = np.where(ker.quad, 1.0 + opnorms(dil, E1), ker.kappa_direct)
+    kappa = np.where(ker.quad, 1.0 + dil.opnorm(E1), ker.kappa_direct)
     v_worst = np.einsum("ij,dj->di", dil.Pmh, Wt[:, 0, :])  # unit P-norm, ‖M v‖ = ‖M‖
     t_k1 = time.perf_counter()
 

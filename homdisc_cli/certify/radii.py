@@ -12,19 +12,13 @@ import numpy as np
 
 from ..errors import HomdiscError
 
-__all__ = ["lower_minus_radius", "upper_plus_radius", "opnorms", "RADIUS_TOL",
+__all__ = ["lower_minus_radius", "upper_plus_radius", "RADIUS_TOL",
            "UPPER_PLUS_ENLARGE"]
 
 #: r̄⁺ is enlarged by this factor so that it strictly exceeds the max (Lemma 2, item 3)
 UPPER_PLUS_ENLARGE = 1e-6
 #: relative tolerance of the bisection on ln r
 RADIUS_TOL = 1e-12
-
-
-def opnorms(dil, Ms: np.ndarray) -> np.ndarray:
-    """P-induced operator norms of a stack of matrices (K, n, n)."""
-    T = np.einsum("ij,kjl,lm->kim", dil.Ph, Ms, dil.Pmh)
-    return np.linalg.norm(T, ord=2, axis=(1, 2))
 
 
 def _bisect_log(fun, lo: float, hi: float, tol: float = RADIUS_TOL) -> tuple[float, float]:
@@ -57,7 +51,7 @@ def lower_minus_radius(F: np.ndarray, dil, rho0: float = 1.0) -> float:
 
     def phi_ok(lnr: float) -> bool:
         M = np.einsum("kij,jl->kil", Fs, dil.d(lnr))
-        return bool(np.max(opnorms(dil, M)) <= 1.0)
+        return bool(np.max(dil.opnorm(M)) <= 1.0)
 
     top = math.log(rho0)
     if phi_ok(top):
@@ -80,7 +74,7 @@ def upper_plus_radius(F: np.ndarray, L: np.ndarray, dil, rho0: float = 1.0) -> f
 
     def psi_ok(lnr: float) -> bool:
         M = np.einsum("ij,kjl->kil", dil.d(-lnr), terms)
-        return bool(np.sum(opnorms(dil, M)) <= 1.0)
+        return bool(np.sum(dil.opnorm(M)) <= 1.0)
 
     hi = math.log(rho0)
     step = 1.0

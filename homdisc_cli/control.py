@@ -8,13 +8,26 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 
-def continuous_control(design, x):
-    """u(x) of equation (11) for x (n,) -> (m,) or (N, n) -> (N, m).
+def continuous_control(design, x: npt.ArrayLike) -> np.ndarray:
+    """u(x) of equation (11), batched.
 
     Computed as K0 x + exp((1+μ)s) K y with s = ln‖x‖_d and y = d(−s)x (‖y‖ = 1),
-    so no intermediate overflows.
+    so no intermediate overflows; u(0) = 0.
+
+    Parameters
+    ----------
+    design : Design
+        The homogeneous design (K0, K, μ and the dilation).
+    x : array_like
+        One state (n,) or a batch (N, n).
+
+    Returns
+    -------
+    ndarray
+        (m,) or (N, m).
     """
     x = np.asarray(x, dtype=float)
     single = x.ndim == 1
@@ -28,9 +41,22 @@ def continuous_control(design, x):
     return u[0] if single else u
 
 
-def continuous_control1(design, x):
-    """Single-state fast path of :func:`continuous_control`: x (n,) -> (m,) (same formula,
-    with :meth:`~homdisc_cli.dilation.Dilation.lognorm1`)."""
+def continuous_control1(design, x: npt.ArrayLike) -> np.ndarray:
+    """Single-state fast path of :func:`continuous_control` (same formula, with
+    :meth:`~homdisc_cli.dilation.Dilation.lognorm1`).
+
+    Parameters
+    ----------
+    design : Design
+        The homogeneous design.
+    x : array_like
+        One state (n,).
+
+    Returns
+    -------
+    ndarray
+        (m,).
+    """
     x = np.asarray(x, dtype=float)
     s, y = design.dil.lognorm1(x)
     if not math.isfinite(s):
@@ -41,8 +67,21 @@ def continuous_control1(design, x):
         return design.K0 @ x + scale * (design.K @ y)
 
 
-def gain_matrix(design, x):
-    """K_x = K0 + ‖x‖_d^{1+μ} K d(−ln‖x‖_d) (so that u(x) = K_x x); (N, m, n) for a batch."""
+def gain_matrix(design, x: npt.ArrayLike) -> np.ndarray:
+    """K_x = K0 + ‖x‖_d^{1+μ} K d(−ln‖x‖_d), so that u(x) = K_x x.
+
+    Parameters
+    ----------
+    design : Design
+        The homogeneous design.
+    x : array_like
+        One state (n,) or a batch (N, n).
+
+    Returns
+    -------
+    ndarray
+        (m, n), or (N, m, n) for a batch.
+    """
     x = np.asarray(x, dtype=float)
     single = x.ndim == 1
     X = np.atleast_2d(x)

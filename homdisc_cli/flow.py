@@ -1,4 +1,4 @@
-"""Closed-form flow of the continuous closed loop, Corollary cor:hom_solution (eq:Q, eq:hatQ).
+"""Closed-form flow of the continuous closed loop, Corollary 1 (equations (15), (16)).
 
 x(t+τ) = Q_τ(‖x(t)‖_d) x(t) with, for r > 0 and 1 + μρτ r^μ > 0,
 
@@ -8,9 +8,9 @@ x(t+τ) = Q_τ(‖x(t)‖_d) x(t) with, for r > 0 and 1 + μρτ r^μ > 0,
 
 Since d(ln r) and expm(−ρG_dŝ) commute, Q_τ(r) = d(σ) expm(Ãŝ) d(−ln r) with
 σ = ln r − ρŝ, which keeps every factor well scaled for huge or tiny r.
-From eq:LMI, ÃX + XÃᵀ = 0, so S = X^{-1/2} Ã X^{1/2} is skew-symmetric and
-expm(Ãφ) = X^{1/2} R(φ) X^{-1/2} with the rotation R(φ) = expm(Sφ) (eq:R(phi), with the
-misprint of SPEC §12.7 corrected). iS is Hermitian: its eigendecomposition
+From the LMI (equation (10)), ÃX + XÃᵀ = 0, so S = X^{-1/2} Ã X^{1/2} is skew-symmetric and
+expm(Ãφ) = X^{1/2} R(φ) X^{-1/2} with the rotation R(φ) = expm(Sφ) (equation (17), with its
+misprint corrected). iS is Hermitian: its eigendecomposition
 iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of φ.
 """
 
@@ -32,7 +32,18 @@ QUAD_NODES_MAX = 16
 
 
 class Flow:
-    """Precomputed closed-form flow for a :class:`~homdisc_cli.design.Design` (μ ≠ 0)."""
+    """Precomputed closed-form flow for a :class:`~homdisc_cli.design.Design` (μ ≠ 0).
+
+    Parameters
+    ----------
+    design : Design
+        A design with μ ≠ 0.
+
+    Raises
+    ------
+    ValueError
+        For μ = 0.
+    """
 
     def __init__(self, design):
         if design.mu == 0:
@@ -52,7 +63,7 @@ class Flow:
             self.left = Xh @ U  # expm(Ãφ) = left diag(e^{-i om φ}) right
             self.right = U.conj().T @ Xmh
             self.exact_rotation = True
-        else:  # X, Y do not satisfy eq:LMI exactly: general eigendecomposition of Ã
+        else:  # X, Y do not satisfy equation (10) exactly: general eigendecomposition of Ã
             w, V = np.linalg.eig(At)
             self.om = 1j * w  # e^{wφ} = e^{-i(iw)φ}
             self.left, self.right = V, np.linalg.inv(V)
@@ -67,6 +78,18 @@ class Flow:
         ŝ = ln(1 + μρτ r^μ)/(ρμ) of Corollary 1, evaluated without overflow or
         cancellation (``logaddexp`` for μ > 0, ``expm1`` for μ < 0); 0 where Q_τ(r) = 0
         (μ < 0 and δ_eff ≥ 1: the origin is reached) or r = 0.
+
+        Parameters
+        ----------
+        a : array_like
+            ln δ_eff = ln(|μ|ρτ r^μ).
+
+        Returns
+        -------
+        shat : ndarray
+            ŝ (0 where the flow has stopped).
+        alive : ndarray
+            Where Q_τ(r) ≠ 0.
         """
         mu, rho = self.mu, self.rho
         a = np.asarray(a, dtype=float)
@@ -80,14 +103,40 @@ class Flow:
         return np.where(alive, lg / (rho * mu), 0.0), alive
 
     def shat(self, tau, s):
-        """ŝ(τ, r) with s = ln r, and a mask of where Q_τ(r) ≠ 0 (see :meth:`shat_log`)."""
+        """ŝ(τ, r) with s = ln r, and a mask of where Q_τ(r) ≠ 0 (see :meth:`shat_log`).
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        s : array_like
+            ln r.
+
+        Returns
+        -------
+        shat, alive : ndarray
+            As :meth:`shat_log`.
+        """
         s = np.asarray(s, dtype=float)
         with np.errstate(over="ignore", invalid="ignore"):
             return self.shat_log(self.mu * s + np.log(abs(self.mu) * self.rho * tau))
 
     def shat1(self, tau: float, s: float) -> tuple[float, bool]:
         """Scalar :meth:`shat` (one τ, one s = ln r) in plain floats: (ŝ, alive), the same
-        formula as :meth:`shat_log` for the single-state fast paths."""
+        formula as :meth:`shat_log` for the single-state fast paths.
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        s : float
+            ln r.
+
+        Returns
+        -------
+        shat : float
+        alive : bool
+        """
         mu, rho = self.mu, self.rho
         if not math.isfinite(s):
             return 0.0, False
@@ -100,20 +149,55 @@ class Flow:
         return math.log(-math.expm1(a)) / (rho * mu), True
 
     def expm_Atilde(self, phi):
-        """expm(Ã φ) for scalar phi -> (n, n) or array phi -> (N, n, n)."""
+        """expm(Ã φ) for scalar phi -> (n, n) or array phi -> (N, n, n).
+
+        Parameters
+        ----------
+        phi : float or array_like
+            Argument(s).
+
+        Returns
+        -------
+        ndarray
+        """
         phi = np.asarray(phi, dtype=float)
         E = np.exp(-1j * np.multiply.outer(phi.reshape(-1), self.om))
         M = np.einsum("ij,kj,jl->kil", self.left, E, self.right).real
         return M[0] if phi.ndim == 0 else M.reshape(phi.shape + M.shape[-2:])
 
     def rotate(self, phi, v):
-        """expm(Ã φ_k) v_k for φ (N,), v (N, n) -> (N, n)."""
+        """expm(Ã φ_k) v_k for φ (N,), v (N, n) -> (N, n).
+
+        Parameters
+        ----------
+        phi : ndarray
+            (N,) arguments.
+        v : ndarray
+            (N, n) vectors.
+
+        Returns
+        -------
+        ndarray
+            (N, n), complex.
+        """
         E = np.exp(-1j * np.multiply.outer(phi, self.om))
         return ((v @ self.right.T) * E) @ self.left.T
 
     def quad_rows(self, tau, s):
         """Where the quadrature form is used: δ_eff = |μ|ρτe^{μs} ≤ quad.delta_switch (as
-        μ·s ≤ ln(delta_switch/(|μ|ρτ)); a plain bool for a float s)."""
+        μ·s ≤ ln(delta_switch/(|μ|ρτ)); a plain bool for a float s).
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        s : float or array_like
+            ln‖x‖_d.
+
+        Returns
+        -------
+        bool or ndarray
+        """
         if self.quad is None:
             return np.zeros(np.shape(s), dtype=bool) if np.ndim(s) else False
         lim = self.quad.mus_limit(tau)
@@ -124,7 +208,20 @@ class Flow:
 
     # ----------------------------------------------------------------- Q_τ
     def Q(self, tau, r):
-        """Q_τ(r) of eq:Q: (n, n) for scalar r, (N, n, n) for an array r."""
+        """Q_τ(r) of equation (15): (n, n) for scalar r, (N, n, n) for an array r.
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        r : float or array_like
+            ‖x‖_d value(s).
+
+        Returns
+        -------
+        ndarray
+            (n, n) or (*r.shape, n, n).
+        """
         r = np.asarray(r, dtype=float)
         flat = r.reshape(-1)
         n = self.design.n
@@ -148,6 +245,22 @@ class Flow:
         Returns x(t+τ) (zeros where the trajectory has reached the origin). States where
         :meth:`quad_rows` holds go through the quadrature form, which uses ``x`` itself
         when given (else d(s)y).
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        s : ndarray
+            (N,) ln‖x‖_d.
+        y : ndarray
+            (N, n) d(−s)x.
+        x : ndarray, optional
+            (N, n) the states themselves.
+
+        Returns
+        -------
+        ndarray
+            (N, n) x(t+τ).
         """
         s = np.asarray(s, dtype=float)
         y = np.asarray(y, dtype=float)
@@ -178,6 +291,18 @@ class Flow:
 
         Uses Dilation.lognorm1 and :meth:`shat1` (plain floats) and small mat-vecs; agrees
         with :meth:`advance` to rounding (falls back to it at extreme scales).
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        x : array_like
+            One state (n,).
+
+        Returns
+        -------
+        ndarray
+            (n,) x(t+τ).
         """
         dil = self.dil
         x = np.asarray(x, dtype=float)
@@ -194,7 +319,20 @@ class Flow:
         return dil.apply(sigma, w.real)
 
     def advance(self, tau, x):
-        """x(t+τ) = Q_τ(‖x‖_d) x (eq:hom_sol) for x (n,) or (N, n)."""
+        """x(t+τ) = Q_τ(‖x‖_d) x (equation (14)) for x (n,) or (N, n).
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        x : array_like
+            (n,) or (N, n).
+
+        Returns
+        -------
+        ndarray
+            x(t+τ), the shape of ``x``.
+        """
         x = np.asarray(x, dtype=float)
         single = x.ndim == 1
         X = np.atleast_2d(x)
@@ -229,6 +367,13 @@ class ClosedLoopQuadrature:
     (the rotation e^{Ãŝ} turns by at most 2 rad over the window). The node count is the
     smallest (at most :data:`QUAD_NODES_MAX`) whose estimated error at ``delta_nodes`` =
     min(delta_max, 2·delta_switch) is below 1e-18 (``nodes`` overrides it).
+
+    Parameters
+    ----------
+    flow : Flow
+        The design's closed-form flow (rotation form and dilation).
+    nodes : int, optional
+        Number of Gauss–Legendre nodes (default: chosen as described).
     """
 
     def __init__(self, flow: Flow, nodes: int | None = None):
@@ -274,7 +419,18 @@ class ClosedLoopQuadrature:
     def kappa(self, deltas: np.ndarray) -> np.ndarray:
         """κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖ (P-induced), the cancellation factor of the direct
         formula F y + L Q y at the step δĥ, from one ZOH at ĥ and the dilation identities
-        F_{e^{−μs}h} = d(s)F_h d(−s), L likewise (proof of Lemma 1)."""
+        F_{e^{−μs}h} = d(s)F_h d(−s), L likewise (proof of Lemma 1).
+
+        Parameters
+        ----------
+        deltas : ndarray
+            δ values (units of ĥ).
+
+        Returns
+        -------
+        ndarray
+            κ(δ).
+        """
         from .sampling import closed_loop_matrices
 
         d = self.flow.design
@@ -285,24 +441,70 @@ class ClosedLoopQuadrature:
         return dil.opnorm(D @ cl.Fh @ Dm) + dil.opnorm(D @ cl.Lh @ Dm)
 
     def mus_limit(self, tau: float) -> float:
-        """ln(delta_switch / (|μ|ρτ)): the quadrature is used where μ·s ≤ this."""
+        """ln(delta_switch / (|μ|ρτ)): the quadrature is used where μ·s ≤ this.
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+
+        Returns
+        -------
+        float
+        """
         if self.delta_switch <= 0:
             return -math.inf
         return math.log(self.delta_switch / (abs(self.mu) * self.rho * tau))
 
     def expA(self, t):
-        """e^{At} = Σ_{k<n} t^k A^k/k! (A nilpotent) for scalar t: (n, n)."""
+        """e^{At} = Σ_{k<n} t^k A^k/k! (A nilpotent) for scalar t: (n, n).
+
+        Parameters
+        ----------
+        t : float
+            Time.
+
+        Returns
+        -------
+        ndarray
+        """
         return np.tensordot(float(t) ** np.arange(self.n), self.Ak, axes=1)
 
     def expA_B(self, t):
-        """e^{At}B for an array t (q,): (q, n)."""
+        """e^{At}B for an array t (q,): (q, n).
+
+        Parameters
+        ----------
+        t : array_like
+            (q,) times.
+
+        Returns
+        -------
+        ndarray
+        """
         return np.power.outer(np.asarray(t, dtype=float), np.arange(self.n)) @ self.AkB
 
     def inputs(self, tau, s, y, kval=None):
         """u(x(τc_j)) at every node for states s (N,) (or any shape), y = d(−s)x.
 
         ``kval(ŝ)`` gives K e^{Ãŝ}y for the states (same shape as s); by default from
-        the flow's rotation coordinates of ``y`` (N, n). Returns (q, *s.shape)."""
+        the flow's rotation coordinates of ``y`` (N, n). Returns (q, *s.shape).
+
+        Parameters
+        ----------
+        tau : float or array_like
+            Window(s), broadcast with ``s``.
+        s : array_like
+            ln‖x‖_d of the states.
+        y : ndarray or None
+            (N, n) d(−s)x (unused when ``kval`` is given).
+        kval : callable, optional
+            ŝ ↦ K e^{Ãŝ}y for the states.
+
+        Returns
+        -------
+        ndarray
+        """
         fl = self.flow
         if kval is None:
             ry = np.asarray(y) @ fl.right.T
@@ -321,12 +523,46 @@ class ClosedLoopQuadrature:
 
     def integrate(self, tau, s, y, G, kval=None):
         """Σ_j G_j u(x(τc_j)): ``G`` (q,) or (q, m) includes the weights and the interval
-        length. Returns s.shape or (*s.shape, m)."""
+        length. Returns s.shape or (*s.shape, m).
+
+        Parameters
+        ----------
+        tau : float or array_like
+            Window(s), broadcast with ``s``.
+        s : array_like
+            ln‖x‖_d of the states.
+        y : ndarray or None
+            (N, n) d(−s)x.
+        G : array_like
+            (q,) or (q, m) weights.
+        kval : callable, optional
+            As in :meth:`inputs`.
+
+        Returns
+        -------
+        ndarray
+        """
         U = self.inputs(tau, s, y, kval)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
 
     def integrate1(self, tau: float, s: float, y, G):
-        """Single-state :meth:`integrate` (vectorized over the nodes): (m,)."""
+        """Single-state :meth:`integrate` (vectorized over the nodes): (m,).
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        s : float
+            ln‖x‖_d.
+        y : ndarray
+            (n,) d(−s)x.
+        G : array_like
+            (q,) or (q, m) weights.
+
+        Returns
+        -------
+        ndarray
+        """
         fl, mu = self.flow, self.mu
         a = mu * s + math.log(abs(mu) * self.rho * tau)  # ln δ_eff
         if not (a < 0.0 and (1.0 + mu) * s < 700.0):  # outside the quadrature's range

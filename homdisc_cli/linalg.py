@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from .errors import DesignError
 
@@ -11,12 +12,35 @@ from .errors import DesignError
 RANK_RTOL = 1e-9
 
 
-def controllability_index(A: np.ndarray, B: np.ndarray) -> tuple[int | None, int]:
-    """(ñ, r): ñ the smallest k with rank[B, AB, …, A^{k−1}B] = n (None if none),
-    r the rank of the full controllability matrix [B, AB, …, A^{n−1}B].
+def controllability_index(A: npt.ArrayLike, B: npt.ArrayLike) -> tuple[int | None, int]:
+    """Controllability index and rank of the pair (A, B).
 
     The rank test is relative (see :data:`RANK_RTOL`), so rounded user matrices and
-    badly scaled pairs are judged alike. Raises OverflowError when the powers overflow.
+    badly scaled pairs are judged alike.
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) state matrix.
+    B : array_like
+        (n, m) input matrix.
+
+    Returns
+    -------
+    n_tilde : int or None
+        The smallest k with rank[B, AB, …, A^{k−1}B] = n (None if there is none).
+    rank : int
+        The rank of [B, AB, …, A^{n−1}B].
+
+    Raises
+    ------
+    OverflowError
+        When the powers A^k B overflow.
+
+    Examples
+    --------
+    >>> controllability_index([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]])
+    (2, 2)
     """
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
@@ -40,30 +64,81 @@ def controllability_index(A: np.ndarray, B: np.ndarray) -> tuple[int | None, int
     return None, rank
 
 
-def ctrb_index(A: np.ndarray, B: np.ndarray) -> int | None:
-    """ñ: the smallest k with rank[B, AB, ..., A^{k-1}B] = n (thm:hom_control, item 1);
-    ``None`` when the pair (A, B) is not controllable."""
+def ctrb_index(A: npt.ArrayLike, B: npt.ArrayLike) -> int | None:
+    """ñ, the smallest k with rank[B, AB, ..., A^{k-1}B] = n (Theorem 3, item 1).
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) state matrix.
+    B : array_like
+        (n, m) input matrix.
+
+    Returns
+    -------
+    int or None
+        ñ, or None when (A, B) is not controllable (or the powers overflow).
+    """
     try:
         return controllability_index(A, B)[0]
     except OverflowError:
         return None
 
 
-def nilpotency_residual(A: np.ndarray) -> float:
-    """‖A^n‖ / max(‖A‖, 1)^n: zero exactly when A is nilpotent."""
+def nilpotency_residual(A: npt.ArrayLike) -> float:
+    """‖A^n‖ / max(‖A‖, 1)^n: zero exactly when A is nilpotent.
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) matrix.
+
+    Returns
+    -------
+    float
+        The relative residual (spectral norms).
+    """
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     scale = max(np.linalg.norm(A, 2), 1.0)
     return float(np.linalg.norm(np.linalg.matrix_power(A / scale, n), 2))
 
 
-def is_nilpotent(A: np.ndarray, tol: float = 1e-6) -> bool:
-    """Nilpotency test tolerant to rounded user input (A^n ≈ 0 relative to ‖A‖^n)."""
+def is_nilpotent(A: npt.ArrayLike, tol: float = 1e-6) -> bool:
+    """Nilpotency test tolerant to rounded user input (A^n ≈ 0 relative to ‖A‖^n).
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) matrix.
+    tol : float
+        Largest accepted :func:`nilpotency_residual`.
+
+    Returns
+    -------
+    bool
+    """
     return nilpotency_residual(A) <= tol
 
 
-def spd_sqrt(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(P^{1/2}, P^{-1/2}) of a symmetric positive definite matrix."""
+def spd_sqrt(P: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(P^{1/2}, P^{-1/2}) of a symmetric positive definite matrix.
+
+    Parameters
+    ----------
+    P : array_like
+        (n, n) symmetric positive definite matrix (symmetrized first).
+
+    Returns
+    -------
+    root, inverse_root : ndarray
+        The symmetric square root and its inverse.
+
+    Raises
+    ------
+    DesignError
+        When P is not positive definite.
+    """
     P = 0.5 * (np.asarray(P, dtype=float) + np.asarray(P, dtype=float).T)
     w, U = np.linalg.eigh(P)
     if w[0] <= 0:
@@ -72,16 +147,44 @@ def spd_sqrt(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (U * s) @ U.T, (U / s) @ U.T
 
 
-def p_opnorm(M: np.ndarray, P: np.ndarray) -> float:
-    """Operator norm induced by ‖x‖ = sqrt(xᵀPx): ‖P^{1/2} M P^{-1/2}‖₂."""
+def p_opnorm(M: npt.ArrayLike, P: npt.ArrayLike) -> float:
+    """Operator norm induced by ‖x‖ = sqrt(xᵀPx): ‖P^{1/2} M P^{-1/2}‖₂.
+
+    (A design's :meth:`~homdisc_cli.dilation.Dilation.opnorm` is the batched version
+    with P^{±1/2} precomputed.)
+
+    Parameters
+    ----------
+    M : array_like
+        (n, n) matrix.
+    P : array_like
+        (n, n) symmetric positive definite weight.
+
+    Returns
+    -------
+    float
+    """
     Ph, Pmh = spd_sqrt(P)
     return float(np.linalg.norm(Ph @ M @ Pmh, 2))
 
 
-def norm2(X, axis: int = -1):
-    """Euclidean norm along ``axis`` without overflow or underflow for entries near the
-    float limits (scaled by max|x_i|); inf only when the norm itself exceeds the range,
-    nan propagates."""
+def norm2(X: npt.ArrayLike, axis: int = -1):
+    """Euclidean norm along ``axis`` without overflow or underflow near the float limits.
+
+    Scaled by max|x_i|; inf only when the norm itself exceeds the range, NaN propagates.
+
+    Parameters
+    ----------
+    X : array_like
+        Vector or array.
+    axis : int
+        The axis of the vectors.
+
+    Returns
+    -------
+    float or ndarray
+        The norms (a float for a 1-D input).
+    """
     X = np.asarray(X, dtype=float)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         m = np.max(np.abs(X), axis=axis, keepdims=True)
@@ -93,4 +196,15 @@ def norm2(X, axis: int = -1):
 
 
 def sym(M: np.ndarray) -> np.ndarray:
+    """The symmetric part (M + Mᵀ)/2.
+
+    Parameters
+    ----------
+    M : ndarray
+        Square matrix.
+
+    Returns
+    -------
+    ndarray
+    """
     return 0.5 * (M + M.T)

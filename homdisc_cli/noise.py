@@ -1,4 +1,4 @@
-"""Additive perturbations q_p and measurement noise q_m (SPEC §9, Theorems thm:ISS0, thm:ISS).
+"""Additive perturbations q_p and measurement noise q_m (the perturbed loops of Theorems 6 and 7).
 
     x' = A x + B u + q_p(t),    u = ũ_h(x(t_k) + q_m(t_k))    on [t_k, t_{k+1}).
 
@@ -56,7 +56,37 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Signal:
-    """A perturbation or measurement-noise signal (see the module docstring)."""
+    """A perturbation or measurement-noise signal (see the module docstring).
+
+    Parameters
+    ----------
+    kind : str
+        ``none``, ``uniform``, ``sinusoid`` or ``gaussian``.
+    amplitude : float
+        Half-width of ``uniform``, amplitude of ``sinusoid`` (≥ 0).
+    frequency : float
+        Angular frequency of ``sinusoid`` in rad/s (≥ 0).
+    phase : float
+        Phase of ``sinusoid`` (rad).
+    std : float
+        Standard deviation of ``gaussian`` (≥ 0).
+    clip : float, optional
+        Clip level of ``gaussian`` (default 3·std).
+    seed : int
+        Seed of the random kinds.
+    role : int
+        :data:`ROLE_PERTURBATION` or :data:`ROLE_MEASUREMENT` (independent streams).
+
+    Raises
+    ------
+    SpecError
+        For an unknown kind or a negative / non-finite parameter.
+
+    Examples
+    --------
+    >>> Signal(kind="uniform", amplitude=0.1, seed=1).sequence(2, 3, 0.01).shape
+    (2, 3)
+    """
 
     kind: str = "none"
     amplitude: float = 0.0
@@ -98,6 +128,12 @@ class Signal:
         return self.clip if self.clip is not None else 3.0 * self.std
 
     def describe(self) -> dict:
+        """The parameters that matter for this kind, as a JSON-ready dict.
+
+        Returns
+        -------
+        dict
+        """
         d = {"kind": self.kind}
         if self.kind in ("uniform", "sinusoid"):
             d["amplitude"] = self.amplitude
@@ -113,10 +149,31 @@ class Signal:
 
     # ------------------------------------------------------------ values
     def rng(self) -> np.random.Generator:
+        """A fresh generator of this signal's stream (seed and role).
+
+        Returns
+        -------
+        numpy.random.Generator
+        """
         return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(self.role,)))
 
     def sequence(self, K: int, n: int, h: float) -> np.ndarray:
-        """q(t_k), k = 0..K−1, as a (K, n) array (t_k = k h). Deterministic in the seed."""
+        """q(t_k), k = 0..K−1 (t_k = k h). Deterministic in the seed.
+
+        Parameters
+        ----------
+        K : int
+            Number of samples.
+        n : int
+            Number of state components.
+        h : float
+            Sampling period.
+
+        Returns
+        -------
+        ndarray
+            (K, n).
+        """
         K, n = int(K), int(n)
         if self.is_zero:
             return np.zeros((K, n))
@@ -130,13 +187,39 @@ class Signal:
         return np.repeat(v[:, None], n, axis=1)
 
     def sinusoid_at(self, t, n: int) -> np.ndarray:
-        """Value of a sinusoid at time(s) t: (n,) for scalar t, (len(t), n) for an array."""
+        """Value of a sinusoid at time(s) t.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s).
+        n : int
+            Number of state components.
+
+        Returns
+        -------
+        ndarray
+            (n,) for a scalar t, (len(t), n) for an array.
+        """
         v = self.amplitude * np.sin(self.frequency * np.asarray(t, dtype=float) + self.phase)
         return np.multiply.outer(v, np.ones(n))
 
 
 def signal_from_spec(sig, role: int) -> Signal | None:
-    """Build a :class:`Signal` from a ``config.NoiseSignal`` (or None); None if zero."""
+    """Build a :class:`Signal` from a ``config.NoiseSignal``.
+
+    Parameters
+    ----------
+    sig : NoiseSignal or None
+        The spec's signal section.
+    role : int
+        :data:`ROLE_PERTURBATION` or :data:`ROLE_MEASUREMENT`.
+
+    Returns
+    -------
+    Signal or None
+        None when ``sig`` is None or the signal is identically zero.
+    """
     if sig is None:
         return None
     s = Signal(
@@ -157,6 +240,17 @@ class PerturbationEffect:
 
     ``w(tau, k)`` = ∫₀^τ e^{A(τ−s)} q_p(t_k + s) ds for the τ given at construction
     (the full period h, plus any inter-sample offsets).
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) state matrix.
+    signal : Signal
+        The perturbation q_p.
+    h : float
+        Sampling period.
+    taus : sequence of float
+        Extra offsets τ ∈ (0, h) (dense output inside the sample interval).
     """
 
     def __init__(self, A, signal: Signal, h: float, taus=()):
@@ -177,10 +271,19 @@ class PerturbationEffect:
             self.CS = np.stack([expm(M * t)[:n, n:] for t in self.taus])  # (J+1, n, 2)
 
     def effects(self, q: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """w for every sample k and every τ: (K, J+1, n).
+        """w for every sample k and every τ.
 
-        ``q`` (K, n): the held values q_k (ignored for a sinusoid); ``t`` (K,): the t_k.
-        Index 0 along the second axis is τ = h (the full sample).
+        Parameters
+        ----------
+        q : ndarray
+            (K, n) the held values q_k (ignored for a sinusoid).
+        t : ndarray
+            (K,) the sample times t_k.
+
+        Returns
+        -------
+        ndarray
+            (K, J+1, n); index 0 along the second axis is τ = h (the full sample).
         """
         if self.signal.held:
             return np.einsum("jab,kb->kja", self.G, q)

@@ -1,10 +1,10 @@
 """Sampled-time implementations of the homogeneous controller (section "Discretization of
-Homogeneous Control" of the paper; SPEC §6).
+Homogeneous Control" of the paper).
 
-- zero-order hold (eq:dicrete_model): A_h = e^{hA}, B_h = ∫₀ʰ e^{sA} B ds;
-- W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] (eq:W);
-- schemes: ``explicit`` (eq:exp_dicr), ``full`` (eq:hom_consist_full), ``consistent``
-  (eq:hom_consist_reduced), ``semi_implicit`` (HCS Toolbox ``si_hpc``, a comparator),
+- zero-order hold (equation (18)): A_h = e^{hA}, B_h = ∫₀ʰ e^{sA} B ds;
+- W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] (equation (20));
+- schemes: ``explicit`` (equation (41)), ``full`` (equation (21)), ``consistent``
+  (equation (22)), ``semi_implicit`` (HCS Toolbox ``si_hpc``, a comparator),
   ``continuous`` (sampling-free reference, exact via Q_τ).
 
 Everything that depends only on (design, h) is computed once in :class:`Sampler`.
@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from dataclasses import fields as dataclass_fields
 
 import numpy as np
+import numpy.typing as npt
 from scipy.linalg import expm
 
 from .control import continuous_control, continuous_control1, gain_matrix
@@ -28,8 +29,29 @@ from .registry import SAMPLER_SCHEMES, SCHEMES, check_name
 from .scheme import Scheme as SchemeProtocol
 
 
-def zoh(A, B, h: float):
-    """(A_h, B_h) of eq:dicrete_model from one expm of the augmented (n+m)×(n+m) matrix."""
+def zoh(A: npt.ArrayLike, B: npt.ArrayLike, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order hold (A_h, B_h) of equation (18), from one expm of the augmented matrix.
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) state matrix.
+    B : array_like
+        (n, m) input matrix.
+    h : float
+        Sampling period.
+
+    Returns
+    -------
+    Ah, Bh : ndarray
+        e^{hA} (n, n) and ∫₀ʰ e^{sA} ds B (n, m).
+
+    Examples
+    --------
+    >>> Ah, Bh = zoh([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], 0.5)
+    >>> [round(v, 12) for v in Bh.ravel()]
+    [0.125, 0.5]
+    """
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     B = np.asarray(B, dtype=float).reshape(n, -1)
@@ -40,14 +62,40 @@ def zoh(A, B, h: float):
     return E[:n, :n], E[:n, n:]
 
 
-def zoh_integral(A, h: float):
-    """∫₀ʰ e^{sA} ds (the one-sample effect of a constant additive perturbation)."""
+def zoh_integral(A: npt.ArrayLike, h: float) -> np.ndarray:
+    """∫₀ʰ e^{sA} ds, the one-sample effect of a constant additive perturbation.
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) state matrix.
+    h : float
+        Interval length.
+
+    Returns
+    -------
+    ndarray
+        (n, n).
+    """
     n = np.asarray(A).shape[0]
     return zoh(A, np.eye(n), h)[1]
 
 
-def controllability_Wh(Ah, Bh):
-    """W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] of eq:W."""
+def controllability_Wh(Ah: np.ndarray, Bh: np.ndarray) -> np.ndarray:
+    """W_h = [B_h, A_h B_h, …, A_h^{n−1} B_h] of equation (20).
+
+    Parameters
+    ----------
+    Ah : ndarray
+        (n, n) sampled state matrix.
+    Bh : ndarray
+        (n, m) sampled input matrix.
+
+    Returns
+    -------
+    ndarray
+        (n, n·m).
+    """
     n = Ah.shape[0]
     cols, c = [], Bh
     for _ in range(n):
@@ -60,9 +108,28 @@ def controllability_Wh(Ah, Bh):
 class ClosedLoopMatrices:
     """The matrices of the consistent discretization at one step h (single input).
 
-    ``Ah``, ``Bh`` (zero-order hold), ``Wh`` = [B_h, A_hB_h, …, A_h^{n−1}B_h] and its
-    inverse, ``W1`` (W_h at h = 1, None outside Assumption 1), ``Ahn`` = A_hⁿ, ``wn`` =
-    e_nᵀW_h⁻¹, ``wnAhn`` = e_nᵀW_h⁻¹A_hⁿ, ``Lh`` = B_h e_nᵀW_h⁻¹, ``Fh`` = A_h − L_hA_hⁿ.
+    Parameters
+    ----------
+    Ah : ndarray
+        e^{hA}.
+    Bh : ndarray
+        ∫₀ʰ e^{sA} ds B.
+    Wh : ndarray
+        [B_h, A_hB_h, …, A_h^{n−1}B_h].
+    Wh_inv : ndarray
+        W_h⁻¹.
+    W1 : ndarray or None
+        W_h at h = 1 (None outside Assumption 1).
+    Ahn : ndarray
+        A_hⁿ.
+    wn : ndarray
+        e_nᵀW_h⁻¹.
+    wnAhn : ndarray
+        e_nᵀW_h⁻¹A_hⁿ.
+    Lh : ndarray
+        B_h e_nᵀW_h⁻¹ (equation (24)).
+    Fh : ndarray
+        A_h − L_hA_hⁿ (equation (24)).
     """
 
     Ah: np.ndarray
@@ -197,15 +264,36 @@ class Sampler:
 
     # -------------------------------------------------------------- pieces
     def Qx(self, x):
-        """Q_{nh}(‖x‖_d) x, batched (N, n)."""
+        """Q_{nh}(‖x‖_d) x, the exact closed loop over the window nh.
+
+        Parameters
+        ----------
+        x : array_like
+            One state (n,) or a batch (N, n).
+
+        Returns
+        -------
+        ndarray
+            The shape of ``x``.
+        """
         return self.flow.advance(self.tau, x)
 
     def consistent_u(self, x):
-        """ũ_h(x) = e_nᵀW_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_reduced): (N,) for (N, n).
+        """ũ_h(x) = e_nᵀW_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x, the consistent control (equation (22)).
 
         States far from the time scale of the window nh use the cancellation-free
         quadrature form (:class:`~homdisc_cli.flow.ClosedLoopQuadrature`), the others the
         direct formula.
+
+        Parameters
+        ----------
+        x : array_like
+            One state (n,) or a batch (N, n).
+
+        Returns
+        -------
+        float or ndarray
+            ũ_h(x), (N,) for a batch.
         """
         return self._blocks(x, last_only=True)
 
@@ -238,6 +326,15 @@ class Sampler:
         ``__init__``): no numpy call on the way; agrees with the batch path to rounding.
         Extreme scales (|σ|·max|λ| ≥ 600) and G_d without a real eigendecomposition go
         through Flow.advance1 (overflow-safe).
+
+        Parameters
+        ----------
+        x : array_like
+            One state (n,).
+
+        Returns
+        -------
+        float
         """
         x = np.asarray(x, dtype=float)
         t = self._u1
@@ -267,7 +364,18 @@ class Sampler:
         return q - lin
 
     def full_block1(self, x):
-        """Single-state fast path of :meth:`full_block`: (n,) -> (n,)."""
+        """Single-state fast path of :meth:`full_block`.
+
+        Parameters
+        ----------
+        x : array_like
+            One state (n,).
+
+        Returns
+        -------
+        ndarray
+            (n,) the block [u_{k+n−1}, …, u_k].
+        """
         x = np.asarray(x, dtype=float)
         if self.quad_G is not None:
             s, y = self.design.dil.lognorm1(x)
@@ -276,22 +384,66 @@ class Sampler:
         return self.Wh_inv @ (self.flow.advance1(self.tau, x) - self.Ahn @ x)
 
     def full_block(self, x):
-        """Stacked [u_{k+n−1}; …; u_k] = W_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (eq:hom_consist_full);
-        quadrature form by the same rule as :meth:`consistent_u`."""
+        """Stacked [u_{k+n−1}; …; u_k] = W_h⁻¹(Q_{nh}(‖x‖_d) − A_h^n) x (equation (21)),
+        the quadrature form by the same rule as :meth:`consistent_u`.
+
+        Parameters
+        ----------
+        x : array_like
+            One state (n,) or a batch (N, n).
+
+        Returns
+        -------
+        ndarray
+            The shape of ``x``.
+        """
         return self._blocks(x, last_only=False)
 
     def consistent_gain(self, r):
-        """K̃_h(r) = e_nᵀW_h⁻¹(Q_{nh}(r) − A_h^n): (n,) for scalar r, (N, n) for an array."""
+        """K̃_h(r) = e_nᵀW_h⁻¹(Q_{nh}(r) − A_h^n), the gain of ũ_h(x) = K̃_h(‖x‖_d)x.
+
+        Parameters
+        ----------
+        r : float or array_like
+            Homogeneous norm value(s) ‖x‖_d.
+
+        Returns
+        -------
+        ndarray
+            (n,) for a scalar r, (N, n) for an array.
+        """
         Q = self.flow.Q(self.tau, r)
         return np.einsum("j,...jk->...k", self.wn, Q) - self.wnAhn
 
     def M(self, r):
-        """M_h(r) = F_h + L_h Q_{nh}(r) (closed loop x_{k+1} = M_h(‖x_k‖_d) x_k)."""
+        """M_h(r) = F_h + L_h Q_{nh}(r) (closed loop x_{k+1} = M_h(‖x_k‖_d) x_k).
+
+        Parameters
+        ----------
+        r : float or array_like
+            Homogeneous norm value(s).
+
+        Returns
+        -------
+        ndarray
+            (n, n), or (N, n, n) for an array r.
+        """
         Q = self.flow.Q(self.tau, r)
         return self.Fh + np.einsum("ij,...jk->...ik", self.Lh, Q)
 
     def z(self, x):
-        """One step of the consistent closed loop, eq:disc_time_z: z_h(x) = M_h(‖x‖_d) x."""
+        """One step of the consistent closed loop, equation (26): z_h(x) = M_h(‖x‖_d) x.
+
+        Parameters
+        ----------
+        x : array_like
+            One state (n,) or a batch (N, n).
+
+        Returns
+        -------
+        ndarray
+            The shape of ``x``.
+        """
         x = np.asarray(x, dtype=float)
         X = np.atleast_2d(x)
         out = X @ self.Fh.T + (self.Qx(X) @ self.wn)[:, None] * self.Bh[:, 0]
@@ -307,6 +459,15 @@ class Scheme(SchemeProtocol):
     ``batch(X)`` evaluates a stateless scheme on (N, n) states -> (N, m).
     ``exact_flow`` marks the sampling-free reference (the simulator then propagates
     with Q_h instead of the zero-order hold).
+
+    Parameters
+    ----------
+    design : Design
+        The homogeneous design.
+    h : float
+        Sampling period.
+    sampler : Sampler, optional
+        Shared precomputation for (design, h).
     """
 
     name = "scheme"
@@ -321,30 +482,87 @@ class Scheme(SchemeProtocol):
         """Forget any internal state (start of a new trajectory)."""
 
     def batch(self, X):
+        """The inputs for a batch of states (stateless schemes).
+
+        Parameters
+        ----------
+        X : array_like
+            (N, n) measured states.
+
+        Returns
+        -------
+        ndarray
+            (N, m) inputs.
+        """
         raise NotImplementedError
 
     def control(self, x):
+        """The input u_k for the measured state x_k.
+
+        Parameters
+        ----------
+        x : array_like
+            (n,) measured state x_k.
+
+        Returns
+        -------
+        ndarray
+            (m,) the input u_k.
+        """
         return self.batch(np.asarray(x, dtype=float)[None])[0]
 
 
 class ExplicitScheme(Scheme):
-    """u_k = u(x_k), eq:exp_dicr."""
+    """u_k = u(x_k), equation (41)."""
 
     name = "explicit"
 
     def batch(self, X):
+        """The inputs for a batch of states (stateless schemes).
+
+        Parameters
+        ----------
+        X : array_like
+            (N, n) measured states.
+
+        Returns
+        -------
+        ndarray
+            (N, m) inputs.
+        """
         return continuous_control(self.design, np.atleast_2d(X))
 
     def control(self, x):
+        """The input u_k for the measured state x_k.
+
+        Parameters
+        ----------
+        x : array_like
+            (n,) measured state x_k.
+
+        Returns
+        -------
+        ndarray
+            (m,) the input u_k.
+        """
         return continuous_control1(self.design, x)
 
 
 class ContinuousScheme(ExplicitScheme):
     """Sampling-free closed loop (reference): u(t) = u(x(t)), propagated exactly by Q_τ.
 
-    ``advance(tau, x)`` is the exact closed-loop flow x(t+τ) = Q_τ(‖x‖_d)x (cor:hom_solution);
+    ``advance(tau, x)`` is the exact closed-loop flow x(t+τ) = Q_τ(‖x‖_d)x (Corollary 1);
     ``continuous(x)`` is u(x), for simulators that must integrate the loop themselves
     (e.g. under an additive perturbation).
+
+    Parameters
+    ----------
+    design : Design
+        The homogeneous design.
+    h : float
+        Sampling period.
+    sampler : Sampler, optional
+        Shared precomputation for (design, h).
     """
 
     name = "continuous"
@@ -355,28 +573,88 @@ class ContinuousScheme(ExplicitScheme):
         self.flow = sampler.flow if sampler is not None else Flow(design)
 
     def advance(self, tau, x):
+        """The exact sampling-free closed loop over τ (Corollary 1).
+
+        Parameters
+        ----------
+        tau : float
+            Time step.
+        x : array_like
+            (n,) or (N, n).
+
+        Returns
+        -------
+        ndarray
+            x(t+τ) of the sampling-free loop.
+        """
         if np.ndim(x) == 1 and np.ndim(tau) == 0:
             return self.flow.advance1(tau, x)
         return self.flow.advance(tau, x)
 
     def continuous(self, x):
+        """u(x) of the sampling-free loop (for simulators that integrate it).
+
+        Parameters
+        ----------
+        x : array_like
+            (n,) state.
+
+        Returns
+        -------
+        ndarray
+            (m,) u(x).
+        """
         return continuous_control1(self.design, x)
 
 
 class ConsistentScheme(Scheme):
-    """u_k = ũ_h(x_k) = K̃_h(‖x_k‖_d) x_k, eq:hom_consist_reduced."""
+    """u_k = ũ_h(x_k) = K̃_h(‖x_k‖_d) x_k, equation (22)."""
 
     name = "consistent"
 
     def batch(self, X):
+        """The inputs for a batch of states (stateless schemes).
+
+        Parameters
+        ----------
+        X : array_like
+            (N, n) measured states.
+
+        Returns
+        -------
+        ndarray
+            (N, m) inputs.
+        """
         return self.sampler.consistent_u(np.atleast_2d(X))[:, None]
 
     def control(self, x):
+        """The input u_k for the measured state x_k.
+
+        Parameters
+        ----------
+        x : array_like
+            (n,) measured state x_k.
+
+        Returns
+        -------
+        ndarray
+            (m,) the input u_k.
+        """
         return np.array([self.sampler.consistent_u1(x)])
 
 
 class FullScheme(Scheme):
-    """eq:hom_consist_full: every n samples, the n inputs computed from x_k."""
+    """Equation (21): every n samples, the n inputs computed from x_k.
+
+    Parameters
+    ----------
+    design : Design
+        The homogeneous design.
+    h : float
+        Sampling period.
+    sampler : Sampler, optional
+        Shared precomputation for (design, h).
+    """
 
     name = "full"
     stateful = True
@@ -389,9 +667,38 @@ class FullScheme(Scheme):
         self._queue = []
 
     def batch(self, X):
+        """The inputs for a batch of states (stateless schemes).
+
+        Parameters
+        ----------
+        X : array_like
+            (N, n) measured states.
+
+        Returns
+        -------
+        ndarray
+            (N, m) inputs.
+
+        Raises
+        ------
+        DesignError
+            Always: the scheme is stateful.
+        """
         raise DesignError("the full scheme is stateful; call control() sample by sample")
 
     def control(self, x):
+        """The input u_k for the measured state x_k.
+
+        Parameters
+        ----------
+        x : array_like
+            (n,) measured state x_k.
+
+        Returns
+        -------
+        ndarray
+            (m,) the input u_k.
+        """
         if not self._queue:
             block = self.sampler.full_block1(x)
             # block = [u_{k+n-1}, ..., u_k]: apply in time order
@@ -405,6 +712,18 @@ class SemiImplicitScheme(Scheme):
     name = "semi_implicit"
 
     def control(self, x):
+        """The input u_k for the measured state x_k.
+
+        Parameters
+        ----------
+        x : array_like
+            (n,) measured state x_k.
+
+        Returns
+        -------
+        ndarray
+            (m,) the input u_k.
+        """
         d = self.design
         x = np.asarray(x, dtype=float)
         s, _ = d.dil.lognorm1(x)
@@ -420,6 +739,18 @@ class SemiImplicitScheme(Scheme):
             return Kx @ np.linalg.solve(Msys, x)
 
     def batch(self, X):
+        """The inputs for a batch of states (stateless schemes).
+
+        Parameters
+        ----------
+        X : array_like
+            (N, n) measured states.
+
+        Returns
+        -------
+        ndarray
+            (N, m) inputs.
+        """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         d = self.design
         Kx = gain_matrix(d, X)  # (N, m, n)
@@ -440,7 +771,29 @@ _CLASSES = {
 
 
 def make_scheme(name: str, design, h: float, sampler: Sampler | None = None) -> Scheme:
-    """Build scheme ``name`` (one of :data:`SCHEMES`) for (design, h)."""
+    """Build the sampled-time scheme ``name`` for (design, h).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`SCHEMES` (``explicit``, ``full``, ``consistent``,
+        ``semi_implicit``, ``continuous``).
+    design : Design
+        The homogeneous design.
+    h : float
+        Sampling period.
+    sampler : Sampler, optional
+        Shared precomputation for (design, h) (built when a scheme needs one).
+
+    Returns
+    -------
+    Scheme
+
+    Raises
+    ------
+    DesignError
+        For an unknown name, or the continuous reference with μ = 0.
+    """
     check_name(name, SCHEMES, "scheme", error=DesignError)
     needs_sampler = name in SAMPLER_SCHEMES
     if needs_sampler and sampler is None:

@@ -1,4 +1,4 @@
-"""Sampled-data simulator and metrics (SPEC §9, §11). Numeric only: no I/O.
+"""Sampled-data simulator and metrics. Numeric only: no I/O.
 
 Plant x' = A x + B u + q_p(t) with u = u_k held on [t_k, t_{k+1}), t_k = k h, and
 u_k = scheme.control(x_k + q_m(t_k)). Between samples the plant is propagated exactly
@@ -19,7 +19,7 @@ q_m(t) is the held value of the current sample for random kinds, and the sinusoi
 The recorded u_k of an exact-flow scheme is u(x_k + q_m(t_k)) (the instantaneous
 input at the sample, not a held value).
 
-Divergence (SPEC §11): the run stops at the first sample where ‖x‖₂ exceeds
+Divergence: the run stops at the first sample where ‖x‖₂ exceeds
 ``divergence_bound`` or a state or input is not finite; this is a result
 (``metrics["diverged"]``), never an exception, and nothing warns (np.errstate).
 """
@@ -46,12 +46,28 @@ IVP_SUBSTEPS = 20  # RK4 steps per sample for the sampling-free reference with n
 class SimResult:
     """One simulated trajectory.
 
-    ``t`` (K+1,), ``x`` (K+1, n): samples t_k, x_k (K smaller than planned when the run
-    diverged). ``u`` (K_u, m) with K_u = K or K+1: u[k] is the input held on
-    [t_k, t_{k+1}); K_u = K+1 only when the run stopped because u_K itself was not
-    finite. ``t_dense``/``x_dense``: samples plus ``intersample`` exact points inside each
-    interval (None when intersample = 0). ``xm`` (K_u, n): the measured states fed to the
-    controller. ``metrics``: see :func:`compute_metrics`.
+    Parameters
+    ----------
+    name : str
+        The scheme's name.
+    h : float
+        Sampling period.
+    t : ndarray
+        (K+1,) sample times t_k (K smaller than planned when the run diverged).
+    x : ndarray
+        (K+1, n) samples x_k.
+    u : ndarray
+        (K_u, m), K_u = K or K+1: u[k] is the input held on [t_k, t_{k+1}); K_u = K+1
+        only when the run stopped because u_K itself was not finite.
+    metrics : dict
+        See :func:`compute_metrics`.
+    t_dense : ndarray, optional
+        Sample times plus ``intersample`` exact points inside each interval (None when
+        intersample = 0).
+    x_dense : ndarray, optional
+        The states at ``t_dense``.
+    xm : ndarray, optional
+        (K_u, n) the measured states fed to the controller.
     """
 
     name: str
@@ -80,13 +96,46 @@ class SimResult:
 
 
 def n_samples(t_final: float, h: float) -> int:
-    """Number of sampling intervals K in [0, t_final] (t_final rounded down to a multiple
-    of h, with a 1e-9 relative slack so 8.0 / 0.05 gives 160)."""
+    """Number of sampling intervals K in [0, t_final].
+
+    t_final is rounded down to a multiple of h, with a 1e-9 relative slack (so
+    8.0 / 0.05 gives 160).
+
+    Parameters
+    ----------
+    t_final : float
+        Horizon.
+    h : float
+        Sampling period.
+
+    Returns
+    -------
+    int
+        K ≥ 1.
+
+    Examples
+    --------
+    >>> n_samples(8.0, 0.05)
+    160
+    """
     return max(1, int(math.floor(t_final / h * (1.0 + 1e-9) + 1e-9)))
 
 
 def sample_times(K: int, h: float) -> np.ndarray:
-    """t_k = k h for k = 0..K, rounded to 12 significant digits (4.65, not 4.6500000001)."""
+    """t_k = k h for k = 0..K, rounded to 12 significant digits (4.65, not 4.6500000001).
+
+    Parameters
+    ----------
+    K : int
+        Number of intervals.
+    h : float
+        Sampling period.
+
+    Returns
+    -------
+    ndarray
+        (K+1,).
+    """
     t = np.arange(K + 1) * float(h)
     return np.array([float(f"{v:.12g}") for v in t])
 
@@ -100,7 +149,29 @@ def compute_metrics(
     diverged_at: float | None = None,
     reason: str | None = None,
 ) -> dict:
-    """Metrics of SPEC §11 from the samples (t_k, x_k).
+    """The run metrics from the samples (t_k, x_k).
+
+    Parameters
+    ----------
+    t : ndarray
+        (K+1,) sample times.
+    x : ndarray
+        (K+1, n) samples.
+    t_final : float
+        The planned horizon (for the residual window).
+    settle_tol : float
+        ‖x‖₂ threshold of the settling time.
+    diverged : bool
+        The run stopped early (no settling time, no residual).
+    diverged_at : float, optional
+        When it stopped.
+    reason : str, optional
+        Why it stopped.
+
+    Returns
+    -------
+    dict
+        The keys below.
 
     - ``settling_time``: the first sample time t_j with ‖x_k‖₂ ≤ tol for every k ≥ j
       (None if the last sample is above tol, or the run diverged);
@@ -150,11 +221,41 @@ def simulate(
     divergence_bound: float = 1e12,
     intersample: int = 0,
 ) -> SimResult:
-    """Simulate ``scheme`` on x' = Ax + Bu + q_p from ``x0`` over [0, t_final] (see module doc).
+    """Simulate ``scheme`` on x' = Ax + Bu + q_p from ``x0`` over [0, t_final].
 
-    ``perturbation`` / ``measurement``: :class:`~homdisc_cli.noise.Signal` or None.
-    ``intersample``: J exact extra points at t_k + j h/(J+1), j = 1..J, inside each
-    interval (for smooth plots; the metrics use the samples only).
+    See the module docstring for the propagation; a divergence is a result
+    (``metrics["diverged"]``), never an exception.
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) state matrix.
+    B : array_like
+        (n, m) input matrix.
+    h : float
+        Sampling period.
+    scheme : Scheme
+        The controller (``control(x)``; exact-flow schemes also ``advance`` and
+        ``continuous``).
+    x0 : array_like
+        (n,) initial state.
+    t_final : float
+        Horizon.
+    perturbation : Signal, optional
+        Additive perturbation q_p.
+    measurement : Signal, optional
+        Measurement noise q_m.
+    settle_tol : float
+        Threshold of the settling time.
+    divergence_bound : float
+        The run stops when ‖x‖₂ exceeds it.
+    intersample : int
+        J exact extra points at t_k + j h/(J+1), j = 1..J, inside each interval (for
+        smooth plots; the metrics use the samples only).
+
+    Returns
+    -------
+    SimResult
     """
     A = np.asarray(A, dtype=float)
     n = A.shape[0]

@@ -29,7 +29,7 @@ def test_controllability_index():
     assert controllability_index(CHAIN, Bu) == (None, 1)
     assert ctrb_index(CHAIN, Bu) is None
     # badly scaled but controllable: the relative rank test still sees rank n
-    assert ctrb_index(np.diag([1e6, 1e-6, 1.0], 1), np.array([[0.0], [0.0], [1e-8]])) == 3
+    assert ctrb_index(np.diag([1e6, 1e-6], 1), np.array([[0.0], [0.0], [1e-8]])) == 3
 
 
 def test_nilpotency():

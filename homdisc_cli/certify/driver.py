@@ -24,7 +24,18 @@ DEFAULTS = dict(delta_points=200, sphere_points=2000, k_max=10, seed=0, delta_mi
 
 def check_assumptions(design) -> None:
     """Raise :class:`AssumptionError` (naming the failing assumption) unless the design is
-    under Assumption 1 with μ ≠ 0, the setting of Theorem 5."""
+    under Assumption 1 with μ ≠ 0, the setting of Theorem 5.
+
+    Parameters
+    ----------
+    design : Design
+        The design to check.
+
+    Raises
+    ------
+    AssumptionError
+        Naming the failing assumption.
+    """
     if design.m != 1:
         raise AssumptionError(
             f"certify: Assumption 1 requires a single input (m = 1), got m = {design.m}; "
@@ -50,7 +61,22 @@ def check_assumptions(design) -> None:
 
 def sphere_samples(P: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     """``count`` points of the unit P-sphere {‖v‖ = 1}: v = P^{−1/2} g/|g|, g ~ N(0, I)
-    from ``numpy.random.default_rng(seed)`` (deterministic)."""
+    from ``numpy.random.default_rng(seed)`` (deterministic).
+
+    Parameters
+    ----------
+    P : array_like
+        (n, n) weight.
+    count : int
+        Number of points.
+    seed : int
+        Seed of the generator.
+
+    Returns
+    -------
+    ndarray
+        (count, n), unit P-norm rows.
+    """
     P = np.asarray(P, dtype=float)
     n = P.shape[0]
     w, U = np.linalg.eigh(0.5 * (P + P.T))
@@ -64,7 +90,26 @@ def sphere_samples(P: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
 
 
 def delta_grid(r_star: float, points: int, min_fraction: float) -> np.ndarray:
-    """Geometric grid of [min_fraction·r*, r*] with ``points`` points, ending at r*."""
+    """Geometric grid of [min_fraction·r*, r*] with ``points`` points, ending at r*.
+
+    Parameters
+    ----------
+    r_star : float
+        Upper end r*.
+    points : int
+        Number of points (≥ 2).
+    min_fraction : float
+        Lower end as a fraction of r*, in (0, 1).
+
+    Returns
+    -------
+    ndarray
+
+    Raises
+    ------
+    HomdiscError
+        For fewer than 2 points or a fraction outside (0, 1).
+    """
     if points < 2:
         raise HomdiscError("certify: delta_points must be >= 2")
     if not 0 < min_fraction < 1:
@@ -78,10 +123,34 @@ def theta_norms(design, deltas, samples, k_max: int, h: float | None = None) -> 
     """‖Θ_k(δ, v)v‖_d for k = 1..k_max, every δ in ``deltas`` (units of ĥ) and every
     sample v (rows of ``samples``, unit P-norm): array (k_max, len(deltas), len(samples)).
     0 where the trajectory reached the origin, +inf where it diverged. Same kernel as
-    :func:`certify_design` (base step ``h``, default ĥ)."""
+    :func:`certify_design` (base step ``h``, default ĥ).
+
+    Parameters
+    ----------
+    design : Design
+        An Assumption-1 design.
+    deltas : array_like
+        δ values (units of ĥ).
+    samples : array_like
+        (N, n) unit P-norm starting points.
+    k_max : int
+        Number of steps.
+    h : float, optional
+        Base step (default ĥ).
+
+    Returns
+    -------
+    ndarray
+        (k_max, len(deltas), N).
+
+    Raises
+    ------
+    AssumptionError
+        Outside Assumption 1.
+    """
     check_assumptions(design)
     deltas = np.atleast_1d(np.asarray(deltas, dtype=float))
-    hhat = 1.0 / (abs(design.mu) * design.rho * design.n)
+    hhat = design.hhat
     flow = Flow(design)
     base = Sampler(design, hhat if h is None else float(h), flow=flow)
     ker = _Kernel(design, flow, base, deltas)
@@ -105,6 +174,29 @@ def certify_design(
     does not depend on it (tests check this); all δ values are reported in units of ĥ.
     ``progress(done, total)`` is called after each chunk of δ rows of the trajectories.
     Raises :class:`AssumptionError` outside Assumption 1, HomdiscError for bad arguments.
+
+    Parameters
+    ----------
+    design : Design
+        An Assumption-1 design (single input, A nilpotent, μ ≠ 0).
+    h : float, optional
+        Base step h₀ (default ĥ); the result does not depend on it (Lemma 1).
+    delta_points : int
+        Size of the δ grid.
+    sphere_points : int
+        Number of sphere samples.
+    k_max : int
+        Largest k searched.
+    seed : int
+        Seed of the sphere samples.
+    delta_min_fraction : float
+        Smallest δ as a fraction of r*.
+    progress : callable, optional
+        ``progress(done, total)`` after each chunk of δ rows.
+
+    Returns
+    -------
+    Certificate
     """
     t0 = time.perf_counter()
     check_assumptions(design)
@@ -115,7 +207,7 @@ def certify_design(
     delta_points, sphere_points, k_max = int(delta_points), int(sphere_points), int(k_max)
     n, mu, rho = design.n, float(design.mu), float(design.rho)
     dil = design.dil
-    hhat = 1.0 / (abs(mu) * rho * n)
+    hhat = design.hhat
     h0 = hhat if h is None else float(h)
     if not (h0 > 0 and math.isfinite(h0)):
         raise HomdiscError(f"certify: h must be a positive number (got {h})")

@@ -41,7 +41,26 @@ def lower_minus_radius(F: np.ndarray, dil, rho0: float = 1.0) -> float:
     sup{r ∈ (0, rho0] : max_{i=1..n−1} ‖d(−ln rho0) F^i d(ln r)‖ ≤ 1} (μ < 0).
 
     The i = 0 term ‖d(ln(r/rho0))‖ ≤ 1 holds for every r ≤ rho0. Returned in the same
-    units as rho0 (divide by rho0 for the ĥ convention)."""
+    units as rho0 (divide by rho0 for the ĥ convention).
+
+    Parameters
+    ----------
+    F : ndarray
+        F_{h₀} (n, n).
+    dil : Dilation
+        The design's dilation.
+    rho0 : float
+        (ĥ/h₀)^{1/μ}.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    HomdiscError
+        When no r > 0 satisfies the inequality.
+    """
     n = F.shape[0]
     powers = [np.linalg.matrix_power(F, i) for i in range(1, n)]
     if not powers:
@@ -67,7 +86,28 @@ def lower_minus_radius(F: np.ndarray, dil, rho0: float = 1.0) -> float:
 
 def upper_plus_radius(F: np.ndarray, L: np.ndarray, dil, rho0: float = 1.0) -> float:
     """r̄⁺ at a base step with rho0 = (ĥ/h₀)^{1/μ} (μ > 0): (1 + 1e-6) times the smallest r
-    with Σ_{i=1..n} ‖d(−ln r) F^{i−1} L d(ln rho0)‖ ≤ 1 — a bound."""
+    with Σ_{i=1..n} ‖d(−ln r) F^{i−1} L d(ln rho0)‖ ≤ 1 — a bound.
+
+    Parameters
+    ----------
+    F : ndarray
+        F_{h₀} (n, n).
+    L : ndarray
+        L_{h₀} (n, n).
+    dil : Dilation
+        The design's dilation.
+    rho0 : float
+        (ĥ/h₀)^{1/μ}.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    HomdiscError
+        When no finite r satisfies the inequality.
+    """
     n = F.shape[0]
     Dp = dil.d(math.log(rho0))
     terms = np.stack([np.linalg.matrix_power(F, i) @ L @ Dp for i in range(n)])

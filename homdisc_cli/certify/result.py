@@ -15,7 +15,19 @@ ROUNDING_SAFETY = 16.0
 
 @dataclass
 class Radius:
-    """The radius of Lemma 2 that defines r*."""
+    """The radius of Lemma 2 that defines r*.
+
+    Parameters
+    ----------
+    name : str
+        ``r_lower_minus`` or ``r_upper_plus_bound``.
+    value : float
+        The radius (ĥ convention).
+    is_bound : bool
+        True for the bound r̄⁺ (not the exact value).
+    description : str
+        What was computed, in words.
+    """
 
     name: str  # "r_lower_minus" | "r_upper_plus_bound"
     value: float
@@ -23,6 +35,13 @@ class Radius:
     description: str
 
     def to_dict(self) -> dict:
+        """Return the JSON form.
+
+        Returns
+        -------
+        dict
+            The JSON form.
+        """
         return {
             "name": self.name,
             "value": self.value,
@@ -33,9 +52,57 @@ class Radius:
 
 @dataclass
 class Certificate:
-    """Everything :func:`certify_design` computed; ``to_dict()`` gives the keys of certificate.json.
+    """Everything :func:`certify_design` computed; ``to_dict()`` gives the certificate.json
+    keys.
 
     δ values are in units of ĥ (the sampling step is δĥ), whatever the base step.
+
+    Parameters
+    ----------
+    n : int
+        Dimension.
+    mu : float
+        Homogeneity degree μ.
+    rho : float
+        ρ of the design.
+    hhat : float
+        ĥ = 1/(|μ|ρn).
+    base_step : float
+        The step h₀ the computation used.
+    r_star : float
+        r* of Theorem 5.
+    radius : Radius
+        The radius that defines r*.
+    F_nilpotency_residual : float
+        ‖F_{h₀}ⁿ‖ (P-norm).
+    deltas : ndarray
+        (N_δ,) the δ grid.
+    lambda_min : ndarray
+        (N_δ,) λ_min(Δ(δ)) of the k* = 1 test.
+    M_norm : ndarray
+        (N_δ,) ‖M_{δĥ}(1)‖ (P-induced).
+    kappa : ndarray
+        (N_δ,) the cancellation factor ‖F_{δĥ}‖ + ‖L_{δĥ}‖.
+    worst : ndarray
+        (k_max, N_δ) max over samples of ‖Θ_k(δ, v)v‖_d.
+    diverged : ndarray
+        (k_max, N_δ) number of diverged samples.
+    delta_points : int
+        Size of the δ grid.
+    sphere_points : int
+        Number of sphere samples.
+    k_max : int
+        Largest k searched.
+    seed : int
+        Seed of the samples.
+    delta_min_fraction : float
+        Smallest δ as a fraction of r*.
+    radius_at_h : dict, optional
+        See :meth:`set_sampling_period`.
+    extra_points_per_delta : int
+        Sample points added per δ (the worst k = 1 direction).
+    timings : dict
+        Seconds per stage.
     """
 
     n: int
@@ -95,17 +162,49 @@ class Certificate:
     def rounding(self, k: int) -> np.ndarray:
         """(N_δ,) estimate of the rounding error of ‖Θ_k v‖_d: ROUNDING_SAFETY·k·eps·κ(δ),
         κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖ (the two terms of M_{δĥ} cancel as δ → 0, where both
-        grow like δ^{−(n−1)} while M_{δĥ} → I)."""
+        grow like δ^{−(n−1)} while M_{δĥ} → I).
+
+        Parameters
+        ----------
+        k : int
+            1 ≤ k ≤ k_max.
+
+        Returns
+        -------
+        ndarray
+            (N_δ,).
+        """
         return ROUNDING_SAFETY * k * np.finfo(float).eps * self.kappa
 
     def unresolved(self, k: int) -> np.ndarray:
-        """Grid points where max ‖Θ_k v‖_d < 1 but by less than the rounding estimate."""
+        """Grid points where max ‖Θ_k v‖_d < 1 but by less than the rounding estimate.
+
+        Parameters
+        ----------
+        k : int
+            1 ≤ k ≤ k_max.
+
+        Returns
+        -------
+        ndarray
+            (N_δ,) bool.
+        """
         w = self.worst[k - 1]
         return (w < 1.0) & (w >= 1.0 - self.rounding(k))
 
     def k_ok(self, k: int) -> bool:
         """Every grid value ‖Θ_k v‖_d < 1 by more than its rounding estimate (k = 1 also
-        needs λ_min(Δ) > 0)."""
+        needs λ_min(Δ) > 0).
+
+        Parameters
+        ----------
+        k : int
+            1 ≤ k ≤ k_max.
+
+        Returns
+        -------
+        bool
+        """
         ok = bool(np.all(self.worst[k - 1] < 1.0 - self.rounding(k)))
         return ok and (self.k1_holds if k == 1 else True)
 
@@ -127,7 +226,13 @@ class Certificate:
 
     def set_sampling_period(self, h: float) -> None:
         """Fill ``radius_at_h``: the radius of Lemma 2 for the sampling
-        period h, r·(ĥ/h)^{1/μ} (Lemma 1)."""
+        period h, r·(ĥ/h)^{1/μ} (Lemma 1).
+
+        Parameters
+        ----------
+        h : float
+            The sampling period of the spec.
+        """
         h = float(h)
         self.radius_at_h = {
             "h": h,
@@ -143,7 +248,18 @@ class Certificate:
     def decrease_ratio(self, k: int) -> np.ndarray:
         """(1 − max_v ‖Θ_k v‖_d) / (1 − ‖x(kδĥ)‖_d of the continuous loop) per δ: 1 when
         the sampled loop decreases the norm as fast as the continuous one, ≤ 0 where it
-        does not decrease it at all."""
+        does not decrease it at all.
+
+        Parameters
+        ----------
+        k : int
+            1 ≤ k ≤ k_max.
+
+        Returns
+        -------
+        ndarray
+            (N_δ,).
+        """
         from ..certify_plots import continuous_reference
 
         cont = continuous_reference(self.mu, self.n, k, self.deltas)
@@ -201,6 +317,13 @@ class Certificate:
         )
 
     def to_dict(self) -> dict:
+        """Return the JSON form.
+
+        Returns
+        -------
+        dict
+            The certificate.json content (grid, k* = 1 test, k* search, verdict).
+        """
         per_k = []
         for k in range(1, self.k_max + 1):
             ratio = self.decrease_ratio(k)

@@ -83,13 +83,18 @@ def gain_matrix(design, x: npt.ArrayLike) -> np.ndarray:
         (m, n), or (N, m, n) for a batch.
     """
     x = np.asarray(x, dtype=float)
-    single = x.ndim == 1
-    X = np.atleast_2d(x)
-    s = design.dil.lognorm(X)
+    dil = design.dil
+    if x.ndim == 1:  # one state: the scalar norm path
+        s = dil.lognorm(x)
+        if not math.isfinite(s):
+            return design.K0.copy()
+        e = (1.0 + design.mu) * s
+        with np.errstate(over="ignore", invalid="ignore"):
+            return design.K0 + (math.exp(e) if e < 709.0 else math.inf) * (design.K @ dil.d(-s))
+    s = dil.lognorm(x)
     fin = np.isfinite(s)
     s_safe = np.where(fin, s, 0.0)
-    D = design.dil.d(-s_safe)  # (N, n, n)
-    with np.errstate(over="ignore", under="ignore"):
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
         scale = np.where(fin, np.exp((1.0 + design.mu) * s_safe), 0.0)
-    Kx = design.K0[None] + scale[:, None, None] * np.einsum("ij,kjl->kil", design.K, D)
-    return Kx[0] if single else Kx
+        return design.K0[None] + scale[:, None, None] * np.einsum("ij,kjl->kil", design.K,
+                                                                   dil.d(-s_safe))

@@ -13,9 +13,9 @@ as V·exp(log(V⁻¹x̂) + ln m − Λs), so nothing overflows for ‖x‖ anywh
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
-from collections import OrderedDict
 
 import numpy as np
 import numpy.typing as npt
@@ -406,13 +406,7 @@ class Dilation:
                 f0[bad0] = np.sum((self.P @ Xh) * Xh, axis=0)
                 if g0 is not None:
                     g0[bad0] = 2.0 * self.beta * f0[bad0]
-            ln_p = lm + 0.5 * np.log(f0)
-            lo, hi = self.bracket(ln_p)
-            if s0 is None:
-                s = 2.0 * ln_p * (f0 / g0)  # Newton step from s = 0 (Rayleigh quotient)
-            else:
-                s = np.where(np.isfinite(s0), s0, 0.5 * (lo + hi))
-            s = np.minimum(np.maximum(s, lo), hi)
+            ln_p, s, lo, hi = self._start(lm, f0, g0, s0)
         # z_i = ĉ_i e^{lm − λ_i s} = e^{M} z̃_i, M = lm − λ_e s with λ_e the eigenvalue of the
         # largest exponent on the side of 0 where the root lies (λ_min for s > 0, λ_max for
         # s < 0), so that |z̃_i| ≤ |ĉ_i| while the iterate stays on that side
@@ -448,18 +442,23 @@ class Dilation:
                 z[:, big] = np.sign(cb) * np.exp(np.log(np.abs(cb)) + (lm[big] - lam * s[big]))
         return s, z
 
-    def _lognorm_generic(self, Xt, m, s0, want_y):
-        """:meth:`lognorm` without a real eigendecomposition: d(−s)x by :meth:`apply`."""
+    def _start(self, lm, f0, g0, s0):
+        """(ln‖x‖, s, lo, hi): the bracket and the first iterate of the Newton iteration, the
+        warm start ``s0`` where finite, else the Rayleigh-quotient estimate (the Newton step
+        from s = 0, ln‖x‖·2xᵀPx/xᵀ(PG_d + G_dᵀP)x; mid-bracket when g0 is None)."""
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            Xh = Xt / m
-            f0 = np.sum((self.P @ Xh) * Xh, axis=0)
-            g0 = np.sum((self.PG @ Xh) * Xh, axis=0)
-            ln_p = np.log(m) + 0.5 * np.log(f0)
+            ln_p = lm + 0.5 * np.log(f0)
             lo, hi = self.bracket(ln_p)
-            s = 2.0 * ln_p * (f0 / g0)
+            s = 0.5 * (lo + hi) if g0 is None else 2.0 * ln_p * (f0 / g0)
             if s0 is not None:
                 s = np.where(np.isfinite(s0), s0, s)
-            s = np.minimum(np.maximum(s, lo), hi)
+            return ln_p, np.minimum(np.maximum(s, lo), hi), lo, hi
+
+    def _lognorm_generic(self, Xt, m, s0, want_y):
+        """:meth:`lognorm` without a real eigendecomposition: d(−s)x by :meth:`apply`."""
+        Xh = Xt / m
+        f0 = np.sum((self.P @ Xh) * Xh, axis=0)
+        _, s, lo, hi = self._start(np.log(m), f0, np.sum((self.PG @ Xh) * Xh, axis=0), s0)
 
         def evaluate(data, s):
             (X,) = data
@@ -641,9 +640,10 @@ class Dilation:
             return float(np.exp(s)) if np.ndim(s) == 0 else np.exp(s)
 
 
-#: Dilation objects built by :func:`hnorm`, keyed on the bytes of (G_d, P) (small LRU)
-_HNORM_CACHE: OrderedDict = OrderedDict()
-_HNORM_CACHE_SIZE = 8
+@functools.lru_cache(maxsize=8)
+def _cached_dilation(shape: tuple, gd: bytes, p: bytes) -> Dilation:
+    """The :class:`Dilation` of :func:`hnorm`, keyed on the bytes of (G_d, P)."""
+    return Dilation(np.frombuffer(gd).reshape(shape), np.frombuffer(p).reshape(shape))
 
 
 def hnorm(x: npt.ArrayLike, Gd: npt.ArrayLike, P: npt.ArrayLike):
@@ -679,13 +679,6 @@ def hnorm(x: npt.ArrayLike, Gd: npt.ArrayLike, P: npt.ArrayLike):
     """
     Gd = np.ascontiguousarray(Gd, dtype=float)
     P = np.ascontiguousarray(P, dtype=float)
-    key = (Gd.shape, Gd.tobytes(), P.shape, P.tobytes())
-    dil = _HNORM_CACHE.get(key)
-    if dil is None:
-        dil = Dilation(Gd, P)
-        _HNORM_CACHE[key] = dil
-        if len(_HNORM_CACHE) > _HNORM_CACHE_SIZE:
-            _HNORM_CACHE.popitem(last=False)
-    else:
-        _HNORM_CACHE.move_to_end(key)
-    return dil.norm(x)
+    if Gd.shape != P.shape:
+        raise DesignError("Gd and P must be square matrices of the same size")
+    return _cached_dilation(Gd.shape, Gd.tobytes(), P.tobytes()).norm(x)

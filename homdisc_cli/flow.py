@@ -16,6 +16,7 @@ iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of
 
 from __future__ import annotations
 
+import cmath
 import math
 
 import numpy as np
@@ -29,6 +30,8 @@ QUAD_TOL = 1e-12
 QUAD_DELTA_MAX = 0.2
 #: most Gauss–Legendre nodes (chosen per design for an error ≤ 1e-18 at the largest δ_eff)
 QUAD_NODES_MAX = 16
+#: ... and ≤ 1e-8 up to this δ_eff (single-precision evaluators switch there, see export)
+QUAD_DELTA_SINGLE = 0.5
 
 
 class Flow:
@@ -206,6 +209,30 @@ class Flow:
         s = np.asarray(s, dtype=float)
         return np.isfinite(s) & (self.mu * s <= lim)
 
+    def kappa(self, deltas: np.ndarray) -> np.ndarray:
+        """κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖ (P-induced), the cancellation factor of the direct
+        formula F y + L Q y at the step δĥ, from one ZOH at ĥ and the dilation identities
+        F_{e^{−μs}h} = d(s)F_h d(−s), L likewise (proof of Lemma 1).
+
+        Parameters
+        ----------
+        deltas : ndarray
+            δ values (units of ĥ).
+
+        Returns
+        -------
+        ndarray
+            κ(δ).
+        """
+        from .sampling import closed_loop_matrices
+
+        d = self.design
+        dil = d.dil
+        cl = closed_loop_matrices(d, d.hhat)
+        s = -np.log(np.asarray(deltas, dtype=float)) / d.mu
+        D, Dm = dil.d(s), dil.d(-s)
+        return dil.opnorm(D @ cl.Fh @ Dm) + dil.opnorm(D @ cl.Lh @ Dm)
+
     # ----------------------------------------------------------------- Q_τ
     def Q(self, tau, r):
         """Q_τ(r) of equation (15): (n, n) for scalar r, (N, n, n) for an array r.
@@ -362,11 +389,12 @@ class ClosedLoopQuadrature:
     The switching rule (the only one): a state is evaluated this way iff
     δ_eff = |μ|ρτ‖x‖_d^μ ≤ ``delta_switch``, where ``delta_switch`` is the largest δ
     at which the cancellation factor of the direct formula, κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖
-    (P-induced; by homogeneity the factor of any state with that δ_eff), exceeds
+    (:meth:`Flow.kappa`; by homogeneity the factor of any state with that δ_eff), exceeds
     :data:`QUAD_TOL`/eps, capped at ``delta_max`` = min(QUAD_DELTA_MAX, 2|μ|ρ/ω_max)
     (the rotation e^{Ãŝ} turns by at most 2 rad over the window). The node count is the
     smallest (at most :data:`QUAD_NODES_MAX`) whose estimated error at ``delta_nodes`` =
-    min(delta_max, 2·delta_switch) is below 1e-18 (``nodes`` overrides it).
+    min(delta_max, 2·delta_switch) is below 1e-18 and at :data:`QUAD_DELTA_SINGLE` below
+    1e-8 (``nodes`` overrides it).
 
     Parameters
     ----------
@@ -391,21 +419,28 @@ class ClosedLoopQuadrature:
         if omax > 0:
             self.delta_max = min(QUAD_DELTA_MAX, 2.0 * abs(d.mu) * d.rho / omax)
         self.deltas = np.geomspace(self.delta_max, 1e-8, 81)
-        self.kappa_grid = self.kappa(self.deltas)
+        self.kappa_grid = flow.kappa(self.deltas)
         over = np.finfo(float).eps * self.kappa_grid > QUAD_TOL
         self.delta_switch = float(self.deltas[np.argmax(over)]) if np.any(over) else 0.0
         # nodes: error ~ max(ϱ^{−2q}, (φ/4)^{2q}/(2q)!), ϱ ≈ 4/δ the Bernstein ellipse
         # through the singularity, φ the rotation phase over the window
-        self.delta_nodes = dq = min(self.delta_max, 2.0 * self.delta_switch) or self.delta_max
-        phase = omax * dq / (abs(d.mu) * d.rho)
+        self.delta_nodes = min(self.delta_max, 2.0 * self.delta_switch) or self.delta_max
+
+        def err(q, dq, om=omax):  # Gauss–Legendre error estimate at δ_eff = dq
+            phase = om * dq / (abs(d.mu) * d.rho)
+            return max((4.0 / dq) ** (-2 * q), (phase / 4.0) ** (2 * q) / math.factorial(2 * q))
+
         q = max(4, (n + 1) // 2 + 2)
-        while q < QUAD_NODES_MAX and max(
-            (4.0 / dq) ** (-2 * q), (phase / 4.0) ** (2 * q) / math.factorial(2 * q)
-        ) > 1e-18:
+        while q < QUAD_NODES_MAX and (err(q, self.delta_nodes) > 1e-18
+                                      or err(q, QUAD_DELTA_SINGLE) > 1e-8):
             q += 1
         x, w = leggauss(q if nodes is None else int(nodes))
         self.nodes, self.weights = 0.5 * (x + 1.0), 0.5 * w
         self.lnc = np.log(self.nodes)
+        # plain-Python copies for inputs1
+        self._lnc1 = self.lnc.tolist()
+        self._Kl1 = [complex(v) for v in np.asarray(self.Kl).tolist()]
+        self._k1 = [complex(-1j * o) for o in np.asarray(flow.om).tolist()]
 
     @classmethod
     def build(cls, flow: Flow) -> ClosedLoopQuadrature | None:
@@ -415,30 +450,6 @@ class ClosedLoopQuadrature:
         if not (d.assumption1 and d.K0_zero and d.m == 1):
             return None
         return cls(flow)
-
-    def kappa(self, deltas: np.ndarray) -> np.ndarray:
-        """κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖ (P-induced), the cancellation factor of the direct
-        formula F y + L Q y at the step δĥ, from one ZOH at ĥ and the dilation identities
-        F_{e^{−μs}h} = d(s)F_h d(−s), L likewise (proof of Lemma 1).
-
-        Parameters
-        ----------
-        deltas : ndarray
-            δ values (units of ĥ).
-
-        Returns
-        -------
-        ndarray
-            κ(δ).
-        """
-        from .sampling import closed_loop_matrices
-
-        d = self.flow.design
-        dil = d.dil
-        cl = closed_loop_matrices(d, d.hhat)
-        s = -np.log(np.asarray(deltas, dtype=float)) / d.mu
-        D, Dm = dil.d(s), dil.d(-s)
-        return dil.opnorm(D @ cl.Fh @ Dm) + dil.opnorm(D @ cl.Lh @ Dm)
 
     def mus_limit(self, tau: float) -> float:
         """ln(delta_switch / (|μ|ρτ)): the quadrature is used where μ·s ≤ this.
@@ -545,8 +556,46 @@ class ClosedLoopQuadrature:
         U = self.inputs(tau, s, y, kval)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
 
+    def inputs1(self, tau: float, s: float, ry) -> list[float] | None:
+        """Single-state :meth:`inputs` in plain floats (no numpy call): the fast path of
+        the schemes' per-sample control.
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        s : float
+            ln‖x‖_d.
+        ry : sequence of complex
+            Rotation coordinates of y = d(−s)x (``flow.right @ y``).
+
+        Returns
+        -------
+        list of float or None
+            u(x(τc_j)) for the nodes; None outside the quadrature's range (δ_eff ≥ 1 or
+            an overflowing factor: use :meth:`inputs`).
+        """
+        mu, rho = self.mu, self.rho
+        a = mu * s + math.log(abs(mu) * rho * tau)  # ln δ_eff
+        e1 = 1.0 + mu
+        if not (a < 0.0 and e1 * s < 700.0):
+            return None
+        c = [k * r for k, r in zip(self._Kl1, ry, strict=True)]
+        cexp, exp, log, log1p, expm1 = cmath.exp, math.exp, math.log, math.log1p, math.expm1
+        inv = 1.0 / (rho * mu)
+        out = []
+        for lc in self._lnc1:
+            aj = a + lc
+            lg = log1p(exp(aj)) if mu > 0 else log(-expm1(aj))  # ρμ·ŝ(τc_j); aj < 0
+            sh = lg * inv
+            val = 0.0
+            for ci, ki in zip(c, self._k1, strict=True):
+                val += (ci * cexp(ki * sh)).real
+            out.append(exp(e1 * (s - lg / mu)) * val)
+        return out
+
     def integrate1(self, tau: float, s: float, y, G):
-        """Single-state :meth:`integrate` (vectorized over the nodes): (m,).
+        """Single-state :meth:`integrate` (plain floats over the nodes, see :meth:`inputs1`).
 
         Parameters
         ----------
@@ -563,12 +612,7 @@ class ClosedLoopQuadrature:
         -------
         ndarray
         """
-        fl, mu = self.flow, self.mu
-        a = mu * s + math.log(abs(mu) * self.rho * tau)  # ln δ_eff
-        if not (a < 0.0 and (1.0 + mu) * s < 700.0):  # outside the quadrature's range
+        u = self.inputs1(tau, s, (self.flow.right @ y).tolist())
+        if u is None:
             return self.integrate(tau, np.array([s]), np.asarray(y)[None], G)[0]
-        aj = a + self.lnc
-        lg = np.logaddexp(0.0, aj) if mu > 0 else np.log(-np.expm1(aj))  # ρμ·ŝ(τc_j)
-        rot = np.exp(np.multiply.outer(lg * (1.0 / (self.rho * mu)), -1j * fl.om))
-        u = np.exp((1.0 + mu) * (s - lg / mu)) * (rot @ (self.Kl * (fl.right @ y))).real
-        return u @ G
+        return np.asarray(u) @ G

@@ -182,9 +182,7 @@ class Signal:
         if self.kind == "gaussian":
             c = self.clip_value
             return np.clip(self.rng().normal(0.0, self.std, size=(K, n)), -c, c)
-        t = np.arange(K) * float(h)
-        v = self.amplitude * np.sin(self.frequency * t + self.phase)
-        return np.repeat(v[:, None], n, axis=1)
+        return self.sinusoid_at(np.arange(K) * float(h), n)
 
     def sinusoid_at(self, t, n: int) -> np.ndarray:
         """Value of a sinusoid at time(s) t.

@@ -240,10 +240,14 @@ class Sampler:
         q = self.flow.quad
         self._mus_switch = -math.inf
         self.quad_G = None
+        self.quad_delta = 0.0 if q is None else q.delta_switch  # the switching δ_eff
+        self._quad = None  # (t_j, weights ⊗ W_1⁻¹e^{(n−σ_j)A}B, K·left), read by the exporter
         if q is not None:
             E = q.expA_B(n * (1.0 - q.nodes))  # e^{(n−σ_j)A}B, σ_j = n c_j
             self.quad_G = n * q.weights[:, None] * np.linalg.solve(self.W1, E.T).T  # (q, n)
+            self._quad_g1 = self.quad_G[:, -1].tolist()
             self._mus_switch = q.mus_limit(self.tau)
+            self._quad = (self.tau * q.nodes, self.quad_G, q.Kl)
 
     def _quad_rows(self, s):
         """Mask of states (s = ln‖x‖_d) evaluated by the quadrature form: the switching rule
@@ -347,6 +351,9 @@ class Sampler:
         if z is None:
             return 0.0 - lin
         if self._quad_rows(s):
+            u = self.flow.quad.inputs1(self.tau, s, [sum(map(operator.mul, Rj, z)) for Rj in R])
+            if u is not None:  # R = right·V: the rotation coordinates of y = V z
+                return sum(map(operator.mul, u, self._quad_g1))
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)
             return float(self._block_quad1(s, y)[-1])
         fl = self.flow
@@ -726,14 +733,7 @@ class SemiImplicitScheme(Scheme):
         """
         d = self.design
         x = np.asarray(x, dtype=float)
-        s, _ = d.dil.lognorm1(x)
-        if math.isfinite(s):
-            e = (1.0 + d.mu) * s
-            scale = math.exp(e) if e < 709.0 else math.inf
-            with np.errstate(over="ignore", invalid="ignore"):
-                Kx = d.K0 + scale * (d.K @ d.dil.d(-s))
-        else:
-            Kx = d.K0
+        Kx = gain_matrix(d, x)
         with np.errstate(all="ignore"):
             Msys = np.eye(d.n) - self.h * (d.A + d.B @ Kx)
             return Kx @ np.linalg.solve(Msys, x)

@@ -70,9 +70,7 @@ class _Kernel:
             self.left = Vinv @ flow.left
             self.right = flow.right @ V
         # cancellation factor of the direct formula F_δ y + L_δ Q y, per δ row
-        Fd = np.einsum("ij,djk,kl->dil", V, self.Fc, Vinv)
-        Ld = np.einsum("di,dj->dij", self.bc @ V.T, self.wc @ Vinv)
-        self.kappa_direct = dil.opnorm(Fd) + dil.opnorm(Ld)
+        self.kappa_direct = flow.kappa(deltas)
         self._setup_quadrature(design, flow, base, deltas * hhat)
 
     # -- the cancellation-free form of ũ_h far from the time scale of the step

@@ -223,6 +223,7 @@ typedef ${real} hd_real;
 #define HD_CLIP ${clip}        /* exp saturates to HUGE_VAL above this */
 #define HD_SIGMA_MAX ${sigmax} /* |sigma| lam_max beyond this: log-scaled direct formula */
 #define HD_TINY ${tiny}
+#define HD_MARGIN ${margin}    /* relative margin of the switch tests made on the bracket */
 #define HD_EXP ${fexp}
 #define HD_LOG ${flog}
 #define HD_LOG1P ${flog1p}
@@ -245,56 +246,182 @@ typedef struct {
     const hd_real *lq, *gq, *cr, *ci;   /* quadrature form */
 } hd_block;
 
-/* ln||x||_d of the block's states x (n values), Newton in log space (no overflow for any
- * finite x). Returns the iterations used (0 for x = 0: *zero = 1); *conv = 1 when the
- * stopping rule was met. z = V^-1 d(-s) x, *sout = s. */
-static int hd_norm(const hd_block *b, const double *x, hd_real *sout, hd_real *z, int *zero,
-                   int *conv)
+/* the state in the eigenbasis of G_d: x = mx V c, lch = ln|c|, lm = ln mx; and a cheap
+ * Theorem 1 bracket [lo, hi] of ln||x||_d (from c' H c) with the Rayleigh start s0 */
+typedef struct {
+    hd_real xh[HD_NMAX], c[HD_NMAX], lch[HD_NMAX], lm, lo, hi, s0;
+} hd_prep;
+
+/* the bracket [ln||x||/alpha, ln||x||/beta] widened by HD_PAD, and the start s0 */
+static void hd_bracket(const hd_block *b, hd_real f0, hd_real g0, hd_real lm, hd_real *lo,
+                       hd_real *hi, hd_real *s0)
+{
+    hd_real ln_p = lm + (hd_real)0.5 * HD_LOG(f0), b1, b2, pad, s; /* ln||x|| */
+    b1 = ln_p / b->alpha;
+    b2 = ln_p / b->beta;
+    if (b1 <= b2) {
+        *lo = b1;
+        *hi = b2;
+    } else {
+        *lo = b2;
+        *hi = b1;
+    }
+    pad = HD_PAD * (1 + HD_FABS(*hi) + HD_FABS(*lo));
+    *lo = *lo - pad;
+    *hi = *hi + pad;
+    /* start: the Newton step from s = 0 (a Rayleigh-quotient estimate) */
+    s = g0 > 0 ? 2 * ln_p * f0 / g0 : (hd_real)0.5 * (*lo + *hi);
+    if (!(*lo <= s && s <= *hi))
+        s = (hd_real)0.5 * (*lo + *hi);
+    *s0 = s;
+}
+
+/* x'Px of the normalized state (used when the eigenbasis form rounds to <= 0) */
+static hd_real hd_xpx(const hd_block *b, const hd_real *xh)
 {
     const int n = b->n;
-    int i, j, k, it = 0, nt = 0;
-    double mx = 0.0;
-    hd_real xh[HD_NMAX], c[HD_NMAX], lch[HD_NMAX];
-    hd_real ta[HD_PMAX], tap[HD_PMAX], tl[HD_PMAX], te[HD_PMAX];
-    hd_real lm, two_lm, f0 = 0, g0 = 0, ln_p, b1, b2, lo, hi, pad, s;
+    int i, j;
+    hd_real f0 = 0;
+    for (i = 0; i < n; i++) {
+        hd_real acc = 0;
+        for (j = 0; j < n; j++)
+            acc += b->P[i * n + j] * xh[j];
+        f0 += xh[i] * acc;
+    }
+    return f0;
+}
 
-    *conv = 1;
-    *zero = 0;
+/* returns 0 for x = 0 */
+static int hd_prepare(const hd_block *b, const double *x, hd_prep *p)
+{
+    const int n = b->n;
+    int i, j, k;
+    double mx = 0.0;
+    hd_real f0 = 0, g0 = 0;
     for (i = 0; i < n; i++) {
         double v = fabs(x[i]);
         if (v > mx)
             mx = v;
     }
-    if (mx == 0.0) {
-        *zero = 1;
-        *sout = (hd_real)-HUGE_VAL;
-        for (i = 0; i < n; i++)
-            z[i] = 0;
+    if (mx == 0.0)
         return 0;
-    }
     for (i = 0; i < n; i++)
-        xh[i] = (hd_real)(x[i] / mx);
-    lm = (hd_real)log(mx);
+        p->xh[i] = (hd_real)(x[i] / mx);
+    p->lm = (hd_real)log(mx);
     if (b->v_identity) {
         for (i = 0; i < n; i++)
-            c[i] = xh[i];
+            p->c[i] = p->xh[i];
     } else {
         for (i = 0; i < n; i++) {
             hd_real acc = 0;
             for (j = 0; j < n; j++)
-                acc += b->Vinv[i * n + j] * xh[j];
-            c[i] = acc;
+                acc += b->Vinv[i * n + j] * p->xh[j];
+            p->c[i] = acc;
         }
     }
     for (i = 0; i < n; i++)
-        lch[i] = c[i] != 0 ? HD_LOG(HD_FABS(c[i])) : (hd_real)-HUGE_VAL;
-    two_lm = 2 * lm;
+        p->lch[i] = p->c[i] != 0 ? HD_LOG(HD_FABS(p->c[i])) : (hd_real)-HUGE_VAL;
+    for (k = 0; k < b->npairs; k++) {
+        hd_real cc = p->c[b->pi[k]] * p->c[b->pj[k]];
+        f0 += b->ph[k] * cc;
+        g0 += b->php[k] * cc;
+    }
+    if (!(f0 > 0)) {
+        f0 = hd_xpx(b, p->xh);
+        g0 = 0;
+    }
+    hd_bracket(b, f0, g0, p->lm, &p->lo, &p->hi, &p->s0);
+    return 1;
+}
+
+/* z = V^-1 d(-s) x from the prepared state */
+static void hd_z(const hd_block *b, const hd_prep *p, hd_real s, hd_real *z)
+{
+    int i;
+    for (i = 0; i < b->n; i++) {
+        if (p->c[i] != 0) {
+            hd_real e = p->lch[i] + p->lm - s * b->lam[i];
+            z[i] = HD_COPYSIGN(e < HD_CLIP ? HD_EXP(e) : (hd_real)HUGE_VAL, p->c[i]);
+        } else {
+            z[i] = 0;
+        }
+    }
+}
+
+/* one safeguarded Newton step on ln f; returns 1 when the stopping rule is met */
+static int hd_step(hd_real lf, hd_real f, hd_real g, hd_real *s, hd_real *lo, hd_real *hi)
+{
+    hd_real step = lf * f / (g > HD_TINY ? g : HD_TINY), s_new, sc; /* Newton on ln f */
+    int bad;
+    if (lf > 0)
+        *lo = *s;
+    else if (lf < 0)
+        *hi = *s;
+    s_new = *s + step;
+    bad = !(*lo <= s_new && s_new <= *hi);
+    if (bad)
+        s_new = (hd_real)0.5 * (*lo + *hi); /* bisection */
+    sc = 1 + HD_FABS(*s);
+    bad = HD_FABS(s_new - *s) <= HD_TOL * sc || lf == 0
+          || (!bad && HD_FABS(step) <= HD_ACC * sc);
+    *s = s_new;
+    return bad;
+}
+
+/* ln||x||_d, the same iteration with f = z~' H z~ from n scaled exponentials
+ * (z~_i = e^{E_i - M}, f = e^{2M} f~): for states where the result is well conditioned
+ * (the quadrature form, the explicit scheme). Same bracket, safeguard and stopping rule. */
+static int hd_newton_fast(const hd_block *b, const hd_prep *p, hd_real *sout, hd_real *z,
+                          int *conv)
+{
+    const int n = b->n;
+    int i, k, it = 0;
+    hd_real lo = p->lo, hi = p->hi, s = p->s0, zt[HD_NMAX];
+    *conv = 0;
+    while (it < HD_MAXIT) {
+        hd_real f = 0, g = 0, M = (hd_real)-HUGE_VAL;
+        it++;
+        for (i = 0; i < n; i++) {
+            hd_real e = p->lch[i] + p->lm - s * b->lam[i];
+            zt[i] = e; /* c_i = 0: -inf */
+            if (e > M)
+                M = e;
+        }
+        for (i = 0; i < n; i++)
+            zt[i] = p->c[i] != 0 ? HD_COPYSIGN(HD_EXP(zt[i] - M), p->c[i]) : 0;
+        for (k = 0; k < b->npairs; k++) {
+            hd_real zz = zt[b->pi[k]] * zt[b->pj[k]];
+            f += b->ph[k] * zz;
+            g += b->php[k] * zz;
+        }
+        if (hd_step(2 * M + HD_LOG(f > HD_TINY ? f : HD_TINY), f, g, &s, &lo, &hi)) {
+            *conv = 1;
+            break;
+        }
+    }
+    hd_z(b, p, s, z);
+    *sout = s;
+    return it;
+}
+""")
+
+_CONSISTENT = Template(r"""
+/* ln||x||_d by the reference's own sequence of operations (Dilation.lognorm1_z): f as a
+ * sum of one exponential per pair, so that s agrees with it to the last bit where the
+ * consistent control cancels. Returns the iterations; *conv = 1 when the stopping rule
+ * was met (else the cap was hit). */
+static int hd_newton_ref(const hd_block *b, const hd_prep *p, hd_real *sout, hd_real *z,
+                         int *conv)
+{
+    int i, j, k, it = 0, nt = 0;
+    hd_real ta[HD_PMAX], tap[HD_PMAX], tl[HD_PMAX], te[HD_PMAX];
+    hd_real two_lm = 2 * p->lm, f0 = 0, g0 = 0, lo, hi, s;
     for (k = 0; k < b->npairs; k++) {
         i = b->pi[k];
         j = b->pj[k];
-        if (c[i] != 0 && c[j] != 0) {
-            hd_real sg = ((c[i] > 0) == (c[j] > 0)) ? 1 : -1;
-            hd_real aa = sg * b->ph[k], ap = sg * b->php[k], lij = lch[i] + lch[j];
+        if (p->c[i] != 0 && p->c[j] != 0) {
+            hd_real sg = ((p->c[i] > 0) == (p->c[j] > 0)) ? 1 : -1;
+            hd_real aa = sg * b->ph[k], ap = sg * b->php[k], lij = p->lch[i] + p->lch[j];
             hd_real w = HD_EXP(lij);
             f0 += aa * w;
             g0 += ap * w;
@@ -306,36 +433,14 @@ static int hd_norm(const hd_block *b, const double *x, hd_real *sout, hd_real *z
         }
     }
     if (!(f0 > 0)) { /* rounding in the eigenbasis: the quadratic form directly */
-        f0 = 0;
-        for (i = 0; i < n; i++) {
-            hd_real acc = 0;
-            for (j = 0; j < n; j++)
-                acc += b->P[i * n + j] * xh[j];
-            f0 += xh[i] * acc;
-        }
+        f0 = hd_xpx(b, p->xh);
         g0 = 0;
     }
-    ln_p = lm + (hd_real)0.5 * HD_LOG(f0); /* ln||x|| */
-    b1 = ln_p / b->alpha;
-    b2 = ln_p / b->beta;
-    if (b1 <= b2) {
-        lo = b1;
-        hi = b2;
-    } else {
-        lo = b2;
-        hi = b1;
-    }
-    pad = HD_PAD * (1 + HD_FABS(hi) + HD_FABS(lo));
-    lo = lo - pad;
-    hi = hi + pad;
-    /* start: the Newton step from s = 0 (a Rayleigh-quotient estimate) */
-    s = g0 > 0 ? 2 * ln_p * f0 / g0 : (hd_real)0.5 * (lo + hi);
-    if (!(lo <= s && s <= hi))
-        s = (hd_real)0.5 * (lo + hi);
+    hd_bracket(b, f0, g0, p->lm, &lo, &hi, &s);
     *conv = 0;
     while (it < HD_MAXIT) {
-        hd_real f = 0, g = 0, M = 0, t, w, lf, step, s_new, sc;
-        int big = 0, bad, done;
+        hd_real f = 0, g = 0, M = 0, t, w;
+        int big = 0;
         it++;
         for (k = 0; k < nt; k++) {
             t = tl[k] - te[k] * s;
@@ -362,39 +467,16 @@ static int hd_norm(const hd_block *b, const double *x, hd_real *sout, hd_real *z
                 g += tap[k] * w;
             }
         }
-        lf = M + HD_LOG(f > HD_TINY ? f : HD_TINY);
-        step = lf * f / (g > HD_TINY ? g : HD_TINY); /* Newton on ln f */
-        if (lf > 0)
-            lo = s;
-        else if (lf < 0)
-            hi = s;
-        s_new = s + step;
-        bad = !(lo <= s_new && s_new <= hi);
-        if (bad)
-            s_new = (hd_real)0.5 * (lo + hi); /* bisection */
-        sc = 1 + HD_FABS(s);
-        done = HD_FABS(s_new - s) <= HD_TOL * sc || lf == 0
-               || (!bad && HD_FABS(step) <= HD_ACC * sc);
-        s = s_new;
-        if (done) {
+        if (hd_step(M + HD_LOG(f > HD_TINY ? f : HD_TINY), f, g, &s, &lo, &hi)) {
             *conv = 1;
             break;
         }
     }
-    for (i = 0; i < n; i++) {
-        if (c[i] != 0) {
-            hd_real e = lch[i] + lm - s * b->lam[i];
-            z[i] = HD_COPYSIGN(e < HD_CLIP ? HD_EXP(e) : (hd_real)HUGE_VAL, c[i]);
-        } else {
-            z[i] = 0;
-        }
-    }
+    hd_z(b, p, s, z);
     *sout = s;
     return it;
 }
-""")
 
-_CONSISTENT = Template(r"""
 /* s_hat(t, e^s) of the closed-form flow from a = mu s + ln(|mu| rho t); *alive = 0 when
  * the continuous loop reaches the origin within t (mu < 0) */
 static hd_real hd_shat(const hd_block *b, hd_real a, int *alive)
@@ -465,17 +547,35 @@ static double hd_quad(const hd_block *b, hd_real s, const hd_real *z)
 static int hd_block_u(const hd_block *b, const double *x, double *u, int *iters, int *path)
 {
     const int n = b->n;
-    int i, j, zero, conv, alive;
-    hd_real s, z[HD_NMAX], sh, sigma, wr[HD_NMAX], wi[HD_NMAX];
+    int i, j, conv, alive;
+    hd_real s, z[HD_NMAX], sh, sigma, wr[HD_NMAX], wi[HD_NMAX], marg;
     double lin = 0.0, q = 0.0;
+    hd_prep p;
     for (i = 0; i < n; i++)
         lin += (double)b->wl[i] * x[i];
-    *iters = hd_norm(b, x, &s, z, &zero, &conv);
-    if (zero) {
+    if (!hd_prepare(b, x, &p)) {
+        *iters = 0;
         *u = 0.0 - lin;
         *path = HD_PATH_ZERO;
+        return 1;
+    }
+    /* the whole bracket is on one side of a switch (with a margin for rounding): the
+     * formula is known before the norm; the quadrature form is well conditioned */
+    marg = HD_MARGIN * (1 + HD_FABS(b->mu * p.lo) + HD_FABS(b->mu * p.hi));
+    if (b->nq > 0 && b->mu * p.lo <= b->mus_switch - marg
+        && b->mu * p.hi <= b->mus_switch - marg) {
+        *iters = hd_newton_fast(b, &p, &s, z, &conv);
+        *u = hd_quad(b, s, z);
+        *path = HD_PATH_QUAD;
         return conv;
     }
+    if (b->mu < 0 && b->mu * p.hi + b->log_coef >= marg) { /* origin reached within nh */
+        *iters = 0;
+        *u = 0.0 - lin;
+        *path = HD_PATH_REACHED;
+        return 1;
+    }
+    *iters = hd_newton_ref(b, &p, &s, z, &conv);
     if (b->nq > 0 && b->mu * s <= b->mus_switch) {
         *u = hd_quad(b, s, z);
         *path = HD_PATH_QUAD;
@@ -531,18 +631,20 @@ _EXPLICIT = Template(r"""
 static int hd_block_u(const hd_block *b, const double *x, double *u, int *iters, int *path)
 {
     const int n = b->n;
-    int i, j, zero, conv;
+    int i, j, conv;
     hd_real s, z[HD_NMAX], ky = 0;
     double k0x = 0.0, e;
+    hd_prep p;
     for (i = 0; i < n; i++)
         k0x += (double)b->K0[i] * x[i];
-    *iters = hd_norm(b, x, &s, z, &zero, &conv);
-    *path = HD_PATH_EXPLICIT;
-    if (zero) {
+    if (!hd_prepare(b, x, &p)) {
+        *iters = 0;
         *u = k0x;
         *path = HD_PATH_ZERO;
-        return conv;
+        return 1;
     }
+    *iters = hd_newton_fast(b, &p, &s, z, &conv);
+    *path = HD_PATH_EXPLICIT;
     for (i = 0; i < n; i++) {
         hd_real y = 0;
         if (b->v_identity) {
@@ -802,7 +904,7 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
     fn = (lambda nm: nm + "f") if single else (lambda nm: nm)
     if single:
         consts = dict(tol="2.4e-7f", acc="3e-4f", pad="1e-5f", tmax="-3.0e38f", clip="88.0f",
-                      sigmax="80.0f", tiny="1.17549435e-38f",
+                      sigmax="80.0f", tiny="1.17549435e-38f", margin="1e-4f",
                       single_note=" (float tables and arithmetic; the input scaling "
                       "max|x_i|, ln max|x_i|, the linear term and the final exponential "
                       "scale of u in double, as u and x may lie outside the float range)")
@@ -810,7 +912,8 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
         nc = newton_constants()
         consts = dict(tol=repr(nc["tol"]), acc=repr(nc["accept"]), pad=repr(nc["pad"]),
                       tmax="700.0", clip="709.0",
-                      sigmax="600.0", tiny="2.2250738585072014e-308", single_note="")
+                      sigmax="600.0", tiny="2.2250738585072014e-308", margin="1e-9",
+                      single_note="")
     if pt.multi:
         design_line = ("Multi-input plant in the block form of Assumption 2: blocks of sizes "
                        + ", ".join(str(b.n) for b in pt.blocks)

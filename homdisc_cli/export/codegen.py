@@ -235,7 +235,7 @@ typedef ${real} hd_real;
 
 /* the tables of one single-input block (Assumption 2: input i uses block i only) */
 typedef struct {
-    int n, off, v_identity, npairs, nq, kr_zero;
+    int n, off, v_identity, npairs, nq, kr_zero, nmodes;
     const hd_real *V, *Vinv, *lam, *P;  /* G_d = V diag(lam) V^-1, weight P */
     const int *pi, *pj;                 /* pairs i <= j of f(s) = sum w_ij H_ij z_i z_j */
     const hd_real *ph, *php, *pe;       /* w_ij H_ij, w_ij H'_ij, lam_i + lam_j */
@@ -243,7 +243,7 @@ typedef struct {
     const hd_real *K, *K0;
     const hd_real *a, *mcr, *mci, *rr, *ri, *kr, *ki, *wl; /* direct formula */
     hd_real lam_max, mu, rho, log_coef, rho_mu, mus_switch;
-    const hd_real *lq, *gq, *cr, *ci;   /* quadrature form */
+    const hd_real *lq, *gq, *cr, *ci, *qkr, *qki; /* quadrature form (real modes) */
 } hd_block;
 
 /* the state in the eigenbasis of G_d: x = mx V c, lch = ln|c|, lm = ln mx; and a cheap
@@ -510,7 +510,7 @@ static double hd_quad(const hd_block *b, hd_real s, const hd_real *z)
             y[i] = v;
         }
     }
-    for (k = 0; k < n; k++) {
+    for (k = 0; k < b->nmodes; k++) {
         hd_real vr = 0, vi = 0;
         for (j = 0; j < n; j++) {
             vr += b->cr[k * n + j] * y[j];
@@ -528,9 +528,14 @@ static double hd_quad(const hd_block *b, hd_real s, const hd_real *z)
             Rj[j] = 0;
             continue;
         }
-        for (k = 0; k < n; k++) {
-            hd_real ph = b->ki[k] * sh, l = b->kr_zero ? 1 : HD_EXP(b->kr[k] * sh);
-            r += l * (HD_COS(ph) * cre[k] - HD_SIN(ph) * cim[k]);
+        for (k = 0; k < b->nmodes; k++) {
+            hd_real l = b->qkr[k] == 0 ? 1 : HD_EXP(b->qkr[k] * sh);
+            if (b->qki[k] == 0) {
+                r += l * cre[k];
+            } else {
+                hd_real ph = b->qki[k] * sh;
+                r += l * (HD_COS(ph) * cre[k] - HD_SIN(ph) * cim[k]);
+            }
         }
         E[j] = (1 + b->mu) * (s - b->rho * sh);
         Rj[j] = r;
@@ -835,8 +840,8 @@ def _block_c(bt: BlockTables, k: int, single: bool, scheme: str) -> str:
     K0 = arr("K0", bt.K0)
     null = "(const hd_real *)0"
     cons = dict(a=null, mcr=null, mci=null, rr=null, ri=null, kr=null, ki=null, wl=null,
-                lq=null, gq=null, cr=null, ci=null)
-    nq, kr_zero = 0, 1
+                lq=null, gq=null, cr=null, ci=null, qkr=null, qki=null)
+    nq, kr_zero, nmodes = 0, 1, 0
     scal = dict(lam_max=0.0, log_coef=0.0, rho_mu=0.0, mus_switch=0.0)
     if scheme == "consistent":
         cons["a"] = arr("a", bt.a)
@@ -854,11 +859,14 @@ def _block_c(bt: BlockTables, k: int, single: bool, scheme: str) -> str:
             nq = len(bt.tq)
             cons["lq"] = arr("lq", bt.lq)
             cons["gq"] = arr("gq", bt.gq)
-            cons["cr"] = arr("cr", [v.real for v in _flat(bt.crow)])
-            cons["ci"] = arr("ci", [v.imag for v in _flat(bt.crow)])
+            nmodes = len(bt.modes)
+            cons["cr"] = arr("cr", [v for md in bt.modes for v in md[2]])
+            cons["ci"] = arr("ci", [v for md in bt.modes for v in md[3]])
+            cons["qkr"] = arr("qkr", [md[0] for md in bt.modes])
+            cons["qki"] = arr("qki", [md[1] for md in bt.modes])
     L = lambda v: _lit(v, single)  # noqa: E731
     init = (
-        f"    {{{n}, {bt.offset}, {int(bt.v_identity)}, {bt.npairs}, {nq}, {kr_zero},\n"
+        f"    {{{n}, {bt.offset}, {int(bt.v_identity)}, {bt.npairs}, {nq}, {kr_zero}, {nmodes},\n"
         f"     {V}, {Vinv}, {lam}, {P},\n"
         f"     {pi}, {pj}, {ph}, {php}, {pe},\n"
         f"     {L(bt.alpha)}, {L(bt.beta)},\n"
@@ -867,7 +875,8 @@ def _block_c(bt: BlockTables, k: int, single: bool, scheme: str) -> str:
         f"     {cons['kr']}, {cons['ki']}, {cons['wl']},\n"
         f"     {L(scal['lam_max'])}, {L(bt.mu)}, {L(bt.rho)}, {L(scal['log_coef'])}, "
         f"{L(scal['rho_mu'])}, {L(scal['mus_switch'])},\n"
-        f"     {cons['lq']}, {cons['gq']}, {cons['cr']}, {cons['ci']}}}"
+        f"     {cons['lq']}, {cons['gq']}, {cons['cr']}, {cons['ci']}, {cons['qkr']}, "
+        f"{cons['qki']}}}"
     )
     return "\n".join(out), init
 

@@ -72,6 +72,9 @@ class BlockTables:
     lq: list = field(default_factory=list)  # ln(|μ| ρ t_j)
     gq: list = field(default_factory=list)  # weights of the last row
     crow: list = field(default_factory=list)  # K·left_k ⊗ right_k (complex n×n)
+    #: real form of Re Σ_k e^{k ŝ} crow_k·y: (kr, ki, a, b) with Re(e^{kŝ}(a + ib)·y);
+    #: a conjugate pair (k, k̄) is one mode with a, b doubled, ki = 0 a real mode
+    modes: list = field(default_factory=list)
 
     @property
     def npairs(self) -> int:
@@ -132,6 +135,40 @@ def _quad_switch(sampler) -> float:
     return math.log(sampler.quad_delta / (abs(d.mu) * d.rho * sampler.tau))
 
 
+def _real_modes(k, crow, tau: float) -> list:
+    """Group the rotation modes e^{k_j ŝ} crow_j of the quadrature form into real modes:
+    a conjugate pair (k, k̄ with crow conjugate) gives 2 Re(e^{kŝ} crow·y), one cos and one
+    sin per node instead of two of each; |Im k|·τ < 1e-17 is a real mode (no trig). Modes
+    that do not pair are kept as they are (Re of their own term)."""
+    n = len(k)
+    used = [False] * n
+    scale = float(np.max(np.abs(crow))) or 1.0
+    modes = []
+    for j in range(n):
+        if used[j]:
+            continue
+        used[j] = True
+        kj, cj = complex(k[j]), crow[j]
+        if abs(kj.imag) * tau < 1e-17:
+            modes.append((kj.real, 0.0, cj.real.tolist(), cj.imag.tolist()))
+            continue
+        best, err = None, math.inf
+        for i in range(j + 1, n):
+            if used[i]:
+                continue
+            e = abs(complex(k[i]) - kj.conjugate())
+            if e < err:
+                best, err = i, e
+        ok = (best is not None and err <= 1e-9 * max(1.0, abs(kj))
+              and float(np.max(np.abs(crow[best] - cj.conj()))) <= 1e-9 * scale)
+        if ok:
+            used[best] = True
+            modes.append((kj.real, kj.imag, (2 * cj.real).tolist(), (2 * cj.imag).tolist()))
+        else:
+            modes.append((kj.real, kj.imag, cj.real.tolist(), cj.imag.tolist()))
+    return modes
+
+
 def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0,
                  need_consistent: bool = True) -> BlockTables:
     """Tables of one single-input design at sampling period h (the consistent-scheme part
@@ -186,7 +223,9 @@ def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0
         bt.tq = tj.tolist()
         bt.lq = np.log(abs(design.mu) * design.rho * tj).tolist()
         bt.gq = Gw[:, -1].tolist()
-        bt.crow = (Kl[:, None] * fl.right).tolist()  # c_k = Σ_l crow_kl y_l
+        crow = Kl[:, None] * fl.right  # c_k = Σ_l crow_kl y_l
+        bt.crow = crow.tolist()
+        bt.modes = _real_modes(np.array(bt.k), crow, S.tau)
     return bt
 
 

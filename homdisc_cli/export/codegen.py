@@ -243,7 +243,7 @@ typedef struct {
     const hd_real *K, *K0;
     const hd_real *a, *mcr, *mci, *rr, *ri, *kr, *ki, *wl; /* direct formula */
     hd_real lam_max, mu, rho, log_coef, rho_mu, mus_switch;
-    const hd_real *lq, *gq, *cr, *ci, *qkr, *qki; /* quadrature form (real modes) */
+    const hd_real *lq, *gq, *cr, *ci, *qkr, *qki; /* quadrature: t_j/nh, weights, modes */
 } hd_block;
 
 /* the state in the eigenbasis of G_d: x = mx V c, lch = ln|c|, lm = ln mx; and a cheap
@@ -497,7 +497,7 @@ static double hd_quad(const hd_block *b, hd_real s, const hd_real *z)
 {
     const int n = b->n;
     int i, j, k;
-    hd_real y[HD_NMAX], cre[HD_NMAX], cim[HD_NMAX], E[HD_QMAX], Rj[HD_QMAX], Emax;
+    hd_real y[HD_NMAX], cre[HD_NMAX], cim[HD_NMAX], E[HD_QMAX], Rj[HD_QMAX], Emax, ed;
     double acc = 0.0;
     if (b->v_identity) {
         for (i = 0; i < n; i++)
@@ -520,14 +520,16 @@ static double hd_quad(const hd_block *b, hd_real s, const hd_real *z)
         cim[k] = vi;
     }
     Emax = (hd_real)-HUGE_VAL;
+    ed = HD_EXP(b->mu * s + b->log_coef); /* delta_eff = |mu| rho nh ||x||_d^mu */
     for (j = 0; j < b->nq; j++) {
-        int alive;
-        hd_real sh = hd_shat(b, b->mu * s + b->lq[j], &alive), r = 0;
-        if (!alive) {
+        /* s_hat(t_j) = ln(1 + sign(mu) delta_eff t_j / nh) / (rho mu) */
+        hd_real dj = ed * b->lq[j], sh, r = 0;
+        if (b->mu < 0 && !(dj < 1)) { /* the loop reaches the origin before t_j */
             E[j] = (hd_real)-HUGE_VAL;
             Rj[j] = 0;
             continue;
         }
+        sh = HD_LOG1P(b->mu < 0 ? -dj : dj) / b->rho_mu;
         for (k = 0; k < b->nmodes; k++) {
             hd_real l = b->qkr[k] == 0 ? 1 : HD_EXP(b->qkr[k] * sh);
             if (b->qki[k] == 0) {
@@ -857,7 +859,7 @@ def _block_c(bt: BlockTables, k: int, single: bool, scheme: str) -> str:
                     mus_switch=bt.mus_switch_single if single else bt.mus_switch)
         if bt.has_quad:
             nq = len(bt.tq)
-            cons["lq"] = arr("lq", bt.lq)
+            cons["lq"] = arr("lq", [t / bt.tau for t in bt.tq])  # node times t_j / nh
             cons["gq"] = arr("gq", bt.gq)
             nmodes = len(bt.modes)
             cons["cr"] = arr("cr", [v for md in bt.modes for v in md[2]])

@@ -16,6 +16,11 @@ of the Python core:
 - the explicit scheme u(x) = K0x + ‖x‖_d^{1+μ}K d(−ln‖x‖_d)x (homogeneous feedback of
   Theorem 3 held over the sample): ``control.continuous_control1``.
 
+Where the result is well conditioned (the whole Theorem 1 bracket in the quadrature region,
+the explicit scheme) the norm uses a cheaper evaluation of the same Newton iteration (n scaled
+exponentials per step instead of one per pair); where the loop reaches the origin within nh
+for the whole bracket (μ < 0) no norm is needed (u = −e_nᵀW_h⁻¹A_hⁿx).
+
 Multi-input plants (Assumption 2) get one function for the whole plant; input i is computed
 from the states of block i only, with the block's own tables.
 
@@ -223,6 +228,7 @@ typedef ${real} hd_real;
 #define HD_CLIP ${clip}        /* exp saturates to HUGE_VAL above this */
 #define HD_SIGMA_MAX ${sigmax} /* |sigma| lam_max beyond this: log-scaled direct formula */
 #define HD_TINY ${tiny}
+#define HD_TINY_ANGLE ${tiny_angle} /* |a| below: cos a = 1 and sin a = a in this precision */
 #define HD_MARGIN ${margin}    /* relative margin of the switch tests made on the bracket */
 #define HD_EXP ${fexp}
 #define HD_LOG ${flog}
@@ -602,8 +608,13 @@ static int hd_block_u(const hd_block *b, const double *x, double *u, int *iters,
             rzi += b->ri[j * n + i] * z[i];
         }
         l = b->kr_zero ? 1 : HD_EXP(ar);
-        er = l * HD_COS(ai);
-        ei = l * HD_SIN(ai);
+        if (HD_FABS(ai) < HD_TINY_ANGLE) { /* cos, sin of such an angle round to 1, ai */
+            er = l;
+            ei = l * ai;
+        } else {
+            er = l * HD_COS(ai);
+            ei = l * HD_SIN(ai);
+        }
         wr[j] = er * rzr - ei * rzi;
         wi[j] = er * rzi + ei * rzr;
     }
@@ -915,7 +926,7 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
     fn = (lambda nm: nm + "f") if single else (lambda nm: nm)
     if single:
         consts = dict(tol="2.4e-7f", acc="3e-4f", pad="1e-5f", tmax="-3.0e38f", clip="88.0f",
-                      sigmax="80.0f", tiny="1.17549435e-38f", margin="1e-4f",
+                      sigmax="80.0f", tiny="1.17549435e-38f", margin="1e-4f", tiny_angle="1.2e-4f",
                       single_note=" (float tables and arithmetic; the input scaling "
                       "max|x_i|, ln max|x_i|, the linear term and the final exponential "
                       "scale of u in double, as u and x may lie outside the float range)")
@@ -924,7 +935,7 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
         consts = dict(tol=repr(nc["tol"]), acc=repr(nc["accept"]), pad=repr(nc["pad"]),
                       tmax="700.0", clip="709.0",
                       sigmax="600.0", tiny="2.2250738585072014e-308", margin="1e-9",
-                      single_note="")
+                      tiny_angle="7.4e-9", single_note="")
     if pt.multi:
         design_line = ("Multi-input plant in the block form of Assumption 2: blocks of sizes "
                        + ", ".join(str(b.n) for b in pt.blocks)

@@ -60,7 +60,12 @@ def readme_text(pt: PlantTables, prefix: str, scheme: str, precision: str, sourc
             "The homogeneous norm ‖x‖_d is found by a safeguarded Newton iteration on "
             "ln‖d(−s)x‖² inside the bracket of Theorem 1, entirely in log space: any finite "
             "state (‖x‖ from 1e-300 to 1e300 and beyond) works without overflow; x = 0 gives "
-            "u = 0.",
+            "u = 0. Where the direct formula cancels (δ_eff = |μ|ρnh‖x‖_d^μ just above the "
+            "switch to the quadrature form) the code repeats the Python reference's "
+            "operations in the same order, so that it agrees with it to rounding there too; "
+            "where the whole Theorem 1 bracket lies in the quadrature region or where the loop "
+            "reaches the origin within nh, the formula is chosen before the norm is computed "
+            "(a cheaper Newton evaluation with n exponentials per iteration, or none).",
         ]
     else:
         lines += [

@@ -45,8 +45,20 @@ EXIT_FAILS = 1
 
 def certify_options(spec: Any, delta_points=None, sphere_points=None, k_max=None,
                     seed=None, delta_min_fraction=None) -> dict[str, Any]:
-    """Grid sizes etc.: the spec's ``certify:`` section (SPEC §13 defaults), overridden by
-    the arguments that are not None."""
+    """Grid sizes etc.: the spec's ``certify:`` section, overridden by the arguments that are
+    not None.
+
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+    delta_points, sphere_points, k_max, seed : int, optional
+    delta_min_fraction : float, optional
+
+    Returns
+    -------
+    dict
+        ``delta_points``, ``sphere_points``, ``k_max``, ``seed``, ``delta_min_fraction``.
+    """
     cs = spec.certify
     opts = {
         "delta_points": cs.delta_points,
@@ -64,8 +76,18 @@ def certify_options(spec: Any, delta_points=None, sphere_points=None, k_max=None
 
 
 def progress_bar(enabled: bool = True):
-    """A context manager yielding a ``progress(done, total)`` callback: a rich progress bar
-    on stderr when ``enabled`` and stderr is a terminal, else a no-op."""
+    """A context manager yielding a ``progress(done, total)`` callback.
+
+    Parameters
+    ----------
+    enabled : bool, optional
+        A rich progress bar on stderr when True and stderr is a terminal, else a no-op
+        (the callback is None).
+
+    Returns
+    -------
+    contextlib.AbstractContextManager
+    """
     import contextlib
 
     @contextlib.contextmanager
@@ -108,8 +130,27 @@ def compute_certify(
     progress: bool | Callable[[int, int], None] | None = True,
     verified: dict[str, Any] | None = None,
 ) -> CertifyRun:
-    """Design + certificate for a loaded spec (nothing is written). ``verified``: the
-    options of ``--verified`` (:func:`homdisc_cli.verified.app.verified_options`), or None."""
+    """Design + certificate for a loaded spec (nothing is written).
+
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+    delta_points, sphere_points, k_max, seed : int, optional
+        Override the spec's ``certify:`` section.
+    progress : bool or callable, optional
+        A progress bar (True), none (False), or a ``progress(done, total)`` callback.
+    verified : dict, optional
+        The options of ``--verified`` (``homdisc_cli.verified.app.verified_options``).
+
+    Returns
+    -------
+    CertifyRun
+
+    Raises
+    ------
+    HomdiscError
+        Bad input, or a plant outside Assumptions 1–2.
+    """
     from .certify import certify_design
 
     if verified is not None:

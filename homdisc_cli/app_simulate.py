@@ -64,9 +64,26 @@ NOT_NILPOTENT_WARNING = (
 
 
 def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False) -> list[str]:
-    """The schemes to run: ``schemes`` (e.g. repeated ``--scheme``) and/or the pair
-    explicit, consistent (``--explicit-vs-consistent``, listed first); else the spec's
-    ``simulation.schemes``. Duplicates are dropped; unknown names are a SpecError."""
+    """The schemes to run, in order, without duplicates.
+
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+    schemes : sequence of str, optional
+        E.g. repeated ``--scheme``.
+    explicit_vs_consistent : bool, optional
+        Put explicit, consistent first (``--explicit-vs-consistent``).
+
+    Returns
+    -------
+    list of str
+        ``schemes`` and/or the pair; else the spec's ``simulation.schemes``.
+
+    Raises
+    ------
+    SpecError
+        An unknown scheme name (the message lists the valid ones).
+    """
     names: list[str] = []
     if explicit_vs_consistent:
         names.extend(EXPLICIT_VS_CONSISTENT)
@@ -186,7 +203,25 @@ def compute_simulate(
 
 
 def summary_of(spec, results, h, t_final, intersample, pert, meas, warnings) -> dict[str, Any]:
-    """The ``summary.json`` dict (SPEC §14 keys first)."""
+    """The ``summary.json`` dict (the contract's keys first).
+
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+    results : dict
+        ``{scheme: SimResult}``.
+    h, t_final : float
+        Sampling period and horizon.
+    intersample : int
+        Exact points recorded inside each sample.
+    pert, meas : noise.Signal or None
+        Perturbation and measurement noise.
+    warnings : list of str
+
+    Returns
+    -------
+    dict
+    """
     sim = spec.simulation
     return {
         "name": spec.name,

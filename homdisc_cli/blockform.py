@@ -46,7 +46,16 @@ TOL = 1e-12
 
 
 def block_slices(blocks) -> list[slice]:
-    """Slices of the state vector for block sizes ``blocks``."""
+    """Slices of the state vector for block sizes ``blocks``.
+
+    Parameters
+    ----------
+    blocks : sequence of int
+
+    Returns
+    -------
+    list of slice
+    """
     offs = np.cumsum([0, *[int(b) for b in blocks]])
     return [slice(int(a), int(b)) for a, b in zip(offs[:-1], offs[1:], strict=True)]
 
@@ -138,13 +147,42 @@ class BlockForm:
         )
 
     def to_z(self, x):
+        """z = T⁻¹x.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., n)
+
+        Returns
+        -------
+        ndarray, shape (..., n)
+        """
         return np.asarray(x, dtype=float) @ self.Tinv.T
 
     def to_x(self, z):
+        """x = T z.
+
+        Parameters
+        ----------
+        z : array_like, shape (..., n)
+
+        Returns
+        -------
+        ndarray, shape (..., n)
+        """
         return np.asarray(z, dtype=float) @ self.T.T
 
     def u_to_x(self, uz):
-        """Inputs of the user's plant from block inputs: u[order[k]] = u_z[k]."""
+        """Inputs of the user's plant from block inputs: u[order[k]] = u_z[k].
+
+        Parameters
+        ----------
+        uz : array_like, shape (..., m)
+
+        Returns
+        -------
+        ndarray, shape (..., m)
+        """
         uz = np.asarray(uz, dtype=float)
         u = np.empty_like(uz)
         u[..., self.order] = uz
@@ -203,9 +241,28 @@ def _block_form_for_order(A, B, order, rtol):
 def find_block_form(A, B, blocks=None, rtol: float = 1e-8, max_inputs: int = 7) -> BlockForm:
     """Detect x = T z and an input order that put (A, B) into the block form of Assumption 2.
 
-    The user's input order is kept when it admits a block form; otherwise the order with the
-    best-conditioned T is returned. With ``blocks`` only forms with these block sizes count.
-    Raises :class:`SpecError` with the reason when no such form exists.
+    The user's input order is kept when it admits a block form; otherwise the order with
+    the best-conditioned T is returned.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    blocks : sequence of int, optional
+        Only forms with these block sizes count.
+    rtol : float, optional
+        Relative tolerance of the span tests.
+    max_inputs : int, optional
+        Largest m tried (all m! input orders are searched).
+
+    Returns
+    -------
+    BlockForm
+
+    Raises
+    ------
+    SpecError
+        With the reason when no such form exists.
     """
     A, B = _as_AB(A, B)
     n, m = B.shape
@@ -250,7 +307,21 @@ def find_block_form(A, B, blocks=None, rtol: float = 1e-8, max_inputs: int = 7) 
 
 
 def block_form_hint(A, B, blocks=None) -> str:
-    """What to provide when (A, B) is not in block form (used in refusal messages)."""
+    """What to provide when (A, B) is not in block form (used in refusal messages).
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, m)
+    blocks : sequence of int, optional
+        The block sizes the user gave.
+
+    Returns
+    -------
+    str
+        One line: what to transform, and a detected block form (sizes, input order, T)
+        when one exists.
+    """
     base = (
         "homdisc needs A, B in the block form of Assumption 2: transform x = T z yourself and "
         "give A := T⁻¹AT, B := T⁻¹B (inputs reordered so that column i drives block i), "

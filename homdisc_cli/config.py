@@ -85,7 +85,24 @@ def _shape_str(shape: tuple[int, int]) -> str:
 
 
 def controllability_index(A: np.ndarray, B: np.ndarray) -> tuple[int | None, int]:
-    """(ñ, rank) of :func:`homdisc_cli.linalg.controllability_index`, overflow as a field error."""
+    """(ñ, rank) of :func:`homdisc_cli.linalg.controllability_index`, overflow as a field error.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, m)
+
+    Returns
+    -------
+    tuple of (int or None, int)
+        The controllability index ñ (None when not controllable) and the rank of
+        [B, AB, ...].
+
+    Raises
+    ------
+    FieldError
+        ``A, B`` when the powers of A overflow.
+    """
     try:
         return _controllability_index(A, B)
     except OverflowError as exc:
@@ -649,7 +666,26 @@ def _duplicate_key(node: yaml.Node) -> tuple[str, int] | None:
 
 
 def parse_spec(data: Any, source: str = "<spec>", default_name: str | None = None) -> Spec:
-    """Validate already-parsed spec data (a dict); errors as one-line SpecError."""
+    """Validate already-parsed spec data (a dict); errors as one-line SpecError.
+
+    Parameters
+    ----------
+    data : dict
+        The spec data (as read from YAML).
+    source : str, optional
+        Where the data came from (the file name), the prefix of error messages.
+    default_name : str, optional
+        ``name`` when the data has none (default ``"spec"``).
+
+    Returns
+    -------
+    Spec
+
+    Raises
+    ------
+    SpecError
+        One line ``<source>: <field>: <reason>``.
+    """
     if data is None:
         raise SpecError(f"{source}: empty spec")
     if not isinstance(data, dict):
@@ -667,7 +703,24 @@ def parse_spec(data: Any, source: str = "<spec>", default_name: str | None = Non
 
 
 def load_spec(path: str | Path) -> Spec:
-    """Read and validate a YAML spec file (safe loading only: :class:`SpecLoader`)."""
+    """Read and validate a YAML spec file (safe loading only: :class:`SpecLoader`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The spec file.
+
+    Returns
+    -------
+    Spec
+        The validated spec; ``name`` defaults to the file stem.
+
+    Raises
+    ------
+    SpecError
+        One line ``<file>: <field>: <reason>`` for an unreadable file, invalid YAML, a
+        duplicate key or an invalid field.
+    """
     p = Path(path)
     source = str(path)
     try:

@@ -74,11 +74,30 @@ __all__ = [
 
 
 def check_assumption2(A, B, blocks, nilpotent_tol: float = 1e-6):
-    """Validate Assumption 2 (eq:AandB_multi) and return ``[(A_i, B_i)]``.
+    """Validate Assumption 2 (the block form, equation (4)) and return ``[(A_i, B_i)]``.
 
-    Raises :class:`SpecError` for shapes and the block structure (the message says what to
-    provide, with a detected block form when one exists) and :class:`DesignError` when a
-    diagonal block is not nilpotent or not controllable. Every message names the block.
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    blocks : sequence of int
+        Block sizes n_1, …, n_m (sum n, one per column of B).
+    nilpotent_tol : float, optional
+        Tolerance of the nilpotency test of the diagonal blocks.
+
+    Returns
+    -------
+    list of (ndarray, ndarray)
+        The diagonal blocks (A_i, B_i).
+
+    Raises
+    ------
+    SpecError
+        For shapes and the block structure (the message says what to provide, with a
+        detected block form when one exists).
+    DesignError
+        When a diagonal block is not nilpotent or not controllable. Every message names
+        the block.
     """
     A, B = _as_AB(A, B)
     n, m = B.shape
@@ -156,7 +175,17 @@ class MultiDesign:
         return [d.rho for d in self.designs]
 
     def coupling(self, i: int, j: int) -> np.ndarray:
-        """A_ij (block row i, block column j; 0-based) of the block form."""
+        """A_ij (block row i, block column j; 0-based) of the block form.
+
+        Parameters
+        ----------
+        i, j : int
+            Block row and column (0-based).
+
+        Returns
+        -------
+        ndarray, shape (n_i, n_j)
+        """
         return self.Az[self.slices[i], self.slices[j]]
 
     def to_dict(self) -> dict:
@@ -212,12 +241,37 @@ def design_blocks(
     polish: bool = True,
     nilpotent_tol: float = 1e-6,
 ) -> MultiDesign:
-    """Design every block of an Assumption-2 plant by Theorem thm:hom_control.
+    """Design every block of an Assumption-2 plant by the design theorem (Theorem 3).
 
-    ``blocks``: block sizes, or ``"auto"`` to detect x = T z with :func:`find_block_form`.
-    ``mu``, ``rho``: one number for all blocks or one per block. ``overrides`` (alias
-    ``XY``): per block ``(X_i, Y_i)``, a dict ``{"X": .., "Y": ..}`` or ``None`` (SDP).
-    Errors raised by the single-block design are prefixed with ``block i:``.
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    blocks : sequence of int or "auto"
+        Block sizes, or ``"auto"`` to detect x = T z with :func:`find_block_form`.
+    mu, rho : float or sequence of float
+        One number for all blocks or one per block.
+    overrides : sequence, optional
+        Per block ``(X_i, Y_i)``, a dict ``{"X": .., "Y": ..}`` or ``None`` (solve the SDP).
+    XY : sequence, optional
+        Alias of ``overrides``.
+    normalization : str, optional
+        One of ``registry.NORMALIZATIONS``.
+    objective : str, optional
+        One of ``registry.OBJECTIVES`` (default: the design's default).
+    polish : bool, optional
+        Polish given X, Y onto the LMI equality.
+    nilpotent_tol : float, optional
+        Tolerance of the nilpotency test.
+
+    Returns
+    -------
+    MultiDesign
+
+    Raises
+    ------
+    SpecError, DesignError
+        Errors of the single-block design are prefixed with ``block i:``.
     """
     A, B = _as_AB(A, B)
     transform = None
@@ -300,6 +354,18 @@ class MultiScheme(Scheme):
         return uz if tf is None else tf.u_to_x(uz)
 
     def control(self, x):
+        """The inputs u_k for one measured state.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            The state in the user's coordinates.
+
+        Returns
+        -------
+        ndarray, shape (m,)
+            The inputs in the user's input order.
+        """
         z = self._z(np.asarray(x, dtype=float))
         uz = np.concatenate(
             [np.atleast_1d(sc.control(z[s])) for sc, s in zip(self.subschemes, self.md.slices,
@@ -308,6 +374,21 @@ class MultiScheme(Scheme):
         return self._u(uz)
 
     def batch(self, X):
+        """The inputs for many states (stateless schemes only).
+
+        Parameters
+        ----------
+        X : ndarray, shape (N, n)
+
+        Returns
+        -------
+        ndarray, shape (N, m)
+
+        Raises
+        ------
+        DesignError
+            For the stateful ``full`` scheme.
+        """
         if self.stateful:
             raise DesignError("the full scheme is stateful; call control() sample by sample")
         Z = self._z(np.atleast_2d(np.asarray(X, dtype=float)))
@@ -356,6 +437,16 @@ class MultiContinuous(ExactFlowScheme):
         )
 
     def continuous(self, x):
+        """The continuous control u(x) = (u_1(x_1), …, u_m(x_m)).
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
         x = np.asarray(x, dtype=float)
         tf = self.md.transform
         z = x if tf is None else tf.to_z(x)
@@ -365,6 +456,16 @@ class MultiContinuous(ExactFlowScheme):
     control = continuous
 
     def batch(self, X):
+        """u(x) for many states.
+
+        Parameters
+        ----------
+        X : ndarray, shape (N, n)
+
+        Returns
+        -------
+        ndarray, shape (N, m)
+        """
         return np.array([self.continuous(x) for x in np.atleast_2d(X)])
 
     def _free(self, z):
@@ -384,7 +485,24 @@ class MultiContinuous(ExactFlowScheme):
         return free
 
     def advance(self, tau, x):
-        """State of the continuous coupled closed loop τ after x (x of shape (n,))."""
+        """State of the continuous coupled closed loop τ after x.
+
+        Parameters
+        ----------
+        tau : float
+            Time step (≥ 0).
+        x : ndarray, shape (n,)
+            The state, in the user's coordinates.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+
+        Raises
+        ------
+        DesignError
+            When the ODE solver fails on a driven block.
+        """
         x = np.asarray(x, dtype=float)
         tf = self.md.transform
         z = x if tf is None else tf.to_z(x)
@@ -438,7 +556,29 @@ class MultiContinuous(ExactFlowScheme):
 
 
 def make_multi_scheme(name: str, md: MultiDesign, h: float, samplers=None):
-    """Build multi-input scheme ``name`` (one of :data:`MULTI_SCHEMES`) for (md, h)."""
+    """Build multi-input scheme ``name`` (one of :data:`MULTI_SCHEMES`) for (md, h).
+
+    Parameters
+    ----------
+    name : str
+        The scheme name.
+    md : MultiDesign
+        The per-block designs.
+    h : float
+        Sampling period.
+    samplers : list of sampling.Sampler, optional
+        Per-block samplers to reuse (built when needed and not given).
+
+    Returns
+    -------
+    MultiScheme or MultiContinuous
+        An implementation of :class:`homdisc_cli.scheme.Scheme`.
+
+    Raises
+    ------
+    DesignError
+        Unknown name, or a block whose scheme cannot be built.
+    """
     check_name(name, MULTI_SCHEMES, "multi-input scheme", error=DesignError)
     if name == "continuous":
         return MultiContinuous(md, h)
@@ -447,11 +587,28 @@ def make_multi_scheme(name: str, md: MultiDesign, h: float, samplers=None):
 
 # ----------------------------------------------------------------------------- certify
 def certify_blocks(md: MultiDesign, h: float | None = None, **kwargs) -> list:
-    """Certificate of every block (Corollary cor:con_reduced_MIMO): a list of the certify
-    engine's ``certify_design(design_i, h=h, **kwargs)`` results, one per block.
+    """Certificate of every block (Corollary 5, the reduced multi-input scheme).
 
-    The MIMO consistent scheme is a consistent discretization when every block's certificate
-    holds and all μ_i have the same sign (:func:`mimo_certificate`).
+    The MIMO consistent scheme is a consistent discretization when every block's
+    certificate holds and all μ_i have the same sign (:func:`mimo_certificate`).
+
+    Parameters
+    ----------
+    md : MultiDesign
+    h : float, optional
+        Sampling period (for ``radius_at_h``).
+    **kwargs
+        Passed to ``certify.certify_design`` for every block.
+
+    Returns
+    -------
+    list of certify.Certificate
+        One per block.
+
+    Raises
+    ------
+    HomdiscError
+        Prefixed with ``block i:``.
     """
     from .certify import certify_design
 
@@ -465,9 +622,20 @@ def certify_blocks(md: MultiDesign, h: float | None = None, **kwargs) -> list:
 
 
 def mimo_certificate(md: MultiDesign, certs) -> dict:
-    """JSON-ready MIMO certificate: per-block certificates (``blocks``, each the block's
-    ``Certificate.to_dict()`` + ``index``, ``size``, ``mu``, ``rho``) and the verdict of
-    Corollary cor:con_reduced_MIMO (``holds`` = every block holds and the μ_i share a sign).
+    """JSON-ready MIMO certificate.
+
+    Parameters
+    ----------
+    md : MultiDesign
+    certs : list of certify.Certificate
+        One per block.
+
+    Returns
+    -------
+    dict
+        Per-block certificates (``blocks``, each the block's ``Certificate.to_dict()`` +
+        ``index``, ``size``, ``mu``, ``rho``) and the verdict of the multi-input corollary
+        (``holds`` = every block holds and the μ_i share a sign).
     """
     blocks = []
     for i, (d, c) in enumerate(zip(md.designs, certs, strict=True)):
@@ -506,17 +674,40 @@ def mimo_certificate(md: MultiDesign, certs) -> dict:
 
 
 def same_sign(mus) -> bool:
-    """Corollary cor:con_reduced_MIMO asks μ_i < 0 for all i or μ_i > 0 for all i."""
+    """Whether all μ_i < 0 or all μ_i > 0 (the multi-input corollary asks for it).
+
+    Parameters
+    ----------
+    mus : sequence of float
+
+    Returns
+    -------
+    bool
+    """
     mus = list(mus)
     return all(v < 0 for v in mus) or all(v > 0 for v in mus)
 
 
 # ----------------------------------------------------------------------------- metrics
 def block_metrics(t, X, blocks, tol: float = 1e-9) -> list[dict]:
-    """Per-block settling time (SPEC §11 on ‖x_i‖₂), final and max norm of a trajectory.
+    """Per-block settling time (on ‖x_i‖₂), final and max norm of a trajectory.
 
-    ``t`` (N,), ``X`` (N, n) sampled states (in the block coordinates). ``settling_time`` is
-    the first sample time after which ‖x_{i,k}‖₂ ≤ tol for every later sample, else None.
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Sample times.
+    X : ndarray, shape (N, n)
+        Sampled states, in the block coordinates.
+    blocks : sequence of int
+        Block sizes.
+    tol : float, optional
+        Settling threshold: ``settling_time`` is the first sample time after which
+        ‖x_{i,k}‖₂ ≤ tol for every later sample, else None.
+
+    Returns
+    -------
+    list of dict
+        One per block.
     """
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)

@@ -55,6 +55,19 @@ def to_jsonable(obj: Any) -> Any:
     numpy arrays → (nested) lists, numpy scalars → Python scalars, NaN/±inf →
     None, tuples/sets → lists, Paths → str, mappings → dicts with str keys.
     Objects with ``to_dict()`` are converted through it.
+
+    Parameters
+    ----------
+    obj : Any
+
+    Returns
+    -------
+    Any
+
+    Raises
+    ------
+    TypeError
+        For an object it cannot convert.
     """
     if obj is None or isinstance(obj, (bool, str)):
         return obj
@@ -97,18 +110,55 @@ def _json_lines(obj: Any, indent: int) -> str:
 
 
 def json_text(obj: Any) -> str:
-    """JSON text of ``obj`` (via :func:`to_jsonable`; NaN/inf become null)."""
+    """JSON text of ``obj`` (via :func:`to_jsonable`; NaN/inf become null).
+
+    Parameters
+    ----------
+    obj : Any
+
+    Returns
+    -------
+    str
+    """
     return _json_lines(to_jsonable(obj), 0) + "\n"
 
 
 def yaml_text(obj: Any) -> str:
+    """YAML text of ``obj`` (via :func:`to_jsonable`; keys in insertion order).
+
+    Parameters
+    ----------
+    obj : Any
+
+    Returns
+    -------
+    str
+    """
     return yaml.safe_dump(
         to_jsonable(obj), sort_keys=False, default_flow_style=None, allow_unicode=True, width=100
     )
 
 
 def csv_text(header: str | Sequence[str], rows: Any, fmt: str = "%.17g") -> str:
-    """CSV with one header line; ``rows`` is a 2-D array (one row per line)."""
+    """CSV with one header line.
+
+    Parameters
+    ----------
+    header : str or sequence of str
+    rows : array_like, 2-D
+        One row per line.
+    fmt : str or sequence of str, optional
+        printf format(s) of the numbers.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        When the rows do not have one value per header column.
+    """
     cols = header.split(",") if isinstance(header, str) else [str(h) for h in header]
     arr = np.asarray(rows, dtype=float)
     if arr.ndim == 1:
@@ -137,8 +187,18 @@ _FILE_MODE = _umask_mode()
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path next to ``path`` (same suffix); on success move it
-    onto ``path`` with ``os.replace``; on error remove it."""
+    """Yield a temporary path next to ``path`` (same suffix); on success move it onto
+    ``path`` with ``os.replace``; on error remove it.
+
+    Parameters
+    ----------
+    path : str or Path
+        The final path.
+
+    Yields
+    ------
+    Path
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(
         prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent or "."
@@ -156,6 +216,17 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 
 def atomic_write(path: str | Path, data: str | bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file, then ``os.replace``).
+
+    Parameters
+    ----------
+    path : str or Path
+    data : str or bytes
+
+    Returns
+    -------
+    Path
+    """
     path = Path(path)
     with atomic_path(path) as tmp:
         if isinstance(data, str):
@@ -166,14 +237,49 @@ def atomic_write(path: str | Path, data: str | bytes) -> Path:
 
 
 def write_json(path: str | Path, obj: Any) -> Path:
+    """Write ``obj`` as JSON atomically (:func:`json_text`).
+
+    Parameters
+    ----------
+    path : str or Path
+    obj : Any
+
+    Returns
+    -------
+    Path
+    """
     return atomic_write(path, json_text(obj))
 
 
 def write_yaml(path: str | Path, obj: Any) -> Path:
+    """Write ``obj`` as YAML atomically (:func:`yaml_text`).
+
+    Parameters
+    ----------
+    path : str or Path
+    obj : Any
+
+    Returns
+    -------
+    Path
+    """
     return atomic_write(path, yaml_text(obj))
 
 
 def write_csv(path: str | Path, header: str | Sequence[str], rows: Any, fmt: str = "%.17g") -> Path:
+    """Write a CSV file atomically (:func:`csv_text`).
+
+    Parameters
+    ----------
+    path : str or Path
+    header : str or sequence of str
+    rows : array_like, 2-D
+    fmt : str or sequence of str, optional
+
+    Returns
+    -------
+    Path
+    """
     return atomic_write(path, csv_text(header, rows, fmt=fmt))
 
 
@@ -210,22 +316,79 @@ class OutputDir:
         return p.as_posix()
 
     def add_bytes(self, name: str, data: bytes) -> None:
+        """Stage raw bytes as file ``name``.
+
+        Parameters
+        ----------
+        name : str
+            Relative path inside the directory.
+        data : bytes
+        """
         self._files[self._check_name(name)] = bytes(data)
 
     def text(self, name: str, text: str) -> None:
+        """Stage a text file.
+
+        Parameters
+        ----------
+        name : str
+            Relative path inside the directory.
+        text : str
+        """
         self.add_bytes(name, text.encode("utf-8"))
 
     def json(self, name: str, obj: Any) -> None:
+        """Stage ``obj`` as JSON (:func:`json_text`).
+
+        Parameters
+        ----------
+        name : str
+            Relative path inside the directory.
+        obj : Any
+            Anything :func:`to_jsonable` converts.
+        """
         self.text(name, json_text(obj))
 
     def yaml(self, name: str, obj: Any) -> None:
+        """Stage ``obj`` as YAML (:func:`yaml_text`).
+
+        Parameters
+        ----------
+        name : str
+            Relative path inside the directory.
+        obj : Any
+            Anything :func:`to_jsonable` converts.
+        """
         self.text(name, yaml_text(obj))
 
     def csv(self, name: str, header: str | Sequence[str], rows: Any, fmt: str = "%.17g") -> None:
+        """Stage a CSV file (:func:`csv_text`).
+
+        Parameters
+        ----------
+        name : str
+            Relative path inside the directory.
+        header : str or sequence of str
+            The header line (or its columns).
+        rows : array_like, 2-D
+            One row per line.
+        fmt : str or sequence of str, optional
+            printf format(s) of the numbers.
+        """
         self.text(name, csv_text(header, rows, fmt=fmt))
 
     def figure(self, name: str, fig: Any, **savefig_kwargs: Any) -> None:
-        """Render a matplotlib figure now (format from the name's suffix)."""
+        """Render a matplotlib figure now (format from the name's suffix) and stage it.
+
+        Parameters
+        ----------
+        name : str
+            Relative path inside the directory (``.png`` / ``.pdf``).
+        fig : matplotlib.figure.Figure
+            Closed after rendering.
+        **savefig_kwargs
+            Passed to ``Figure.savefig``.
+        """
         buf = io.BytesIO()
         fmt = Path(name).suffix.lstrip(".") or "png"
         fig.savefig(buf, format=fmt, **savefig_kwargs)

@@ -37,6 +37,21 @@ def comparison_figure(
     u(t) (held on each sample interval: a staircase), and ‖x_k‖₂ on a log scale, with
     ‖x_k‖_d dashed when ``hnorms[name]`` (values at the samples) is given. Samples where
     the state is exactly 0 cannot be drawn on a log axis; the settling time marks them.
+
+    Parameters
+    ----------
+    results : sequence of SimResult
+        One column each.
+    title : str, optional
+        Figure title.
+    hnorms : mapping, optional
+        ``{scheme name: ‖x_k‖_d}`` at the samples.
+    settle_tol : float, optional
+        The settling threshold drawn on the norm panel.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     ncol = max(1, len(results))
     fig = Figure(figsize=(4.2 * ncol + 0.6, 8.2), layout="constrained")

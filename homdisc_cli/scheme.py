@@ -48,11 +48,29 @@ class Scheme(Protocol):
         """Forget any internal state (start of a new trajectory)."""
 
     def control(self, x: np.ndarray) -> np.ndarray:
-        """The input u_k for the measured state ``x`` (n,); returns (m,)."""
+        """The input u_k for the measured state.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
         ...
 
     def batch(self, X: np.ndarray) -> np.ndarray:
-        """Inputs for states ``X`` (N, n); returns (N, m). Raises for a stateful scheme."""
+        """Inputs for many states. Raises for a stateful scheme.
+
+        Parameters
+        ----------
+        X : ndarray, shape (N, n)
+
+        Returns
+        -------
+        ndarray, shape (N, m)
+        """
         ...
 
 
@@ -61,9 +79,28 @@ class ExactFlowScheme(Scheme, Protocol):
     """A sampling-free reference (``exact_flow`` True): the closed loop itself."""
 
     def continuous(self, x: np.ndarray) -> np.ndarray:
-        """The continuous-time control u(x) for one state (n,); returns (m,)."""
+        """The continuous-time control u(x) for one state.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
         ...
 
     def advance(self, tau: float, x: np.ndarray) -> np.ndarray:
-        """The closed-loop state ``tau`` after the state ``x`` (n,); returns (n,)."""
+        """The closed-loop state ``tau`` after the state ``x``.
+
+        Parameters
+        ----------
+        tau : float
+        x : ndarray, shape (n,)
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         ...

@@ -61,8 +61,19 @@ def _read_raw(path: Path) -> Any:
 
 
 def make_cases(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
-    """Discover spec files and expand their sweeps into case descriptions (plain,
-    picklable dicts: ``name``, ``dir``, ``source``, ``data``, ``params``, ``error``)."""
+    """Discover spec files and expand their sweeps into case descriptions.
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        As for :func:`~homdisc_cli.batch.discovery.discover`.
+
+    Returns
+    -------
+    list of dict
+        Plain, picklable dicts: ``name``, ``dir``, ``source``, ``data``, ``params``,
+        ``error`` (names and directories made unique).
+    """
     cases: list[dict[str, Any]] = []
     for label, path, err in discover(paths):
         stem = Path(label).stem if path is not None else label
@@ -101,7 +112,22 @@ def make_cases(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
 
 
 def parse_stages(stages: str | Sequence[str] | None) -> list[str]:
-    """``"design,certify"`` -> ``["design", "certify"]`` in run order; SpecError if unknown."""
+    """``"design,certify"`` -> ``["design", "certify"]`` in run order.
+
+    Parameters
+    ----------
+    stages : str or sequence of str or None
+        Comma-separated names or a list; None = all of :data:`STAGES`.
+
+    Returns
+    -------
+    list of str
+
+    Raises
+    ------
+    SpecError
+        An unknown stage, or none given.
+    """
     if stages is None:
         return list(STAGES)
     items = stages.split(",") if isinstance(stages, str) else list(stages)

@@ -14,8 +14,16 @@ _YAML_SUFFIXES = (".yaml", ".yml")
 def discover(paths: Iterable[str | Path]) -> list[tuple[str, Path | None, str | None]]:
     """Spec files named by ``paths`` (files, directories, globs), in order, deduplicated.
 
-    Returns ``(label, path, error)`` triples: ``path`` is None and ``error`` a message
-    when the argument names nothing usable (it becomes an error case).
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        Files, directories (their ``*.yaml`` / ``*.yml``, not recursive) or globs.
+
+    Returns
+    -------
+    list of (str, Path or None, str or None)
+        ``(label, path, error)`` triples: ``path`` is None and ``error`` a message when the
+        argument names nothing usable (it becomes an error case).
     """
     out: list[tuple[str, Path | None, str | None]] = []
     seen: set[Path] = set()

@@ -29,7 +29,17 @@ def _csv_cell(v: Any) -> str:
 
 
 def summary_csv(rows: list[dict[str, Any]]) -> str:
-    """``summary.csv``: one line per case; per-scheme settling time / divergence columns."""
+    """``summary.csv``: one line per case; per-scheme settling time / divergence columns.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The case rows.
+
+    Returns
+    -------
+    str
+    """
     import csv
 
     schemes = _schemes_in(rows)
@@ -63,7 +73,19 @@ def _md_cell(v: Any) -> str:
 
 def summary_md(rows: list[dict[str, Any]], totals: dict[str, Any]) -> str:
     """``summary.md``: a Markdown table (name, status, verdict, k*, settling times,
-    divergences, wall time) and the totals."""
+    divergences, wall time) and the totals.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The case rows.
+    totals : dict
+        The batch totals.
+
+    Returns
+    -------
+    str
+    """
     lines = [
         "# homdisc batch",
         "",
@@ -95,8 +117,23 @@ def summary_md(rows: list[dict[str, Any]], totals: dict[str, Any]) -> str:
 
 
 def junit_xml(rows: list[dict[str, Any]], totals: dict[str, Any], suite: str = "homdisc") -> str:
-    """JUnit XML: one ``<testcase>`` per case; ``<failure>`` for a failed checked
-    property, ``<error>`` for a bad spec / stage error."""
+    """JUnit XML: one ``<testcase>`` per case.
+
+    ``<failure>`` for a failed checked property, ``<error>`` for a bad spec / stage error.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The case rows.
+    totals : dict
+        The batch totals.
+    suite : str, optional
+        Test-suite name.
+
+    Returns
+    -------
+    str
+    """
     import xml.etree.ElementTree as ET
 
     root = ET.Element("testsuites", {

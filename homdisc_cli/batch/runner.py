@@ -49,11 +49,37 @@ def run_batch(
     progress: bool = True,
     on_case: Callable[[dict[str, Any]], None] | None = None,
 ) -> BatchResult:
-    """Run the batch; see the module docstring. Returns the summary (``.exit_code``).
+    """Run the batch (see the package docstring).
 
-    Raises :class:`HomdiscError` only for usage problems (bad ``stages``/``jobs``,
-    an unreachable scheduler, an unusable output directory); a bad case is a row with
-    status ``error``.
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        Spec files, directories or globs.
+    out_dir : str or Path
+        Output directory (per-case subdirectories and the reports).
+    stages : str or sequence of str, optional
+        Stages to run per case (default: all).
+    jobs : int, optional
+        Local worker processes (default: all cores; 1 = in this process).
+    scheduler : str, optional
+        Address of a Dask scheduler (instead of local processes).
+    fail_on_divergence : bool, optional
+        A diverging simulation fails its case.
+    progress : bool, optional
+        Show a progress bar on stderr.
+    on_case : callable, optional
+        Called with each finished case's row.
+
+    Returns
+    -------
+    BatchResult
+        The ``summary.json`` content; ``.exit_code``.
+
+    Raises
+    ------
+    HomdiscError
+        Only for usage problems (bad ``stages``/``jobs``, an unreachable scheduler, an
+        unusable output directory); a bad case is a row with status ``error``.
     """
     from ..output import OutputDir, OutputError, json_text
 

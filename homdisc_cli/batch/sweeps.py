@@ -56,9 +56,22 @@ def _range_values(spec: dict[str, Any], where: str) -> list[float]:
 
 
 def find_sweeps(data: Any) -> list[tuple[tuple[str | int, ...], list[Any], str | None]]:
-    """Sweep markers in raw spec data: ``[(path, values, group)]`` in document order.
+    """Sweep markers in raw spec data, in document order.
 
-    Raises :class:`SpecError` (naming the field) for a malformed marker.
+    Parameters
+    ----------
+    data : Any
+        Raw spec data.
+
+    Returns
+    -------
+    list of (tuple, list, str or None)
+        ``[(path, values, group)]``.
+
+    Raises
+    ------
+    SpecError
+        Naming the field, for a malformed marker.
     """
     found: list[tuple[tuple[str | int, ...], list[Any], str | None]] = []
 
@@ -138,9 +151,25 @@ def _labels(paths: list[tuple[str | int, ...]]) -> list[str]:
 
 
 def expand_sweeps(data: Any, base_name: str) -> list[tuple[str, Any, dict[str, Any]]]:
-    """Expand sweep markers: ``[(case_name, data, params)]`` (one item, unchanged data
-    and ``{}`` params when there is no marker). ``params`` maps the dotted field path to
-    the value used. Raises :class:`SpecError` for malformed markers or too many cases.
+    """Expand sweep markers into one case per combination.
+
+    Parameters
+    ----------
+    data : Any
+        Raw spec data (as read from YAML).
+    base_name : str
+        The case name before the ``[key=value,...]`` suffix.
+
+    Returns
+    -------
+    list of (str, Any, dict)
+        ``[(case_name, data, params)]`` (one item, unchanged data and ``{}`` params when
+        there is no marker); ``params`` maps the dotted field path to the value used.
+
+    Raises
+    ------
+    SpecError
+        Malformed markers, unequal grouped sweeps, or more than :data:`MAX_CASES` cases.
     """
     sweeps = find_sweeps(data)
     if not sweeps:
@@ -186,7 +215,16 @@ def expand_sweeps(data: Any, base_name: str) -> list[tuple[str, Any, dict[str, A
 
 
 def dir_name(case_name: str) -> str:
-    """Filesystem-safe output subdirectory name of a case."""
+    """Filesystem-safe output subdirectory name of a case.
+
+    Parameters
+    ----------
+    case_name : str
+
+    Returns
+    -------
+    str
+    """
     s = case_name.replace("[", "_").replace(",", "_").replace("]", "")
     s = re.sub(r"[^A-Za-z0-9._=+\-]", "_", s).strip(".")
     return s or "case"

@@ -587,7 +587,7 @@ def make_multi_scheme(name: str, md: MultiDesign, h: float, samplers=None):
 
 # ----------------------------------------------------------------------------- certify
 def certify_blocks(md: MultiDesign, h: float | None = None, **kwargs) -> list:
-    """Certificate of every block (Corollary 5, the reduced multi-input scheme).
+    """Certificate of every block (Corollary 4, the reduced multi-input scheme).
 
     The MIMO consistent scheme is a consistent discretization when every block's
     certificate holds and all μ_i have the same sign (:func:`mimo_certificate`).

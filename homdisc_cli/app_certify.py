@@ -39,9 +39,6 @@ from .runs import CertifyRun
 
 __all__ = ["CertifyRun", "certify_options", "compute_certify", "run_certify", "progress_bar"]
 
-EXIT_HOLDS = 0
-EXIT_FAILS = 1
-
 
 def certify_options(spec: Any, delta_points=None, sphere_points=None, k_max=None,
                     seed=None, delta_min_fraction=None) -> dict[str, Any]:

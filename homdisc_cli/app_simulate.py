@@ -40,7 +40,6 @@ from .tables import vec
 
 __all__ = [
     "FORMATS",
-    "SCHEME_ORDER",
     "SimulateRun",
     "select_schemes",
     "compute_simulate",
@@ -49,8 +48,6 @@ __all__ = [
 ]
 
 FORMATS = ("png", "pdf")
-#: the schemes known to the simulator, in the order they are reported
-SCHEME_ORDER = SCHEMES  # (the registry's order)
 EXPLICIT_VS_CONSISTENT = ("explicit", "consistent")
 METRIC_KEYS = (
     "settling_time", "final_norm", "max_norm", "residual_amplitude", "diverged", "diverged_at",

@@ -27,7 +27,6 @@ __all__ = [
     "DEFAULT_NORMALIZATION",
     "NOISE_KINDS",
     "DESIGN_METHODS",
-    "DEFAULT_DESIGN_METHOD",
     "EXPORT_SCHEMES",
     "EXPORT_PRECISIONS",
     "check_name",
@@ -65,7 +64,6 @@ NOISE_KINDS: tuple[str, ...] = ("none", "uniform", "sinusoid", "gaussian")
 #: how the gains are constructed: ``sdp`` = the LMI of the design theorem.
 #: (The SDP-free ``block`` construction is registered here when it is implemented.)
 DESIGN_METHODS: tuple[str, ...] = ("sdp",)
-DEFAULT_DESIGN_METHOD = "sdp"
 
 
 def check_name(

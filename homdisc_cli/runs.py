@@ -24,10 +24,13 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["StageRun", "DesignRun", "CertifyRun", "SimulateRun", "EXIT_OK", "EXIT_FAILED"]
+__all__ = ["StageRun", "DesignRun", "CertifyRun", "SimulateRun", "EXIT_OK", "EXIT_FAILED",
+           "EXIT_ERROR"]
 
+# the exit codes of every command (and of a batch case)
 EXIT_OK = 0
 EXIT_FAILED = 1  # the stage ran, the property it checks does not hold
+EXIT_ERROR = 2  # bad input or usage: the stage could not run
 
 
 @dataclass

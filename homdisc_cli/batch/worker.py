@@ -14,14 +14,13 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from ..errors import HomdiscError
-from ..runs import StageRun
+from ..runs import EXIT_ERROR, EXIT_FAILED, EXIT_OK, StageRun
 from ..tables import one_line
 from .sweeps import dir_name
 
 if TYPE_CHECKING:
     from ..config import Spec
 
-EXIT_OK, EXIT_FAILED, EXIT_ERROR = 0, 1, 2
 
 
 @dataclass(frozen=True)

@@ -40,14 +40,14 @@ from pydantic import ValidationError
 
 from .. import __version__
 from ..errors import HomdiscError
+from ..runs import EXIT_ERROR, EXIT_FAILED, EXIT_OK
 from ..tables import one_line
 
 __all__ = ["app", "main", "guarded", "fail", "error_message", "console",
            "EXIT_OK", "EXIT_CHECK_FAILED", "EXIT_BAD_INPUT"]
 
-EXIT_OK = 0
-EXIT_CHECK_FAILED = 1  # the command ran, the property checked does not hold
-EXIT_BAD_INPUT = 2  # bad input or usage (typer's own usage errors also exit 2)
+EXIT_CHECK_FAILED = EXIT_FAILED  # the command ran, the property checked does not hold
+EXIT_BAD_INPUT = EXIT_ERROR  # bad input or usage (typer's own usage errors also exit 2)
 
 app = typer.Typer(
     name="homdisc",

@@ -37,11 +37,17 @@ from .dilation import Dilation
 from .errors import DesignError
 from .linalg import ctrb_index, is_nilpotent, nilpotency_residual, sym
 from .registry import (
+    DEFAULT_DESIGN_METHOD as DEFAULT_METHOD,
+)
+from .registry import (
     DEFAULT_NORMALIZATION,
     DEFAULT_OBJECTIVE,
     NORMALIZATIONS,
     OBJECTIVES,
     check_name,
+)
+from .registry import (
+    DESIGN_METHODS as METHODS,
 )
 
 # given X, Y off the eq:LMI equality by more than this are rejected, not polished
@@ -232,11 +238,16 @@ def design_controller(
     objective: str | None = None,
     polish: bool = True,
     nilpotent_tol: float = 1e-6,
+    method: str = DEFAULT_METHOD,
+    gamma=None,
 ) -> Design:
     """Design the homogeneous controller eq:hom_control of Theorem thm:hom_control.
 
     ``X``, ``Y`` given: no SDP is solved (the eq:LMI residual is still checked, and the
     values are polished onto the exact equality unless ``polish=False``).
+    ``method="block"``: X, Y from the closed-form block construction
+    (:func:`homdisc_cli.design_block.block_XY`, single input; ``gamma`` scalar or n − 1
+    positive numbers selects the member of the solution family) instead of the SDP.
     Raises :class:`DesignError` with a reason when a step fails.
     """
     A = np.asarray(A, dtype=float)
@@ -248,6 +259,7 @@ def design_controller(
                error=DesignError)
     if not rho > 0:
         raise DesignError(f"rho: must be > 0 (got {rho})")
+    check_name(method, METHODS, "design method", field="design.method", error=DesignError)
     n_tilde = ctrb_index(A, B)
     if n_tilde is None:
         raise DesignError("A, B: the pair is not controllable")
@@ -298,6 +310,11 @@ def design_controller(
         if polish:
             X, Y = polish_XY(A0, B, Gd, rho, X, Y)
         source, objective = "given", None
+    elif method == "block":
+        from .design_block import DEFAULT_GAMMA, block_XY
+
+        X, Y = block_XY(A0, B, Gd, mu, rho, DEFAULT_GAMMA if gamma is None else gamma)
+        source, objective = "block", None
     else:
         objective = objective or DEFAULT_OBJECTIVE
         X, Y = solve_lmi(A0, B, Gd, rho, objective)
@@ -352,4 +369,5 @@ __all__ = [
     "remark_XY",
     "OBJECTIVES",
     "NORMALIZATIONS",
+    "METHODS",
 ]

@@ -27,6 +27,7 @@ __all__ = [
     "DEFAULT_NORMALIZATION",
     "NOISE_KINDS",
     "DESIGN_METHODS",
+    "DEFAULT_DESIGN_METHOD",
     "EXPORT_SCHEMES",
     "EXPORT_PRECISIONS",
     "check_name",
@@ -61,9 +62,10 @@ DEFAULT_NORMALIZATION = "x11"
 #: perturbation / measurement-noise signals (``noise.Signal``)
 NOISE_KINDS: tuple[str, ...] = ("none", "uniform", "sinusoid", "gaussian")
 
-#: how the gains are constructed: ``sdp`` = the LMI of the design theorem.
-#: (The SDP-free ``block`` construction is registered here when it is implemented.)
-DESIGN_METHODS: tuple[str, ...] = ("sdp",)
+#: how the gains are constructed: ``sdp`` = the LMI of the design theorem solved by cvxpy,
+#: ``block`` = the SDP-free closed-form block construction (``design_block``)
+DESIGN_METHODS: tuple[str, ...] = ("sdp", "block")
+DEFAULT_DESIGN_METHOD = "sdp"
 
 
 def check_name(

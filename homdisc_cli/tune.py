@@ -236,7 +236,7 @@ class _Search:
 
     def full(self, design: Design):
         """Full-grid certificate; when it fails, keep the hardest directions."""
-        from .certify import certify_design, sphere_samples, theta_norms
+        from .certify import certify_design
 
         o = self.o
         self.full_checks += 1
@@ -328,14 +328,14 @@ class _Search:
         scored.sort(key=lambda t: t[0])
         use_rho = o.rho_range is not None
         lo_r, hi_r = (np.log(o.rho_range[0]), np.log(o.rho_range[1])) if use_rho else (0, 0)
-        for s0, name, g0 in scored[:2]:
+        for _s0, name, g0 in scored[:2]:
             self.phase = f"μ={mu:.4g} Nelder–Mead from {name}"
             x0 = np.log(g0)
             if use_rho:
                 x0 = np.append(x0, np.clip(np.log(rho), lo_r, hi_r))
 
-            def f(x, name=name):
-                lg = np.clip(x[: len(g0)], -12.0, 12.0)
+            def f(x, name=name, dim_g=len(g0)):
+                lg = np.clip(x[:dim_g], -12.0, 12.0)
                 r = float(np.exp(np.clip(x[-1], lo_r, hi_r))) if use_rho else rho
                 return self.evaluate(mu, r, np.exp(lg), f"nm:{name}")
 

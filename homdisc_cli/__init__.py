@@ -39,6 +39,9 @@ _EXPORTS: dict[str, str] = {
     "run_design": "app_design",
     "run_simulate": "app_simulate",
     "run_certify": "app_certify",
+    "tune_design": "tune",
+    "TuneResult": "tune",
+    "run_tune": "app_tune",
 }
 
 __all__ = ["__version__", *_EXPORTS]

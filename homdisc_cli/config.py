@@ -32,6 +32,7 @@ from pydantic import (
 from .blockform import block_form_hint, block_form_violation, block_slices
 from .errors import FieldError, SpecError
 from .linalg import controllability_index as _controllability_index
+from .registry import DESIGN_METHODS as METHODS
 from .registry import NOISE_KINDS, NORMALIZATIONS, OBJECTIVES, SCHEMES
 from .tables import field_path, num, one_line
 
@@ -47,6 +48,8 @@ __all__ = [
     "NoiseSignal",
     "NoiseSpec",
     "CertifySpec",
+    "TuneSpec",
+    "METHODS",
     "load_spec",
     "parse_spec",
     "spec_json_schema",
@@ -166,6 +169,11 @@ class DesignSpec(BaseModel):
 
     model_config = _cfg()
 
+    method: Literal[METHODS] = Field(  # type: ignore[valid-type]
+        "sdp",
+        description="how X, Y are found when not given: sdp (the LMI (12) solved with "
+        "cvxpy, default) or block (closed-form block construction, no solver)",
+    )
     objective: Literal[OBJECTIVES] | None = Field(  # type: ignore[valid-type]
         None,
         description="SDP objective (max_margin | min_cond | feasibility); default: the design "
@@ -294,6 +302,31 @@ class CertifySpec(BaseModel):
     )
 
 
+class TuneSpec(BaseModel):
+    """``homdisc tune`` settings: ranges the search may move μ and ρ in (absent: keep the
+    spec's value), the time budget and the seed."""
+
+    model_config = _cfg()
+
+    mu: list[float] | None = Field(
+        None, description="[lo, hi]: μ may move in this range (same sign as the spec's μ)"
+    )
+    rho: list[float] | None = Field(None, description="[lo, hi]: ρ may move in this range")
+    budget: float = Field(120.0, gt=0, le=86400, description="time budget in seconds")
+    seed: int = Field(0, ge=0, description="seed of the search's coarse sphere samples")
+
+    @field_validator("mu", "rho")
+    @classmethod
+    def _range(cls, v: list[float] | None) -> list[float] | None:
+        if v is None:
+            return v
+        if len(v) != 2:
+            raise ValueError(f"must be [lo, hi] (two numbers), got {len(v)} values")
+        if not v[0] <= v[1]:
+            raise ValueError(f"must have lo <= hi, got [{num(v[0])}, {num(v[1])}]")
+        return [float(v[0]), float(v[1])]
+
+
 class Spec(BaseModel):
     """A homdisc spec (SPEC §13)."""
 
@@ -310,6 +343,7 @@ class Spec(BaseModel):
     simulation: SimulationSpec
     noise: NoiseSpec | None = None
     certify: CertifySpec = Field(default_factory=CertifySpec)
+    tune: TuneSpec | None = Field(None, description="homdisc tune: search ranges and budget")
 
     _source: str = PrivateAttr("<spec>")
     _n_tilde: int | None = PrivateAttr(None)
@@ -432,7 +466,36 @@ class Spec(BaseModel):
                 f"got {num(self.simulation.t_final)}",
             )
         self._check_design(n, m, blocks)
+        self._check_tune(mus, rhos, bounds)
         return self
+
+    def _check_tune(self, mus: list[float], rhos: list[float], bounds: list[int]) -> None:
+        t = self.tune
+        if t is None:
+            return
+        if t.mu is not None:
+            lo, hi = t.mu
+            for i, (mu, nt) in enumerate(zip(mus, bounds, strict=True)):
+                if lo <= 0 <= hi:
+                    raise FieldError("tune.mu", f"must not contain 0 (got [{num(lo)}, "
+                                      f"{num(hi)}]; finite-time needs mu < 0, nearly "
+                                      "fixed-time mu > 0)")
+                if not lo <= mu <= hi:
+                    raise FieldError("tune.mu", f"must contain the spec's mu = {num(mu)}"
+                                      f"{f' (block {i + 1})' if len(mus) > 1 else ''}, got "
+                                      f"[{num(lo)}, {num(hi)}]")
+                if lo < -1.0 or hi > 1.0 / nt:
+                    raise FieldError("tune.mu", f"must lie in [-1, {num(1.0 / nt)}], got "
+                                      f"[{num(lo)}, {num(hi)}]")
+        if t.rho is not None:
+            lo, hi = t.rho
+            if not lo > 0:
+                raise FieldError("tune.rho", f"must be > 0, got [{num(lo)}, {num(hi)}]")
+            for i, r in enumerate(rhos):
+                if not lo <= r <= hi:
+                    raise FieldError("tune.rho", f"must contain the spec's rho = {num(r)}"
+                                      f"{f' (block {i + 1})' if len(rhos) > 1 else ''}, got "
+                                      f"[{num(lo)}, {num(hi)}]")
 
     @staticmethod
     def _idx(field: str, i: int, nblk: int) -> str:
@@ -551,6 +614,7 @@ class Spec(BaseModel):
             Y=self.Y_array(),
             normalization=self.design.normalization,
             objective=self.design.objective,
+            method=self.design.method,
         )
 
     def multi_design_kwargs(self) -> dict[str, Any]:
@@ -574,6 +638,7 @@ class Spec(BaseModel):
             overrides=overrides,
             normalization=self.design.normalization,
             objective=self.design.objective,
+            method=self.design.method,
         )
 
 

@@ -240,6 +240,7 @@ def design_blocks(
     objective: str | None = None,
     polish: bool = True,
     nilpotent_tol: float = 1e-6,
+    method: str = "sdp",
 ) -> MultiDesign:
     """Design every block of an Assumption-2 plant by the design theorem (Theorem 3).
 
@@ -300,7 +301,8 @@ def design_blocks(
         X, Y = (None, None) if ov is None else ov
         try:
             d = design_controller(Ai, Bi, mu_i, rho_i, X=X, Y=Y, normalization=normalization,
-                                  objective=objective, polish=polish, nilpotent_tol=nilpotent_tol)
+                                  objective=objective, polish=polish, nilpotent_tol=nilpotent_tol,
+                                  method=method)
         except HomdiscError as exc:
             raise type(exc)(f"block {i + 1}: {exc}") from exc
         designs.append(d)

@@ -169,4 +169,4 @@ def main() -> None:
 
 # The commands: each module registers its command(s) on ``app`` when imported. The
 # order here is the order of ``homdisc --help``. New commands: add the module here.
-from . import design, schema, batch, simulate, certify, export  # noqa: E402, F401, I001
+from . import design, schema, batch, simulate, certify, tune, export  # noqa: E402, F401, I001

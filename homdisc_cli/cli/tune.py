@@ -1,0 +1,93 @@
+"""``homdisc tune``."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+
+from . import EXIT_CHECK_FAILED, app, console, fail, guarded
+from .options import NO_PROGRESS_OPT, OUT_OPT, SPEC_ARG
+
+
+@app.command()
+@guarded
+def tune(
+    spec: Path = SPEC_ARG,
+    out: Path = OUT_OPT,
+    budget: float | None = typer.Option(
+        None, "--budget", help="Time budget of the search in seconds (spec: tune.budget, "
+        "default 120).", show_default=False,
+    ),
+    no_progress: bool = NO_PROGRESS_OPT,
+) -> None:
+    """Search the designs that solve the linear matrix inequality (12) (and μ, ρ in the
+    ranges of the spec's tune section) for one whose consistent discretization is
+    certified by Theorem 3: the smallest k*, then the largest margin.
+
+    Writes tuned.yaml (the spec with the found mu, rho, design X, Y: give it to
+    `homdisc certify` / `homdisc simulate`), certificate.json of the final full-grid
+    check, tune_trace.csv and tune_search.png. Exit 0: certified; 1: not (the files hold
+    the best design reached); 2: bad input.
+    """
+    from ..app_tune import run_tune
+    from ..config import load_spec
+    from ..tables import certificate_table
+
+    s = load_spec(spec)
+    if budget is not None and not budget > 0:
+        fail(f"--budget: must be a positive number of seconds (got {budget})")
+    with _tune_progress(not no_progress) as cb:
+        cert, code = run_tune(s, out, budget=budget, progress=cb)
+    con = console()
+    con.print(certificate_table(cert, f"tune: {s.name}"))
+    t = cert["tune"]
+    st = t.get("start") or {}
+    con.print(
+        f"start (SDP, default objective): k* = {st.get('kstar') or 'none'}"
+        + (f", margin {st['margin']:.4g}" if st.get("margin") is not None else "")
+        + f"; tuned: mu = {cert.get('mu', s.mu)}, k* = {cert['kstar']['found'] or 'none'}"
+        + (f", margin {1 - cert['kstar']['margin']:.4g}" if cert["kstar"].get("margin")
+           is not None else "")
+        + f"; {t.get('evaluations', '-')} evaluations, {t['wall_s']:.1f} s"
+        + (" (stopped by the budget)" if t.get("stopped_by_budget") else "")
+    )
+    con.print(cert["verdict"])
+    typer.echo(f"wrote {out}/ ({cert['wall_time_s']:.2f} s)")
+    if code:
+        fail("no certified design found (the files hold the best design reached)",
+             EXIT_CHECK_FAILED)
+
+
+def _tune_progress(enabled: bool):
+    """A context manager yielding a progress callback (status dict) that shows the best
+    k*, margin and μ on stderr, or None."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def _noop():
+        yield None
+
+    if not enabled or not sys.stderr.isatty():
+        return _noop()
+
+    @contextlib.contextmanager
+    def _bar():
+        from rich.console import Console
+        from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        with Progress(SpinnerColumn(), TextColumn("[bold]tune[/bold] {task.description}"),
+                      TimeElapsedColumn(), console=Console(stderr=True),
+                      transient=True) as prog:
+            task = prog.add_task("starting", total=None)
+
+            def cb(st: dict) -> None:
+                best = (f"best k* = {st['kstar']}, margin {st['margin']:.3g} at "
+                        f"μ = {st['best_mu']:.4g}" if st.get("certified") else "not yet certified")
+                prog.update(task, description=f"{st.get('evaluations')} evaluations, "
+                            f"μ = {st.get('mu')}; {best}; {st.get('phase', '')}")
+
+            yield cb
+
+    return _bar()

@@ -24,6 +24,7 @@ outside Assumptions 1–2 or bad input raises :class:`~homdisc_cli.errors.Homdis
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -37,7 +38,8 @@ from .errors import HomdiscError
 from .output import OutputDir
 from .runs import CertifyRun
 
-__all__ = ["CertifyRun", "certify_options", "compute_certify", "run_certify", "progress_bar"]
+__all__ = ["CertifyRun", "certify_options", "compute_certify", "run_certify", "progress_bar",
+           "failure_hint"]
 
 
 def certify_options(spec: Any, delta_points=None, sphere_points=None, k_max=None,
@@ -315,3 +317,35 @@ def run_certify(
         od.commit()
     return run
 
+
+
+def failure_hint(cert: dict[str, Any], spec_path: str = "SPEC") -> str:
+    """What to try next when a certificate does not hold (one line, with the numbers that
+    motivate it): ``homdisc tune``, a μ closer to 0, a larger k_max."""
+    parts = cert.get("blocks") if cert.get("multi_input") else [cert]
+    bad = [(i, p) for i, p in enumerate(parts, start=1) if not p.get("holds")]
+    if not bad:
+        return ""
+    i, p = bad[0]
+    where = f"block {i}: " if len(parts) > 1 else ""
+    per_k = p["kstar"]["per_k"]
+    k_max = p["kstar"]["k_max"]
+    vals = [(e["k"], e["worst"]) for e in per_k if e["worst"] is not None]
+    tips = []
+    if vals:
+        kb, wb = min(vals, key=lambda kv: kv[1])
+        tips.append(f"{where}smallest max‖Θ_k v‖_d is {wb:.4g} at k = {kb} (needs < 1)")
+        tail = [w for k, w in vals if k > k_max - 3]
+        if len(tail) >= 2 and tail[-1] < tail[0] and kb >= k_max - 1:
+            slope = (tail[0] - tail[-1]) / (len(tail) - 1)
+            need = int(math.ceil((tail[-1] - 1.0) / slope)) + 1 if tail[-1] >= 1 else 1
+            tips.append(f"the worst value still decreases at k_max = {k_max} (by about "
+                        f"{slope:.3g} per step): try --k-max {k_max + max(need, 5)}")
+    mu = p.get("mu")
+    if isinstance(mu, (int, float)) and mu != 0:
+        mu2 = mu / 2
+        tips.append(f"a mu closer to 0 is easier to certify (e.g. mu: {mu2:.3g})")
+        rng = sorted([mu, mu / 10])
+        tips.append(f"or let `homdisc tune {spec_path}` search the design family (12) "
+                    f"(add `tune: {{mu: [{rng[0]:.3g}, {rng[1]:.3g}]}}` to move mu too)")
+    return "; ".join(tips)

@@ -14,8 +14,13 @@ LMI objectives (``objective=``), all followed by the normalization (``normalizat
   trace X = n — the most interior solution; well conditioned.
 - ``"min_cond"``: minimize κ subject to I ⪯ X ⪯ κI, G_dX + XG_dᵀ ⪰ εI —
   makes ‖·‖ as close to Euclidean as the equality allows.
-- ``"feasibility"``: any solution with X ⪰ I, G_dX + XG_dᵀ ⪰ I (no objective:
-  whatever Clarabel returns).
+- ``"feasibility"``: a solution with X ⪰ I, G_dX + XG_dᵀ ⪰ I (the one of least
+  trace X: the solution set is a cone, unbounded without it).
+
+The SDP is solved in balanced coordinates x = diag(t) x̂ (t = √diag X of the block
+design of :mod:`homdisc_cli.design_block`, B̂ with unit columns): cond X grows ~10× per
+state of a chain, cond X̂ stays ~1e2, so Clarabel sees a well-scaled problem; the
+objectives apply to X̂.
 
 The LMI is homogeneous in (X, Y); ``normalization="x11"`` (default, as the
 paper's printed solutions) scales the solution so that X11 = 1, ``"trace"``
@@ -50,6 +55,8 @@ from .registry import (
     DESIGN_METHODS as METHODS,
 )
 
+#: γ of the block designs whose √diag X balance the SDP (tried in turn if the solver fails)
+BALANCING_GAMMAS = (1.0, 0.3, 3.0, 0.1, 0.6, 10.0)
 # given X, Y off the eq:LMI equality by more than this are rejected, not polished
 GIVEN_RESIDUAL_MAX = 1e-3
 
@@ -130,6 +137,9 @@ class Design:
             "source": self.source,
             "objective": self.objective,
             "normalization": self.normalization,
+            "cond_X": float(np.linalg.cond(self.X)),
+            # the matrix the homogeneous norm works with (balanced for long chains)
+            "cond_norm": getattr(self.dil, "cond_norm", None),
         }
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in out.items()}
 
@@ -194,9 +204,44 @@ def polish_XY(A0, B, Gd, rho, X, Y):
     return X2, Y2
 
 
-def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1e-6):
-    """Solve eq:LMI as an SDP with cvxpy/Clarabel. Returns (X, Y) before normalization."""
+def balancing(A0, B, Gd, mu: float, rho: float, gamma: float = 1.0) -> np.ndarray:
+    """Diagonal state scaling t (X = diag(t) X̂ diag(t)) under which the LMI (12) is well
+    conditioned: t = √diag X of the closed-form block design (single input), which makes
+    X̂ unit-diagonal with a condition number ~1e2 for chains up to n = 12 while cond X
+    grows ~10× per state. Ones for multi-input pairs or when the block design fails."""
+    n, m = B.shape
+    if m != 1:
+        return np.ones(n)
+    from .design_block import block_XY
+
+    try:
+        Xb, _ = block_XY(A0, B, Gd, mu, rho, gamma)
+    except (DesignError, np.linalg.LinAlgError):
+        return np.ones(n)
+    d = np.diag(Xb)
+    if not np.all(d > 0) or not np.all(np.isfinite(d)):
+        return np.ones(n)
+    t = np.sqrt(d / d[0])
+    return t
+
+
+def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1e-6,
+              scale=None):
+    """Solve eq:LMI as an SDP with cvxpy/Clarabel. Returns (X, Y) before normalization.
+
+    ``scale`` (vector t > 0): solve in the balanced coordinates x = diag(t) x̂, i.e. for
+    X̂ = T⁻¹XT⁻¹, Ŷ = YT⁻¹ with T⁻¹A0T, T⁻¹B, T⁻¹G_dT (the same LMI); the objectives
+    then apply to X̂."""
     check_name(objective, OBJECTIVES, "objective", field="design.objective", error=DesignError)
+    if scale is not None:
+        t = np.asarray(scale, dtype=float)
+        Ti = 1.0 / t
+        Bs = Ti[:, None] * B
+        bn = np.linalg.norm(Bs, axis=0)  # B̂ with unit columns: Ŷ of order one too
+        bn = np.where(bn > 0, bn, 1.0)
+        Xs, Ys = solve_lmi(Ti[:, None] * A0 * t[None, :], Bs / bn[None, :],
+                           Ti[:, None] * Gd * t[None, :], rho, objective, eps)
+        return t[:, None] * Xs * t[None, :], (Ys / bn[:, None]) * t[None, :]
     import cvxpy as cp
 
     n, m = B.shape
@@ -217,7 +262,9 @@ def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1
         prob = cp.Problem(cp.Minimize(k), cons)
     else:  # "feasibility"
         cons += [X >> eye, GXs >> eye]
-        prob = cp.Problem(cp.Minimize(0), cons)
+        # the smallest such X (a bounded problem: the solution set is a cone, and an
+        # interior-point solver fails on the unbounded one for long chains)
+        prob = cp.Problem(cp.Minimize(cp.trace(X)), cons)
     try:
         prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError as exc:  # pragma: no cover - solver failure path
@@ -225,6 +272,43 @@ def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1
     if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
         raise DesignError(f"LMI eq:LMI has no solution found by the solver (status {prob.status})")
     return sym(np.asarray(X.value)), np.asarray(Y.value).reshape(m, n)
+
+
+def _accurate(A0, B, Gd, rho, X, Y) -> bool:
+    """X, Y solve the equality of (12) to 1e-8 and X, G_dX + XG_dᵀ are positive definite
+    (tested on the unit-diagonal scalings)."""
+    d = np.diag(X)
+    if not np.all(d > 0) or lmi_residual(A0, B, Gd, rho, X, Y) > 1e-8:
+        return False
+    s = np.sqrt(d)
+    S = np.outer(s, s)
+    return bool(np.linalg.eigvalsh(X / S)[0] > 0
+                and np.linalg.eigvalsh(sym(Gd @ X + X @ Gd.T) / S)[0] > 0)
+
+
+def _solve_lmi_balanced(A0, B, Gd, mu, rho, objective):
+    """The SDP in the original coordinates when that is accurate (short chains: the
+    results of earlier versions are kept), else in balanced coordinates
+    (:func:`balancing`, one γ after another of BALANCING_GAMMAS until the solver
+    succeeds)."""
+    check_name(objective, OBJECTIVES, "objective", field="design.objective", error=DesignError)
+    err = None
+    try:
+        X, Y = solve_lmi(A0, B, Gd, rho, objective)
+        if _accurate(A0, B, Gd, rho, X, Y):
+            return X, Y
+    except DesignError as exc:
+        err = exc
+    for g_bal in BALANCING_GAMMAS:
+        try:
+            X, Y = solve_lmi(A0, B, Gd, rho, objective,
+                             scale=balancing(A0, B, Gd, mu, rho, g_bal))
+            if _accurate(A0, B, Gd, rho, X, Y):
+                return X, Y
+        except DesignError as exc:
+            err = exc
+    raise err or DesignError("LMI (12): the solver's solution is not accurate "
+                             "(residual > 1e-8) in any balancing")
 
 
 def design_controller(
@@ -317,7 +401,7 @@ def design_controller(
         source, objective = "block", None
     else:
         objective = objective or DEFAULT_OBJECTIVE
-        X, Y = solve_lmi(A0, B, Gd, rho, objective)
+        X, Y = _solve_lmi_balanced(A0, B, Gd, mu, rho, objective)
         source = "sdp"
 
     scale = {"x11": 1.0 / X[0, 0] if X[0, 0] > 0 else 1.0, "trace": n / np.trace(X), "none": 1.0}[
@@ -325,17 +409,33 @@ def design_controller(
     ]
     if normalization != "none" and scale > 0:
         X, Y = X * scale, Y * scale
+    # definiteness and P = X⁻¹ in the balanced coordinates X = S X̂ S, S = diag(√X_ii):
+    # exact signs and an accurate inverse even when cond X is far beyond 1/eps
+    dX = np.diag(X)
+    if not np.all(dX > 0):
+        raise DesignError("design.X: not positive definite (a diagonal entry is <= 0)")
+    sX = np.sqrt(dX)
+    Xh = X / np.outer(sX, sX)
+    GX = sym(Gd @ X + X @ Gd.T)
+    x_min_h = float(np.linalg.eigvalsh(Xh)[0])
+    g_min_h = float(np.linalg.eigvalsh(GX / np.outer(sX, sX))[0])
+    if x_min_h <= 0:
+        raise DesignError("design.X: not positive definite (smallest eigenvalue of the "
+                          f"unit-diagonal scaling {x_min_h:.3g})")
+    if g_min_h <= 0:
+        raise DesignError("design: G_d X + X G_dᵀ is not positive definite (smallest "
+                          f"eigenvalue of its scaling {g_min_h:.3g})")
     x_min = float(np.linalg.eigvalsh(X)[0])
-    gdx_min = float(np.linalg.eigvalsh(sym(Gd @ X + X @ Gd.T))[0])
+    gdx_min = float(np.linalg.eigvalsh(GX)[0])
+    # below rounding, report the lower bound λ_min(S X̂ S) ≥ λ_min(X̂) min S²
     if x_min <= 0:
-        raise DesignError(f"design.X: not positive definite (smallest eigenvalue {x_min:.3g})")
+        x_min = x_min_h * float(dX.min())
     if gdx_min <= 0:
-        raise DesignError(f"design: G_d X + X G_dᵀ is not positive definite ({gdx_min:.3g})")
+        gdx_min = g_min_h * float(dX.min())
     res = lmi_residual(A0, B, Gd, rho, X, Y)
     if res > 1e-3:
         raise DesignError(f"design: X, Y do not satisfy eq:LMI (relative residual {res:.3g})")
-    P = np.linalg.inv(X)
-    P = sym(P)
+    P = sym(np.linalg.inv(Xh) / np.outer(sX, sX))
     K = Y @ P
     dil = Dilation(Gd, P)
     nil_res = nilpotency_residual(A)

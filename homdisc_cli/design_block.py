@@ -1,4 +1,4 @@
-"""SDP-free solution of the linear matrix inequality (12) of Theorem 1 (block method).
+"""SDP-free solution of the linear matrix inequality (12) of Theorem 3 (block method).
 
 The construction of the HCS Toolbox's ``hpc_design`` idea, written out for a single
 input: in the chain coordinates of the pair (A0, B) (T = [A0^{n−1}B, …, A0B, B], in

@@ -25,6 +25,8 @@ from .errors import DesignError
 from .linalg import spd_sqrt
 
 _TINY = np.finfo(float).tiny
+#: P with max P_ii / min P_ii above this is evaluated through its unit-diagonal scaling
+BALANCE_RATIO = 1e4
 
 #: the one set of constants of the Newton iteration for s = ln‖x‖_d (batched
 #: :meth:`Dilation.lognorm_coords` and single-state :meth:`Dilation.lognorm1_z`):
@@ -119,7 +121,17 @@ class Dilation:
         if Gd.shape != (n, n) or P.shape != (n, n):
             raise DesignError("Gd and P must be square matrices of the same size")
         self.Gd, self.P, self.n = Gd, 0.5 * (P + P.T), n
-        Ph, Pmh = spd_sqrt(self.P)
+        dP = np.diag(self.P)
+        # badly scaled P (long chains: cond P grows ~10× per state): work with the
+        # unit-diagonal P̂ = DPD, D = diag(P_ii^{-1/2}); Ph = P̂^{1/2}D⁻¹ is a (non-symmetric)
+        # factor with PhᵀPh = P, so every P-norm and P-induced norm is unchanged
+        self.balanced = bool(np.all(dP > 0) and dP.max() > BALANCE_RATIO * dP.min())
+        if self.balanced:
+            dsc = 1.0 / np.sqrt(dP)
+            Hh, Hmh = spd_sqrt(self.P * np.outer(dsc, dsc))
+            Ph, Pmh = Hh / dsc[None, :], dsc[:, None] * Hmh
+        else:
+            Ph, Pmh = spd_sqrt(self.P)
         self.Ph, self.Pmh = Ph, Pmh
         S = Ph @ Gd @ Pmh
         ev = np.linalg.eigvalsh(S + S.T) / 2.0
@@ -145,6 +157,11 @@ class Dilation:
             lam, V = lam.real.copy(), V.real.copy()
         self.lam, self.V = lam, V
         self.Vinv = np.linalg.inv(V) if self.eigen_ok else None
+        if self.eigen_ok and self.real and self.balanced:
+            # eigenvectors scaled so that H = VᵀPV below has a unit diagonal
+            w = 1.0 / np.sqrt(np.einsum("ij,ik,kj->j", V, self.P, V))
+            self.V, self.Vinv = V * w[None, :], self.Vinv / w[:, None]
+            V = self.V
         if self.eigen_ok and self.real:
             # y = V z with z_i = c_i e^{-λ_i s}; f = zᵀ H z, g = zᵀ H' z.
             self.H = V.T @ self.P @ V
@@ -161,6 +178,8 @@ class Dilation:
                 for i in range(n) for j in range(i, n)
             ]
             self._V_identity = bool(np.array_equal(V, np.eye(n)))
+            #: condition number of H = VᵀPV, the matrix the norm's Newton iteration uses
+            self.cond_norm = float(np.linalg.cond(self.H))
         # the bracket slopes of ln f are within [-2 alpha, -2 beta]
 
     # ------------------------------------------------------------------ d(s)

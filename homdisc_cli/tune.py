@@ -7,7 +7,7 @@ of :mod:`homdisc_cli.design_block`: every γ gives a member of the family that s
 the equality to rounding, and every member has exactly one γ. The search runs in
 θ = ln γ ∈ ℝ^{n−1} (unconstrained), optionally with ln ρ, and over μ in a user range.
 
-Objective: the certificate of Theorem 3 itself, evaluated by
+Objective: the certificate of Theorem 5 itself, evaluated by
 :func:`homdisc_cli.certify.certify_design` on a coarse grid (plus the hardest sphere
 directions found by full-grid checks so far, through
 :func:`homdisc_cli.certify.theta_norms`): the smallest k* ≤ k_max first, then the largest
@@ -123,6 +123,10 @@ class _Budget(Exception):
     """The time budget is spent."""
 
 
+class _MuBudget(Exception):
+    """The share of the budget for the current μ is spent."""
+
+
 class _Done(Exception):
     """A design certified on the full grid was found at the μ being searched."""
 
@@ -163,11 +167,15 @@ class _Search:
         self.best_cert = None  # best full-grid certified (design, cert, gamma, mu, rho)
         self.cache: dict = {}
         self.phase = "start"
+        self.mu_deadline = deadline
 
     # ---------------------------------------------------------------- evaluation
     def _check_time(self):
-        if time.perf_counter() > self.deadline:
+        now = time.perf_counter()
+        if now > self.deadline:
             raise _Budget
+        if now > self.mu_deadline:
+            raise _MuBudget
 
     def coarse(self, design: Design, delta_points=None, sphere_points=None):
         """(score, k*) on a reduced grid (default: the coarse one) plus the hard samples."""
@@ -307,12 +315,17 @@ class _Search:
         out.append(("block", np.ones(n - 1)))
         return out
 
-    def at_mu(self, mu: float, rho: float, maxfev: int) -> bool:
-        """Search the family at this μ (ρ too, if a range is given). True if certified."""
+    def at_mu(self, mu: float, rho: float, maxfev: int, share: float = 1.0) -> bool:
+        """Search the family at this μ (ρ too, if a range is given) for at most ``share``
+        of the remaining budget. True if certified."""
+        now = time.perf_counter()
+        self.mu_deadline = now + share * max(self.deadline - now, 0.0)
         try:
             self._at_mu(mu, rho, maxfev)
-        except _Done:
+        except (_Done, _MuBudget):
             pass
+        finally:
+            self.mu_deadline = self.deadline
         return self._certified_at(mu)
 
     def _at_mu(self, mu: float, rho: float, maxfev: int) -> None:
@@ -371,7 +384,7 @@ def tune_design(
     progress: Callable[[dict], None] | None = None,
     **options,
 ) -> TuneResult:
-    """Find a design whose consistent discretization is certified (Theorem 3).
+    """Find a design whose consistent discretization is certified (Theorem 5).
 
     Searches the family of solutions of the linear matrix inequality (12) (and μ in
     ``mu_range``, ρ in ``rho_range`` when given) for the smallest k* and then the
@@ -429,21 +442,21 @@ def tune_design(
     stopped = False
     try:
         if not c_start.holds:
-            ok = S.at_mu(mu, rho, opts.maxfev)
+            ok = S.at_mu(mu, rho, opts.maxfev, 0.5 if mu_range is not None else 1.0)
             mu_tried.append({"mu": mu, "certified": ok})
             if not ok and mu_range is not None:
                 fail_mu = mu
                 for m2 in _mu_candidates(mu, mu_range[0], mu_range[1], opts.mu_steps):
                     if abs(m2) < 1e-9 or not _mu_allowed(A, B, m2):
                         continue
-                    ok = S.at_mu(m2, rho, max(opts.maxfev // 2, 10))
+                    ok = S.at_mu(m2, rho, max(opts.maxfev // 2, 10), 0.5)
                     mu_tried.append({"mu": m2, "certified": ok})
                     if ok:
                         # bisection toward the spec's μ between the nearest failure and m2
                         a, b = fail_mu, m2
                         for _ in range(opts.mu_bisect):
                             mid = 0.5 * (a + b)
-                            okm = S.at_mu(mid, rho, max(opts.maxfev // 2, 10))
+                            okm = S.at_mu(mid, rho, max(opts.maxfev // 2, 10), 0.4)
                             mu_tried.append({"mu": mid, "certified": okm})
                             a, b = (a, mid) if okm else (mid, b)
                         break

@@ -73,7 +73,8 @@ def test_flat_B_is_a_column_and_flat_Y_a_row(write_spec):
 def test_design_kwargs_single_input(write_spec):
     s = load_spec(write_spec(chain3(design={"objective": "min_cond", "normalization": "trace"})))
     kw = s.design_kwargs()
-    assert set(kw) == {"A", "B", "mu", "rho", "X", "Y", "normalization", "objective"}
+    assert set(kw) == {"A", "B", "mu", "rho", "X", "Y", "normalization", "objective",
+                       "method"}
     assert kw["mu"] == -0.25 and kw["rho"] == 1.0
     assert kw["objective"] == "min_cond" and kw["normalization"] == "trace"
     assert kw["X"] is None and kw["Y"] is None

@@ -56,7 +56,7 @@ def certify(
     "verified" section, verified_cover.png shows the covering, and the verdict says
     "proven" only when everything is proven. Exit 0 then means proven, 1 not proven.
     """
-    from ..app_certify import run_certify
+    from ..app_certify import failure_hint, run_certify
     from ..config import load_spec
     from ..tables import certificate_table
 
@@ -78,4 +78,6 @@ def certify(
         fail("the consistency condition is not proven (see the verified section)",
              EXIT_CHECK_FAILED)
     if run.exit_code:
-        fail("certificate does not hold on the grid (no k* <= k_max found)", EXIT_CHECK_FAILED)
+        hint = failure_hint(run.certificate, str(spec))
+        fail("certificate does not hold on the grid (no k* <= k_max found)"
+             + (f"; try: {hint}" if hint else ""), EXIT_CHECK_FAILED)

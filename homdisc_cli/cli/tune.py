@@ -24,7 +24,7 @@ def tune(
 ) -> None:
     """Search the designs that solve the linear matrix inequality (12) (and μ, ρ in the
     ranges of the spec's tune section) for one whose consistent discretization is
-    certified by Theorem 3: the smallest k*, then the largest margin.
+    certified by Theorem 5: the smallest k*, then the largest margin.
 
     Writes tuned.yaml (the spec with the found mu, rho, design X, Y: give it to
     `homdisc certify` / `homdisc simulate`), certificate.json of the final full-grid

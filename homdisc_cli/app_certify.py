@@ -346,6 +346,6 @@ def failure_hint(cert: dict[str, Any], spec_path: str = "SPEC") -> str:
         mu2 = mu / 2
         tips.append(f"a mu closer to 0 is easier to certify (e.g. mu: {mu2:.3g})")
         rng = sorted([mu, mu / 10])
-        tips.append(f"or let `homdisc tune {spec_path}` search the design family (12) "
+        tips.append(f"or let `homdisc tune {spec_path}` search the design family of the LMI (10) "
                     f"(add `tune: {{mu: [{rng[0]:.3g}, {rng[1]:.3g}]}}` to move mu too)")
     return "; ".join(tips)

@@ -74,6 +74,15 @@ def compute_tune(spec: Any, budget: float | None = None,
     mus, rhos = list(spec.mu_values), list(spec.rho_values)
     results = []
     deadline = t0 + kw["budget"]
+    if spec.is_multi:
+        mk = spec.multi_design_kwargs()
+        starts = [dict(X=None if ov is None else ov[0], Y=None if ov is None else ov[1])
+                  for ov in mk["overrides"]]
+        common = {k: mk[k] for k in ("normalization", "objective", "method")}
+    else:
+        dk = spec.design_kwargs()
+        starts = [dict(X=dk["X"], Y=dk["Y"])]
+        common = {k: dk[k] for k in ("normalization", "objective", "method")}
     for i, (Ai, Bi) in enumerate(blocks):
         left = max(deadline - time.perf_counter(), 1.0)
         per = left / (len(blocks) - i)
@@ -83,7 +92,8 @@ def compute_tune(spec: Any, budget: float | None = None,
                 progress({**st, "block": i + 1, "blocks": len(blocks)})
 
         try:
-            r = tune_design(Ai, Bi, mus[i], rhos[i], progress=cb, **{**kw, "budget": per})
+            r = tune_design(Ai, Bi, mus[i], rhos[i], progress=cb,
+                            start={**common, **starts[i]}, **{**kw, "budget": per})
         except HomdiscError as exc:
             if len(blocks) > 1:
                 raise type(exc)(f"block {i + 1}: {exc}") from exc

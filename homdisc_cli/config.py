@@ -171,7 +171,7 @@ class DesignSpec(BaseModel):
 
     method: Literal[METHODS] = Field(  # type: ignore[valid-type]
         "sdp",
-        description="how X, Y are found when not given: sdp (the LMI (12) solved with "
+        description="how X, Y are found when not given: sdp (the LMI (10) solved with "
         "cvxpy, default) or block (closed-form block construction, no solver)",
     )
     objective: Literal[OBJECTIVES] | None = Field(  # type: ignore[valid-type]

@@ -205,7 +205,7 @@ def polish_XY(A0, B, Gd, rho, X, Y):
 
 
 def balancing(A0, B, Gd, mu: float, rho: float, gamma: float = 1.0) -> np.ndarray:
-    """Diagonal state scaling t (X = diag(t) X̂ diag(t)) under which the LMI (12) is well
+    """Diagonal state scaling t (X = diag(t) X̂ diag(t)) under which the LMI (10) is well
     conditioned: t = √diag X of the closed-form block design (single input), which makes
     X̂ unit-diagonal with a condition number ~1e2 for chains up to n = 12 while cond X
     grows ~10× per state. Ones for multi-input pairs or when the block design fails."""
@@ -275,7 +275,7 @@ def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1
 
 
 def _accurate(A0, B, Gd, rho, X, Y) -> bool:
-    """X, Y solve the equality of (12) to 1e-8 and X, G_dX + XG_dᵀ are positive definite
+    """X, Y solve the equality of (10) to 1e-8 and X, G_dX + XG_dᵀ are positive definite
     (tested on the unit-diagonal scalings)."""
     d = np.diag(X)
     if not np.all(d > 0) or lmi_residual(A0, B, Gd, rho, X, Y) > 1e-8:
@@ -307,7 +307,7 @@ def _solve_lmi_balanced(A0, B, Gd, mu, rho, objective):
                 return X, Y
         except DesignError as exc:
             err = exc
-    raise err or DesignError("LMI (12): the solver's solution is not accurate "
+    raise err or DesignError("LMI (10): the solver's solution is not accurate "
                              "(residual > 1e-8) in any balancing")
 
 

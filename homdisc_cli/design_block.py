@@ -1,4 +1,4 @@
-"""SDP-free solution of the linear matrix inequality (12) of Theorem 3 (block method).
+"""SDP-free solution of the linear matrix inequality (10) of Theorem 3 (block method).
 
 The construction of the HCS Toolbox's ``hpc_design`` idea, written out for a single
 input: in the chain coordinates of the pair (A0, B) (T = [A0^{n−1}B, …, A0B, B], in
@@ -121,7 +121,7 @@ def chain_Y(X: np.ndarray, g: np.ndarray, rho: float) -> np.ndarray:
 
 def block_XY(A0: np.ndarray, B: np.ndarray, Gd: np.ndarray, mu: float, rho: float,
              gamma=DEFAULT_GAMMA) -> tuple[np.ndarray, np.ndarray]:
-    """(X, Y) solving the equality of (12) with X ≻ 0, G_dX + XG_dᵀ ≻ 0, no solver.
+    """(X, Y) solving the equality of (10) with X ≻ 0, G_dX + XG_dᵀ ≻ 0, no solver.
 
     Single input only (multi-input plants in block form are designed block by block).
     ``gamma``: scalar or n − 1 positive numbers (how far each diagonal entry lies above

@@ -1,7 +1,7 @@
 """Tuning the design from the consistency condition (the paper's closing open problem).
 
 No I/O. For a single-input pair (A, B) under Assumption 1 and fixed (μ, ρ), the
-solutions (X, Y) of the equality in (12) with X ≻ 0, G_dX + XG_dᵀ ≻ 0 and X_11 = 1 (in
+solutions (X, Y) of the equality in (10) with X ≻ 0, G_dX + XG_dᵀ ≻ 0 and X_11 = 1 (in
 chain coordinates) are parameterized by γ ∈ (0, ∞)^{n−1} through the block construction
 of :mod:`homdisc_cli.design_block`: every γ gives a member of the family that satisfies
 the equality to rounding, and every member has exactly one γ. The search runs in
@@ -148,7 +148,7 @@ def family_design(A, B, mu: float, rho: float, gamma) -> Design:
 
 
 def design_gamma(design: Design) -> np.ndarray:
-    """γ of a design (any X, Y solving (12)): its coordinates in the family."""
+    """γ of a design (any X, Y solving (10)): its coordinates in the family."""
     T = chain_coordinates(design.A0, design.B)
     Ti = np.linalg.inv(T)
     Xc = Ti @ design.X @ Ti.T
@@ -231,10 +231,12 @@ class _Search:
                                                      range(1, self.o.k_max + 1)])
                 self._offer_certified(d, cert, gamma, mu, rho, fs)
                 score = min(score, fs) if fk is not None else score
+                row["score"], row["kstar"] = score, fk
                 self.cache[key] = score
                 raise _Done
             else:
                 score = self.o.k_max + 0.5 + 0.5 * math.tanh(score)  # failed the full grid
+        row["score"], row["kstar"] = score, k
         if d is not None:
             self._offer(score, d, gamma, mu, rho)
         self.cache[key] = score
@@ -382,21 +384,23 @@ def tune_design(
     budget: float = 120.0,
     seed: int = 0,
     progress: Callable[[dict], None] | None = None,
+    start: dict | None = None,
     **options,
 ) -> TuneResult:
     """Find a design whose consistent discretization is certified (Theorem 5).
 
-    Searches the family of solutions of the linear matrix inequality (12) (and μ in
+    Searches the family of solutions of the linear matrix inequality (10) (and μ in
     ``mu_range``, ρ in ``rho_range`` when given) for the smallest k* and then the
     largest margin of the certificate, as described in the module docstring. ``options``
     are further :class:`TuneOptions` fields (``k_max``, ``delta_points``,
     ``sphere_points``, ``delta_min_fraction``, ``coarse_delta_points``, ...).
     ``progress(status)`` is called after each evaluation with a dict (evaluations, mu,
-    certified, kstar, margin, best_mu, phase).
+    certified, kstar, margin, best_mu, phase). ``start``: keyword arguments of
+    :func:`homdisc_cli.design.design_controller` for the starting design (``X``, ``Y``,
+    ``objective``, ``method``, ``normalization``; default: the SDP, default objective).
 
-    Returns a :class:`TuneResult`; its ``design`` is never worse (in the score) than the
-    spec's default design (the SDP with the default objective), which is one of the
-    starting points. Raises :class:`HomdiscError` for bad input.
+    Returns a :class:`TuneResult`; its ``design`` is never worse (in the full-grid score)
+    than the starting design. Raises :class:`HomdiscError` for bad input.
     """
     from .certify import certify_design
 
@@ -423,7 +427,7 @@ def tune_design(
         raise HomdiscError(f"tune.budget: must be > 0 seconds (got {budget})")
 
     # the starting point everything is compared with: the default design
-    d_start = design_controller(A, B, mu, rho)
+    d_start = design_controller(A, B, mu, rho, **(start or {}))
     c_start = certify_design(d_start, delta_points=opts.delta_points,
                              sphere_points=opts.sphere_points, k_max=opts.k_max,
                              seed=opts.certify_seed, delta_min_fraction=opts.delta_min_fraction)
@@ -431,7 +435,8 @@ def tune_design(
                                                  for k in range(1, opts.k_max + 1)])
     start = {"kstar": c_start.kstar, "worst": c_start.margin,
              "margin": None if c_start.margin is None else 1.0 - c_start.margin,
-             "score": s_start, "objective": d_start.objective, "mu": mu, "rho": rho}
+             "score": s_start, "objective": d_start.objective, "source": d_start.source,
+             "mu": mu, "rho": rho}
 
     S = _Search(A, B, opts, progress, t0 + opts.budget)
     S.mu0 = mu

@@ -58,6 +58,7 @@ def test_tuning_never_worse_than_start():
     assert s <= r.start["score"] + 1e-12
 
 
+@pytest.mark.slow
 def test_deterministic_for_a_seed():
     A, B = chain(2)
     kw = dict(budget=300, k_max=1, seed=3, **GRID)
@@ -80,6 +81,7 @@ def test_score_orders_certified_before_uncertified():
     assert s_cert < s_k4  # smaller k* first, whatever the margin
 
 
+@pytest.mark.slow
 def test_cli_tune_writes_outputs_and_certify_accepts(cli, write_spec, tmp_path):
     spec = chain3(A=[[0, 1], [0, 0]], B=[[0], [1]], mu=-0.2, rho=1.0,
                   simulation={"x0": [1, 0], "t_final": 1.0},
@@ -126,3 +128,20 @@ def test_bad_tune_options_exit_2_one_line(cli, write_spec, tmp_path, tune, args,
     assert len(lines) == 1 and lines[0].startswith("error: ") and text in lines[0], r.stderr
     assert "Traceback" not in r.stdout + r.stderr
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_multi_input_tunes_each_block(cli, write_spec, tmp_path):
+    from conftest import multi
+
+    p = write_spec(multi(certify={"delta_points": 30, "sphere_points": 100, "k_max": 4},
+                         tune={"budget": 60}))
+    out = tmp_path / "out"
+    r = cli("tune", p, "-o", out, "--no-progress")
+    assert r.exit_code in (0, 1), r.stdout + r.stderr
+    tuned = yaml.safe_load((out / "tuned.yaml").read_text())
+    ov = tuned["design"]["blocks_override"]
+    assert [len(b["X"]) for b in ov] == [3, 2]
+    cert = json.loads((out / "certificate.json").read_text())
+    assert len(cert["tune"]["blocks"]) == 2
+    assert cert["holds"] == (r.exit_code == 0)

@@ -22,7 +22,7 @@ def tune(
     ),
     no_progress: bool = NO_PROGRESS_OPT,
 ) -> None:
-    """Search the designs that solve the linear matrix inequality (12) (and μ, ρ in the
+    """Search the designs that solve the linear matrix inequality (10) (and μ, ρ in the
     ranges of the spec's tune section) for one whose consistent discretization is
     certified by Theorem 5: the smallest k*, then the largest margin.
 
@@ -43,16 +43,21 @@ def tune(
     con = console()
     con.print(certificate_table(cert, f"tune: {s.name}"))
     t = cert["tune"]
-    st = t.get("start") or {}
-    con.print(
-        f"start (SDP, default objective): k* = {st.get('kstar') or 'none'}"
-        + (f", margin {st['margin']:.4g}" if st.get("margin") is not None else "")
-        + f"; tuned: mu = {cert.get('mu', s.mu)}, k* = {cert['kstar']['found'] or 'none'}"
-        + (f", margin {1 - cert['kstar']['margin']:.4g}" if cert["kstar"].get("margin")
-           is not None else "")
-        + f"; {t.get('evaluations', '-')} evaluations, {t['wall_s']:.1f} s"
-        + (" (stopped by the budget)" if t.get("stopped_by_budget") else "")
-    )
+
+    def _m(x):
+        return "-" if x is None else f"{x:.4g}"
+
+    for i, b in enumerate(t["blocks"], start=1):
+        st = b["start"]
+        con.print(
+            (f"block {i}: " if len(t["blocks"]) > 1 else "")
+            + f"start (the spec's design): k* = {st['kstar'] or 'none'}, margin {_m(st['margin'])}"
+            + f"; tuned: mu = {b['mu']:.4g}, rho = {b['rho']:.4g}, k* = {b['kstar'] or 'none'}, "
+            f"margin {_m(b['margin'])}; {b['evaluations']} evaluations, "
+            f"{b['full_checks']} full-grid checks"
+            + (" (stopped by the budget)" if b["stopped_by_budget"] else "")
+        )
+    con.print(f"tune: {t['wall_s']:.1f} s")
     con.print(cert["verdict"])
     typer.echo(f"wrote {out}/ ({cert['wall_time_s']:.2f} s)")
     if code:

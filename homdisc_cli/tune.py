@@ -21,9 +21,10 @@ max over samples (non-smooth): Nelder–Mead (scipy) minimizes it, restarted fro
 SDP objectives' solutions and the block design. Every candidate that passes on the
 coarse grid is re-checked with the full grid; only a full-grid certificate counts.
 
-Search over μ (when a range is allowed): the spec's μ first; if no certified design is
-found there, μ values of the range in order of distance from the spec's μ, and once one
-certifies, bisection between it and the nearest failing μ (the nearest μ that certifies).
+Search over μ (when a range is allowed): the spec's μ first (half the budget); if no
+certified design is found there, the end of the range farthest from it (nearest 0), and
+once that certifies, bisection between it and the spec's μ (the nearest μ that
+certifies, to the resolution the budget allows).
 
 Deterministic for a fixed seed as long as the time budget is not what stops the search
 (the budget is a safety stop: ``TuneResult.stopped_by_budget`` says when it acted).
@@ -66,8 +67,7 @@ class TuneOptions:
     medium_sphere_points: int = 500
     hard_samples: int = 8  # hardest directions kept from each failed check
     maxfev: int = 60  # objective evaluations per Nelder–Mead run
-    mu_steps: int = 6  # μ values of the range tried (before bisection)
-    mu_bisect: int = 3  # bisection steps toward the spec's μ
+    mu_bisect: int = 4  # bisection steps toward the spec's μ
 
 
 @dataclass
@@ -366,14 +366,6 @@ class _Search:
         return b is not None and b[4] == mu
 
 
-def _mu_candidates(mu0: float, lo: float, hi: float, steps: int) -> list[float]:
-    """μ values of [lo, hi] (excluding μ0 and 0) ordered by distance from μ0."""
-    grid = np.linspace(lo, hi, steps + 1)
-    vals = sorted({float(v) for v in grid if abs(v - mu0) > 1e-12 and v != 0.0},
-                  key=lambda v: (abs(v - mu0), v))
-    return vals
-
-
 def tune_design(
     A,
     B,
@@ -450,22 +442,21 @@ def tune_design(
             ok = S.at_mu(mu, rho, opts.maxfev, 0.5 if mu_range is not None else 1.0)
             mu_tried.append({"mu": mu, "certified": ok})
             if not ok and mu_range is not None:
-                fail_mu = mu
-                for m2 in _mu_candidates(mu, mu_range[0], mu_range[1], opts.mu_steps):
-                    if abs(m2) < 1e-9 or not _mu_allowed(A, B, m2):
-                        continue
-                    ok = S.at_mu(m2, rho, max(opts.maxfev // 2, 10), 0.5)
-                    mu_tried.append({"mu": m2, "certified": ok})
+                # the end of the range farthest from the spec's μ first (certification is
+                # easier nearer 0), then bisection toward the spec's μ: the nearest μ
+                # that certifies (to the resolution the budget allows)
+                ends = [v for v in (mu_range[0], mu_range[1]) if abs(v - mu) > 1e-12]
+                far = max(ends, key=lambda v: abs(v - mu)) if ends else None
+                if far is not None and far != 0.0 and _mu_allowed(A, B, far):
+                    ok = S.at_mu(far, rho, max(opts.maxfev // 2, 10), 0.5)
+                    mu_tried.append({"mu": far, "certified": ok})
                     if ok:
-                        # bisection toward the spec's μ between the nearest failure and m2
-                        a, b = fail_mu, m2
+                        a, b = mu, far  # a fails, b certifies
                         for _ in range(opts.mu_bisect):
                             mid = 0.5 * (a + b)
                             okm = S.at_mu(mid, rho, max(opts.maxfev // 2, 10), 0.4)
                             mu_tried.append({"mu": mid, "certified": okm})
                             a, b = (a, mid) if okm else (mid, b)
-                        break
-                    fail_mu = m2
     except _Budget:
         stopped = True
 

@@ -321,7 +321,20 @@ def run_certify(
 
 def failure_hint(cert: dict[str, Any], spec_path: str = "SPEC") -> str:
     """What to try next when a certificate does not hold (one line, with the numbers that
-    motivate it): ``homdisc tune``, a μ closer to 0, a larger k_max."""
+    motivate it): ``homdisc tune``, a μ closer to 0, a larger k_max.
+
+    Parameters
+    ----------
+    cert : dict
+        A certificate dict (``certificate.json``; single or multi-input).
+    spec_path : str, optional
+        The spec file, named in the suggested ``homdisc tune`` command.
+
+    Returns
+    -------
+    str
+        The hint ("" when the certificate holds).
+    """
     parts = cert.get("blocks") if cert.get("multi_input") else [cert]
     bad = [(i, p) for i, p in enumerate(parts, start=1) if not p.get("holds")]
     if not bad:

@@ -264,6 +264,8 @@ def design_blocks(
         Polish given X, Y onto the LMI equality.
     nilpotent_tol : float, optional
         Tolerance of the nilpotency test.
+    method : str, optional
+        ``sdp`` (default) or ``block``: how X, Y of a block without given values are found.
 
     Returns
     -------

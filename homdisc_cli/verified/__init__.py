@@ -86,7 +86,8 @@ class VerifiedReport:
         def rng(lst):
             if not lst:
                 return "nothing"
-            return " ∪ ".join(f"[{a:.4g}, {b:.4g}]" for a, b in lst[:4]) + (
+            return " ∪ ".join((f"(0, {b:.4g}]" if a == 0 else f"[{a:.4g}, {b:.4g}]")
+                              for a, b in lst[:4]) + (
                 f" ∪ … ({len(lst)} ranges)" if len(lst) > 4 else "")
 
         if self.proven:
@@ -191,7 +192,7 @@ def verify_design(design, r_float: float, r_star_float: float,
             "points": len(pts),
         }
     if cover.failed:
-        p = cover.failed[0]
+        p = max(cover.failed, key=lambda q: q.hi - q.lo)  # the widest failed piece
         failure = {
             "delta_interval": [p.lo, p.hi],
             "v": p.witness,
@@ -212,7 +213,9 @@ def verify_design(design, r_float: float, r_star_float: float,
         verdict = "proven"
         statement = (f"for all δ ∈ (0, {rad.R:.17g}] and all v with ‖v‖ = 1: "
                      f"‖Θ_1(δ,v)v‖_d < 1 (Δ(δ) ≻ 0), with r* ≤ {rad.R:.17g} proven "
-                     f"({rad.statement}); so Theorem 5 holds with k* = 1")
+                     f"({rad.statement}); so the condition of Theorem 5 holds with k* = 1 "
+                     "(for the design's stored K, P and the exact G_d; that the closed-form "
+                     "flow is the closed loop rests on the LMI, solved to its residual)")
     else:
         verdict = "not proven: k* = 1 disproven" if failure is not None else "not proven"
         fi = failure["delta_interval"] if failure else None

@@ -131,10 +131,51 @@ def verified_radius(model, r_float: float, r_star_float: float) -> VerifiedRadiu
         return None
     R = ab.upper(arb(r) ** model.mu)
     return VerifiedRadius(
-        "r_upper_plus_bound", r, R, float(r_star_float), None,
+        "r_upper_plus_bound", r, R, float(r_star_float), _plus_lower(model, terms),
         f"sum_(i=1..n) ||d(-ln r) F_hhat^(i-1) L_hhat|| < 1 proven for r = {r:.17g}, so r "
         f"exceeds max ||sum F^(i-1) L v_i||_d (Lemma 2, item 3) and r* = r^mu <= {R:.17g}",
     )
+
+
+def _plus_lower(model, terms) -> float | None:
+    """μ > 0: a proven lower bound of the smallest admissible r* = (r̄⁺)^μ, from one
+    element x = F^{i−1}L v (‖v‖ ≤ 1 proven) of the set whose ‖·‖_d-max r̄⁺ must exceed:
+    ‖d(−ln r)x‖ ≥ 1 proven ⇒ ‖x‖_d ≥ r ⇒ every admissible r̄⁺ > r."""
+    import numpy as np
+
+    P, Ph, Pmh = model.P, model.Ph_f, model.Pmh_f
+    best = None
+    for T in terms:
+        Tm = ab.mid(T)
+        _u, sv, Wt = np.linalg.svd(Ph @ Tm @ Pmh)
+        v = (Pmh @ Wt[0]) * (1 - 1e-9)
+        va = ab.mat(v[:, None])
+        if not (va.transpose() * P * va)[0, 0] <= 1:
+            continue
+        x = T * va
+        xf = ab.mid(x)[:, 0]
+        try:
+            r0 = float(np.exp(model_lognorm(model, xf)))
+        except Exception:  # noqa: BLE001 - a heuristic starting value only
+            continue
+        for f in (1e-9, 1e-6, 1e-3, 1e-1):
+            r = r0 * (1 - f)
+            y = model.dil(-arb(r).log()) * x
+            if (y.transpose() * P * y)[0, 0] >= 1:
+                if best is None or r > best:
+                    best = r
+                break
+    if best is None:
+        return None
+    return ab.lower(arb(best) ** model.mu)
+
+
+def model_lognorm(model, x) -> float:
+    """Float ln‖x‖_d (a starting value for a proof; not itself proven)."""
+    from ..dilation import Dilation
+
+    Gd = ab.mid(model.Gd)
+    return float(Dilation(Gd, ab.mid(model.P)).lognorm(x))
 
 
 __all__ = ["VerifiedRadius", "verified_radius"]

@@ -69,6 +69,7 @@ class VerifiedReport:
     k1_proven: bool
     exhausted: str | None
     pieces: list = field(default_factory=list)  # (lo, hi, status) for plots
+    decided_s: float | None = None  # time until every piece was decided (the proof)
     k_gt1: str = ("not attempted by the proof: the k* > 1 statement rests on the sampled "
                   "grid only")
 
@@ -119,6 +120,7 @@ class VerifiedReport:
             "failure": self.failure,
             "k1_proven": self.k1_proven,
             "budget_exhausted": self.exhausted,
+            "decided_s": self.decided_s,
             "k_gt1": self.k_gt1,
             "summary": self.summary(),
         }
@@ -231,4 +233,5 @@ def verify_design(design, r_float: float, r_star_float: float,
         wall, rad.to_dict(), model.identities, model.Gd_source, model.Gd_deviation,
         failure, cover.proven, cover.exhausted,
         pieces=[(p.lo, p.hi, p.status) for p in cover.pieces],
+        decided_s=None if cover.decided_s is None else cover.decided_s + (wall - cover.wall_s),
     )

@@ -55,6 +55,7 @@ class Cover:
     wall_s: float
     exhausted: str | None  # "time" | "boxes" | None
     failure_points: list = None  # [{delta, v, value}] point proofs that Δ(δ) ⊁ 0
+    decided_s: float | None = None  # time when every piece was decided (before refining)
 
     @property
     def proven(self) -> bool:
@@ -96,25 +97,36 @@ def check_cover(cover: Cover) -> None:
 
 
 def _evaluate(model, lo: float, hi: float, use_series: bool) -> Piece:
+    """Classify one piece. Positive definiteness is proven in the preconditioned
+    coordinates TᵀΔT (ArbModel.Delta_direct), failure in the original ones."""
+    pre = bool(model.precond)
     if use_series:
-        S = model.D_series(lo, hi)
+        S = model.D_series(lo, hi, precond=pre)
         form = "scaled series"  # D = Δ/(δĥ): λ_min(Δ)/δ ≥ ĥ·λ_min(D)
     else:
-        S = model.Delta_direct(lo, hi)
+        S = model.Delta_direct(lo, hi, precond=pre)
         form = "direct"
     if S is None or not ab.finite(S):
         return Piece(lo, hi, OPEN, form)
     t = ab.pd_lower_bound(S)
     hhat = float(model.hhat.lower())
     if t is not None:
+        # λ_min of the original matrix ≥ t/‖T‖₂² (t: bound in the preconditioned one)
+        scale = 1.0 / ab.upper(model.T_norm2_sq) if pre else 1.0
         # rounded down (1 − 1e-12): a lower bound of λ_min(Δ(δ))/δ on the piece
-        margin = (hhat * t if use_series else t / hi) * (1 - 1e-12)
+        margin = (hhat * t if use_series else t / hi) * scale * (1 - 1e-12)
         m = ab.mid(S)
-        lam = float(np.linalg.eigvalsh(0.5 * (m + m.T))[0])
+        lam = float(np.linalg.eigvalsh(0.5 * (m + m.T))[0]) * scale
         est = hhat * lam if use_series else lam / (0.5 * (lo + hi))
         return Piece(lo, hi, PROVEN, form, margin=margin, estimate=est)
+    if lo == 0 and use_series:
+        return Piece(lo, hi, OPEN, form)
+    if pre:  # the witness in the original coordinates
+        S = model.D_series(lo, hi) if use_series else model.Delta_direct(lo, hi)
+        if S is None or not ab.finite(S):
+            return Piece(lo, hi, OPEN, form)
     neg = ab.neg_direction(S)
-    if neg is not None and (lo > 0 or not use_series):
+    if neg is not None:
         v, q = neg
         vv = float(v @ v)
         if use_series:
@@ -162,13 +174,13 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
              progress: Callable[[float, float], None] | None = None) -> Cover:
     """Cover [0, R] (units of ĥ) and classify each piece (see the module docstring).
 
-    Once nothing is left open, proven pieces whose proven margin is below ``refine`` ×
-    the float estimate at the piece are bisected again (widest first) while the budget
-    lasts, so that the reported smallest margin means something (a piece is proven as
+    Once every piece is decided and all are proven, pieces whose proven margin is below
+    ``refine`` × the float estimate at the piece are bisected again (widest first) while
+    the budget lasts, so that the reported smallest margin means something (a piece is proven as
     soon as its LDLᵀ pivots are > 0, i.e. usually with a margin near 0).
 
     ``delta_split``: where the scaled series form hands over to the direct form (default
-    min(0.5, R); no series part when the homogeneity identities are not exact).
+    min(model.series_delta, R); no series part when the homogeneity identities are not exact).
     ``progress(proven_or_failed_measure, R)`` is called now and then."""
     t0 = time.perf_counter()
     R = float(R)
@@ -202,6 +214,7 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
     exhausted = None
     settled = 0.0
     last_cb = 0.0
+    decided = None
     while heap:
         if boxes >= max_boxes:
             exhausted = "boxes"
@@ -209,6 +222,11 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
         if time.perf_counter() - t0 > time_budget:
             exhausted = "time"
             break
+        if heap[0][0] == 1:
+            if decided is None:
+                decided = time.perf_counter() - t0
+            if any(p.status != PROVEN for p in done):
+                break  # everything decided and something failed: no margin to refine
         phase, _, a, b, old = heapq.heappop(heap)
         m = 0.5 * (a + b)
         if old is not None:
@@ -259,4 +277,7 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
     if progress is not None:
         progress(settled, R)
     fpts = failure_points(model, R) if any(p.status != PROVEN for p in merged) else []
-    return Cover(merged, R, ds, boxes, time.perf_counter() - t0, exhausted, fpts)
+    wall = time.perf_counter() - t0
+    if decided is None and not any(q[0] == 0 for q in heap):
+        decided = wall
+    return Cover(merged, R, ds, boxes, wall, exhausted, fpts, decided)

@@ -113,6 +113,7 @@ class ArbModel:
 
     # ------------------------------------------------------------ proven constants
     def _setup_bounds(self):
+        n = self.n
         """β: G_dᵀP + PG_d ⪰ 2βP (so ‖d(s)‖_P ≤ e^{βs} for s ≤ 0, the monotone dilation);
         a ≥ ‖Ã‖_P; ε: ÃᵀP + PÃ ⪯ 2εP (‖e^{Ãt}‖_P ≤ e^{εt}, t ≥ 0). All proven."""
         P, Gd, At = self.P, self.Gd, self.At
@@ -143,6 +144,17 @@ class ArbModel:
         c = ab.pnorm_sq_bound(At, P, float(np.linalg.norm(Ph @ ab.mid(At) @ Pmh, 2) ** 2))
         self.a = c.sqrt() if c is not None else None
         self.Ph_f, self.Pmh_f = Ph, Pmh
+        self.T = ab.mat(Pmh)
+        self.precond = False
+        try:
+            self.Tinv = self.T.inv()
+            self.Phat = self.T.transpose() * P * self.T
+            self.precond = True
+            # ‖T‖₂² ≤ ‖T‖_F²: λ_min(S) ≥ λ_min(TᵀST)/‖T‖₂² for S ≻ 0
+            self.T_norm2_sq = sum((self.T[i, j] ** 2 for i in range(n) for j in range(n)),
+                                  arb(0))
+        except (ZeroDivisionError, ValueError):
+            pass
 
     # ------------------------------------------------------------ basic pieces
     def dil(self, s: arb) -> arb_mat:
@@ -223,16 +235,24 @@ class ArbModel:
             out = out * Ah
         return out
 
-    def Delta_from_E(self, E: arb_mat) -> arb_mat:
-        P = self.P
+    def Delta_from_E(self, E: arb_mat, precond: bool = False) -> arb_mat:
+        if precond and self.precond:
+            E = self.Tinv * E * self.T
+            P = self.Phat
+        else:
+            P = self.P
         PE = P * E
         return -(PE.transpose() + PE + E.transpose() * PE)
 
-    def Delta_direct(self, lo: float, hi: float) -> arb_mat | None:
+    def Delta_direct(self, lo: float, hi: float, precond: bool = False) -> arb_mat | None:
+        """Enclosure of Δ(δ), δ ∈ [lo, hi]; with ``precond`` of TᵀΔ(δ)T for the fixed
+        invertible T ≈ P^{-1/2} (exact doubles): TᵀΔT ≻ 0 ⟺ Δ ≻ 0, and in these
+        coordinates P̂ = TᵀPT ≈ I, so the enclosure is not dominated by the large
+        eigenvalues of an ill-conditioned Δ."""
         E = self.E_direct(lo, hi)
         if E is None or not ab.finite(E):
             return None
-        return ab.sym(self.Delta_from_E(E))
+        return ab.sym(self.Delta_from_E(E, precond))
 
     # ------------------------------------------------------------ scaled series form
     def _setup_series(self, M: int):
@@ -320,8 +340,9 @@ class ArbModel:
             out[0, j] = acc[0, j] + arb(0, r)
         return out
 
-    def D_series(self, lo: float, hi: float) -> arb_mat | None:
-        """Enclosure of D(δ) = Δ(δ)/(δĥ) for δ ∈ [lo, hi] ⊂ [0, 1) (scaled series form)."""
+    def D_series(self, lo: float, hi: float, precond: bool = False) -> arb_mat | None:
+        """Enclosure of D(δ) = Δ(δ)/(δĥ) for δ ∈ [lo, hi] ⊂ [0, 1) (scaled series form);
+        with ``precond`` of TᵀD(δ)T (T = self.T, see :meth:`Delta_direct`)."""
         if self.series is None:
             return None
         Kt = self.Ktilde_series(lo, hi)
@@ -330,7 +351,14 @@ class ArbModel:
         h = ab.interval(lo, hi) * self.hhat
         _, _, _, phi = self.zoh(h)
         G = self.A * phi + phi * self.B * Kt
-        P = self.P
+        if precond and self.precond:
+            # congruence by T ≈ P^{-1/2} (exact doubles, invertible): TᵀDT ≻ 0 ⟺ D ≻ 0,
+            # and TᵀDT = −(ĜᵀP̂ + P̂Ĝ) − hĜᵀP̂Ĝ, Ĝ = T⁻¹GT, P̂ = TᵀPT ≈ I is well
+            # conditioned (D itself has λ_max/λ_min up to ~1e4)
+            G = self.Tinv * G * self.T
+            P = self.Phat
+        else:
+            P = self.P
         PG = P * G
         return ab.sym(-(PG.transpose() + PG) - G.transpose() * PG * h)
 

@@ -193,8 +193,8 @@ def verify_design(design, r_float: float, r_star_float: float,
             "form": "direct (point enclosure)",
             "points": len(pts),
         }
-    if cover.failed:
-        p = max(cover.failed, key=lambda q: q.hi - q.lo)  # the widest failed piece
+    if cover.failed and (failure is None or cover.failed[0].lo <= failure["delta"]):
+        p = cover.failed[0]  # the failed piece of smallest δ (inside (0, r*] if anything is)
         failure = {
             "delta_interval": [p.lo, p.hi],
             "v": p.witness,

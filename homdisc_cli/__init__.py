@@ -1,6 +1,6 @@
 """homdisc: consistent discretization of finite/fixed-time homogeneous controllers.
 
-Python API (SPEC §15), imported lazily so that ``import homdisc_cli`` (and
+Python API (docs/api.md), imported lazily so that ``import homdisc_cli`` (and
 ``homdisc --version``) stay fast and do not pull in cvxpy:
 
     from homdisc_cli import load_spec, design_controller, hnorm, make_scheme

@@ -2,9 +2,9 @@
 ``homdisc batch``). No typer here.
 
 :func:`compute_certify` designs the controller of a loaded spec and computes the
-certificate of Theorem thm:consistency (:func:`homdisc_cli.certify.certify_design`; per
-block, Corollary cor:con_reduced_MIMO, for a multi-input spec). :func:`run_certify` then
-writes, only after everything was computed (SPEC §14):
+certificate of Theorem 5 (:func:`homdisc_cli.certify.certify_design`; per
+block, Corollary 4, for a multi-input spec). :func:`run_certify` then
+writes, only after everything was computed (docs/outputs.md):
 
 - ``certificate.json``: ``name``, ``h``, ``hhat``, ``r_star``, ``radius`` (which radius,
   whether it is a bound), ``radius_at_h``, ``F_nilpotency_residual``, ``k1: {holds,

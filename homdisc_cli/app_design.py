@@ -1,8 +1,8 @@
 """The ``design`` command's logic, callable without the CLI (used by ``cli.design`` and
 ``homdisc batch``).
 
-:func:`run_design` designs the controller of a loaded spec (Theorem thm:hom_control; per
-block for a multi-input spec) and writes ``gains.json`` and ``gains.yaml`` (SPEC §14) into
+:func:`run_design` designs the controller of a loaded spec (Theorem 3; per
+block for a multi-input spec) and writes ``gains.json`` and ``gains.yaml`` (docs/outputs.md) into
 ``out_dir`` only after the computation succeeded.
 """
 

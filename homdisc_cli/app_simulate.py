@@ -4,7 +4,7 @@
 :func:`compute_simulate` designs the controller of a loaded spec, builds the requested
 sampled-time schemes and simulates each (:func:`homdisc_cli.simulate.simulate`, with the
 spec's perturbation and measurement noise). :func:`run_simulate` then writes, only after
-everything was computed (SPEC §14):
+everything was computed (docs/outputs.md):
 
 - ``trajectory_<scheme>.csv``: header ``t,x1..xn,u1..um``, one row per sample t_k; u_k is
   the input held on [t_k, t_{k+1}) (for ``continuous``: u(x(t_k)), the instantaneous

@@ -1,10 +1,10 @@
 """Figures of ``homdisc certify`` (matplotlib, Agg; no pyplot global state).
 
-- :func:`lambda_min_figure`: δ ↦ λ_min(Δ(δ)) of Remark rem:feas (left: linear axes as in
-  the paper's Fig. fig:W; right: ‖M_{δĥ}(1)‖ on log δ, the same test), failing grid
+- :func:`lambda_min_figure`: δ ↦ λ_min(Δ(δ)) of Remark 3 (left: linear axes as in
+  the paper's Fig. 1; right: ‖M_{δĥ}(1)‖ on log δ, the same test), failing grid
   points in red.
 - :func:`theta_figure`: worst ‖Θ_k(δ,v)v‖_d over the sphere samples against δ, one line
-  per k = 1..k_max, the level 1 of Theorem thm:consistency, k* (if found) bold, and the
+  per k = 1..k_max, the level 1 of Theorem 5, k* (if found) bold, and the
   continuous-time value (1 + sign(μ)kδ/n)^{−1/μ} of ‖x(kδĥ)‖_d from ‖x(0)‖_d = 1 dashed.
 """
 
@@ -50,7 +50,7 @@ def lambda_min_figure(cert, title: str | None = None) -> Figure:
         ax.legend(fontsize=8, loc="best")
     ax1.set_xlim(0.0, float(d[-1]) * 1.02)
     ax1.set_ylabel("λ_min(Δ(δ)),   Δ(δ) = P − M_δ(1)ᵀ P M_δ(1)")
-    ax1.set_title("λ_min(Δ(δ)) (as Fig. fig:W)", fontsize=10)
+    ax1.set_title("λ_min(Δ(δ)) (as in the paper's Fig. 1)", fontsize=10)
     ax2.set_xscale("log")
     ax2.set_ylabel("‖M_δ(1)‖ = max_{‖v‖=1} ‖Θ_1(δ,v)v‖")
     ax2.set_title("the same test: ‖M_δ(1)‖ < 1 ⇔ λ_min(Δ(δ)) > 0", fontsize=10)

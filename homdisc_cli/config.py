@@ -1,4 +1,4 @@
-"""The YAML spec (SPEC §13) as pydantic v2 models, and :func:`load_spec`.
+"""The YAML spec (docs/spec.md) as pydantic v2 models, and :func:`load_spec`.
 
 Every model forbids unknown keys, so a typo is an error, and every error names
 the offending field: ``<file>: <field path>: <reason>`` (one line), raised as
@@ -165,7 +165,7 @@ def _check_xy_pair(X: Matrix | None, Y: Matrix | None) -> None:
 
 
 class DesignSpec(BaseModel):
-    """How to obtain X, Y (Theorem thm:hom_control, SPEC §3)."""
+    """How to obtain X, Y (Theorem 3, docs/theory.md, section 3)."""
 
     model_config = _cfg()
 
@@ -237,7 +237,7 @@ _NOISE_FIELDS: dict[str, tuple[set[str], set[str]]] = {
 
 
 class NoiseSignal(BaseModel):
-    """One noise signal (SPEC §9), applied to every state component.
+    """One noise signal (docs/theory.md, section 11), applied to every state component.
 
     - none: zero (other fields are ignored, so a signal can be switched off)
     - uniform: i.i.d. uniform in [−amplitude, amplitude] (per sample), seeded
@@ -328,7 +328,7 @@ class TuneSpec(BaseModel):
 
 
 class Spec(BaseModel):
-    """A homdisc spec (SPEC §13)."""
+    """A homdisc spec (docs/spec.md)."""
 
     model_config = _cfg()
 

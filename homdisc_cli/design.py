@@ -1,12 +1,12 @@
-"""Homogeneous controller design, Theorem thm:hom_control (eq:Y_0G_0, eq:hom_A0, eq:LMI, eq:K).
+"""Homogeneous controller design, Theorem 3 (equations (8), (9), (10), (12)).
 
-Steps (SPEC §3):
+Steps (docs/theory.md, section 3):
 
-1. solve the linear equations A G0 − G0 A + B Y0 = A, G0 B = 0 (eq:Y_0G_0);
-2. G_d = I + μ G0, A0 = A + B Y0 (G0 − I)⁻¹, K0 = Y0 (G0 − I)⁻¹; check eq:hom_A0;
-3. solve the LMI eq:LMI for (X, Y) as an SDP (cvxpy + Clarabel), or take the
+1. solve the linear equations A G0 − G0 A + B Y0 = A, G0 B = 0 (equation (8));
+2. G_d = I + μ G0, A0 = A + B Y0 (G0 − I)⁻¹, K0 = Y0 (G0 − I)⁻¹; check equation (9);
+3. solve the LMI, equation (10), for (X, Y) as an SDP (cvxpy + Clarabel), or take the
    user's X, Y;
-4. P = X⁻¹, K = Y X⁻¹ (eq:K).
+4. P = X⁻¹, K = Y X⁻¹ (equation (12)).
 
 LMI objectives (``objective=``), all followed by the normalization (``normalization=``):
 
@@ -27,9 +27,9 @@ paper's printed solutions) scales the solution so that X11 = 1, ``"trace"``
 so that trace X = n, ``"none"`` keeps the solver's scale.
 
 User-given X, Y (the paper's printed values) are rounded; with ``polish=True``
-(default) they are projected onto the subspace where the equality of eq:LMI holds
+(default) they are projected onto the subspace where the equality of equation (10) holds
 exactly (the smallest change in Frobenius norm), so that the closed-form flow of
-cor:hom_solution is the true closed loop. Both residuals are reported.
+Corollary 1 is the true closed loop. Both residuals are reported.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ GIVEN_RESIDUAL_MAX = 1e-3
 
 @dataclass
 class Design:
-    """Result of Theorem thm:hom_control for one single- or multi-input pair (A, B)."""
+    """Result of Theorem 3 for one single- or multi-input pair (A, B)."""
 
     A: np.ndarray
     B: np.ndarray
@@ -98,7 +98,7 @@ class Design:
 
     @property
     def Atilde(self) -> np.ndarray:
-        """Ã = A + B(K0 + K) + ρ G_d (eq:hatQ)."""
+        """Ã = A + B(K0 + K) + ρ G_d (equation (16))."""
         return self.A + self.B @ (self.K0 + self.K) + self.rho * self.Gd
 
     @property
@@ -113,7 +113,7 @@ class Design:
         return float(np.abs(self.K0).max()) <= 1e-13 * (1.0 + float(np.abs(self.K).max()))
 
     def to_dict(self) -> dict:
-        """JSON-ready dict with the keys of SPEC §14 (gains.json) and diagnostics."""
+        """JSON-ready dict with the keys of gains.json (docs/outputs.md) and diagnostics."""
         out = {
             "mu": self.mu,
             "rho": self.rho,
@@ -145,7 +145,7 @@ class Design:
 
 
 def solve_G0_Y0(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Solve eq:Y_0G_0: A G0 − G0 A + B Y0 = A, G0 B = 0 (least squares, min-norm).
+    """Solve equation (8): A G0 − G0 A + B Y0 = A, G0 B = 0 (least squares, min-norm).
 
     Returns (G0, Y0, residual). Under Assumption 1 the solution is unique with Y0 = 0.
     """
@@ -164,13 +164,14 @@ def solve_G0_Y0(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, f
 
 
 def lmi_residual(A0, B, Gd, rho, X, Y) -> float:
-    """Relative residual of the equality in eq:LMI."""
+    """Relative residual of the equality in equation (10)."""
     R = A0 @ X + X @ A0.T + B @ Y + Y.T @ B.T + rho * (Gd @ X + X @ Gd.T)
     return float(np.linalg.norm(R) / max(np.linalg.norm(X), 1e-300))
 
 
 def _lmi_operator(A0, B, Gd, rho):
-    """Matrix of the linear map (vec X, vec Y) -> vec of the eq:LMI equality (X symmetric)."""
+    """Matrix of the linear map (vec X, vec Y) -> vec of the equality of equation (10)
+    (X symmetric)."""
     n, m = B.shape
     # parametrize symmetric X by its upper triangle
     iu = np.triu_indices(n)
@@ -190,7 +191,7 @@ def _lmi_operator(A0, B, Gd, rho):
 
 
 def polish_XY(A0, B, Gd, rho, X, Y):
-    """Smallest (Frobenius) change of (X, Y) that makes the eq:LMI equality exact."""
+    """Smallest (Frobenius) change of (X, Y) that makes the equality of equation (10) exact."""
     n, m = B.shape
     L, iu = _lmi_operator(A0, B, Gd, rho)
     w = np.concatenate([X[iu], Y.reshape(-1)])
@@ -227,7 +228,7 @@ def balancing(A0, B, Gd, mu: float, rho: float, gamma: float = 1.0) -> np.ndarra
 
 def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1e-6,
               scale=None):
-    """Solve eq:LMI as an SDP with cvxpy/Clarabel. Returns (X, Y) before normalization.
+    """Solve equation (10) as an SDP with cvxpy/Clarabel. Returns (X, Y) before normalization.
 
     ``scale`` (vector t > 0): solve in the balanced coordinates x = diag(t) x̂, i.e. for
     X̂ = T⁻¹XT⁻¹, Ŷ = YT⁻¹ with T⁻¹A0T, T⁻¹B, T⁻¹G_dT (the same LMI); the objectives
@@ -270,7 +271,9 @@ def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1
     except cp.error.SolverError as exc:  # pragma: no cover - solver failure path
         raise DesignError(f"LMI solver failed: {exc}") from exc
     if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
-        raise DesignError(f"LMI eq:LMI has no solution found by the solver (status {prob.status})")
+        raise DesignError(
+            f"the LMI, equation (10), has no solution found by the solver (status {prob.status})"
+        )
     return sym(np.asarray(X.value)), np.asarray(Y.value).reshape(m, n)
 
 
@@ -325,9 +328,9 @@ def design_controller(
     method: str = DEFAULT_METHOD,
     gamma=None,
 ) -> Design:
-    """Design the homogeneous controller eq:hom_control of Theorem thm:hom_control.
+    """Design the homogeneous controller of equation (11) (Theorem 3).
 
-    ``X``, ``Y`` given: no SDP is solved (the eq:LMI residual is still checked, and the
+    ``X``, ``Y`` given: no SDP is solved (the residual of equation (10) is still checked, and the
     values are polished onto the exact equality unless ``polish=False``).
     ``method="block"``: X, Y from the closed-form block construction
     (:func:`homdisc_cli.design_block.block_XY`, single input; ``gamma`` scalar or n − 1
@@ -352,7 +355,7 @@ def design_controller(
 
     G0, Y0, res0 = solve_G0_Y0(A, B)
     if res0 > 1e-8:
-        raise DesignError(f"eq:Y_0G_0 has no solution (residual {res0:.3g})")
+        raise DesignError(f"the linear equations (8) have no solution (residual {res0:.3g})")
     # least-squares round-off (~1e-16) is not structure: under Assumption 1, Y0 = 0 and G0
     # has integer eigenvalues (Remark rem:Gd_diag); report exact zeros
     chop = 1e-12 * max(1.0, float(np.abs(G0).max()))
@@ -371,7 +374,7 @@ def design_controller(
     id_res = np.linalg.norm(A0 @ Gd - (Gd + mu * eye) @ A0) + np.linalg.norm(Gd @ B - B)
     id_res = float(id_res / max(1.0, np.linalg.norm(A0)))
     if id_res > 1e-8:
-        raise DesignError(f"identity eq:hom_A0 fails (residual {id_res:.3g})")
+        raise DesignError(f"the identity of equation (9) fails (residual {id_res:.3g})")
 
     given = X is not None or Y is not None
     res_given = None
@@ -388,7 +391,8 @@ def design_controller(
         res_given = lmi_residual(A0, B, Gd, rho, X, Y)
         if res_given > GIVEN_RESIDUAL_MAX:
             raise DesignError(
-                f"design.X, design.Y: do not satisfy eq:LMI (relative residual {res_given:.3g} > "
+                f"design.X, design.Y: do not satisfy equation (10) (relative residual "
+                f"{res_given:.3g} > "
                 f"{GIVEN_RESIDUAL_MAX:g}; rounding alone gives ~1e-5)"
             )
         if polish:
@@ -434,7 +438,9 @@ def design_controller(
         gdx_min = g_min_h * float(dX.min())
     res = lmi_residual(A0, B, Gd, rho, X, Y)
     if res > 1e-3:
-        raise DesignError(f"design: X, Y do not satisfy eq:LMI (relative residual {res:.3g})")
+        raise DesignError(
+            f"design: X, Y do not satisfy equation (10) (relative residual {res:.3g})"
+        )
     P = sym(np.linalg.inv(Xh) / np.outer(sX, sX))
     K = Y @ P
     dil = Dilation(Gd, P)
@@ -450,7 +456,7 @@ def design_controller(
 
 
 def remark_XY(mu: float, rho: float, x11: float = 1.0):
-    """Closed-form X = x11 X̃, Y of Remark rem:feas for the double integrator (n = 2)."""
+    """Closed-form X = x11 X̃, Y of Remark 3 for the double integrator (n = 2)."""
     Xt = np.array(
         [[1.0, -rho * (1 - mu)], [-rho * (1 - mu), 7 * (2 - mu) ** 2 * rho**2 * (1 - mu) / 8]]
     )

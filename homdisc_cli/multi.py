@@ -1,23 +1,23 @@
-"""Multi-input plants under Assumption 2 (Corollaries cor:cascade, cor:con_full_MIMO,
-cor:con_reduced_MIMO; SPEC §10). Numeric, no I/O.
+"""Multi-input plants under Assumption 2 (Corollaries 2, 3, 4; docs/theory.md, section
+12). Numeric, no I/O.
 
-A plant x' = Ax + Bu with m inputs is in the *block form* of Assumption 2 (eq:AandB_multi)
+A plant x' = Ax + Bu with m inputs is in the *block form* of Assumption 2 (equation (4))
 when, for block sizes n_1 + … + n_m = n, A is block upper triangular with diagonal blocks
 A_i (n_i×n_i, nilpotent) and B = blockdiag(B_1, …, B_m) with single-input columns B_i such
 that every (A_i, B_i) is controllable. The off-diagonal blocks A_ij (i < j) act only in the
 plant: block i is driven by the later blocks, block m is autonomous.
 
 - :func:`check_assumption2` validates the form (each error names the block);
-- :func:`design_blocks` designs every block by Theorem thm:hom_control (its own μ_i, ρ_i,
+- :func:`design_blocks` designs every block by Theorem 3 (its own μ_i, ρ_i,
   optional given X_i, Y_i) and returns a :class:`MultiDesign`;
 - :func:`make_multi_scheme` builds the sampled-time schemes of the coupled plant. Each
   input u_i uses only x_i and the block's own A_i, B_i, W_{h,i}, Q_{n_i h,i}
-  (``consistent``: eq:hom_consist_reduced_MIMO, ``full``: eq:hom_consist_full_MIMO,
+  (``consistent``: equation (40), ``full``: equation (39),
   ``explicit``: u_i(x_i) held over the sample, ``semi_implicit``: the per-block HCS
   comparator); ``continuous`` is the sampling-free coupled closed loop (exact by Q_τ for
   every block that is not driven at the moment, an accurate ODE integration otherwise);
-- :func:`certify_blocks` certifies every block separately (Corollary cor:con_reduced_MIMO:
-  the MIMO scheme is consistent when every block satisfies Theorem thm:consistency and all
+- :func:`certify_blocks` certifies every block separately (Corollary 4:
+  the MIMO scheme is consistent when every block satisfies Theorem 5 and all
   μ_i have the same sign);
 - :func:`block_metrics` gives per-block settling times of a simulated trajectory.
 
@@ -139,7 +139,7 @@ def check_assumption2(A, B, blocks, nilpotent_tol: float = 1e-6):
 # ----------------------------------------------------------------------------- design
 @dataclass
 class MultiDesign:
-    """Per-block designs of Corollary cor:cascade for the coupled plant (A, B).
+    """Per-block designs of Corollary 2 for the coupled plant (A, B).
 
     ``A``, ``B`` are the user's matrices; when ``transform`` is set the blocks live in
     z = T⁻¹x and ``Az``, ``Bz`` are the block form, else ``Az``, ``Bz`` are ``A``, ``B``.
@@ -314,7 +314,8 @@ def design_blocks(
 
 # ----------------------------------------------------------------------------- schemes
 class MultiScheme(Scheme):
-    """u = (u_1(x_1), …, u_m(x_m)) with one single-input scheme per block (SPEC §10).
+    """u = (u_1(x_1), …, u_m(x_m)) with one single-input scheme per block (docs/theory.md,
+    section 12).
 
     Implements :class:`homdisc_cli.scheme.Scheme`: ``name``, ``h``, ``stateful``, ``reset()``,
     ``control(x)`` (one state (n,) -> (m,), in the user's coordinates and input order),
@@ -408,7 +409,7 @@ class MultiContinuous(ExactFlowScheme):
 
     ``advance(tau, x)`` propagates it: a block whose drivers are identically zero (all later
     blocks it is coupled to are at 0 and undriven themselves) follows its exact flow Q_τ
-    (cor:hom_solution), so it reaches 0 exactly in finite time; the others are integrated
+    (Corollary 1), so it reaches 0 exactly in finite time; the others are integrated
     together with scipy's DOP853 (rtol ``rtol``), the undriven blocks entering as exact flows.
     ``continuous(x)`` = ``control(x)`` = the continuous control u(x).
     """
@@ -651,21 +652,21 @@ def mimo_certificate(md: MultiDesign, certs) -> dict:
     failing = [i + 1 for i, ok in enumerate(each) if not ok]
     if holds:
         verdict = (
-            f"Corollary cor:con_reduced_MIMO: the consistency condition holds on the grid for "
+            f"Corollary 4: the consistency condition holds on the grid for "
             f"every block ({md.m} blocks, all mu_i {'< 0' if md.mus[0] < 0 else '> 0'}), so the "
             "per-block consistent scheme is a consistent discretization of the cascade control "
             "on this grid; numerical evidence, not a proof."
         )
     elif not sign:
         verdict = (
-            "Corollary cor:con_reduced_MIMO does not apply: the mu_i do not all have the same "
+            "Corollary 4 does not apply: the mu_i do not all have the same "
             f"sign ({md.mus}); per-block results are reported"
             + (f", and the condition fails for block(s) {failing}." if failing else ".")
         )
     else:
         verdict = (
             f"The consistency condition fails on the grid for block(s) {failing}; Corollary "
-            "cor:con_reduced_MIMO gives no consistency for the cascade."
+            "Corollary 4 gives no consistency for the cascade."
         )
     return {
         "multi_input": True,

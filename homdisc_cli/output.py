@@ -3,7 +3,7 @@
 Every file is written to a temporary file in the destination directory and
 moved into place with ``os.replace``, so a reader never sees half a file.
 
-Commands follow one pattern (SPEC §14: a failing command leaves no
+Commands follow one pattern (docs/outputs.md: a failing command leaves no
 half-written output)::
 
     out = OutputDir(path)            # nothing touches the disk yet

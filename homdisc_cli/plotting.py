@@ -1,7 +1,7 @@
 """Figures of ``homdisc simulate`` (matplotlib, Agg; no pyplot global state).
 
-:func:`comparison_figure` draws the paper's layout (Figs. fig:n3_no_pert,
-fig:n3_no_pert_fxt): one column per scheme, the states on top, the control below,
+:func:`comparison_figure` draws the paper's layout (Figs. 2 and
+3): one column per scheme, the states on top, the control below,
 and a log-scale row with ‖x_k‖₂ (and ‖x‖_d when given), where the exact zero of
 the consistent scheme and the chattering of the explicit one are visible. A run
 that diverged is marked (red line and label) at the time it was stopped.

@@ -161,9 +161,9 @@ def test_errors():
         design_controller(A, B, -0.25, 0.0)
     with pytest.raises(DesignError, match="both X and Y"):
         design_controller(A, B, -0.25, 1.0, X=X_FT)
-    with pytest.raises(DesignError, match="eq:LMI|positive definite"):
+    with pytest.raises(DesignError, match="equation \\(10\\)|positive definite"):
         design_controller(A, B, -0.25, 1.0, X=np.eye(3), Y=[[1.0, 2.0, 3.0]], polish=False)
-    with pytest.raises(DesignError, match="do not satisfy eq:LMI"):
+    with pytest.raises(DesignError, match=r"do not satisfy equation \(10\)"):
         design_controller(A, B, -0.25, 1.0, X=X_FT, Y=[[1.0, 2.0, 3.0]])  # polish would hide it
     with pytest.raises(DesignError, match="objective"):
         design_controller(A, B, -0.25, 1.0, objective="nope")

@@ -253,7 +253,7 @@ def test_certificate_per_block(paper):
     json.dumps(summ, allow_nan=False)
     assert summ["holds"] and summ["same_sign"]
     assert [b["index"] for b in summ["blocks"]] == [1, 2]
-    assert "cor:con_reduced_MIMO" in summ["verdict"]
+    assert "Corollary 4" in summ["verdict"]
 
 
 def test_mimo_verdict_needs_same_sign():

@@ -30,7 +30,7 @@ QUAD_TOL = 1e-12
 QUAD_DELTA_MAX = 0.2
 #: most Gauss–Legendre nodes (chosen per design for an error ≤ 1e-18 at the largest δ_eff)
 QUAD_NODES_MAX = 16
-#: ... and ≤ 1e-8 up to this δ_eff (single-precision evaluators switch there, see export)
+#: single-precision evaluators (the C export) use the quadrature up to this δ_eff
 QUAD_DELTA_SINGLE = 0.5
 
 
@@ -392,9 +392,8 @@ class ClosedLoopQuadrature:
     (:meth:`Flow.kappa`; by homogeneity the factor of any state with that δ_eff), exceeds
     :data:`QUAD_TOL`/eps, capped at ``delta_max`` = min(QUAD_DELTA_MAX, 2|μ|ρ/ω_max)
     (the rotation e^{Ãŝ} turns by at most 2 rad over the window). The node count is the
-    smallest (at most :data:`QUAD_NODES_MAX`) whose estimated error at ``delta_nodes`` =
-    min(delta_max, 2·delta_switch) is below 1e-18 and at :data:`QUAD_DELTA_SINGLE` below
-    1e-8 (``nodes`` overrides it).
+    smallest (:meth:`nodes_for`) whose estimated error at ``delta_nodes`` =
+    min(delta_max, 2·delta_switch) is below 1e-18 (``nodes`` overrides it).
 
     Parameters
     ----------
@@ -426,14 +425,7 @@ class ClosedLoopQuadrature:
         # through the singularity, φ the rotation phase over the window
         self.delta_nodes = min(self.delta_max, 2.0 * self.delta_switch) or self.delta_max
 
-        def err(q, dq, om=omax):  # Gauss–Legendre error estimate at δ_eff = dq
-            phase = om * dq / (abs(d.mu) * d.rho)
-            return max((4.0 / dq) ** (-2 * q), (phase / 4.0) ** (2 * q) / math.factorial(2 * q))
-
-        q = max(4, (n + 1) // 2 + 2)
-        while q < QUAD_NODES_MAX and (err(q, self.delta_nodes) > 1e-18
-                                      or err(q, QUAD_DELTA_SINGLE) > 1e-8):
-            q += 1
+        q = self.nodes_for(self.delta_nodes, 1e-18)
         x, w = leggauss(q if nodes is None else int(nodes))
         self.nodes, self.weights = 0.5 * (x + 1.0), 0.5 * w
         self.lnc = np.log(self.nodes)
@@ -441,6 +433,42 @@ class ClosedLoopQuadrature:
         self._lnc1 = self.lnc.tolist()
         self._Kl1 = [complex(v) for v in np.asarray(self.Kl).tolist()]
         self._k1 = [complex(-1j * o) for o in np.asarray(flow.om).tolist()]
+
+    def nodes_for(self, delta: float, tol: float) -> int:
+        """The fewest nodes (at most :data:`QUAD_NODES_MAX`) whose Gauss–Legendre error
+        estimate max(ϱ^{−2q}, (φ/4)^{2q}/(2q)!) at δ_eff = ``delta`` is below ``tol``
+        (ϱ ≈ 4/δ the Bernstein ellipse through the singularity, φ the rotation phase).
+
+        Parameters
+        ----------
+        delta : float
+            The largest δ_eff the quadrature is used at.
+        tol : float
+            Relative error.
+
+        Returns
+        -------
+        int
+        """
+        phase = self.omega_max * delta / (abs(self.mu) * self.rho)
+        q = max(4, (self.n + 1) // 2 + 2)
+        while q < QUAD_NODES_MAX and max(
+            (4.0 / delta) ** (-2 * q), (phase / 4.0) ** (2 * q) / math.factorial(2 * q)
+        ) > tol:
+            q += 1
+        return q
+
+    def single_precision(self) -> ClosedLoopQuadrature:
+        """The same quadrature with nodes also accurate (to 1e-8) up to δ_eff =
+        :data:`QUAD_DELTA_SINGLE`, where single-precision evaluators (the C export)
+        switch to it.
+
+        Returns
+        -------
+        ClosedLoopQuadrature
+        """
+        q = max(self.nodes.size, self.nodes_for(QUAD_DELTA_SINGLE, 1e-8))
+        return self if q == self.nodes.size else ClosedLoopQuadrature(self.flow, nodes=q)
 
     @classmethod
     def build(cls, flow: Flow) -> ClosedLoopQuadrature | None:

@@ -241,13 +241,25 @@ class Sampler:
         self._mus_switch = -math.inf
         self.quad_G = None
         self.quad_delta = 0.0 if q is None else q.delta_switch  # the switching δ_eff
-        self._quad = None  # (t_j, weights ⊗ W_1⁻¹e^{(n−σ_j)A}B, K·left), read by the exporter
         if q is not None:
-            E = q.expA_B(n * (1.0 - q.nodes))  # e^{(n−σ_j)A}B, σ_j = n c_j
-            self.quad_G = n * q.weights[:, None] * np.linalg.solve(self.W1, E.T).T  # (q, n)
+            self.quad_G = self._quad_weights(q)  # (q, n)
             self._quad_g1 = self.quad_G[:, -1].tolist()
             self._mus_switch = q.mus_limit(self.tau)
-            self._quad = (self.tau * q.nodes, self.quad_G, q.Kl)
+
+    def _quad_weights(self, q):
+        """n·w_j·W_1⁻¹e^{(n−σ_j)A}B at the nodes σ_j = n·c_j of the quadrature ``q``."""
+        n = self.n
+        return n * q.weights[:, None] * np.linalg.solve(self.W1, q.expA_B(n * (1.0 - q.nodes)).T).T
+
+    @property
+    def _quad(self):
+        """(t_j, weights ⊗ W_1⁻¹e^{(n−σ_j)A}B, K·left) read by the C exporter: the
+        closed-loop quadrature with nodes also accurate where its single precision
+        switches to it (:meth:`ClosedLoopQuadrature.single_precision`); None without one."""
+        if self.flow.quad is None:
+            return None
+        q = self.flow.quad.single_precision()
+        return self.tau * q.nodes, self._quad_weights(q), q.Kl
 
     def _quad_rows(self, s):
         """Mask of states (s = ln‖x‖_d) evaluated by the quadrature form: the switching rule

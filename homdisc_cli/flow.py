@@ -473,7 +473,17 @@ class ClosedLoopQuadrature:
     @classmethod
     def build(cls, flow: Flow) -> ClosedLoopQuadrature | None:
         """The quadrature of ``flow``'s design, or None outside its setting (single input,
-        Assumption 1 and K0 = 0)."""
+        Assumption 1 and K0 = 0).
+
+        Parameters
+        ----------
+        flow : Flow
+            The design's closed-form flow.
+
+        Returns
+        -------
+        ClosedLoopQuadrature or None
+        """
         d = flow.design
         if not (d.assumption1 and d.K0_zero and d.m == 1):
             return None

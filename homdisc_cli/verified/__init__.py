@@ -92,8 +92,11 @@ class VerifiedReport:
                 f" ∪ … ({len(lst)} ranges)" if len(lst) > 4 else "")
 
         if self.proven:
+            when = (f"proof complete after {self.decided_s:.1f} s, margin refined until "
+                    f"{self.wall_s:.1f} s" if self.decided_s is not None
+                    else f"{self.wall_s:.1f} s")
             return (f"k* = 1 proven for every δ ∈ (0, {R:.6g}] and every v on the unit "
-                    f"sphere ({self.boxes} boxes, {self.precision} bits, {self.wall_s:.1f} s)")
+                    f"sphere ({self.boxes} boxes, {self.precision} bits, {when})")
         parts = [f"k* = 1 proven on {rng(pr)}"]
         if fl:
             parts.append(f"k* = 1 disproven on {rng(fl)}")

@@ -130,3 +130,16 @@ def test_summary_keys_are_in_outputs_md(single_spec, multi_spec):
         missing = _undocumented(summary, names, _DATA)
         missing += ["schemes.<scheme>." + m for m in _undocumented(metrics, names)]
         assert not missing, f"{spec.name}: summary.json keys missing: {missing}"
+
+
+def test_every_command_is_in_readme():
+    """`homdisc COMMAND` of every registered command appears in README.md."""
+    import typer
+
+    from homdisc_cli.cli import app
+
+    commands = sorted(typer.main.get_command(app).commands)
+    assert {"design", "certify", "simulate"} <= set(commands)
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    missing = [c for c in commands if f"homdisc {c}" not in readme]
+    assert not missing, f"README.md does not show: {missing}"

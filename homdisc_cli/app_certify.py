@@ -38,6 +38,9 @@ from .errors import HomdiscError
 from .output import OutputDir
 from .runs import CertifyRun
 
+#: the command name under which the outputs are listed in the manifest
+COMMAND = "certify"
+
 __all__ = ["CertifyRun", "certify_options", "compute_certify", "run_certify", "progress_bar",
            "failure_hint"]
 
@@ -128,6 +131,8 @@ def compute_certify(
     seed: int | None = None,
     progress: bool | Callable[[int, int], None] | None = True,
     verified: dict[str, Any] | None = None,
+    allow_large: bool = False,
+    out_dir: str | Path | None = None,
 ) -> CertifyRun:
     """Design + certificate for a loaded spec (nothing is written).
 
@@ -140,6 +145,10 @@ def compute_certify(
         A progress bar (True), none (False), or a ``progress(done, total)`` callback.
     verified : dict, optional
         The options of ``--verified`` (``homdisc_cli.verified.app.verified_options``).
+    allow_large : bool, optional
+        Skip the resource estimate (``--allow-large``).
+    out_dir : str or Path, optional
+        Where the files will go (for the output-size limit).
 
     Returns
     -------
@@ -148,8 +157,10 @@ def compute_certify(
     Raises
     ------
     HomdiscError
-        Bad input, or a plant outside Assumptions 1–2.
+        Bad input, or a plant outside Assumptions 1–2; BudgetError (before any work) when
+        the estimated cost exceeds the limits of :mod:`homdisc_cli.budget`.
     """
+    from . import budget
     from .certify import certify_design
 
     if verified is not None:
@@ -158,6 +169,9 @@ def compute_certify(
         require_flint()  # fail (exit 2) before the grid computation
 
     opts = certify_options(spec, delta_points, sphere_points, k_max, seed)
+    est = budget.certify_estimate(spec, opts["delta_points"], opts["sphere_points"],
+                                  opts["k_max"])
+    budget.check(est, f"{budget.where(spec)}certify", out_dir, allow_large)
     t0 = time.perf_counter()
     cb_ctx = progress_bar(bool(progress)) if not callable(progress) else _given(progress)
     with cb_ctx as cb:
@@ -278,6 +292,7 @@ def run_certify(
     progress: bool | Callable[[int, int], None] | None = True,
     seed: int | None = None,
     verified: dict[str, Any] | None = None,
+    allow_large: bool = False,
 ) -> CertifyRun:
     """Certify ``spec`` and write the files above into ``out_dir``.
 
@@ -309,9 +324,9 @@ def run_certify(
         Bad input, or a plant outside Assumptions 1–2, or python-flint missing with
         ``verified`` (the CLI maps it to exit 2).
     """
-    od = OutputDir(out_dir) if out_dir is not None else None
+    od = OutputDir(out_dir, command=COMMAND) if out_dir is not None else None
     run = compute_certify(spec, delta_points, sphere_points, k_max, seed, progress,
-                          verified=verified)
+                          verified=verified, allow_large=allow_large, out_dir=out_dir)
     if od is not None:
         run.files = stage_files(run, od)
         od.commit()

@@ -15,11 +15,17 @@ from typing import Any
 from .output import OutputDir
 from .runs import DesignRun
 
+#: the command name under which the outputs are listed in the manifest
+COMMAND = "design"
+
 __all__ = ["DesignRun", "compute_design", "design_gains", "run_design"]
 
 
-def compute_design(spec: Any) -> DesignRun:
-    """Design the controller of a loaded spec (nothing is written).
+def compute_design(spec: Any, allow_large: bool = False, out_dir: str | Path | None = None
+                   ) -> DesignRun:
+    """Design the controller of a loaded spec (nothing is written). Refuses (BudgetError,
+    before any work) a design whose estimated cost exceeds the limits of
+    :mod:`homdisc_cli.budget` unless ``allow_large``.
 
     Parameters
     ----------
@@ -37,6 +43,9 @@ def compute_design(spec: Any) -> DesignRun:
     HomdiscError
         When the design cannot be done (the CLI maps it to exit 2).
     """
+    from . import budget
+
+    budget.check(budget.design_estimate(spec), f"{budget.where(spec)}design", out_dir, allow_large)
     t0 = time.perf_counter()
     if spec.is_multi:
         from .multi import design_blocks
@@ -51,7 +60,7 @@ def compute_design(spec: Any) -> DesignRun:
                      wall_time_s=time.perf_counter() - t0)
 
 
-def design_gains(spec: Any) -> dict[str, Any]:
+def design_gains(spec: Any, allow_large: bool = False) -> dict[str, Any]:
     """The gains dict of a loaded spec (``gains.json`` content, with ``name``).
 
     Parameters
@@ -63,10 +72,11 @@ def design_gains(spec: Any) -> dict[str, Any]:
     -------
     dict
     """
-    return compute_design(spec).summary
+    return compute_design(spec, allow_large=allow_large).summary
 
 
-def run_design(spec: Any, out_dir: str | Path | None) -> DesignRun:
+def run_design(spec: Any, out_dir: str | Path | None, allow_large: bool = False
+               ) -> DesignRun:
     """Design the controller of ``spec`` and write gains.json / gains.yaml to ``out_dir``.
 
     Parameters
@@ -86,8 +96,8 @@ def run_design(spec: Any, out_dir: str | Path | None) -> DesignRun:
     HomdiscError
         When the design cannot be done (the CLI maps it to exit 2).
     """
-    od = OutputDir(out_dir) if out_dir is not None else None
-    run = compute_design(spec)
+    od = OutputDir(out_dir, command=COMMAND) if out_dir is not None else None
+    run = compute_design(spec, allow_large=allow_large, out_dir=out_dir)
     if od is not None:
         od.json("gains.json", run.summary)
         od.yaml("gains.yaml", run.summary)

@@ -38,6 +38,9 @@ from .runs import SimulateRun
 from .simulate import SimResult, simulate
 from .tables import vec
 
+#: the command name under which the outputs are listed in the manifest
+COMMAND = "simulate"
+
 __all__ = [
     "FORMATS",
     "SimulateRun",
@@ -130,8 +133,12 @@ def compute_simulate(
     intersample: int | None = None,
     t_final: float | None = None,
     explicit_vs_consistent: bool = False,
+    allow_large: bool = False,
+    out_dir: str | Path | None = None,
 ) -> SimulateRun:
     """Design, build the schemes and simulate them (no I/O). See the module docstring.
+    Refuses (BudgetError, before any work) a run whose estimated cost exceeds the limits
+    of :mod:`homdisc_cli.budget` unless ``allow_large``.
 
     Parameters
     ----------
@@ -167,6 +174,10 @@ def compute_simulate(
     J = int(sim.intersample if intersample is None else intersample)
     if J < 0:
         raise SpecError(f"--intersample: must be >= 0 (got {J})")
+    from . import budget
+
+    est = budget.simulate_estimate(spec, names, T, J)
+    budget.check(est, f"{budget.where(spec)}simulate", out_dir, allow_large)
     noise = spec.noise
     pert = signal_from_spec(noise.perturbation if noise else None, ROLE_PERTURBATION)
     meas = signal_from_spec(noise.measurement if noise else None, ROLE_MEASUREMENT)
@@ -274,6 +285,7 @@ def run_simulate(
     intersample: int | None = None,
     t_final: float | None = None,
     explicit_vs_consistent: bool = False,
+    allow_large: bool = False,
 ) -> SimulateRun:
     """Simulate ``spec`` and write the outputs to ``out_dir``.
 
@@ -309,9 +321,10 @@ def run_simulate(
     fmt = str(fmt).lower()
     if fmt not in FORMATS:
         raise SpecError(f"--format: must be one of {', '.join(FORMATS)} (got {fmt!r})")
-    od = OutputDir(out_dir) if out_dir is not None else None
+    od = OutputDir(out_dir, command=COMMAND) if out_dir is not None else None
     run = compute_simulate(spec, schemes=schemes, intersample=intersample, t_final=t_final,
-                           explicit_vs_consistent=explicit_vs_consistent)
+                           explicit_vs_consistent=explicit_vs_consistent,
+                           allow_large=allow_large, out_dir=out_dir)
     run.fail_on_divergence = bool(fail_on_divergence)
     if od is not None:
         run.files = _stage(run, od, fmt) + ["summary.json"]

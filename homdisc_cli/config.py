@@ -13,7 +13,6 @@ Assumption 1) are left to the numeric core.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any, Literal
 
@@ -35,6 +34,7 @@ from .linalg import controllability_index as _controllability_index
 from .registry import DESIGN_METHODS as METHODS
 from .registry import NOISE_KINDS, NORMALIZATIONS, OBJECTIVES, SCHEMES
 from .tables import field_path, num, one_line
+from .yamlfile import SpecLoader, read_yaml, yaml_error_message
 
 __all__ = [
     "SCHEMES",
@@ -54,6 +54,7 @@ __all__ = [
     "parse_spec",
     "spec_json_schema",
     "controllability_index",
+    "SpecLoader",
 ]
 
 
@@ -666,68 +667,78 @@ def _check_xy_shapes(X: Matrix, Y: Matrix | None, n: int, m: int, prefix: str) -
 # loading
 
 
-def _validation_message(err: ValidationError, source: str) -> str:
-    errors = err.errors()
-    first = errors[0]
-    loc = field_path(first.get("loc", ()))
-    exc = (first.get("ctx") or {}).get("error")
+#: at most this many validation errors are listed in one message
+MAX_LISTED_ERRORS = 5
+
+
+def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The spec model whose keys are valid at ``loc`` (a pydantic error location)."""
+    import typing
+
+    def models_in(ann: Any) -> list[type[BaseModel]]:
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            return [ann]
+        return [m for a in typing.get_args(ann) for m in models_in(a)]
+
+    model: type[BaseModel] = Spec
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        f = model.model_fields.get(str(part))
+        found = models_in(f.annotation) if f is not None else []
+        if not found:
+            return None
+        model = found[0]
+    return model
+
+
+def _one_error(e: dict[str, Any]) -> tuple[str, str, bool]:
+    """(field, reason, is_unknown_key) of one pydantic error."""
+    loc = tuple(e.get("loc", ()))
+    exc = (e.get("ctx") or {}).get("error")
     if isinstance(exc, FieldError):
-        field = f"{loc}.{exc.field}" if loc else exc.field
-        reason = exc.reason
-    else:
-        field = loc or "spec"
-        reason = first.get("msg", "invalid")
-        if reason.startswith("Value error, "):
-            reason = reason[len("Value error, "):]
-        if first.get("type") == "extra_forbidden":
-            reason = "unknown key (not part of the spec; typo?)"
-        elif first.get("type") == "missing":
-            reason = "required key is missing"
-    more = f" (and {len(errors) - 1} more error(s))" if len(errors) > 1 else ""
-    return one_line(f"{source}: {field}: {reason}{more}")
+        base = field_path(loc)
+        return (f"{base}.{exc.field}" if base else exc.field), exc.reason, False
+    # a union member's name in the location (mu: float | list[float]) is not a field
+    while loc and isinstance(loc[-1], str) and loc[-1] in ("float", "int", "list[float]",
+                                                            "list[int]", "str", "none"):
+        loc = loc[:-1]
+    field = field_path(loc) or "spec"
+    reason = e.get("msg", "invalid")
+    if reason.startswith("Value error, "):
+        reason = reason[len("Value error, "):]
+    kind = e.get("type")
+    if kind == "extra_forbidden":
+        import difflib
+
+        model = _model_at(loc[:-1])
+        names = list(model.model_fields) if model is not None else []
+        close = difflib.get_close_matches(str(loc[-1]), names, n=1, cutoff=0.6) if loc else []
+        hint = f"did you mean '{close[0]}'?" if close else (
+            "not part of the spec, whose keys here are " + ", ".join(names) if names else "typo?")
+        return field, f"unknown key ({hint})", True
+    if kind == "missing":
+        reason = "required key is missing"
+    return field, reason, False
+
+
+def _validation_message(err: ValidationError, source: str) -> str:
+    """One line listing the validation errors (unknown keys first, one per field, at most
+    :data:`MAX_LISTED_ERRORS`)."""
+    seen: dict[str, tuple[str, bool]] = {}
+    for e in err.errors():
+        field, reason, unknown = _one_error(e)
+        if field not in seen:
+            seen[field] = (reason, unknown)
+    items = sorted(seen.items(), key=lambda kv: not kv[1][1])  # stable: unknown keys first
+    shown = "; ".join(f"{f}: {r}" for f, (r, _) in items[:MAX_LISTED_ERRORS])
+    more = len(items) - MAX_LISTED_ERRORS
+    tail = f" (and {more} more error(s))" if more > 0 else ""
+    return one_line(f"{source}: {shown}{tail}")
 
 
 def _yaml_message(err: yaml.YAMLError, source: str) -> str:
-    mark = getattr(err, "problem_mark", None)
-    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-    problem = getattr(err, "problem", None) or str(err)
-    if isinstance(err, yaml.constructor.ConstructorError) and "tag" in str(problem):
-        problem = f"unsupported YAML tag ({problem}); only plain YAML data is allowed"
-    return one_line(f"{source}: invalid YAML{where}: {problem}")
-
-
-class SpecLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that also reads exponent floats without a dot (``1e-9``).
-
-    PyYAML follows YAML 1.1, where ``1e-9`` is a *string*; engineers write tolerances that
-    way, so homdisc resolves it as YAML 1.2 does. Nothing else changes: still safe
-    (no Python tags).
-    """
-
-
-SpecLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
-
-
-def _duplicate_key(node: yaml.Node) -> tuple[str, int] | None:
-    """First duplicate mapping key in a composed YAML tree, as (key, line)."""
-    stack = [node]
-    while stack:
-        nd = stack.pop()
-        if isinstance(nd, yaml.MappingNode):
-            seen: set[str] = set()
-            for k, v in nd.value:
-                if isinstance(k, yaml.ScalarNode):
-                    if k.value in seen:
-                        return k.value, k.start_mark.line + 1
-                    seen.add(k.value)
-                stack.append(v)
-        elif isinstance(nd, yaml.SequenceNode):
-            stack.extend(nd.value)
-    return None
+    return yaml_error_message(err, source)
 
 
 def parse_spec(data: Any, source: str = "<spec>", default_name: str | None = None) -> Spec:
@@ -767,13 +778,16 @@ def parse_spec(data: Any, source: str = "<spec>", default_name: str | None = Non
     return spec
 
 
-def load_spec(path: str | Path) -> Spec:
-    """Read and validate a YAML spec file (safe loading only: :class:`SpecLoader`).
+def load_spec(path: str | Path, allow_large: bool = False) -> Spec:
+    """Read and validate a YAML spec file (:func:`homdisc_cli.yamlfile.read_yaml`: safe
+    loading only, duplicate keys, size / depth / alias / list limits, regular files only).
 
     Parameters
     ----------
     path : str or Path
         The spec file.
+    allow_large : bool, optional
+        Raise the reader's size limits (``--allow-large``).
 
     Returns
     -------
@@ -783,28 +797,12 @@ def load_spec(path: str | Path) -> Spec:
     Raises
     ------
     SpecError
-        One line ``<file>: <field>: <reason>`` for an unreadable file, invalid YAML, a
-        duplicate key or an invalid field.
+        One line ``<file>: <field>: <reason>`` for an unreadable or oversized file,
+        invalid YAML, a duplicate key or an invalid field.
     """
     p = Path(path)
     source = str(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError(f"{source}: no such file") from None
-    except IsADirectoryError:
-        raise SpecError(f"{source}: is a directory, expected a YAML spec file") from None
-    except UnicodeDecodeError:
-        raise SpecError(f"{source}: not a UTF-8 text file") from None
-    except OSError as e:
-        raise SpecError(one_line(f"{source}: cannot read: {e.strerror or e}")) from None
-    try:
-        data = yaml.load(text, Loader=SpecLoader)  # noqa: S506 (a SafeLoader subclass)
-        dup = _duplicate_key(yaml.compose(text, Loader=SpecLoader)) if data else None
-    except yaml.YAMLError as e:
-        raise SpecError(_yaml_message(e, source)) from None
-    if dup is not None:
-        raise SpecError(f"{source}: duplicate key '{dup[0]}' at line {dup[1]}")
+    data = read_yaml(p, source, allow_large=allow_large)
     return parse_spec(data, source=source, default_name=p.stem)
 
 

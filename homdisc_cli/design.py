@@ -54,6 +54,7 @@ from .registry import (
 from .registry import (
     DESIGN_METHODS as METHODS,
 )
+from .tables import one_line
 
 #: γ of the block designs whose √diag X balance the SDP (tried in turn if the solver fails)
 BALANCING_GAMMAS = (1.0, 0.3, 3.0, 0.1, 0.6, 10.0)
@@ -148,7 +149,14 @@ def solve_G0_Y0(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, f
     """Solve equation (8): A G0 − G0 A + B Y0 = A, G0 B = 0 (least squares, min-norm).
 
     Returns (G0, Y0, residual). Under Assumption 1 the solution is unique with Y0 = 0.
+    Solved for A divided by its largest entry c (G0 is the same, Y0 scales with c), so
+    huge or tiny entries of A neither overflow nor lose the equation in round-off.
     """
+    A = np.asarray(A, dtype=float)
+    c = float(np.max(np.abs(A))) if A.size else 0.0
+    if c > 0 and np.isfinite(c) and c != 1.0:
+        G0, Y0, res = solve_G0_Y0(A / c, B)
+        return G0, Y0 * c, res
     n, m = B.shape
     I_n = np.eye(n)
     # column-major vec: vec(AG) = (I⊗A)vec G, vec(GA) = (Aᵀ⊗I)vec G, vec(BY) = (I⊗B)vec Y
@@ -164,9 +172,18 @@ def solve_G0_Y0(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, f
 
 
 def lmi_residual(A0, B, Gd, rho, X, Y) -> float:
-    """Relative residual of the equality in equation (10)."""
-    R = A0 @ X + X @ A0.T + B @ Y + Y.T @ B.T + rho * (Gd @ X + X @ Gd.T)
-    return float(np.linalg.norm(R) / max(np.linalg.norm(X), 1e-300))
+    """Relative residual of the equality in equation (10) (X, Y scaled by their largest entry
+    first: the equality is homogeneous in (X, Y), so huge or tiny entries do not
+    overflow). NaN when it cannot be computed; callers treat that as a failure."""
+    X = np.asarray(X, dtype=float)
+    Y = np.asarray(Y, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        s = max(float(np.max(np.abs(X))), float(np.max(np.abs(Y))) if Y.size else 0.0)
+        if not (s > 0 and np.isfinite(s)):
+            return float("nan")
+        Xs, Ys = X / s, Y / s
+        R = A0 @ Xs + Xs @ A0.T + B @ Ys + Ys.T @ B.T + rho * (Gd @ Xs + Xs @ Gd.T)
+        return float(np.linalg.norm(R) / max(np.linalg.norm(Xs), 1e-300))
 
 
 def _lmi_operator(A0, B, Gd, rho):
@@ -268,12 +285,15 @@ def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1
         prob = cp.Problem(cp.Minimize(cp.trace(X)), cons)
     try:
         prob.solve(solver=cp.CLARABEL)
-    except cp.error.SolverError as exc:  # pragma: no cover - solver failure path
-        raise DesignError(f"LMI solver failed: {exc}") from exc
+    except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
+        raise DesignError(_numerical(f"Clarabel stopped ({one_line(exc)})", A0, rho, "sdp")
+                          ) from None
     if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
-        raise DesignError(
-            f"the LMI, equation (10), has no solution found by the solver (status {prob.status})"
-        )
+        if prob.status in ("infeasible", "infeasible_inaccurate"):
+            raise DesignError(f"design: equation (10) has no solution: the solver reports the "
+                              f"LMI infeasible (status {prob.status})")
+        raise DesignError(_numerical(f"no solution found (solver status {prob.status})", A0,
+                                     rho, "sdp"))
     return sym(np.asarray(X.value)), np.asarray(Y.value).reshape(m, n)
 
 
@@ -312,6 +332,20 @@ def _solve_lmi_balanced(A0, B, Gd, mu, rho, objective):
             err = exc
     raise err or DesignError("LMI (10): the solver's solution is not accurate "
                              "(residual > 1e-8) in any balancing")
+
+
+def _numerical(what: str, A, rho: float, source: str) -> str:
+    """A numerical failure of the design, said as such, with what to try."""
+    nz = np.abs(np.asarray(A, dtype=float))
+    nz = nz[nz > 0]
+    spread = (f"; A's nonzero entries range from {float(nz.min()):.3g} to "
+              f"{float(nz.max()):.3g}" if nz.size else "")
+    if source != "sdp":
+        return f"design: {what}"
+    return (f"design: numerical failure of the LMI solver: {what} (this is not a property of "
+            f"the plant: the problem is badly scaled{spread}, rho = {rho:.3g}); try rescaling "
+            "the state or time so that A's entries and rho are near 1, another "
+            "design.objective (min_cond), or giving design.X, design.Y")
 
 
 def design_controller(
@@ -389,7 +423,10 @@ def design_controller(
             raise DesignError("design.X: must be symmetric")
         X = sym(X)
         res_given = lmi_residual(A0, B, Gd, rho, X, Y)
-        if res_given > GIVEN_RESIDUAL_MAX:
+        if not np.isfinite(res_given):
+            raise DesignError("design.X, design.Y: the residual of equation (10) cannot be "
+                              "computed (entries too large or not finite)")
+        if not res_given <= GIVEN_RESIDUAL_MAX:
             raise DesignError(
                 f"design.X, design.Y: do not satisfy equation (10) (relative residual "
                 f"{res_given:.3g} > "
@@ -416,7 +453,12 @@ def design_controller(
     # definiteness and P = X⁻¹ in the balanced coordinates X = S X̂ S, S = diag(√X_ii):
     # exact signs and an accurate inverse even when cond X is far beyond 1/eps
     dX = np.diag(X)
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
+        raise DesignError(_numerical("X, Y are not finite", A, rho, source))
     if not np.all(dX > 0):
+        if source == "sdp":
+            raise DesignError(_numerical("the solver's X is not positive definite (a "
+                                         "diagonal entry is <= 0)", A, rho, source))
         raise DesignError("design.X: not positive definite (a diagonal entry is <= 0)")
     sX = np.sqrt(dX)
     Xh = X / np.outer(sX, sX)
@@ -424,11 +466,18 @@ def design_controller(
     x_min_h = float(np.linalg.eigvalsh(Xh)[0])
     g_min_h = float(np.linalg.eigvalsh(GX / np.outer(sX, sX))[0])
     if x_min_h <= 0:
+        if source == "sdp":
+            raise DesignError(_numerical("the solver's X is not positive definite (smallest "
+                                         f"eigenvalue of its unit-diagonal scaling "
+                                         f"{x_min_h:.3g})", A, rho, source))
         raise DesignError("design.X: not positive definite (smallest eigenvalue of the "
                           f"unit-diagonal scaling {x_min_h:.3g})")
     if g_min_h <= 0:
-        raise DesignError("design: G_d X + X G_dᵀ is not positive definite (smallest "
-                          f"eigenvalue of its scaling {g_min_h:.3g})")
+        msg = ("G_d X + X G_dᵀ is not positive definite (smallest eigenvalue of its "
+               f"scaling {g_min_h:.3g})")
+        if source == "sdp":
+            raise DesignError(_numerical("the solver's " + msg, A, rho, source))
+        raise DesignError(f"design: {msg}")
     x_min = float(np.linalg.eigvalsh(X)[0])
     gdx_min = float(np.linalg.eigvalsh(GX)[0])
     # below rounding, report the lower bound λ_min(S X̂ S) ≥ λ_min(X̂) min S²
@@ -437,10 +486,9 @@ def design_controller(
     if gdx_min <= 0:
         gdx_min = g_min_h * float(dX.min())
     res = lmi_residual(A0, B, Gd, rho, X, Y)
-    if res > 1e-3:
-        raise DesignError(
-            f"design: X, Y do not satisfy equation (10) (relative residual {res:.3g})"
-        )
+    if not res <= 1e-3:
+        raise DesignError(_numerical(f"X, Y do not satisfy equation (10) (relative residual "
+                                     f"{res:.3g})", A, rho, source))
     P = sym(np.linalg.inv(Xh) / np.outer(sX, sX))
     K = Y @ P
     dil = Dilation(Gd, P)

@@ -35,33 +35,49 @@ def controllability_index(A: npt.ArrayLike, B: npt.ArrayLike) -> tuple[int | Non
     Raises
     ------
     OverflowError
-        When the powers A^k B overflow.
+        When A or B is not finite.
 
     Examples
     --------
     >>> controllability_index([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]])
     (2, 2)
     """
+    # The columns are scaled to unit norm, so the answer does not change when A is scaled:
+    # A is divided by its largest entry first (no overflow however large A is). The rank is
+    # monotone in k: one SVD of the full matrix and a bisection on k (O(n³ log n), not n
+    # SVDs of growing size).
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     B = np.asarray(B, dtype=float).reshape(n, -1)
-    cols = []
-    blk = B
-    rank = 0
-    for k in range(1, n + 1):
-        cols.append(blk)
-        C = np.hstack(cols)
-        if not np.all(np.isfinite(C)):
-            raise OverflowError("entries too large: [B, AB, ...] overflows")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise OverflowError("entries too large: A or B is not finite")
+    amax = float(np.max(np.abs(A))) if A.size else 0.0
+    As = A / amax if amax > 0 else A
+    blocks = [B]
+    for _ in range(n - 1):
+        blocks.append(As @ blocks[-1])
+    m = B.shape[1]
+
+    def rank_of(k: int) -> int:
+        C = np.hstack(blocks[:k])
         norms = np.linalg.norm(C, axis=0)
-        norms[norms == 0] = 1.0
+        norms[~(norms > 0)] = 1.0
         s = np.linalg.svd(C / norms, compute_uv=False)
-        rank = int(np.sum(s > RANK_RTOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
-        if rank == n:
-            return k, rank
-        with np.errstate(over="ignore", invalid="ignore"):
-            blk = A @ blk
-    return None, rank
+        return int(np.sum(s > RANK_RTOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
+
+    full = rank_of(n)
+    if full < n:
+        return None, full
+    lo, hi = 1, n  # rank_of(hi) == n; rank_of(lo) < n unless lo answers
+    if m * lo >= n and rank_of(lo) == n:
+        return lo, n
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if m * mid >= n and rank_of(mid) == n:
+            hi = mid
+        else:
+            lo = mid
+    return hi, n
 
 
 def ctrb_index(A: npt.ArrayLike, B: npt.ArrayLike) -> int | None:

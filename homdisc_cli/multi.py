@@ -554,8 +554,11 @@ class MultiContinuous(ExactFlowScheme):
         scale = max(1.0, float(np.abs(z0).max()))
         sol = solve_ivp(rhs, (0.0, tau), z0[idx], method="DOP853", rtol=self.rtol,
                         atol=self.atol * scale)
-        if not sol.success:  # pragma: no cover - solver failure
-            raise DesignError(f"continuous reference: ODE solver failed ({sol.message})")
+        if not sol.success or not np.all(np.isfinite(sol.y[:, -1])):
+            # the ODE solver gave up (the state left the float range): a divergence of this
+            # run, reported by the simulator like the other schemes', not bad input
+            out[:] = np.nan
+            return out
         out[idx] = sol.y[:, -1]
         return out
 

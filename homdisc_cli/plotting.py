@@ -69,6 +69,21 @@ def comparison_figure(
     return fig
 
 
+#: |values| above this are not drawn on the linear state / control axes (matplotlib's axis
+#: limits, margins and transforms overflow near the float maximum)
+PLOT_MAX = 1e280
+
+
+def _drawable(v):
+    """``v`` with non-finite values and values beyond ±:data:`PLOT_MAX` as NaN, and
+    whether any were dropped."""
+    v = np.asarray(v, dtype=float)
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.abs(v) <= PLOT_MAX)
+    clipped = bool(np.any(bad & np.isfinite(v)))
+    return (np.where(bad, np.nan, v) if bad.any() else v), clipped
+
+
 def _column(ax, r, hn, tol):
     met = r.metrics
     n = r.x.shape[1]
@@ -80,6 +95,8 @@ def _column(ax, r, hn, tol):
         ts, xs = r.t_dense, r.x_dense
     else:
         ts, xs = r.t, r.x
+    xs, x_clipped = _drawable(xs)
+    us, u_clipped = _drawable(r.u)
     for i in range(n):
         a.plot(ts, xs[:, i], lw=1.1, label=f"$x_{{{i + 1}}}$")
     a.set_title(SCHEME_TITLES.get(r.name, r.name), fontsize=10)
@@ -93,13 +110,17 @@ def _column(ax, r, hn, tol):
         te = np.append(r.t[:k], r.t[k] if k < len(r.t) else r.t[k - 1] + r.h)
         with np.errstate(invalid="ignore"):
             for j in range(m):
-                uu = np.append(r.u[:k, j], r.u[k - 1, j])
+                uu = np.append(us[:k, j], us[k - 1, j])
                 a.step(te, uu, where="post", lw=1.0,
                        label=f"$u_{{{j + 1}}}$" if m > 1 else "$u$")
     a.set_ylabel("control")
     a.legend(loc="upper right", fontsize=8)
     a.grid(alpha=0.3)
-    for b, v in ((ax[0], xs), (ax[1], r.u)):  # identically zero data (x0 = 0): no flat axis
+    for b, clipped in ((ax[0], x_clipped), (ax[1], u_clipped)):
+        if clipped:
+            b.text(0.02, 0.96, f"values beyond ±{PLOT_MAX:.0e} not drawn", transform=b.transAxes,
+                   ha="left", va="top", fontsize=7, color=_DIVERGED)
+    for b, v in ((ax[0], xs), (ax[1], us)):  # identically zero data (x0 = 0): no flat axis
         with np.errstate(invalid="ignore"):
             fin = np.asarray(v)[np.isfinite(v)]
         if fin.size == 0 or fin.max() == fin.min():
@@ -110,11 +131,14 @@ def _column(ax, r, hn, tol):
     a = ax[2]
     with np.errstate(over="ignore", invalid="ignore"):
         nr = norm2(r.x, axis=1)
-    pos = np.where(nr > 0, nr, np.nan)
+    with np.errstate(invalid="ignore"):
+        pos = np.where((nr > 0) & (nr <= PLOT_MAX), nr, np.nan)
     a.semilogy(r.t, pos, ".-", ms=2.5, lw=0.8, label=r"$\|x_k\|_2$")
     if hn is not None:
         hv = np.asarray(hn, dtype=float)[: len(r.t)]
-        a.semilogy(r.t[: len(hv)], np.where(hv > 0, hv, np.nan), "--", lw=0.9,
+        with np.errstate(invalid="ignore"):
+            hv = np.where((hv > 0) & (hv <= PLOT_MAX), hv, np.nan)
+        a.semilogy(r.t[: len(hv)], hv, "--", lw=0.9,
                    label=r"$\|x_k\|_{\mathbf{d}}$")
     a.set_xlabel("t")
     a.set_ylabel("norm (log)")

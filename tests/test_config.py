@@ -267,11 +267,33 @@ def test_python_tag_is_not_executed(tmp_path):
     assert not marker.exists()
 
 
-def test_only_first_error_reported_with_count(write_spec):
+def test_all_errors_listed_unknown_keys_first(write_spec):
     with pytest.raises(SpecError) as ei:
         load_spec(write_spec(chain3(h=-1, tmax=1, rho="x")))
     msg = str(ei.value)
-    assert "\n" not in msg and "more error" in msg
+    assert "\n" not in msg
+    pos = [msg.index(f"{f}: ") for f in ("tmax", " rho", " h")]
+    assert pos == sorted(pos)
+    assert "unknown key" in msg and "Input should be greater than 0" in msg
+
+
+def test_unknown_key_did_you_mean(write_spec):
+    with pytest.raises(SpecError, match=r"rhoo: unknown key \(did you mean 'rho'\?\)"):
+        load_spec(write_spec(chain3(rhoo=1)))
+    spec = chain3()
+    spec["simulation"]["tfinal"] = 3
+    with pytest.raises(SpecError, match=r"simulation.tfinal: unknown key \(did you mean "
+                                         r"'t_final'\?\)"):
+        load_spec(write_spec(spec))
+
+
+def test_error_list_is_capped(write_spec):
+    from homdisc_cli.config import MAX_LISTED_ERRORS
+
+    extra = {f"zz{i}": 1 for i in range(MAX_LISTED_ERRORS + 3)}
+    with pytest.raises(SpecError, match=r"\(and 3 more error\(s\)\)") as ei:
+        load_spec(write_spec(chain3(**extra)))
+    assert str(ei.value).count("unknown key") == MAX_LISTED_ERRORS
 
 
 def test_roundtrip_dump_and_reload(tmp_path):

@@ -195,7 +195,7 @@ def test_run_export_writes_files_and_verify(tmp_path):
     summary, code = run_export(spec, out, prefix="rem", verify=True, states=500, timing=False)
     assert code == 0
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        ["rem.h", "rem.c", "rem_test.c", "README.md", "verify.json"])
+        [".homdisc-manifest.json", "rem.h", "rem.c", "rem_test.c", "README.md", "verify.json"])
     v = summary["verify"]
     assert v["passed"] and v["comparison"]["max_rel_error"] <= TOL_DOUBLE
     assert "max relative error" in (out / "README.md").read_text()
@@ -232,7 +232,8 @@ def test_cli_export_writes_files(cli, tmp_path):
             "--precision", "single")
     assert r.exit_code == 0, r.output
     assert "int fxt_control(const double x[3], double u[1])" in r.output
-    assert sorted(p.name for p in out.iterdir()) == ["README.md", "fxt.c", "fxt.h", "fxt_test.c"]
+    assert sorted(p.name for p in out.iterdir()) == [".homdisc-manifest.json", "README.md",
+                                                     "fxt.c", "fxt.h", "fxt_test.c"]
     assert "typedef float hd_real;" in (out / "fxt.c").read_text()
 
 

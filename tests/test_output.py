@@ -105,7 +105,7 @@ def test_output_dir_stages_until_commit(tmp_path):
     assert [p.name for p in written] == ["gains.json", "t.csv", "note.txt"]
     assert json.loads((out / "gains.json").read_text()) == {"x": [1.0, 1.0]}
     assert (out / "sub" / "t.csv").read_text() == "t,x\n0,1\n"
-    assert sorted(os.listdir(out)) == ["gains.json", "note.txt", "sub"]
+    assert sorted(os.listdir(out)) == [".homdisc-manifest.json", "gains.json", "note.txt", "sub"]
 
 
 def test_output_dir_bad_data_fails_before_disk(tmp_path):

@@ -388,7 +388,7 @@ def test_run_simulate_writes_outputs(tmp_path):
     out = tmp_path / "out"
     summary, code = run_simulate(sp, out, explicit_vs_consistent=True, intersample=2)
     assert code == 0
-    names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if p.name != ".homdisc-manifest.json")
     assert names == sorted(["comparison.png", "summary.json", "trajectory_explicit.csv",
                             "trajectory_consistent.csv", "trajectory_explicit_dense.csv",
                             "trajectory_consistent_dense.csv"])

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from ..config import SpecLoader
-from ..errors import HomdiscError, SpecError
+from ..errors import SpecError
+from ..yamlfile import read_yaml
 from .discovery import discover
 from .sweeps import _is_marker, dir_name, expand_sweeps
 
@@ -18,55 +15,24 @@ from .sweeps import _is_marker, dir_name, expand_sweeps
 STAGES: tuple[str, ...] = ("design", "certify", "simulate")
 
 
-class _UniqueKeyLoader(SpecLoader):
-    """The spec loader (safe, YAML 1.2 floats) rejecting duplicate mapping keys, like
-    ``load_spec``."""
-
-
-def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
-    keys: set[Any] = set()
-    for k, _ in node.value:
-        key = loader.construct_object(k, deep=True)
-        try:
-            dup = key in keys
-        except TypeError:
-            dup = False
-        if dup:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key '{key}'", k.start_mark
-            )
-        with contextlib.suppress(TypeError):
-            keys.add(key)
-    return loader.construct_mapping(node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(
-    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping
-)
-
-
 def _read_raw(path: Path) -> Any:
-    """Raw YAML data of ``path``; errors as the same one-line SpecError as ``load_spec``."""
-    try:
-        text = path.read_text(encoding="utf-8")
-        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        from ..config import load_spec
-
-        try:
-            load_spec(path)
-        except HomdiscError as e:
-            raise SpecError(str(e)) from None
-        raise SpecError(f"{path}: {exc}") from None
+    """Raw YAML data of ``path``, read by the same reader as ``load_spec`` (same checks,
+    same one-line SpecError)."""
+    return read_yaml(path, str(path))
 
 
-def make_cases(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
+def make_cases(paths: Iterable[str | Path], exclude: str | Path | None = None,
+               reserved: Iterable[str] = ()) -> list[dict[str, Any]]:
     """Discover spec files and expand their sweeps into case descriptions.
 
     Parameters
     ----------
     paths : iterable of str or Path
         As for :func:`~homdisc_cli.batch.discovery.discover`.
+    exclude : str or Path, optional
+        The batch's own output folder: spec files inside it are not cases.
+    reserved : iterable of str
+        Names a case directory must not take (the batch reports).
 
     Returns
     -------
@@ -75,7 +41,7 @@ def make_cases(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
         ``error`` (names and directories made unique).
     """
     cases: list[dict[str, Any]] = []
-    for label, path, err in discover(paths):
+    for label, path, err in discover(paths, exclude=exclude):
         stem = Path(label).stem if path is not None else label
         base = {"source": label, "params": {}, "data": None, "error": err, "stem": stem}
         if err is not None:
@@ -97,7 +63,7 @@ def make_cases(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
         for case_name, d, params in expanded:
             cases.append({**base, "name": case_name, "data": d, "params": params})
     # unique names and directories
-    used: set[str] = set()
+    used: set[str] = set(reserved)  # report names are never case directories
     for c in cases:
         name, k = c["name"], 1
         while dir_name(name) in used:

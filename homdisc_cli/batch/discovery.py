@@ -11,13 +11,16 @@ _GLOB_CHARS = re.compile(r"[*?\[]")
 _YAML_SUFFIXES = (".yaml", ".yml")
 
 
-def discover(paths: Iterable[str | Path]) -> list[tuple[str, Path | None, str | None]]:
+def discover(paths: Iterable[str | Path], exclude: str | Path | None = None
+             ) -> list[tuple[str, Path | None, str | None]]:
     """Spec files named by ``paths`` (files, directories, globs), in order, deduplicated.
 
     Parameters
     ----------
     paths : iterable of str or Path
         Files, directories (their ``*.yaml`` / ``*.yml``, not recursive) or globs.
+    exclude : str or Path, optional
+        Files inside this folder (the batch's own output) are skipped.
 
     Returns
     -------
@@ -27,9 +30,12 @@ def discover(paths: Iterable[str | Path]) -> list[tuple[str, Path | None, str | 
     """
     out: list[tuple[str, Path | None, str | None]] = []
     seen: set[Path] = set()
+    ex = Path(exclude).resolve() if exclude is not None else None
 
     def add(p: Path) -> None:
         key = p.resolve()
+        if ex is not None and (key == ex or ex in key.parents):
+            return
         if key not in seen:
             seen.add(key)
             out.append((str(p), p, None))

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import os
-import shutil
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -12,7 +11,7 @@ from typing import Any
 from ..errors import HomdiscError, SpecError
 from ..tables import one_line
 from .cases import make_cases, parse_stages
-from .executors import _dask_client, _run_dask, _run_local
+from .executors import _dask_client, _run_dask, _run_local, job_count
 from .reports import junit_xml, summary_csv, summary_md
 from .worker import EXIT_ERROR, EXIT_FAILED, EXIT_OK, CaseOptions
 
@@ -25,18 +24,35 @@ class BatchResult(dict):
         return int(self["totals"]["exit_code"])
 
 
-def _write_case(out_root: Path, row: dict[str, Any], files: dict[str, bytes]) -> None:
-    from ..output import OutputDir, json_text
+#: names of the batch reports in ``OUT`` (a case directory never takes one of them)
+REPORT_NAMES: tuple[str, ...] = ("summary.json", "summary.csv", "summary.md", "junit.xml")
 
-    d = out_root / row["dir"]
-    # a previous run's directory of the same case (it has our case.json) is replaced
-    if d.is_dir() and (d / "case.json").is_file():
-        shutil.rmtree(d)
-    od = OutputDir(d)
+
+class BatchInterrupted(KeyboardInterrupt):
+    """SIGTERM / SIGHUP during a batch (SIGINT is KeyboardInterrupt itself); ``signum``
+    gives the exit code 128 + signum."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"signal {signum}")
+        self.signum = signum
+
+
+def _write_case(od: Any, row: dict[str, Any], files: dict[str, bytes]) -> None:
+    """Write one finished case into the batch's staging folder (``OUT/<case>/`` once the
+    batch commits)."""
+    from ..output import json_text
+
+    d = row["dir"]
     for name, data in files.items():
-        od.add_bytes(name, data)
-    od.text("case.json", json_text(row))
-    od.commit()
+        od.write_now(f"{d}/{name}", data)
+    od.write_now(f"{d}/case.json", json_text(row))
+
+
+def _not_run_row(case: dict[str, Any], stages: Sequence[str], why: str) -> dict[str, Any]:
+    return {"name": case["name"], "dir": case["dir"], "source": case.get("source"),
+            "params": case.get("params", {}), "status": "error", "exit_code": EXIT_ERROR,
+            "stages": {s: {"status": "skipped"} for s in stages}, "error": why,
+            "wall_time_s": None}
 
 
 def run_batch(
@@ -48,6 +64,8 @@ def run_batch(
     fail_on_divergence: bool = False,
     progress: bool = True,
     on_case: Callable[[dict[str, Any]], None] | None = None,
+    timeout: float | None = None,
+    allow_large: bool = False,
 ) -> BatchResult:
     """Run the batch (see the package docstring).
 
@@ -69,6 +87,11 @@ def run_batch(
         Show a progress bar on stderr.
     on_case : callable, optional
         Called with each finished case's row.
+    timeout : float, optional
+        Seconds per case (``--timeout``): a case that runs longer becomes an error
+        mentioning the timeout; the batch goes on.
+    allow_large : bool, optional
+        Skip the resource estimates of each stage (``--allow-large``).
 
     Returns
     -------
@@ -80,21 +103,42 @@ def run_batch(
     HomdiscError
         Only for usage problems (bad ``stages``/``jobs``, an unreachable scheduler, an
         unusable output directory); a bad case is a row with status ``error``.
+
+    Notes
+    -----
+    Integrity: the whole batch is built in a hidden folder beside ``out_dir`` (cases as
+    they finish) and swapped in at the end, so ``out_dir`` never mixes two runs; its
+    previous contents stay until then. Files you added to ``out_dir`` (also inside case
+    folders) are kept. ``out_dir`` is locked while the batch runs. Spec files inside
+    ``out_dir`` are never read as cases. On Ctrl-C / SIGTERM the workers are stopped, the
+    reports are written for the cases that finished (the others are errors "interrupted")
+    and committed, then the interrupt propagates. ``jobs`` is capped by the cores, the
+    memory and the number of cases.
     """
-    from ..output import OutputDir, OutputError, json_text
+    import signal
+
+    from ..output import OutputDir, OutputError
 
     t0 = time.perf_counter()
     st = parse_stages(stages)
-    if jobs is None:
-        jobs = os.cpu_count() or 1
-    if jobs < 1:
+    if jobs is not None and jobs < 1:
         raise SpecError(f"--jobs: must be >= 1, got {jobs}")
+    if timeout is not None and not (timeout > 0 and timeout < 1e9):
+        raise SpecError(f"--timeout: must be a positive number of seconds, got {timeout}")
     out_root = Path(out_dir)
     if out_root.exists() and not out_root.is_dir():
         raise OutputError(f"{out_root}: exists and is not a directory")
-    cases = make_cases(paths)
-    options = CaseOptions(fail_on_divergence=bool(fail_on_divergence))
-    client = _dask_client(scheduler) if scheduler else None  # connect before anything runs
+    od = OutputDir(out_root, command="batch")  # locks OUT now: a second batch fails here
+    try:
+        cases = make_cases(paths, exclude=out_root, reserved=REPORT_NAMES)
+        requested = jobs
+        jobs = job_count(jobs, len(cases))
+        options = CaseOptions(fail_on_divergence=bool(fail_on_divergence), timeout=timeout,
+                              allow_large=bool(allow_large))
+        client = _dask_client(scheduler) if scheduler else None  # before anything runs
+    except BaseException:
+        od.close()
+        raise
     rows_by_dir: dict[str, dict[str, Any]] = {}
 
     bar = None
@@ -116,7 +160,7 @@ def run_batch(
 
     def on_done(case: dict[str, Any], row: dict[str, Any], files: dict[str, bytes]) -> None:
         try:
-            _write_case(out_root, row, files)
+            _write_case(od, row, files)
         except (OSError, HomdiscError) as e:
             row.update(status="error", exit_code=EXIT_ERROR,
                        error=one_line(f"writing outputs: {e}"))
@@ -128,16 +172,47 @@ def run_batch(
         if on_case is not None:
             on_case(row)
 
-    try:
-        if client is not None:
-            _run_dask(cases, st, options, client, on_done)
-        else:
-            _run_local(cases, st, options, jobs, on_done)
-    finally:
-        if bar is not None:
-            bar.stop()
+    def _on_signal(signum: int, frame: Any) -> None:
+        raise BatchInterrupted(signum)
 
-    rows = [rows_by_dir[c["dir"]] for c in cases if c["dir"] in rows_by_dir]
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            handlers[sig] = signal.signal(sig, _on_signal)
+    interrupted: KeyboardInterrupt | None = None
+    try:
+        try:
+            if client is not None:
+                _run_dask(cases, st, options, client, on_done)
+            else:
+                _run_local(cases, st, options, jobs, on_done)
+        except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM/SIGHUP (BatchInterrupted)
+            interrupted = e
+        finally:
+            if bar is not None:
+                bar.stop()
+        rows = [rows_by_dir[c["dir"]] if c["dir"] in rows_by_dir else
+                _not_run_row(c, st, "interrupted: the batch was stopped before this case "
+                             "finished") for c in cases] if interrupted else \
+            [rows_by_dir[c["dir"]] for c in cases if c["dir"] in rows_by_dir]
+        result = _finish(od, rows, st, jobs, requested, scheduler, fail_on_divergence,
+                         timeout, t0, interrupted)
+    except BaseException:
+        od.close()
+        raise
+    finally:
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
+    if interrupted is not None:
+        raise interrupted
+    return result
+
+
+def _finish(od, rows, st, jobs, requested, scheduler, fail_on_divergence, timeout, t0,
+            interrupted) -> BatchResult:
+    """Totals and the four reports, then commit the batch's folder."""
+    from ..output import json_text
+
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "failed", "error")}
     if not rows or counts["error"]:
         code = EXIT_ERROR
@@ -150,9 +225,12 @@ def run_batch(
         "jobs": None if scheduler else jobs, "scheduler": scheduler,
         "fail_on_divergence": bool(fail_on_divergence),
         "wall_time_s": time.perf_counter() - t0,
+        "timeout_s": timeout,
+        "interrupted": interrupted is not None,
     }
+    if requested is not None and not scheduler and requested != jobs:
+        totals["jobs_requested"] = requested
     result = BatchResult(totals=totals, cases=rows)
-    od = OutputDir(out_root)
     od.text("summary.json", json_text(result))
     od.text("summary.csv", summary_csv(rows))
     od.text("summary.md", summary_md(rows, totals))

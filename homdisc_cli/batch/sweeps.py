@@ -39,6 +39,9 @@ def _range_values(spec: dict[str, Any], where: str) -> list[float]:
             raise SpecError(f"{where}: sweep range: {k} must be a finite number")
     if isinstance(num, bool) or not isinstance(num, int) or num < 1:
         raise SpecError(f"{where}: sweep range: num must be an integer >= 1")
+    if num > MAX_CASES:  # before building the values
+        raise SpecError(f"{where}: sweep range: num = {num} values (more than {MAX_CASES}, "
+                        "the most cases one file may expand to)")
     if scale not in ("lin", "log"):
         raise SpecError(f"{where}: sweep range: scale must be lin or log, got {scale!r}")
     if num == 1:

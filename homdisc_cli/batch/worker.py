@@ -31,27 +31,34 @@ class CaseOptions:
     ----------
     fail_on_divergence : bool
         A diverging simulation makes the case ``failed``.
+    timeout : float or None
+        Seconds per case (``--timeout``); the case becomes an error mentioning it.
+    allow_large : bool
+        ``--allow-large``: skip the resource estimates of :mod:`homdisc_cli.budget`.
     """
 
     fail_on_divergence: bool = False
+    timeout: float | None = None
+    allow_large: bool = False
 
 
 def _design(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
     from ..app_design import run_design
 
-    return run_design(spec, out)
+    return run_design(spec, out, allow_large=options.allow_large)
 
 
 def _certify(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
     from ..app_certify import run_certify
 
-    return run_certify(spec, out, progress=False)
+    return run_certify(spec, out, progress=False, allow_large=options.allow_large)
 
 
 def _simulate(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
     from ..app_simulate import run_simulate
 
-    return run_simulate(spec, out, fail_on_divergence=options.fail_on_divergence)
+    return run_simulate(spec, out, fail_on_divergence=options.fail_on_divergence,
+                        allow_large=options.allow_large)
 
 
 #: the function of each stage, ``(spec, out_dir, options) -> StageRun``, in run order
@@ -182,4 +189,60 @@ def _worker_init() -> None:
 
 def _run_task(args: tuple[dict[str, Any], list[str], CaseOptions]):
     case, stages, options = args
-    return run_case(case, stages, options)
+    return run_case_timed(case, stages, options)
+
+
+class CaseTimeout(BaseException):
+    """Raised (by an interval timer) in a case that runs longer than ``--timeout``; a
+    BaseException so that no ``except Exception`` of a stage swallows it."""
+
+
+def timeout_message(seconds: float) -> str:
+    return f"timeout: the case ran longer than --timeout {seconds:g} s and was stopped"
+
+
+def timeout_row(case: dict[str, Any], stages: Sequence[str], limit: float,
+                wall: float | None) -> dict[str, Any]:
+    return {
+        "name": case["name"], "dir": case.get("dir", dir_name(case["name"])),
+        "source": case.get("source"), "params": case.get("params", {}),
+        "status": "error", "exit_code": EXIT_ERROR,
+        "stages": {st: {"status": "skipped"} for st in stages},
+        "error": timeout_message(limit), "timed_out": True, "wall_time_s": wall,
+    }
+
+
+def run_case_timed(case: dict[str, Any], stages: Sequence[str],
+                   options: CaseOptions | None = None):
+    """:func:`run_case` stopped after ``options.timeout`` seconds (an interval timer in
+    the main thread; elsewhere, e.g. on a Dask worker thread, no limit is applied here):
+    the case becomes an error row whose message mentions the timeout."""
+    import contextlib
+    import importlib
+    import signal
+    import threading
+
+    options = options or CaseOptions()
+    limit = options.timeout
+    if not limit or threading.current_thread() is not threading.main_thread():
+        return run_case(case, stages, options)
+
+    def _alarm(signum: int, frame: Any) -> None:
+        raise CaseTimeout()
+
+    # the modules a case uses, imported before the timer (an import cut short would
+    # leave a module half-initialised for the next case)
+    for mod in ("homdisc_cli.app_design", "homdisc_cli.app_certify", "homdisc_cli.app_simulate",
+                "homdisc_cli.plotting", "homdisc_cli.certify_plots", "matplotlib.pyplot"):
+        with contextlib.suppress(ImportError):
+            importlib.import_module(mod)
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.setitimer(signal.ITIMER_REAL, float(limit))
+    t0 = time.perf_counter()
+    try:
+        return run_case(case, stages, options)
+    except CaseTimeout:
+        return timeout_row(case, stages, float(limit), time.perf_counter() - t0), {}
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)

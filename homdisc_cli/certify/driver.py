@@ -89,6 +89,37 @@ def sphere_samples(P: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     return v
 
 
+#: largest |exponent| of the dilations d(s_δ) = e^{G_d s_δ} the δ grid may need
+#: (e^±600 stays well inside the double range, with room for the state's own scale)
+MAX_DILATION_EXPONENT = 600.0
+
+
+def _check_dilation_range(dil, mu: float, ratios: np.ndarray, r_star: float,
+                          min_fraction: float) -> None:
+    """The trajectories of every δ are computed in dilated coordinates, s_δ = −ln(δĥ/h₀)/μ
+    (Lemma 1): e^{λ s_δ} must be a floating-point number. For a small |μ| or a tiny
+    ``delta_min_fraction`` it is not; refuse with what would work instead of
+    producing NaN."""
+    lam = float(np.max(np.abs(dil.lam.real))) if np.size(dil.lam) else 1.0
+    if not (np.all(np.isfinite(ratios)) and np.all(ratios > 0)):
+        worst = math.inf
+    else:
+        worst = lam * float(np.max(np.abs(np.log(ratios)))) / abs(mu)
+    if worst <= MAX_DILATION_EXPONENT:
+        return
+    span = MAX_DILATION_EXPONENT * abs(mu) / lam  # |ln(δĥ/h₀)| allowed
+    smallest = math.exp(-span) / r_star if math.isfinite(r_star) and r_star > 0 else math.inf
+    if 0 < smallest < 1 and abs(math.log(r_star)) < span:
+        hint = (f"set certify.delta_min_fraction >= {smallest * 1.01:.3g} (now "
+                f"{min_fraction:.3g})")
+    else:
+        hint = "no δ grid is representable: use a larger |μ|"
+    raise HomdiscError(
+        f"certify: with mu = {mu:.6g} the δ grid needs dilations e^(±{worst:.3g}) "
+        "(beyond the floating-point range: the dilation exponent is ln δ / |μ|); " + hint
+    )
+
+
 def delta_grid(r_star: float, points: int, min_fraction: float) -> np.ndarray:
     """Geometric grid of [min_fraction·r*, r*] with ``points`` points, ending at r*.
 
@@ -240,6 +271,7 @@ def certify_design(
         )
         r_star = r_up**mu
     deltas = delta_grid(r_star, delta_points, delta_min_fraction)
+    _check_dilation_range(dil, mu, deltas * hhat / h0, r_star, delta_min_fraction)
     t_radius = time.perf_counter()
 
     # ---- k* = 1: Δ(δ) = P − M_δ(1)ᵀ P M_δ(1) = −(EᵀP + PE + EᵀPE), E = M_δ(1) − I

@@ -25,12 +25,21 @@ and add its module name to the import list at the bottom of this file.
 pydantic ``ValidationError``, a YAML error or an ``OSError`` into one line
 ``error: <reason>`` on stderr and exit code 2 (no traceback). Use
 ``fail(msg, EXIT_CHECK_FAILED)`` when the command ran but the checked property
-failed (exit 1). Anything else is a bug and keeps its traceback.
+failed (exit 1). Anything else is a bug: one line ``internal error: ...; please
+report`` and exit code 3 (``homdisc --debug ...`` or ``HOMDISC_DEBUG=1`` shows the
+traceback). Python warnings raised while a command runs are collected, not printed
+(``--debug`` prints them). When standard output cannot be written (``> /dev/full``, a
+closed pipe) after the command's files were written, the command keeps its exit code
+and says so on stderr.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
+import sys
+import warnings
 from collections.abc import Callable
 from typing import Any, NoReturn, TypeVar
 
@@ -44,10 +53,14 @@ from ..runs import EXIT_ERROR, EXIT_FAILED, EXIT_OK
 from ..tables import one_line
 
 __all__ = ["app", "main", "guarded", "fail", "error_message", "console",
-           "EXIT_OK", "EXIT_CHECK_FAILED", "EXIT_BAD_INPUT"]
+           "EXIT_OK", "EXIT_CHECK_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERNAL"]
 
 EXIT_CHECK_FAILED = EXIT_FAILED  # the command ran, the property checked does not hold
 EXIT_BAD_INPUT = EXIT_ERROR  # bad input or usage (typer's own usage errors also exit 2)
+EXIT_INTERNAL = 3  # a bug in homdisc (an unexpected exception); please report
+
+#: ``homdisc --debug``: tracebacks and warnings are shown
+_DEBUG = {"on": os.environ.get("HOMDISC_DEBUG", "") not in ("", "0")}
 
 app = typer.Typer(
     name="homdisc",
@@ -58,7 +71,8 @@ app = typer.Typer(
         "Consistent discretization of finite/fixed-time homogeneous controllers "
         "(Polyakov, Efimov, Ping): design the controller, certify and simulate its "
         "sampled-time schemes, from a YAML spec. Exit codes: 0 ok, 1 a checked "
-        "property failed, 2 bad input."
+        "property failed, 2 bad input (or a request over the resource limits), 3 internal "
+        "error (please report; --debug shows the traceback)."
     ),
 )
 
@@ -109,8 +123,55 @@ def error_message(exc: BaseException) -> str:
     return one_line(exc)
 
 
+class _SafeStdout:
+    """Standard output that never raises: a failed write (disk full, closed pipe) is
+    remembered and the rest of the output is dropped (fd 1 is pointed at /dev/null so
+    the interpreter's final flush cannot fail either)."""
+
+    def __init__(self, stream: Any):
+        self._s = stream
+        self.failed: OSError | None = None
+
+    def _fail(self, e: OSError) -> None:
+        if self.failed is None:
+            self.failed = e
+        try:
+            if self._s is sys.__stdout__:
+                fd = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(fd, self._s.fileno())
+                os.close(fd)
+        except (OSError, ValueError, AttributeError):
+            pass
+
+    def write(self, data: Any) -> int:
+        if self.failed is not None:
+            return len(data)
+        try:
+            return self._s.write(data)
+        except OSError as e:
+            self._fail(e)
+            return len(data)
+
+    def flush(self) -> None:
+        if self.failed is not None:
+            return
+        try:
+            self._s.flush()
+        except OSError as e:
+            self._fail(e)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._s, name)
+
+
+def _internal(exc: BaseException) -> str:
+    return one_line(f"internal error: {type(exc).__name__}: {exc}; please report it (with "
+                    "the spec and the command line; homdisc --debug shows the traceback)")
+
+
 def guarded(fn: F) -> F:
-    """Decorator for every command: expected errors → one line on stderr, exit 2.
+    """Decorator for every command: expected errors → one line on stderr, exit 2; a bug
+    → one line, exit 3 (see the module docstring).
 
     Parameters
     ----------
@@ -125,12 +186,55 @@ def guarded(fn: F) -> F:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        debug = _DEBUG["on"]
+        out = _SafeStdout(sys.stdout)
+        sys.stdout = out  # type: ignore[assignment]
+        code: int | None = None
         try:
-            return fn(*args, **kwargs)
-        except (HomdiscError, ValidationError, yaml.YAMLError, OSError) as exc:
-            fail(error_message(exc), EXIT_BAD_INPUT)
-        except KeyboardInterrupt:
-            fail("interrupted", 130)
+            with warnings.catch_warnings(record=True) as caught:
+                try:
+                    return fn(*args, **kwargs)
+                except typer.Exit as e:
+                    code = e.exit_code
+                    raise
+                except (HomdiscError, ValidationError, yaml.YAMLError, OSError) as exc:
+                    code = EXIT_BAD_INPUT
+                    fail(error_message(exc), EXIT_BAD_INPUT)
+                except KeyboardInterrupt as exc:  # SIGINT; SIGTERM/SIGHUP in batch
+                    code = 128 + int(getattr(exc, "signum", 2))
+                    if _DEBUG.get("hard_exit"):
+                        # the console script: exit now with 128 + signal (a native solver
+                        # interrupted by the signal may otherwise re-raise it at exit)
+                        typer.echo("error: interrupted", err=True)
+                        with contextlib.suppress(Exception):
+                            sys.stdout.flush()
+                            sys.stderr.flush()
+                        os._exit(code)
+                    fail("interrupted", code)
+                except MemoryError:
+                    code = EXIT_BAD_INPUT
+                    fail("not enough memory for this request (reduce the problem size)",
+                         EXIT_BAD_INPUT)
+                except Exception as exc:  # a bug: one line, its own exit code
+                    code = EXIT_INTERNAL
+                    if debug:
+                        import traceback
+
+                        traceback.print_exc()
+                    fail(_internal(exc), EXIT_INTERNAL)
+                finally:
+                    if debug:
+                        for w in caught:
+                            typer.echo(f"warning: {w.category.__name__}: {w.message} "
+                                       f"({w.filename}:{w.lineno})", err=True)
+        finally:
+            out.flush()
+            sys.stdout = out._s
+            if out.failed is not None:
+                e = out.failed
+                typer.echo(f"warning: standard output: {e.strerror or e} (the output "
+                           f"was not printed; exit code {0 if code is None else code} "
+                           "is the command's)", err=True)
 
     return wrapper  # type: ignore[return-value]
 
@@ -158,12 +262,18 @@ def _main(
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
     ),
+    debug: bool = typer.Option(
+        False, "--debug", help="Show tracebacks of internal errors and Python warnings "
+        "(also HOMDISC_DEBUG=1)."
+    ),
 ) -> None:
     """homdisc command line."""
+    _DEBUG["on"] = debug or os.environ.get("HOMDISC_DEBUG", "") not in ("", "0")
 
 
 def main() -> None:
     """Console-script entry point (``homdisc``)."""
+    _DEBUG["hard_exit"] = True
     app(prog_name="homdisc")
 
 

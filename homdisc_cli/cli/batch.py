@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from . import app, guarded
-from .options import NO_PROGRESS_OPT, OUT_OPT, fail_on_divergence_opt
+from .options import ALLOW_LARGE_OPT, NO_PROGRESS_OPT, OUT_OPT, fail_on_divergence_opt
 
 
 @app.command()
@@ -21,7 +21,8 @@ def batch(
         "design,certify,simulate", "--stages", help="Comma-separated stages to run per case."
     ),
     jobs: int | None = typer.Option(
-        None, "--jobs", "-j", help="Local worker processes (default: all cores; 1 = in-process)."
+        None, "--jobs", "-j", help="Local worker processes (default: all cores; 1 = "
+        "in-process); at most the number of cores, of cases, and what half the memory holds."
     ),
     scheduler: str | None = typer.Option(
         None, "--scheduler", help="Dask scheduler address (needs the `dask` extra)."
@@ -30,6 +31,12 @@ def batch(
         "A diverging simulation fails its case (exit 1)."
     ),
     no_progress: bool = NO_PROGRESS_OPT,
+    timeout: float | None = typer.Option(
+        None, "--timeout", min=0.001,
+        help="Seconds per case; a case that runs longer is stopped and reported as an "
+        "error mentioning the timeout (the batch goes on).",
+    ),
+    allow_large: bool = ALLOW_LARGE_OPT,
 ) -> None:
     """Run design + certify + simulate for many specs (and sweeps), in parallel.
 
@@ -42,7 +49,8 @@ def batch(
 
     result = run_batch(
         paths, out, stages=stages, jobs=jobs, scheduler=scheduler,
-        fail_on_divergence=fail_on_divergence, progress=not no_progress,
+        fail_on_divergence=fail_on_divergence, progress=not no_progress, timeout=timeout,
+        allow_large=allow_large,
     )
     t = result["totals"]
     typer.echo(

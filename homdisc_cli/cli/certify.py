@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from . import EXIT_CHECK_FAILED, app, console, fail, guarded
-from .options import NO_PROGRESS_OPT, OUT_OPT, SPEC_ARG
+from .options import ALLOW_LARGE_OPT, NO_PROGRESS_OPT, OUT_OPT, SPEC_ARG
 
 
 @app.command()
@@ -42,6 +42,7 @@ def certify(
         200_000, "--max-boxes", min=1, help="--verified: most δ-intervals evaluated."
     ),
     no_progress: bool = NO_PROGRESS_OPT,
+    allow_large: bool = ALLOW_LARGE_OPT,
 ) -> None:
     """Certify the consistent discretization (Theorem 5, Remark 3).
 
@@ -65,10 +66,10 @@ def certify(
         from ..verified.app import verified_options
 
         vopts = verified_options(precision, time_budget, max_boxes)
-    s = load_spec(spec)
+    s = load_spec(spec, allow_large=allow_large)
     run = run_certify(
         s, out, delta_points=delta_points, sphere_points=sphere_points, k_max=k_max,
-        seed=seed, progress=not no_progress, verified=vopts,
+        seed=seed, progress=not no_progress, verified=vopts, allow_large=allow_large,
     )
     con = console()
     con.print(certificate_table(run.certificate, f"certify: {s.name}"))

@@ -8,7 +8,7 @@ import typer
 
 from ..registry import SCHEMES
 from . import EXIT_CHECK_FAILED, app, console, fail, guarded
-from .options import OUT_OPT, SPEC_ARG, fail_on_divergence_opt
+from .options import ALLOW_LARGE_OPT, OUT_OPT, SPEC_ARG, fail_on_divergence_opt
 
 
 @app.command()
@@ -37,6 +37,7 @@ def simulate(
         help="Exact points recorded inside each sample for smooth plots "
         "(overrides simulation.intersample).",
     ),
+    allow_large: bool = ALLOW_LARGE_OPT,
 ) -> None:
     """Simulate the sampled-time schemes in closed loop with the plant.
 
@@ -49,10 +50,11 @@ def simulate(
     from ..config import load_spec
     from ..tables import num, simulate_table
 
-    s = load_spec(spec)
+    s = load_spec(spec, allow_large=allow_large)
     run = run_simulate(
         s, out, schemes=scheme, fmt=fmt, fail_on_divergence=fail_on_divergence,
         intersample=intersample, t_final=t_final, explicit_vs_consistent=explicit_vs_consistent,
+        allow_large=allow_large,
     )
     for w in run.warnings:
         typer.echo(f"warning: {w}", err=True)

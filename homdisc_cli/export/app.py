@@ -93,7 +93,7 @@ def run_export(spec: Any, out_dir: str | Path | None, scheme: str = "consistent"
                timing: bool = True) -> tuple[dict[str, Any], int]:
     """Export ``spec``'s controller as C to ``out_dir`` (nothing is written when it is None
     or when anything fails). Returns ``(summary, exit_code)``."""
-    od = OutputDir(out_dir) if out_dir is not None else None
+    od = OutputDir(out_dir, command="export") if out_dir is not None else None
     run = compute_export(spec, scheme=scheme, precision=precision, prefix=prefix,
                          verify=verify, source=source, states=states, timing=timing)
     if od is not None:

@@ -60,6 +60,8 @@ __all__ = [
 
 #: relative tolerance of the symmetry test of a user-given X
 SYM_RTOL = 1e-8
+#: smallest |μ| accepted: below it ĥ = 1/(|μ|ρn) and the dilation exponents ln δ/μ overflow
+MU_MIN = 1e-100
 
 Matrix = list[list[float]]
 
@@ -448,6 +450,12 @@ class Spec(BaseModel):
             if mu == 0:
                 raise FieldError(
                     f, "must be nonzero (mu = 0 is linear feedback; the schemes need mu != 0)"
+                )
+            if abs(mu) < MU_MIN:
+                raise FieldError(
+                    f, f"|mu| = {abs(mu):.3g} is below {MU_MIN:g}: the time scale "
+                    "1/(|mu| rho n) of the homogeneous controller is not a floating-point "
+                    "number; for (nearly) linear feedback use |mu| >= 1e-12 or so"
                 )
             if not -1.0 <= mu <= 1.0 / nt:
                 which = "ñ" if blocks is None else f"n_{i + 1}"

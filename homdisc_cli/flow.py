@@ -229,9 +229,17 @@ class Flow:
         d = self.design
         dil = d.dil
         cl = closed_loop_matrices(d, d.hhat)
-        s = -np.log(np.asarray(deltas, dtype=float)) / d.mu
-        D, Dm = dil.d(s), dil.d(-s)
-        return dil.opnorm(D @ cl.Fh @ Dm) + dil.opnorm(D @ cl.Lh @ Dm)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            s = -np.log(np.asarray(deltas, dtype=float)) / d.mu
+        # d(±s) leaves the float range for a small |μ| (s = −ln δ/μ): there the direct
+        # formula is hopeless anyway, κ = inf (the quadrature is used)
+        lam = float(np.max(np.abs(np.real(dil.lam)))) if np.size(dil.lam) else 1.0
+        ok = np.isfinite(s) & (np.abs(s) * max(lam, 1e-300) <= 600.0)
+        out = np.full(np.shape(s), np.inf)
+        if np.any(ok):
+            D, Dm = dil.d(s[ok]), dil.d(-s[ok])
+            out[ok] = dil.opnorm(D @ cl.Fh @ Dm) + dil.opnorm(D @ cl.Lh @ Dm)
+        return out
 
     # ----------------------------------------------------------------- Q_τ
     def Q(self, tau, r):
@@ -451,10 +459,16 @@ class ClosedLoopQuadrature:
         int
         """
         phase = self.omega_max * delta / (abs(self.mu) * self.rho)
+
+        def err(q: int) -> float:
+            try:
+                return max((4.0 / delta) ** (-2 * q),
+                           (phase / 4.0) ** (2 * q) / math.factorial(2 * q))
+            except OverflowError:  # a tiny |μ|: the phase estimate leaves the float range
+                return math.inf
+
         q = max(4, (self.n + 1) // 2 + 2)
-        while q < QUAD_NODES_MAX and max(
-            (4.0 / delta) ** (-2 * q), (phase / 4.0) ** (2 * q) / math.factorial(2 * q)
-        ) > tol:
+        while q < QUAD_NODES_MAX and err(q) > tol:
             q += 1
         return q
 

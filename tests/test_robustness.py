@@ -78,9 +78,14 @@ def test_certify_denormal_delta_min_fraction_refused():
         compute_certify(s, progress=False)
 
 
-def test_simulate_denormal_mu_runs():
-    """μ = −5e-324: |μ|ρτ underflows to 0; the loop is (numerically) linear and runs."""
-    run = compute_simulate(_spec(mu=-5e-324, design=None))
+def test_denormal_mu_is_refused_at_load():
+    """μ = −5e-324: ĥ = 1/(|μ|ρn) is not a float; refused with the field named."""
+    with pytest.raises(HomdiscError, match=r"s.yaml: mu: \|mu\| = 4.94e-324 is below"):
+        _spec(mu=-5e-324, design=None)
+
+
+def test_small_mu_simulates():
+    run = compute_simulate(_spec(mu=-1e-12, design=None))
     for r in run.results.values():
         assert np.all(np.isfinite(r.x))
 

@@ -310,6 +310,9 @@ def run_certify(
     verified : dict, optional
         The options of ``--verified`` (``homdisc_cli.verified.app.verified_options``):
         also prove the k* = 1 condition by ball arithmetic.
+    allow_large : bool, optional
+        Skip the resource estimate of :mod:`homdisc_cli.budget` (``--allow-large``);
+        otherwise a request over the limits raises BudgetError before any work.
 
     Returns
     -------

@@ -31,6 +31,11 @@ def compute_design(spec: Any, allow_large: bool = False, out_dir: str | Path | N
     ----------
     spec : homdisc_cli.config.Spec
         A loaded spec (single- or multi-input).
+    allow_large : bool, optional
+        Skip the resource estimate of :mod:`homdisc_cli.budget` (``--allow-large``);
+        otherwise a request over the limits raises BudgetError before any work.
+    out_dir : str or Path, optional
+        Where the files will go (for the output-size limit only).
 
     Returns
     -------
@@ -67,6 +72,9 @@ def design_gains(spec: Any, allow_large: bool = False) -> dict[str, Any]:
     ----------
     spec : homdisc_cli.config.Spec
         A loaded spec.
+    allow_large : bool, optional
+        Skip the resource estimate of :mod:`homdisc_cli.budget` (``--allow-large``);
+        otherwise a request over the limits raises BudgetError before any work.
 
     Returns
     -------
@@ -85,6 +93,9 @@ def run_design(spec: Any, out_dir: str | Path | None, allow_large: bool = False
         A loaded spec.
     out_dir : str or Path or None
         Output directory; nothing is written when None (or when the design fails).
+    allow_large : bool, optional
+        Skip the resource estimate of :mod:`homdisc_cli.budget` (``--allow-large``);
+        otherwise a request over the limits raises BudgetError before any work.
 
     Returns
     -------

@@ -152,6 +152,11 @@ def compute_simulate(
         Horizon (overrides ``simulation.t_final``).
     explicit_vs_consistent : bool, optional
         Run the explicit and the consistent schemes first.
+    allow_large : bool, optional
+        Skip the resource estimate of :mod:`homdisc_cli.budget` (``--allow-large``);
+        otherwise a request over the limits raises BudgetError before any work.
+    out_dir : str or Path, optional
+        Where the files will go (for the output-size limit only).
 
     Returns
     -------
@@ -307,6 +312,9 @@ def run_simulate(
         Horizon (overrides ``simulation.t_final``).
     explicit_vs_consistent : bool, optional
         Run the explicit and the consistent schemes first.
+    allow_large : bool, optional
+        Skip the resource estimate of :mod:`homdisc_cli.budget` (``--allow-large``);
+        otherwise a request over the limits raises BudgetError before any work.
 
     Returns
     -------

@@ -605,7 +605,15 @@ class OutputDir:
 
     def write_now(self, name: str, data: str | bytes) -> None:
         """Write one file into the (hidden) staging folder now, e.g. a batch case as soon
-        as it finishes; it becomes visible with the others at :meth:`commit`."""
+        as it finishes; it becomes visible with the others at :meth:`commit`.
+
+        Parameters
+        ----------
+        name : str
+            Relative path inside the output directory.
+        data : str or bytes
+            The content (str is written as UTF-8).
+        """
         name = self._check_name(name)
         self._files.pop(name, None)
         try:

@@ -330,8 +330,8 @@ def _solve_lmi_balanced(A0, B, Gd, mu, rho, objective):
                 return X, Y
         except DesignError as exc:
             err = exc
-    raise err or DesignError("LMI (10): the solver's solution is not accurate "
-                             "(residual > 1e-8) in any balancing")
+    raise err or DesignError(_numerical("the solver's solution of (10) is not accurate "
+                                        "(residual > 1e-8) in any balancing", A0, rho, "sdp"))
 
 
 def _numerical(what: str, A, rho: float, source: str) -> str:

@@ -229,7 +229,8 @@ typedef ${real} hd_real;
 #define HD_SIGMA_MAX ${sigmax} /* |sigma| lam_max beyond this: log-scaled direct formula */
 #define HD_TINY ${tiny}
 #define HD_TINY_ANGLE ${tiny_angle} /* |a| below: cos a = 1 and sin a = a in this precision */
-#define HD_MARGIN ${margin}    /* relative margin of the switch tests made on the bracket */
+#define HD_MARGIN ${margin} /* relative margin of the switch tests made on the bracket */
+#define HD_QUAD_REF_NEWTON 1 /* quadrature region: the reference's Newton too */
 #define HD_EXP ${fexp}
 #define HD_LOG ${flog}
 #define HD_LOG1P ${flog1p}
@@ -577,7 +578,8 @@ static int hd_block_u(const hd_block *b, const double *x, double *u, int *iters,
     marg = HD_MARGIN * (1 + HD_FABS(b->mu * p.lo) + HD_FABS(b->mu * p.hi));
     if (b->nq > 0 && b->mu * p.lo <= b->mus_switch - marg
         && b->mu * p.hi <= b->mus_switch - marg) {
-        *iters = hd_newton_fast(b, &p, &s, z, &conv);
+        *iters = HD_QUAD_REF_NEWTON ? hd_newton_ref(b, &p, &s, z, &conv)
+                                    : hd_newton_fast(b, &p, &s, z, &conv);
         *u = hd_quad(b, s, z);
         *path = HD_PATH_QUAD;
         return conv;

@@ -1,14 +1,26 @@
 """homdisc: consistent discretization of finite/fixed-time homogeneous controllers.
 
-Python API (docs/api.md), imported lazily so that ``import homdisc_cli`` (and
-``homdisc --version``) stay fast and do not pull in cvxpy:
+The Python API, imported lazily so that ``import homdisc_cli`` (and ``homdisc --version``)
+stay fast and do not pull in cvxpy::
 
-    from homdisc_cli import load_spec, design_controller, hnorm, make_scheme
+    import homdisc_cli as hd
+    spec = hd.load_spec("configs/paper_si_ft.yaml")   # or a design directory, or a dict
+    d = hd.design(spec)                               # Design: Gd, K0, K, P, X, Y, ...
+    c = hd.certify(spec)                              # CertifyResult: holds, certificate
+    r = hd.simulate(spec, "explicit,consistent")      # scheme -> SimulationResult(t, x, u)
+    r.plot(overlay=True)
+
+``design``, ``certify`` and ``simulate`` at the package top are always these functions:
+the modules of the same name (``homdisc_cli.design``, ...) are reached with
+``from homdisc_cli.design import design_controller`` or ``importlib.import_module``,
+never through the package attribute (see :class:`_Package`).
 """
 
 from __future__ import annotations
 
 import importlib
+import sys
+import types
 from typing import Any
 
 __version__ = "0.1.0"
@@ -18,7 +30,13 @@ _EXPORTS: dict[str, str] = {
     "HomdiscError": "errors",
     "SpecError": "errors",
     "DesignError": "errors",
-    "load_spec": "config",
+    "load_spec": "api",
+    "design": "api",
+    "certify": "api",
+    "simulate": "api",
+    "SimulationResult": "api",
+    "Simulations": "api",
+    "CertifyResult": "api",
     "parse_spec": "config",
     "spec_json_schema": "config",
     "Spec": "config",
@@ -32,7 +50,6 @@ _EXPORTS: dict[str, str] = {
     "make_scheme": "sampling",
     "SCHEMES": "sampling",
     "zoh": "sampling",
-    "simulate": "simulate",
     "certify_design": "certify",
     "design_blocks": "multi",
     "make_multi_scheme": "multi",
@@ -58,3 +75,21 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_EXPORTS))
+
+
+#: public functions that share their name with a submodule
+_SHADOWED = frozenset(k for k, v in _EXPORTS.items() if v == "api")
+
+
+class _Package(types.ModuleType):
+    """The package module: importing the submodule ``homdisc_cli.simulate`` must not
+    replace the function ``homdisc_cli.simulate`` (Python's import system sets the
+    package attribute to the submodule; that assignment is ignored for the API names)."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _SHADOWED and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

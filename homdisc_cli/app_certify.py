@@ -25,7 +25,6 @@ outside Assumptions 1–2 or bad input raises :class:`~homdisc_cli.errors.Homdis
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -35,7 +34,9 @@ import numpy as np
 
 from . import multi
 from .errors import HomdiscError
+from .homogeneity import delta_of_hnorm, hnorm_of_delta
 from .output import OutputDir
+from .provenance import run_metadata
 from .runs import CertifyRun
 
 #: the command name under which the outputs are listed in the manifest
@@ -90,37 +91,9 @@ def progress_bar(enabled: bool = True):
     -------
     contextlib.AbstractContextManager
     """
-    import contextlib
+    from .progress import progress_bar as bar
 
-    @contextlib.contextmanager
-    def _noop():
-        yield None
-
-    if not enabled or not sys.stderr.isatty():
-        return _noop()
-
-    @contextlib.contextmanager
-    def _bar():
-        from rich.console import Console
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-        with Progress(
-            TextColumn("[bold]certify[/bold] {task.description}"),
-            BarColumn(),
-            TextColumn("{task.percentage:>3.0f}%"),
-            TimeElapsedColumn(),
-            console=Console(stderr=True),
-            transient=True,
-        ) as prog:
-            task = prog.add_task("design, radii, Δ(δ)", total=None)
-
-            def cb(done: int, total: int, desc: str | None = None) -> None:
-                prog.update(task, completed=done, total=total,
-                            description=desc or "Θ_k trajectories")
-
-            yield cb
-
-    return _bar()
+    return bar(enabled, "certify")
 
 
 def compute_certify(
@@ -196,6 +169,11 @@ def compute_certify(
             body = multi.mimo_certificate(md, certs)
             labels = [f"_block{i + 1}" for i in range(len(certs))]
             designs = list(md.designs)
+            x0s = _block_x0(spec, md)
+            for blk, c, d, z in zip(body["blocks"], certs, md.designs, x0s, strict=True):
+                blk["at_h"] = sampling_period_view(c, spec.h, d, z)
+            body["all_h"] = all_h_statement(body["holds"], certs[0].mu, spec.h)
+            dsg: Any = md
         else:
             from .design import design_controller
 
@@ -205,11 +183,16 @@ def compute_certify(
             certs, labels = [cert], [""]
             body = cert.to_dict()
             designs = [design]
+            x0 = spec.x0_array() if spec.simulation is not None else None
+            body["at_h"] = sampling_period_view(cert, spec.h, design, x0)
+            body["all_h"] = all_h_statement(cert.holds, cert.mu, spec.h)
+            dsg = design
     certificate = {
         "name": spec.name,
         "h": spec.h,
         **body,
         "options": dict(opts),
+        **run_metadata(spec, dsg),
     }
     run = CertifyRun(name=str(spec.name), summary=certificate, certs=certs, labels=labels,
                      options=opts)
@@ -221,6 +204,65 @@ def compute_certify(
             run.verified = attach_verified(run, designs, verified, cb)
     run.wall_time_s = time.perf_counter() - t0
     return run
+
+
+def _block_x0(spec: Any, md: Any) -> list:
+    """x0 of every block (block coordinates), or Nones without a simulation section."""
+    if spec.simulation is None:
+        return [None] * len(md.designs)
+    x0 = spec.x0_array()[None, :]
+    z = x0 if md.transform is None else md.transform.to_z(x0)
+    return [z[0, s] for s in md.slices]
+
+
+def all_h_statement(holds: bool, mu: float, h: float) -> dict[str, Any]:
+    """What the certificate says about every sampling period (homogeneity module)."""
+    what = "finite-time" if mu < 0 else "nearly fixed-time"
+    if holds:
+        text = (
+            f"The design is a consistent discretization for EVERY sampling period h > 0, not "
+            f"only for h = {h:g}: by homogeneity (Lemma 1 of the paper) a state with ‖x‖_d = r "
+            "sampled with period h behaves exactly like a state with ‖x‖_d = 1 sampled with "
+            "h·r^μ, and the grid δ ∈ (0, r*] of steps δĥ covers all of them at once. Changing h "
+            f"changes the time scale, not the {what} stability (evidence on a grid, not a proof)."
+        )
+    else:
+        text = (
+            "No k* was found, and by homogeneity (Lemma 1 of the paper) this does not depend on "
+            f"h: the same failing points occur for every sampling period (at h = {h:g} they are "
+            "the states with the ‖x‖_d given by at_h)."
+        )
+    return {"holds": bool(holds), "statement": text}
+
+
+def sampling_period_view(cert: Any, h: float, design: Any, x0=None) -> dict[str, Any]:
+    """The certificate read at the spec's h: the grid point δ (step δĥ from a unit
+    state) stands for the states with ‖x‖_d = (δĥ/h)^{1/μ} sampled with period h."""
+    mu, hhat = float(cert.mu), float(cert.hhat)
+    d = np.asarray(cert.deltas, dtype=float)
+    r = hnorm_of_delta(d[[0, -1]], mu, hhat, h)
+    lo, hi = float(min(r)), float(max(r))
+    out: dict[str, Any] = {
+        "h": float(h),
+        "relation": "delta * hhat = h * ‖x‖_d^mu, i.e. ‖x‖_d = (delta * hhat / h)^(1/mu)",
+        "hnorm_min": lo,
+        "hnorm_max": hi,
+        "meaning": (
+            f"at h = {h:g} the δ grid stands for the states with {lo:.4g} ≤ ‖x‖_d ≤ {hi:.4g}"
+            + (" (larger δ = smaller states; below the smallest, the radius at h applies: "
+               "from there x_k = 0 after n samples)" if mu < 0 else
+               " (larger δ = larger states; the largest is the radius at h: every trajectory "
+               "is inside it after n samples)")
+        ),
+    }
+    if x0 is not None:
+        with np.errstate(over="ignore"):
+            r0 = float(design.dil.norm(np.asarray(x0, dtype=float)))
+        dx = delta_of_hnorm(r0, mu, hhat, h) if r0 > 0 else None
+        out["x0_hnorm"] = r0
+        out["x0_delta"] = dx
+        out["x0_on_grid"] = bool(dx is not None and d[0] <= dx <= d[-1])
+    return out
 
 
 def _given(cb):
@@ -259,8 +301,10 @@ def stage_files(run: CertifyRun, od: OutputDir) -> list[str]:
         header = ["delta"] + [f"k{k}" for k in range(1, cert.k_max + 1)]
         W = np.where(np.isfinite(cert.worst), cert.worst, np.nan).T
         od.text(f"theta_worst{lab}.csv", _csv_with_blanks(header, cert.deltas, W))
-        od.figure(f"lambda_min{lab}.png", lambda_min_figure(cert, title), dpi=120)
-        od.figure(f"theta_worst{lab}.png", theta_figure(cert, title), dpi=120)
+        at_h = _part(run.certificate, lab).get("at_h") or {}
+        h, xd = at_h.get("h"), at_h.get("x0_delta")
+        od.figure(f"lambda_min{lab}.png", lambda_min_figure(cert, title, h, xd), dpi=120)
+        od.figure(f"theta_worst{lab}.png", theta_figure(cert, title, h, xd), dpi=120)
         names += [f"lambda_min{lab}.csv", f"theta_worst{lab}.csv", f"lambda_min{lab}.png",
                   f"theta_worst{lab}.png"]
     if run.verified is not None:
@@ -273,6 +317,13 @@ def stage_files(run: CertifyRun, od: OutputDir) -> list[str]:
                       dpi=120)
             names.append(f"verified_cover{lab}.png")
     return names
+
+
+def _part(certificate: dict[str, Any], label: str) -> dict[str, Any]:
+    """The certificate dict of one block ("_block<i>") or of the whole single-input spec."""
+    if not label:
+        return certificate
+    return certificate["blocks"][int(label.split("block")[-1]) - 1]
 
 
 def _csv_with_blanks(header, deltas, W) -> str:

@@ -2,8 +2,9 @@
 ``homdisc batch``).
 
 :func:`run_design` designs the controller of a loaded spec (Theorem 3; per
-block for a multi-input spec) and writes ``gains.json`` and ``gains.yaml`` (docs/outputs.md) into
-``out_dir`` only after the computation succeeded.
+block for a multi-input spec) and writes ``gains.json``, ``gains.yaml`` (docs/outputs.md)
+and ``frozen.yaml`` (the spec with the designed X, Y filled in) into ``out_dir`` only after
+the computation succeeded.
 """
 
 from __future__ import annotations
@@ -12,11 +13,21 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .output import OutputDir
+from .config import FROZEN_SPEC
+from .frozen import frozen_spec_data
+from .output import OutputDir, yaml_text
+from .provenance import run_metadata
 from .runs import DesignRun
 
 #: the command name under which the outputs are listed in the manifest
 COMMAND = "design"
+
+def frozen_text(spec: Any, gains: dict[str, Any]) -> str:
+    """frozen.yaml: the spec with the designed X, Y, and a comment saying where from."""
+    head = (f"# frozen design written by homdisc {gains.get('homdisc_version')} from "
+            f"{spec.source} (sha256 {spec.sha256})\n"
+            "# give this directory (or this file) to certify / simulate instead of the spec\n")
+    return head + yaml_text(frozen_spec_data(spec, gains))
 
 __all__ = ["DesignRun", "compute_design", "design_gains", "run_design"]
 
@@ -61,6 +72,13 @@ def compute_design(spec: Any, allow_large: bool = False, out_dir: str | Path | N
 
         design = design_controller(**spec.design_kwargs())
     gains = {"name": spec.name, **design.to_dict()}
+    # the plant (per block for multi-input, so --gains can check it) and the run metadata
+    if spec.is_multi:
+        for b, (Ai, Bi) in zip(gains["blocks"], spec.block_arrays(), strict=True):
+            b["A"], b["B"] = Ai.tolist(), Bi.tolist()
+    else:
+        gains["A"], gains["B"] = spec.A, spec.B
+    gains.update(run_metadata(spec, design))
     return DesignRun(name=str(spec.name), summary=gains, design=design,
                      wall_time_s=time.perf_counter() - t0)
 
@@ -112,6 +130,7 @@ def run_design(spec: Any, out_dir: str | Path | None, allow_large: bool = False
     if od is not None:
         od.json("gains.json", run.summary)
         od.yaml("gains.yaml", run.summary)
+        od.text(FROZEN_SPEC, frozen_text(spec, run.summary))
         od.commit()
-        run.files = ["gains.json", "gains.yaml"]
+        run.files = ["gains.json", "gains.yaml", FROZEN_SPEC]
     return run

@@ -31,8 +31,10 @@ import numpy as np
 
 from . import multi
 from .errors import SpecError
+from .homogeneity import fixed_time_bound, settling_time, time_to_level
 from .noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
 from .output import OutputDir
+from .provenance import run_metadata
 from .registry import SAMPLER_SCHEMES, SCHEMES, check_name
 from .runs import SimulateRun
 from .simulate import SimResult, simulate
@@ -90,7 +92,7 @@ def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False
     if schemes:
         names.extend(schemes)
     if not names:
-        names = list(spec.simulation.schemes)
+        names = list(spec.require_simulation().schemes)
     out: list[str] = []
     for s in names:
         check_name(s, SCHEMES, "scheme", field="--scheme")
@@ -122,6 +124,40 @@ def _build(spec: Any, names: list[str], warnings: list[str]):
     return d.A, d.B, schemes, hnorm, {"design": d}
 
 
+def _block_states(md, X: np.ndarray) -> list[np.ndarray]:
+    """[x_i(t_k)] per block (in block coordinates): (N, n_i) each."""
+    Z = X if md.transform is None else md.transform.to_z(X)
+    return [Z[:, s] for s in md.slices]
+
+
+def first_time_below(t: np.ndarray, values: np.ndarray, level: float) -> float | None:
+    """The first sample time t_k with values[k] ≤ level (None if never)."""
+    idx = np.flatnonzero(np.asarray(values, dtype=float)[: len(t)] <= level)
+    return float(t[idx[0]]) if idx.size else None
+
+
+def theory_of(design, r0: float) -> dict[str, Any]:
+    """What Theorem 3 promises the continuous closed loop from ‖x0‖_d = r0 (homogeneity
+    module): μ < 0: the settling time T(x0) = ‖x0‖_d^{−μ}/(−μρ); μ > 0: the time to enter
+    ‖x‖_d ≤ 1 from x0 and the bound 1/(ρμ) valid from any x0."""
+    mu, rho = float(design.mu), float(design.rho)
+    out: dict[str, Any] = {"mu": mu, "rho": rho, "hnorm_x0": r0}
+    if mu < 0:
+        out["settling_time"] = settling_time(r0, mu, rho)
+        out["statement"] = (
+            "the continuous closed loop reaches x = 0 exactly at T(x0) = ‖x0‖_d^(−μ)/(−μρ)"
+        )
+    else:
+        out["time_to_unit_ball"] = time_to_level(r0, 1.0, mu, rho)
+        out["time_to_unit_ball_bound"] = fixed_time_bound(mu, rho, 1.0)
+        out["statement"] = (
+            "the continuous closed loop enters ‖x‖_d ≤ 1 within 1/(ρμ) from any x0 (and "
+            "converges to 0 only asymptotically, so a settling time below a tolerance "
+            "grows like tol^(−μ))"
+        )
+    return out
+
+
 def _block_metrics(md, res: SimResult, tol: float) -> list[dict]:
     Z = res.x if md.transform is None else md.transform.to_z(res.x)
     return multi.block_metrics(res.t, Z, md.blocks, tol)
@@ -135,6 +171,7 @@ def compute_simulate(
     explicit_vs_consistent: bool = False,
     allow_large: bool = False,
     out_dir: str | Path | None = None,
+    progress: Any = False,
 ) -> SimulateRun:
     """Design, build the schemes and simulate them (no I/O). See the module docstring.
     Refuses (BudgetError, before any work) a run whose estimated cost exceeds the limits
@@ -157,6 +194,9 @@ def compute_simulate(
         otherwise a request over the limits raises BudgetError before any work.
     out_dir : str or Path, optional
         Where the files will go (for the output-size limit only).
+    progress : bool or callable, optional
+        True for a progress bar on a terminal, or a callback ``cb(done, total, desc)``
+        (done/total in samples over all schemes).
 
     Returns
     -------
@@ -168,7 +208,7 @@ def compute_simulate(
         Bad input, or a design / scheme that cannot be built.
     """
     t0 = time.perf_counter()
-    sim = spec.simulation
+    sim = spec.require_simulation()
     h = float(spec.h)
     names = select_schemes(spec, schemes, explicit_vs_consistent)
     T = float(sim.t_final if t_final is None else t_final)
@@ -188,23 +228,50 @@ def compute_simulate(
     meas = signal_from_spec(noise.measurement if noise else None, ROLE_MEASUREMENT)
 
     warnings: list[str] = []
-    A, B, built, hnorm, extra = _build(spec, names, warnings)
-    x0 = spec.x0_array()
+    from .progress import given, progress_bar
+
+    ctx = given(progress) if callable(progress) else progress_bar(
+        bool(progress), "simulate", "design", "")
     results: dict[str, SimResult] = {}
     hnorms: dict[str, np.ndarray] = {}
-    for nm in names:
-        res = simulate(A, B, h, built[nm], x0, T, perturbation=pert, measurement=meas,
-                       settle_tol=sim.settle_tol, divergence_bound=sim.divergence_bound,
-                       intersample=J)
-        results[nm] = res
-        if hnorm is not None:
-            hnorms[nm] = hnorm(res.x)
+    with ctx as cb:
+        A, B, built, hnorm, extra = _build(spec, names, warnings)
+        x0 = spec.x0_array()
+        channel = spec.perturbation_channel()
+        for i, nm in enumerate(names):
+            hook = None
+            if cb is not None:
+                def hook(k, K, i=i, nm=nm):
+                    cb(i * K + k, len(names) * K, nm)
+            res = simulate(A, B, h, built[nm], x0, T, perturbation=pert, measurement=meas,
+                           settle_tol=sim.settle_tol, divergence_bound=sim.divergence_bound,
+                           intersample=J, channel=channel, progress=hook)
+            results[nm] = res
+            if hnorm is not None:
+                hnorms[nm] = hnorm(res.x)
     summary = summary_of(spec, results, h=h, t_final=T, intersample=J, pert=pert, meas=meas,
                          warnings=warnings)
+    dsg = extra.get("multi", extra.get("design"))
+    summary.update(run_metadata(spec, dsg))
     if "multi" in extra:
         md = extra["multi"]
         for nm, res in results.items():
             summary["schemes"][nm]["blocks"] = _block_metrics(md, res, sim.settle_tol)
+        summary["theory"] = {"blocks": [
+            theory_of(d, float(d.dil.norm(z[0])))
+            for d, z in zip(md.designs, _block_states(md, x0[None, :]), strict=True)
+        ]}
+        for nm, res in results.items():
+            for blk, d, zs in zip(summary["schemes"][nm]["blocks"], md.designs,
+                                  _block_states(md, res.x), strict=True):
+                with np.errstate(over="ignore"):
+                    blk["time_to_unit_ball"] = first_time_below(res.t, d.dil.norm(zs), 1.0)
+    else:
+        d = extra["design"]
+        summary["theory"] = theory_of(d, float(hnorm(x0)))
+        for nm, res in results.items():
+            summary["schemes"][nm]["time_to_unit_ball"] = first_time_below(
+                res.t, hnorms[nm], 1.0)
     title = f"{spec.name}: μ = {vec(spec.mu)}, ρ = {vec(spec.rho)}, h = {h:g}"
     if pert is not None or meas is not None:
         title += " (with " + " and ".join(
@@ -235,7 +302,7 @@ def summary_of(spec, results, h, t_final, intersample, pert, meas, warnings) -> 
     -------
     dict
     """
-    sim = spec.simulation
+    sim = spec.require_simulation()
     return {
         "name": spec.name,
         "h": h,
@@ -251,11 +318,17 @@ def summary_of(spec, results, h, t_final, intersample, pert, meas, warnings) -> 
         "noise": {
             "perturbation": pert.describe() if pert is not None else None,
             "measurement": meas.describe() if meas is not None else None,
+            "perturbation_channel": _channel_text(spec),
         },
     }
 
 
-def _stage(run: SimulateRun, od: OutputDir, fmt: str) -> list[str]:
+def _channel_text(spec) -> Any:
+    pert = spec.noise.perturbation if spec.noise is not None else None
+    return None if pert is None else pert.channel
+
+
+def _stage(run: SimulateRun, od: OutputDir, fmt: str, overlay: bool = False) -> list[str]:
     names = []
     for nm, r in run.results.items():
         n, m = r.x.shape[1], r.u.shape[1]
@@ -269,11 +342,12 @@ def _stage(run: SimulateRun, od: OutputDir, fmt: str) -> list[str]:
             od.csv(fname, ["t"] + [f"x{i + 1}" for i in range(n)],
                    np.column_stack([r.t_dense, r.x_dense]), fmt=["%.15g"] + ["%.17g"] * n)
             names.append(fname)
-    from .plotting import comparison_figure
+    from .plotting import comparison_figure, overlay_figure
 
     settle_tol = float(run.summary.get("settle_tol", 1e-9))
-    fig = comparison_figure(list(run.results.values()), run.title, run.hnorms or None,
-                            settle_tol=settle_tol)
+    draw = overlay_figure if overlay else comparison_figure
+    fig = draw(list(run.results.values()), run.title, run.hnorms or None,
+               settle_tol=settle_tol)
     fname = f"comparison.{fmt}"
     kw: dict[str, Any] = {"dpi": 130} if fmt == "png" else {"metadata": {"CreationDate": None}}
     od.figure(fname, fig, **kw)
@@ -291,6 +365,8 @@ def run_simulate(
     t_final: float | None = None,
     explicit_vs_consistent: bool = False,
     allow_large: bool = False,
+    overlay: bool = False,
+    progress: Any = False,
 ) -> SimulateRun:
     """Simulate ``spec`` and write the outputs to ``out_dir``.
 
@@ -315,6 +391,10 @@ def run_simulate(
     allow_large : bool, optional
         Skip the resource estimate of :mod:`homdisc_cli.budget` (``--allow-large``);
         otherwise a request over the limits raises BudgetError before any work.
+    overlay : bool, optional
+        comparison.png draws all schemes on shared axes instead of one column each.
+    progress : bool or callable, optional
+        A progress bar on a terminal, or a callback ``cb(done, total, desc)``.
 
     Returns
     -------
@@ -332,10 +412,10 @@ def run_simulate(
     od = OutputDir(out_dir, command=COMMAND) if out_dir is not None else None
     run = compute_simulate(spec, schemes=schemes, intersample=intersample, t_final=t_final,
                            explicit_vs_consistent=explicit_vs_consistent,
-                           allow_large=allow_large, out_dir=out_dir)
+                           allow_large=allow_large, out_dir=out_dir, progress=progress)
     run.fail_on_divergence = bool(fail_on_divergence)
     if od is not None:
-        run.files = _stage(run, od, fmt) + ["summary.json"]
+        run.files = _stage(run, od, fmt, overlay) + ["summary.json"]
         run.summary["files"] = run.files
         od.json("summary.json", run.summary)
         od.commit()

@@ -61,6 +61,8 @@ def block_slices(blocks) -> list[slice]:
 
 
 def _as_AB(A, B):
+    if B is None and hasattr(A, "A") and hasattr(A, "B"):  # a state-space object
+        A, B = A.A, A.B
     A = np.asarray(A, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
         raise SpecError(f"A: must be a square matrix, got shape {A.shape}")

@@ -13,6 +13,7 @@ Assumption 1) are left to the numeric core.
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any, Literal
 
@@ -258,6 +259,18 @@ class NoiseSignal(BaseModel):
     std: float | None = Field(None, ge=0)
     clip: float | None = Field(None, gt=0, description="default 3·std")
     seed: int | None = Field(None, ge=0, description="default 0")
+    channel: Literal["state", "input"] | Matrix = Field(
+        "state",
+        description="perturbation only: where q_p enters x' = Ax + Bu + E q_p: state "
+        "(E = I, every state; default), input (E = B, matched), or an n×p matrix E",
+    )
+
+    @field_validator("channel", mode="before")
+    @classmethod
+    def _flat_channel(cls, v: Any) -> Any:
+        if isinstance(v, list) and v and all(_is_number(e) for e in v):
+            return [[e] for e in v]  # a flat list is one column, like B
+        return v
 
     @model_validator(mode="after")
     def _per_kind(self) -> NoiseSignal:
@@ -288,6 +301,15 @@ class NoiseSignal(BaseModel):
 
 class NoiseSpec(BaseModel):
     model_config = _cfg()
+
+    @model_validator(mode="after")
+    def _channel_only_for_perturbation(self) -> NoiseSpec:
+        if self.measurement is not None and self.measurement.channel != "state":
+            raise FieldError(
+                "measurement.channel", "only the perturbation has a channel (measurement "
+                "noise is added to the sampled state)"
+            )
+        return self
 
     perturbation: NoiseSignal | None = Field(None, description="additive q_p(t) in x' = Ax+Bu+q_p")
     measurement: NoiseSignal | None = Field(None, description="q_m(t_k) added to the sampled x")
@@ -343,12 +365,17 @@ class Spec(BaseModel):
     h: float = Field(..., gt=0, description="sampling period")
     blocks: list[int] | None = Field(None, description="block sizes n_i (Assumption 2)")
     design: DesignSpec = Field(default_factory=DesignSpec)
-    simulation: SimulationSpec
+    simulation: SimulationSpec | None = Field(
+        None, description="needed by simulate only (design and certify do without it)"
+    )
     noise: NoiseSpec | None = None
     certify: CertifySpec = Field(default_factory=CertifySpec)
     tune: TuneSpec | None = Field(None, description="homdisc tune: search ranges and budget")
 
     _source: str = PrivateAttr("<spec>")
+    _sha256: str | None = PrivateAttr(None)
+    _overrides: list[str] = PrivateAttr(default_factory=list)
+    _gains_file: str | None = PrivateAttr(None)
     _n_tilde: int | None = PrivateAttr(None)
 
     # -- shape normalisation -------------------------------------------------
@@ -464,6 +491,15 @@ class Spec(BaseModel):
                     f"({which} = {nt}), got {num(mu)}",
                 )
 
+        if self.simulation is not None:
+            self._check_simulation(n)
+        if self.noise is not None and self.noise.perturbation is not None:
+            self._check_channel(n, m)
+        self._check_design(n, m, blocks)
+        self._check_tune(mus, rhos, bounds)
+        return self
+
+    def _check_simulation(self, n: int) -> None:
         if len(self.simulation.x0) != n:
             raise FieldError(
                 "simulation.x0", f"must have length n = {n}, got {len(self.simulation.x0)}"
@@ -474,9 +510,17 @@ class Spec(BaseModel):
                 f"must be at least one sampling period h = {num(self.h)}, "
                 f"got {num(self.simulation.t_final)}",
             )
-        self._check_design(n, m, blocks)
-        self._check_tune(mus, rhos, bounds)
-        return self
+
+    def _check_channel(self, n: int, m: int) -> None:
+        ch = self.noise.perturbation.channel
+        if isinstance(ch, list):
+            r, _ = _shape_of(ch, "noise.perturbation.channel")
+            if r != n:
+                raise FieldError(
+                    "noise.perturbation.channel",
+                    f"a matrix must have n = {n} rows (the perturbation enters "
+                    f"x' = Ax + Bu + Eq), got {r}",
+                )
 
     def _check_tune(self, mus: list[float], rhos: list[float], bounds: list[int]) -> None:
         t = self.tune
@@ -557,6 +601,17 @@ class Spec(BaseModel):
         return self._source
 
     @property
+    def overrides(self) -> list[str]:
+        """The ``--set`` assignments applied on top of the file (recorded in the outputs)."""
+        return list(self._overrides)
+
+    @property
+    def sha256(self) -> str | None:
+        """sha256 (hex) of the spec file's bytes as read by :func:`load_spec` (None for a
+        spec not read from a file)."""
+        return self._sha256
+
+    @property
     def n(self) -> int:
         return len(self.A)
 
@@ -594,8 +649,27 @@ class Spec(BaseModel):
     def B_array(self) -> np.ndarray:
         return np.array(self.B, dtype=float)
 
+    def require_simulation(self) -> SimulationSpec:
+        """The ``simulation:`` section; a SpecError naming the file when it is absent."""
+        if self.simulation is None:
+            raise SpecError(
+                f"{self.source}: simulation: required key is missing (simulate needs "
+                "simulation.x0 and simulation.t_final; design and certify do not)"
+            )
+        return self.simulation
+
     def x0_array(self) -> np.ndarray:
-        return np.array(self.simulation.x0, dtype=float)
+        return np.array(self.require_simulation().x0, dtype=float)
+
+    def perturbation_channel(self) -> np.ndarray | None:
+        """E (n×p) of x' = Ax + Bu + E q_p: None for ``state`` (E = I), B for ``input``,
+        the given matrix otherwise; None when there is no perturbation."""
+        pert = self.noise.perturbation if self.noise is not None else None
+        if pert is None or pert.channel == "state":
+            return None
+        if pert.channel == "input":
+            return self.B_array()
+        return np.array(pert.channel, dtype=float)
 
     def X_array(self) -> np.ndarray | None:
         return None if self.design.X is None else np.array(self.design.X, dtype=float)
@@ -786,14 +860,22 @@ def parse_spec(data: Any, source: str = "<spec>", default_name: str | None = Non
     return spec
 
 
-def load_spec(path: str | Path, allow_large: bool = False) -> Spec:
+#: the spec with the designed X, Y filled in, written by ``homdisc design`` beside gains.json
+FROZEN_SPEC = "frozen.yaml"
+
+
+def load_spec(path: str | Path, overrides: Any = None, allow_large: bool = False) -> Spec:
     """Read and validate a YAML spec file (:func:`homdisc_cli.yamlfile.read_yaml`: safe
     loading only, duplicate keys, size / depth / alias / list limits, regular files only).
 
     Parameters
     ----------
     path : str or Path
-        The spec file.
+        The spec file, or a directory written by ``homdisc design`` (its ``frozen.yaml``,
+        the spec with the designed X, Y filled in, is read).
+    overrides : sequence of "KEY=VALUE" or mapping, optional
+        Dotted overrides (``--set``) applied before validation
+        (:mod:`homdisc_cli.overrides`).
     allow_large : bool, optional
         Raise the reader's size limits (``--allow-large``).
 
@@ -809,9 +891,30 @@ def load_spec(path: str | Path, allow_large: bool = False) -> Spec:
         invalid YAML, a duplicate key or an invalid field.
     """
     p = Path(path)
-    source = str(path)
+    if p.is_dir():  # an output directory of `homdisc design`: its frozen design
+        if not (p / FROZEN_SPEC).is_file():
+            raise SpecError(
+                f"{path}: is a directory without {FROZEN_SPEC} (give a YAML spec file, or a "
+                "directory written by `homdisc design`)"
+            )
+        p = p / FROZEN_SPEC
+    source = str(p)
     data = read_yaml(p, source, allow_large=allow_large)
-    return parse_spec(data, source=source, default_name=p.stem)
+    if overrides:
+        from .overrides import apply_overrides
+
+        data = apply_overrides(data, overrides, source)
+    spec = parse_spec(data, source=source, default_name=p.stem)
+    try:
+        spec._sha256 = hashlib.sha256(p.read_bytes()).hexdigest()
+    except OSError:
+        spec._sha256 = None
+    if overrides:
+        spec._overrides = (
+            [f"{k}={v}" for k, v in overrides.items()] if isinstance(overrides, dict)
+            else [str(o) for o in overrides]
+        )
+    return spec
 
 
 def spec_json_schema() -> dict[str, Any]:

@@ -40,7 +40,7 @@ import numpy as np
 
 from .dilation import Dilation
 from .errors import DesignError
-from .linalg import ctrb_index, is_nilpotent, nilpotency_residual, sym
+from .linalg import ctrb_index, is_nilpotent, nilpotency_residual, state_space, sym
 from .registry import (
     DEFAULT_DESIGN_METHOD as DEFAULT_METHOD,
 )
@@ -350,9 +350,9 @@ def _numerical(what: str, A, rho: float, source: str) -> str:
 
 def design_controller(
     A,
-    B,
-    mu: float,
-    rho: float,
+    B=None,
+    mu: float | None = None,
+    rho: float | None = None,
     X=None,
     Y=None,
     normalization: str = DEFAULT_NORMALIZATION,
@@ -369,8 +369,17 @@ def design_controller(
     ``method="block"``: X, Y from the closed-form block construction
     (:func:`homdisc_cli.design_block.block_XY`, single input; ``gamma`` scalar or n − 1
     positive numbers selects the member of the solution family) instead of the SDP.
-    Raises :class:`DesignError` with a reason when a step fails.
+    ``A`` may be a state-space object (anything with ``.A`` and ``.B``, e.g. a
+    python-control ``StateSpace``) with ``B`` omitted: ``design_controller(sys, mu=-0.25,
+    rho=1.0)``. Raises :class:`DesignError` with a reason when a step fails.
     """
+    if mu is None or rho is None:
+        raise DesignError("mu, rho: both are required")
+    if B is None:
+        try:
+            A, B = state_space(A)
+        except TypeError as exc:
+            raise DesignError(f"B: {exc}") from None
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     B = np.asarray(B, dtype=float).reshape(n, -1)

@@ -224,3 +224,24 @@ def sym(M: np.ndarray) -> np.ndarray:
     ndarray
     """
     return 0.5 * (M + M.T)
+
+
+def state_space(A, B=None) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) as float arrays from a matrix pair, or from a state-space object in ``A``
+    (duck-typed: anything with ``.A`` and ``.B``, e.g. a python-control ``StateSpace``;
+    python-control itself is not needed) when ``B`` is None. B of shape (n,) is a column.
+    """
+    if B is None:
+        if not (hasattr(A, "A") and hasattr(A, "B")):
+            raise TypeError(
+                "B is missing: give the pair (A, B), or a state-space object with .A and .B "
+                "(e.g. control.ss(A, B, C, D))"
+            )
+        A, B = A.A, A.B
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValueError(f"A: must be a square matrix, got shape {A.shape}")
+    B = np.asarray(B, dtype=float)
+    if B.ndim == 1:
+        B = B.reshape(-1, 1)
+    return A, B

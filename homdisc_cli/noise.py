@@ -251,7 +251,10 @@ class PerturbationEffect:
         Extra offsets τ ∈ (0, h) (dense output inside the sample interval).
     """
 
-    def __init__(self, A, signal: Signal, h: float, taus=()):
+    def __init__(self, A, signal: Signal, h: float, taus=(), direction=None):
+        """``direction``: the state direction e of a sinusoid, q_p(t) = a sin(ωt + φ) e
+        (default: all ones, the same on every state; E·1 for a perturbation entering
+        through a matrix E). Held signals arrive already in state coordinates."""
         A = np.asarray(A, dtype=float)
         self.A, self.signal, self.h, self.n = A, signal, float(h), A.shape[0]
         self.taus = np.concatenate([[self.h], np.asarray(taus, dtype=float)])
@@ -263,7 +266,7 @@ class PerturbationEffect:
             w = signal.frequency
             M = np.zeros((n + 2, n + 2))
             M[:n, :n] = A
-            M[:n, n] = 1.0
+            M[:n, n] = 1.0 if direction is None else np.asarray(direction, dtype=float)
             M[n, n + 1], M[n + 1, n] = -w, w
             # columns: response to (c, s)(0) = (1, 0) -> C(τ)1 ; (0, 1) -> −S(τ)1
             self.CS = np.stack([expm(M * t)[:n, n:] for t in self.taus])  # (J+1, n, 2)

@@ -18,7 +18,9 @@ from .linalg import norm2
 from .registry import SCHEME_TITLES
 from .tables import num
 
-__all__ = ["comparison_figure", "SCHEME_TITLES"]
+__all__ = ["comparison_figure", "overlay_figure", "SCHEME_TITLES", "TIME_LABEL"]
+
+TIME_LABEL = "time t (s)"
 
 
 _DIVERGED = "tab:red"
@@ -63,7 +65,8 @@ def comparison_figure(
             for c in range(1, ncol):
                 axes[row, c].sharey(axes[row, 0])
     for c, r in enumerate(results):
-        _column(axes[:, c], r, None if hnorms is None else hnorms.get(r.name), settle_tol)
+        _column(axes[:, c], r, None if hnorms is None else hnorms.get(r.name), settle_tol,
+                legend=c == ncol - 1)
     if title:
         fig.suptitle(title)
     return fig
@@ -84,7 +87,78 @@ def _drawable(v):
     return (np.where(bad, np.nan, v) if bad.any() else v), clipped
 
 
-def _column(ax, r, hn, tol):
+_LINESTYLES = ("-", "--", ":", "-.")
+
+
+def overlay_figure(
+    results: Sequence,
+    title: str | None = None,
+    hnorms: Mapping[str, np.ndarray] | None = None,
+    settle_tol: float = 1e-9,
+) -> Figure:
+    """All schemes on shared axes (``--overlay``): one colour per scheme, one line style
+    per state / input component. Rows: states, control (staircase), ‖x_k‖₂ (log) with the
+    settling times and divergences marked."""
+    fig = Figure(figsize=(10.0, 8.2), layout="constrained")
+    ax = fig.subplots(3, 1, sharex=True)
+    colors = [f"C{i}" for i in range(10)]
+    for idx, r in enumerate(results):
+        col = colors[idx % len(colors)]
+        label = SCHEME_TITLES.get(r.name, r.name)
+        ts, xs = (r.t_dense, r.x_dense) if r.t_dense is not None else (r.t, r.x)
+        with np.errstate(invalid="ignore", over="ignore"):
+            for i in range(xs.shape[1]):
+                ax[0].plot(ts, xs[:, i], color=col, lw=1.0,
+                           ls=_LINESTYLES[i % len(_LINESTYLES)],
+                           label=f"{r.name}: x{i + 1}")
+            k = min(len(r.u), len(r.t))
+            if k:
+                te = np.append(r.t[:k], r.t[k] if k < len(r.t) else r.t[k - 1] + r.h)
+                for j in range(r.u.shape[1]):
+                    uu = np.append(r.u[:k, j], r.u[k - 1, j])
+                    ax[1].step(te, uu, where="post", color=col, lw=1.0,
+                               ls=_LINESTYLES[j % len(_LINESTYLES)],
+                               label=f"{r.name}: u{j + 1}" if r.u.shape[1] > 1 else r.name)
+            nr = norm2(r.x, axis=1)
+        ax[2].semilogy(r.t, np.where(nr > 0, nr, np.nan), color=col, lw=1.0, label=label)
+        met = r.metrics
+        if met.get("settling_time") is not None:
+            ax[2].axvline(met["settling_time"], color=col, lw=0.8, ls="--")
+        if met.get("diverged"):
+            td = met.get("diverged_at")
+            ax[2].axvline(float(r.t[-1]) if td is None else td, color=_DIVERGED, lw=1.2)
+    ax[2].axhline(settle_tol, color="0.5", lw=0.7, ls=":", label=f"tol {settle_tol:.0e}")
+    calm = [r for r in results if not r.diverged]
+    if calm and len(calm) < len(results):  # a diverged scheme would flatten the others
+        for a, get in ((ax[0], lambda r: r.x_dense if r.x_dense is not None else r.x),
+                       (ax[1], lambda r: r.u)):
+            v = np.concatenate([np.ravel(get(r)) for r in calm])
+            v = v[np.isfinite(v)]
+            if v.size:
+                lo, hi = float(v.min()), float(v.max())
+                pad = 0.15 * max(hi - lo, 1e-12)
+                a.set_ylim(lo - pad, hi + pad)
+        ax[0].text(0.01, 0.02, "diverged schemes leave the axes (red line: where they "
+                   "stopped)", transform=ax[0].transAxes, fontsize=7, color=_DIVERGED)
+    ax[0].set_ylabel("state x(t)")
+    ax[1].set_ylabel("control u(t)")
+    ax[2].set_ylabel("‖x_k‖₂ (log scale)")
+    ax[2].set_xlabel(TIME_LABEL)
+    for a in ax:
+        a.grid(alpha=0.3, which="both")
+        _outside_legend(a)
+    if title:
+        fig.suptitle(title + " (all schemes on shared axes; dashed verticals: settling times)")
+    return fig
+
+
+def _outside_legend(a) -> None:
+    """The legend to the right of the axes, where it cannot hide a curve."""
+    a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False,
+             borderaxespad=0.0)
+
+
+def _column(ax, r, hn, tol, legend: bool = True):
     met = r.metrics
     n = r.x.shape[1]
     m = r.u.shape[1]
@@ -100,8 +174,9 @@ def _column(ax, r, hn, tol):
     for i in range(n):
         a.plot(ts, xs[:, i], lw=1.1, label=f"$x_{{{i + 1}}}$")
     a.set_title(SCHEME_TITLES.get(r.name, r.name), fontsize=10)
-    a.set_ylabel("state")
-    a.legend(loc="upper right", fontsize=8, ncol=min(n, 4))
+    a.set_ylabel("state x(t)")
+    if legend:
+        _outside_legend(a)
     a.grid(alpha=0.3)
     # --- control (staircase: u_k held on [t_k, t_{k+1}))
     a = ax[1]
@@ -113,8 +188,9 @@ def _column(ax, r, hn, tol):
                 uu = np.append(us[:k, j], us[k - 1, j])
                 a.step(te, uu, where="post", lw=1.0,
                        label=f"$u_{{{j + 1}}}$" if m > 1 else "$u$")
-    a.set_ylabel("control")
-    a.legend(loc="upper right", fontsize=8)
+    a.set_ylabel("control u(t)")
+    if legend:
+        _outside_legend(a)
     a.grid(alpha=0.3)
     for b, clipped in ((ax[0], x_clipped), (ax[1], u_clipped)):
         if clipped:
@@ -140,8 +216,8 @@ def _column(ax, r, hn, tol):
             hv = np.where((hv > 0) & (hv <= PLOT_MAX), hv, np.nan)
         a.semilogy(r.t[: len(hv)], hv, "--", lw=0.9,
                    label=r"$\|x_k\|_{\mathbf{d}}$")
-    a.set_xlabel("t")
-    a.set_ylabel("norm (log)")
+    a.set_xlabel(TIME_LABEL)
+    a.set_ylabel("norm (log scale)")
     a.grid(alpha=0.3, which="both")
     st = met.get("settling_time")
     finite = pos[np.isfinite(pos)]
@@ -161,7 +237,8 @@ def _column(ax, r, hn, tol):
         a.set_ylim(tol * 1e-3, 1.0)
     if show_tol:
         a.axhline(tol, color="0.5", lw=0.7, ls=":", label=f"tol {tol:.0e}")
-    a.legend(loc="lower left", fontsize=7)
+    if legend:
+        _outside_legend(a)
     if st is not None:
         for b in ax:
             b.axvline(st, color=_SETTLED, lw=0.9, ls="--")

@@ -36,11 +36,11 @@ __all__ = [
 #: sampled-time schemes, in report order; the value is the plot title / description.
 #: Implemented by ``sampling.make_scheme`` (single input) and ``multi.make_multi_scheme``.
 SCHEME_TITLES: dict[str, str] = {
-    "explicit": "explicit (control held over the sample)",
-    "full": "full (n inputs per block of n samples)",
-    "consistent": "consistent (reduced consistent discretization)",
-    "semi_implicit": "semi-implicit (HCS si_hpc)",
-    "continuous": "continuous (no sampling)",
+    "explicit": "explicit: u(x_k) held over each sample",
+    "full": "full consistent scheme (blocks of n samples)",
+    "consistent": "consistent scheme (reduced, every sample)",
+    "semi_implicit": "semi-implicit comparator",
+    "continuous": "continuous time (no sampling)",
 }
 SCHEMES: tuple[str, ...] = tuple(SCHEME_TITLES)
 #: the schemes that need a ``sampling.Sampler`` (the discretized block W_h, M_h(r), ...)

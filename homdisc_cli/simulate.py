@@ -220,8 +220,10 @@ def simulate(
     settle_tol: float = 1e-9,
     divergence_bound: float = 1e12,
     intersample: int = 0,
+    channel=None,
+    progress=None,
 ) -> SimResult:
-    """Simulate ``scheme`` on x' = Ax + Bu + q_p from ``x0`` over [0, t_final].
+    """Simulate ``scheme`` on x' = Ax + Bu + E q_p from ``x0`` over [0, t_final].
 
     See the module docstring for the propagation; a divergence is a result
     (``metrics["diverged"]``), never an exception.
@@ -252,6 +254,11 @@ def simulate(
     intersample : int
         J exact extra points at t_k + j h/(J+1), j = 1..J, inside each interval (for
         smooth plots; the metrics use the samples only).
+    channel : array_like, optional
+        E (n×p), where the perturbation enters; None = every state (E = I). The
+        perturbation signal then has p components (a matched perturbation: E = B).
+    progress : callable, optional
+        ``progress(k, K)``, called about a hundred times during the run.
 
     Returns
     -------
@@ -270,19 +277,29 @@ def simulate(
         perturbation = None
     if measurement is not None and measurement.is_zero:
         measurement = None
+    E = None if channel is None else np.asarray(channel, dtype=float).reshape(n, -1)
     qm = measurement.sequence(K + 1, n, h) if measurement is not None else None
-    qp = perturbation.sequence(K, n, h) if perturbation is not None else None
+    qp = None
+    if perturbation is not None:
+        if E is None:
+            qp = perturbation.sequence(K, n, h)
+        else:  # the signal lives in R^p, the state sees E q
+            qp = perturbation.sequence(K, E.shape[1], h) @ E.T
     taus = h * np.arange(1, J + 1) / (J + 1)
 
     scheme.reset()
     exact = bool(scheme.exact_flow)
+    tick = _ticker(progress, K)
     if exact and perturbation is None and measurement is None:
-        run = _run_flow(scheme, x0, t, h, divergence_bound, taus)
+        run = _run_flow(scheme, x0, t, h, divergence_bound, taus, tick)
     elif exact:
         run = _run_ivp(A, B, scheme, x0, t, perturbation, qp, measurement, qm, divergence_bound,
-                       taus)
+                       taus, E, tick)
     else:
-        run = _run_zoh(A, B, h, scheme, x0, t, perturbation, qp, qm, divergence_bound, taus)
+        run = _run_zoh(A, B, h, scheme, x0, t, perturbation, qp, qm, divergence_bound, taus, E,
+                       tick)
+    if progress is not None:
+        progress(K, K)
     xs, us, xms, dense, diverged_at, reason = run
     k_end = len(xs) - 1
     metrics = compute_metrics(t[: k_end + 1], xs, t_final, settle_tol, reason is not None,
@@ -303,6 +320,20 @@ def simulate(
     )
 
 
+def _ticker(progress, K: int):
+    """A per-sample hook ``tick(k)`` calling ``progress(k, K)`` every ~1% (None if no
+    callback: the loops then test one None per sample)."""
+    if progress is None:
+        return None
+    stride = max(1, K // 100)
+
+    def tick(k: int) -> None:
+        if k % stride == 0:
+            progress(k, K)
+
+    return tick
+
+
 def _check_state(v: np.ndarray, bound: float) -> str | None:
     """None while v is finite with ‖v‖₂ ≤ bound, else the reason the run stops.
 
@@ -318,7 +349,7 @@ def _check_state(v: np.ndarray, bound: float) -> str | None:
     return None
 
 
-def _run_zoh(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus):
+def _run_zoh(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus, E=None, tick=None):
     """Sampled schemes: exact ZOH propagation between samples."""
     n, m = B.shape
     Ah, Bh = zoh(A, B, h)
@@ -326,7 +357,7 @@ def _run_zoh(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus):
     w = None
     pe = None
     if pert is not None:
-        pe = PerturbationEffect(A, pert, h, taus)
+        pe = PerturbationEffect(A, pert, h, taus, direction=_direction(E, n))
         w = pe.effects(qp, t[:K])  # (K, J+1, n)
     xs = np.empty((K + 1, n))
     us = np.empty((K + 1, m))
@@ -337,6 +368,8 @@ def _run_zoh(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus):
     diverged_at, reason = None, None
     with np.errstate(all="ignore"):
         for k in range(K):
+            if tick is not None:
+                tick(k)
             xm = x + qm[k] if qm is not None else x
             xms[k] = xm
             try:
@@ -378,7 +411,7 @@ def _run_zoh(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus):
     return xs[: k_end + 1], us[:ku_end], xms[:ku_end], dense, diverged_at, reason
 
 
-def _run_flow(scheme, x0, t, h, bound, taus):
+def _run_flow(scheme, x0, t, h, bound, taus, tick=None):
     """Exact-flow scheme without noise: x_{k+1} = advance(h, x_k)."""
     n = x0.shape[0]
     K = len(t) - 1
@@ -389,6 +422,8 @@ def _run_flow(scheme, x0, t, h, bound, taus):
     diverged_at, reason = None, None
     with np.errstate(all="ignore"):
         for k in range(K):
+            if tick is not None:
+                tick(k)
             us.append(np.asarray(scheme.continuous(x), dtype=float).reshape(-1))
             if len(taus):
                 dense.append(np.stack([scheme.advance(tau, x) for tau in taus]))
@@ -406,7 +441,12 @@ def _run_flow(scheme, x0, t, h, bound, taus):
     return np.array(xs), us, xs[: len(us)], dense, diverged_at, reason
 
 
-def _run_ivp(A, B, scheme, x0, t, pert, qp, meas, qm, bound, taus):
+def _direction(E, n: int) -> np.ndarray:
+    """E·1: the state direction of a sinusoid that is the same on every channel."""
+    return np.ones(n) if E is None else E @ np.ones(E.shape[1])
+
+
+def _run_ivp(A, B, scheme, x0, t, pert, qp, meas, qm, bound, taus, E=None, tick=None):
     """Exact-flow scheme with noise: fixed-step classical RK4 (see module doc).
 
     An adaptive solver is the wrong tool here: with noise the sampling-free loop chatters
@@ -426,23 +466,28 @@ def _run_ivp(A, B, scheme, x0, t, pert, qp, meas, qm, bound, taus):
     x = x0
     diverged_at, reason = None, None
     zeros = np.zeros(n)
+    pdir = _direction(E, n)
 
-    def q_at(sig, seq, k, tt):
+    def q_at(sig, seq, k, tt, direction=None):
         if sig is None:
             return zeros
         if sig.held:
             return seq[k]
+        if direction is not None:
+            return sig.sinusoid_at(tt, 1)[..., 0] * direction
         return sig.sinusoid_at(tt, n)
 
     with np.errstate(all="ignore"):
         for k in range(K):
+            if tick is not None:
+                tick(k)
             xm = x + q_at(meas, qm, k, t[k])
             xms.append(xm)
             us.append(np.asarray(scheme.continuous(xm), dtype=float).reshape(-1))
 
             def rhs(tt, y, k=k):
                 u = np.asarray(scheme.continuous(y + q_at(meas, qm, k, tt)), dtype=float)
-                return A @ y + B @ u.reshape(-1) + q_at(pert, qp, k, tt)
+                return A @ y + B @ u.reshape(-1) + q_at(pert, qp, k, tt, pdir)
 
             dt = (t[k + 1] - t[k]) / M
             y, tt, pts = x, t[k], []

@@ -223,15 +223,51 @@ def simulate_table(title: str, summary: Mapping[str, Any]) -> Any:
 
     table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, padding=(0, 1),
                   pad_edge=False)
-    for col in ("scheme", "settled at", "final ‖x‖₂", "max ‖x‖₂", "residual", "diverged"):
+    unit = any("time_to_unit_ball" in m for m in summary.get("schemes", {}).values())
+    cols = ["scheme", "settled at", "‖x‖_d≤1 at", "final ‖x‖₂", "max ‖x‖₂", "residual",
+            "diverged"]
+    if not unit:
+        cols.remove("‖x‖_d≤1 at")
+    for col in cols:
         table.add_column(col, justify="left" if col == "scheme" else "right", no_wrap=True)
     for name, m in summary.get("schemes", {}).items():
-        div = f"at t = {g(m.get('diverged_at'))}" if m.get("diverged") else "no"
-        table.add_row(
-            name, g(m.get("settling_time")), g(m.get("final_norm")), g(m.get("max_norm")),
-            g(m.get("residual_amplitude")), div,
-        )
+        div = f"t = {g(m.get('diverged_at'))}" if m.get("diverged") else "no"
+        cells = [name, g(m.get("settling_time")), g(m.get("time_to_unit_ball")),
+                 g(m.get("final_norm")), g(m.get("max_norm")), g(m.get("residual_amplitude")),
+                 div]
+        if not unit:
+            del cells[2]
+        table.add_row(*cells)
     return table
+
+
+def theory_lines(summary: Mapping[str, Any]) -> list[str]:
+    """What the theory promises beside what was measured (``summary["theory"]``): the
+    settling time T(x0) for μ < 0; for μ > 0 the time to enter ‖x‖_d ≤ 1 and its bound
+    1/(ρμ) from any x0 (these loops reach 0 only asymptotically)."""
+    th = summary.get("theory") or {}
+    parts = th.get("blocks") if "blocks" in th else [th]
+    out = []
+    for i, p in enumerate(parts):
+        if not p:
+            continue
+        who = f"block {i + 1}: " if len(parts) > 1 else ""
+        if p.get("mu", 0) < 0:
+            out.append(
+                f"theory ({who}continuous loop, Theorem 3): settles exactly at T(x0) = "
+                f"‖x0‖_d^(−μ)/(−μρ) = {num(p.get('settling_time'), '.4g')} s "
+                f"(‖x0‖_d = {num(p.get('hnorm_x0'), '.4g')})"
+                + ("; couplings from later blocks can delay it" if who else "")
+            )
+        else:
+            out.append(
+                f"theory ({who}continuous loop, Theorem 3): enters ‖x‖_d ≤ 1 at "
+                f"{num(p.get('time_to_unit_ball'), '.4g')} s from this x0, and within "
+                f"1/(ρμ) = {num(p.get('time_to_unit_ball_bound'), '.4g')} s from any x0; "
+                "μ > 0 converges to 0 only asymptotically, so 'settled at' below a tolerance "
+                "may stay '-'"
+            )
+    return out
 
 
 def certificate_table(cert: Mapping[str, Any], title: str | None = None) -> Any:
@@ -264,6 +300,12 @@ def certificate_table(cert: Mapping[str, Any], title: str | None = None) -> Any:
         ("r*", lambda p: g(p["r_star"])),
         ("radius at h", lambda p: "-" if not p.get("radius_at_h") else
          f"{g(p['radius_at_h']['value'])} (h = {g(p['radius_at_h']['h'])})"),
+        ("δ grid at h ↔ ‖x‖_d", lambda p: "-" if not p.get("at_h") else
+         f"[{g(p['at_h']['hnorm_min'], '.4g')}, {g(p['at_h']['hnorm_max'], '.4g')}] "
+         "(δĥ = h·‖x‖_d^μ)"),
+        ("x0", lambda p: "-" if p.get("at_h", {}).get("x0_hnorm") is None else
+         f"‖x0‖_d = {g(p['at_h']['x0_hnorm'], '.4g')} ↔ δ = {g(p['at_h']['x0_delta'], '.4g')}"
+         + ("" if p["at_h"]["x0_on_grid"] else " (off the grid)")),
         ("δ grid", lambda p: f"{p['delta_grid']['points']} pts, geometric "
          f"[{g(p['delta_grid']['min'], '.3g')}, {g(p['delta_grid']['max'], '.4g')}]"),
         ("k* = 1 (λ_min(Δ(δ)) > 0)", lambda p: g(p["k1"]["holds"])),

@@ -90,9 +90,17 @@ BAD_SPECS: dict[str, tuple[dict[str, Any] | str, list[str]]] = {
     ),
     "unknown_design_key": (chain3(design={"objectve": "min_cond"}), ["design.objectve"]),
     "missing_h": ({k: v for k, v in CHAIN3.items() if k != "h"}, ["h: required"]),
-    "missing_simulation": (
-        {k: v for k, v in CHAIN3.items() if k != "simulation"},
-        ["simulation: required"],
+    # (a missing `simulation:` is fine for design/certify; simulate's error is tested in
+    # test_usability.py)
+    "channel_wrong_rows": (
+        chain3(noise={"perturbation": {"kind": "uniform", "amplitude": 0.1,
+                                       "channel": [[1], [0]]}}),
+        ["noise.perturbation.channel", "n = 3 rows"],
+    ),
+    "channel_on_measurement": (
+        chain3(noise={"measurement": {"kind": "uniform", "amplitude": 0.1,
+                                      "channel": "input"}}),
+        ["noise.measurement.channel"],
     ),
     "A_not_square": (chain3(A=[[0, 1, 0], [0, 0, 1]]), ["A: must be square", "2×3"]),
     "A_ragged": (chain3(A=[[0, 1, 0], [0, 0], [0, 0, 0]]), ["A: rows have different lengths"]),

@@ -148,8 +148,8 @@ def test_design_paper_si_ft(cli, tmp_path):
     assert "diag(1.5, 1.25, 1)" in r.stdout
     assert "gains.json" in r.stdout
     # no temp files left behind
-    assert sorted(p.name for p in out.iterdir()) == [".homdisc-manifest.json", "gains.json",
-                                                     "gains.yaml"]
+    assert sorted(p.name for p in out.iterdir()) == [".homdisc-manifest.json", "frozen.yaml",
+                                                     "gains.json", "gains.yaml"]
 
 
 def test_design_overwrites_previous_output(cli, tmp_path):

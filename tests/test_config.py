@@ -218,12 +218,17 @@ def test_json_schema():
     json.dumps(sch)
     for key in ("A", "B", "mu", "rho", "h", "blocks", "design", "simulation", "noise", "certify"):
         assert key in sch["properties"]
-    assert set(sch["required"]) >= {"A", "B", "mu", "rho", "h", "simulation"}
+    assert set(sch["required"]) >= {"A", "B", "mu", "rho", "h"}
+    assert "simulation" not in sch["required"]  # design / certify do without it
     assert sch["additionalProperties"] is False
 
 
 def test_names_agree_with_numeric_core():
-    from homdisc_cli import design, sampling
+    import importlib
+
+    from homdisc_cli import sampling
+
+    design = importlib.import_module("homdisc_cli.design")
 
     assert set(OBJECTIVES) == set(design.OBJECTIVES)
     assert set(NORMALIZATIONS) == set(design.NORMALIZATIONS)

@@ -43,8 +43,12 @@ def test_unknown_names_list_the_valid_ones():
 
 
 def test_exceptions_live_in_errors_and_are_value_errors():
-    from homdisc_cli import certify, config, output
+    import importlib
 
+    from homdisc_cli import config, output
+
+    # `homdisc_cli.certify` is the API function; the module is reached by its full name
+    certify = importlib.import_module("homdisc_cli.certify")
     assert issubclass(SpecError, ValueError) and issubclass(DesignError, ValueError)
     assert issubclass(SpecError, HomdiscError) and issubclass(DesignError, HomdiscError)
     assert certify.AssumptionError is errors.AssumptionError

@@ -7,6 +7,8 @@ import re
 from collections.abc import Iterable
 from pathlib import Path
 
+from ..config import FROZEN_SPEC
+
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _YAML_SUFFIXES = (".yaml", ".yml")
 
@@ -43,7 +45,9 @@ def discover(paths: Iterable[str | Path], exclude: str | Path | None = None
     for arg in paths:
         s = str(arg)
         p = Path(s)
-        if p.is_dir():
+        if p.is_dir() and (p / FROZEN_SPEC).is_file() and (p / "gains.json").is_file():
+            add(p / FROZEN_SPEC)  # a directory written by `homdisc design`: its frozen spec
+        elif p.is_dir():
             files = sorted(
                 f for f in p.iterdir() if f.is_file() and f.suffix.lower() in _YAML_SUFFIXES
             )

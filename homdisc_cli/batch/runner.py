@@ -66,6 +66,7 @@ def run_batch(
     on_case: Callable[[dict[str, Any]], None] | None = None,
     timeout: float | None = None,
     allow_large: bool = False,
+    overrides: Sequence[str] | None = None,
 ) -> BatchResult:
     """Run the batch (see the package docstring).
 
@@ -139,6 +140,16 @@ def run_batch(
     except BaseException:
         od.close()
         raise
+    if overrides:  # --set: applied to every case (after the sweep expansion)
+        from ..overrides import apply_overrides
+
+        for c in cases:
+            if c.get("error") is None and c.get("data") is not None:
+                try:
+                    c["data"] = apply_overrides(c["data"], overrides,
+                                                str(c.get("source") or c["name"]))
+                except HomdiscError as e:
+                    c["error"] = one_line(e)
     rows_by_dir: dict[str, dict[str, Any]] = {}
 
     bar = None
@@ -235,5 +246,9 @@ def _finish(od, rows, st, jobs, requested, scheduler, fail_on_divergence, timeou
     od.text("summary.csv", summary_csv(rows))
     od.text("summary.md", summary_md(rows, totals))
     od.text("junit.xml", junit_xml(rows, totals))
+    from .sweep_plots import sweep_figures
+
+    for fname, fig in sweep_figures(rows):
+        od.figure(fname, fig, dpi=110)
     od.commit()
     return result

@@ -167,7 +167,8 @@ def run_case(case: dict[str, Any], stages: Sequence[str],
                     row["failure"] = run.failure
             except expected as e:
                 info["status"], info["error"] = "error", one_line(e)
-                set_error(f"{st}: {e}")
+                msg = str(e)
+                set_error(msg if msg.startswith(f"{st}: ") else f"{st}: {msg}")
             except Exception as e:
                 info["status"], info["error"] = "error", one_line(e)
                 set_error(f"{st}: internal error: {type(e).__name__}: {e}",

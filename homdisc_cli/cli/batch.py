@@ -7,7 +7,17 @@ from pathlib import Path
 import typer
 
 from . import app, guarded
-from .options import ALLOW_LARGE_OPT, NO_PROGRESS_OPT, OUT_OPT, fail_on_divergence_opt
+from .options import (
+    ALLOW_LARGE_OPT,
+    JSON_OPT,
+    NO_PROGRESS_OPT,
+    OUT_OPT,
+    QUIET_OPT,
+    SET_OPT,
+    Report,
+    comma_list,
+    fail_on_divergence_opt,
+)
 
 
 @app.command()
@@ -17,8 +27,9 @@ def batch(
         ..., help="Spec files, directories (their *.yaml / *.yml) or globs.", show_default=False
     ),
     out: Path = OUT_OPT,
-    stages: str = typer.Option(
-        "design,certify,simulate", "--stages", help="Comma-separated stages to run per case."
+    stages: list[str] = typer.Option(
+        ["design,certify,simulate"], "--stages",
+        help="Stages to run per case, a comma list and/or repeated.",
     ),
     jobs: int | None = typer.Option(
         None, "--jobs", "-j", help="Local worker processes (default: all cores; 1 = "
@@ -37,23 +48,29 @@ def batch(
         "error mentioning the timeout (the batch goes on).",
     ),
     allow_large: bool = ALLOW_LARGE_OPT,
+    sets: list[str] | None = SET_OPT,
+    quiet: bool = QUIET_OPT,
+    as_json: bool = JSON_OPT,
 ) -> None:
     """Run design + certify + simulate for many specs (and sweeps), in parallel.
 
     Writes OUT/<case>/ per case, OUT/summary.{csv,json,md} and OUT/junit.xml
     (one testcase per case). Exit 2 if any case errored (bad spec, stage error),
     else 1 if any certificate fails (or, with --fail-on-divergence, a simulation
-    diverges), else 0.
+    diverges), else 0. A sweep also gets sweep_<param>.png: every metric against each
+    swept parameter. --set applies to every case.
     """
     from ..batch import run_batch
 
+    rep = Report(quiet, as_json, no_progress)
     result = run_batch(
-        paths, out, stages=stages, jobs=jobs, scheduler=scheduler,
-        fail_on_divergence=fail_on_divergence, progress=not no_progress, timeout=timeout,
-        allow_large=allow_large,
+        paths, out, stages=",".join(comma_list(stages) or []), jobs=jobs, scheduler=scheduler,
+        fail_on_divergence=fail_on_divergence, progress=rep.progress, timeout=timeout,
+        allow_large=allow_large, overrides=sets,
     )
     t = result["totals"]
-    typer.echo(
+    rep.summary(result)
+    rep.echo(
         f"{t['cases']} case(s): {t['ok']} ok, {t['failed']} failed, {t['error']} error "
         f"({t['wall_time_s']:.1f} s); wrote {out / 'summary.md'}, {out / 'junit.xml'}"
     )

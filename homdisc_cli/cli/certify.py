@@ -6,14 +6,26 @@ from pathlib import Path
 
 import typer
 
-from . import EXIT_CHECK_FAILED, app, console, fail, guarded
-from .options import ALLOW_LARGE_OPT, NO_PROGRESS_OPT, OUT_OPT, SPEC_ARG
+from . import app, guarded
+from .options import (
+    ALLOW_LARGE_OPT,
+    GAINS_OPT,
+    JSON_OPT,
+    NO_PROGRESS_OPT,
+    OUT_OPT,
+    QUIET_OPT,
+    SET_OPT,
+    SPEC_OR_DIR_ARG,
+    Report,
+    check_failed,
+    load,
+)
 
 
 @app.command()
 @guarded
 def certify(
-    spec: Path = SPEC_ARG,
+    spec: Path = SPEC_OR_DIR_ARG,
     out: Path = OUT_OPT,
     delta_points: int | None = typer.Option(
         None, "--delta-points", min=2, help="δ grid points on (0, r*] (spec: certify.delta_points)."
@@ -41,13 +53,18 @@ def certify(
     max_boxes: int = typer.Option(
         200_000, "--max-boxes", min=1, help="--verified: most δ-intervals evaluated."
     ),
+    gains: Path | None = GAINS_OPT,
+    sets: list[str] | None = SET_OPT,
+    quiet: bool = QUIET_OPT,
+    as_json: bool = JSON_OPT,
     no_progress: bool = NO_PROGRESS_OPT,
     allow_large: bool = ALLOW_LARGE_OPT,
 ) -> None:
     """Certify the consistent discretization (Theorem 5, Remark 3).
 
     Prints ĥ, the radius and r*, the k* = 1 test (λ_min(Δ(δ)) on the δ grid) and the
-    k* found from the sampled trajectories Θ_k(δ,v)v with its margin; writes
+    k* found from the sampled trajectories Θ_k(δ,v)v with its margin, what this means for
+    every sampling period h and which states the grid stands for at the spec's h; writes
     certificate.json, lambda_min.csv/png and theta_worst.csv/png. Exit 0: the condition
     holds on the grid; 1: no k* ≤ k_max found; 2: bad input or a plant outside
     Assumptions 1-2.
@@ -58,7 +75,6 @@ def certify(
     "proven" only when everything is proven. Exit 0 then means proven, 1 not proven.
     """
     from ..app_certify import failure_hint, run_certify
-    from ..config import load_spec
     from ..tables import certificate_table
 
     vopts = None
@@ -66,19 +82,24 @@ def certify(
         from ..verified.app import verified_options
 
         vopts = verified_options(precision, time_budget, max_boxes)
-    s = load_spec(spec, allow_large=allow_large)
+    rep = Report(quiet, as_json, no_progress)
+    s = load(spec, sets, gains, allow_large=allow_large)
     run = run_certify(
         s, out, delta_points=delta_points, sphere_points=sphere_points, k_max=k_max,
-        seed=seed, progress=not no_progress, verified=vopts, allow_large=allow_large,
+        seed=seed, progress=rep.progress, verified=vopts, allow_large=allow_large,
     )
-    con = console()
-    con.print(certificate_table(run.certificate, f"certify: {s.name}"))
-    con.print(run.certificate["verdict"])
-    typer.echo(f"wrote {out}/ ({run.wall_time_s:.2f} s)")
+    cert = run.certificate
+    rep.print(certificate_table(cert, f"certify: {s.name}"))
+    rep.print(cert["verdict"])
+    if cert.get("all_h"):
+        rep.print(cert["all_h"]["statement"])
+    rep.echo(f"wrote {out}/ ({run.wall_time_s:.2f} s)")
+    rep.summary(cert)
     if run.exit_code and verified:
-        fail("the consistency condition is not proven (see the verified section)",
-             EXIT_CHECK_FAILED)
+        check_failed(f"{s.source}: the consistency condition is not proven (see the "
+                     f"verified section of {out / 'certificate.json'})")
     if run.exit_code:
         hint = failure_hint(run.certificate, str(spec))
-        fail("certificate does not hold on the grid (no k* <= k_max found)"
-             + (f"; try: {hint}" if hint else ""), EXIT_CHECK_FAILED)
+        check_failed(f"{s.source}: the certificate does not hold on the grid (no k* ≤ k_max "
+                     f"found); see {out / 'certificate.json'}"
+                     + (f"; try: {hint}" if hint else ""))

@@ -6,27 +6,48 @@ from pathlib import Path
 
 import typer
 
-from . import app, console, guarded
-from .options import ALLOW_LARGE_OPT, OUT_OPT, SPEC_ARG
+from . import app, guarded
+from .options import (
+    ALLOW_LARGE_OPT,
+    JSON_OPT,
+    NO_PROGRESS_OPT,
+    OUT_OPT,
+    QUIET_OPT,
+    SET_OPT,
+    SPEC_OR_DIR_ARG,
+    Report,
+    load,
+)
 
 
 @app.command()
 @guarded
-def design(spec: Path = SPEC_ARG, out: Path = OUT_OPT,
-           allow_large: bool = ALLOW_LARGE_OPT) -> None:
+def design(
+    spec: Path = SPEC_OR_DIR_ARG,
+    out: Path = OUT_OPT,
+    sets: list[str] | None = SET_OPT,
+    quiet: bool = QUIET_OPT,
+    as_json: bool = JSON_OPT,
+    no_progress: bool = NO_PROGRESS_OPT,
+    allow_large: bool = ALLOW_LARGE_OPT,
+) -> None:
     """Design the homogeneous controller (Theorem 3).
 
     Writes gains.json and gains.yaml (mu, rho, G0, Gd, K0, K, P, X, Y, alpha,
-    beta, lmi_residual, n_tilde; per block under `blocks` for multi-input).
+    beta, lmi_residual, n_tilde; per block under `blocks` for multi-input) and
+    frozen.yaml (the spec with the designed X, Y filled in). Give OUT to certify,
+    simulate, ... in place of the spec to reuse this design without solving again.
     """
     from ..app_design import run_design
-    from ..config import load_spec
+    from ..progress import progress_bar
     from ..tables import design_table
 
-    s = load_spec(spec, allow_large=allow_large)
-    run = run_design(s, out, allow_large=allow_large)
-    con = console()
-    con.print(design_table(f"design: {s.name}", run.gains))
-    con.print("wrote " + ", ".join(str(out / f) for f in run.files))
+    rep = Report(quiet, as_json, no_progress)
+    s = load(spec, sets, allow_large=allow_large)
+    with progress_bar(rep.progress, "design", "solving the linear matrix inequality"):
+        run = run_design(s, out, allow_large=allow_large)
+    rep.print(design_table(f"design: {s.name}", run.gains))
+    rep.echo("wrote " + ", ".join(str(out / f) for f in run.files))
+    rep.summary(run.gains)
     if run.exit_code:
         raise typer.Exit(run.exit_code)

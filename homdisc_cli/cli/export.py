@@ -6,14 +6,25 @@ from pathlib import Path
 
 import typer
 
-from . import EXIT_CHECK_FAILED, app, fail, guarded
-from .options import OUT_OPT, SPEC_ARG
+from . import app, guarded
+from .options import (
+    GAINS_OPT,
+    JSON_OPT,
+    NO_PROGRESS_OPT,
+    OUT_OPT,
+    QUIET_OPT,
+    SET_OPT,
+    SPEC_OR_DIR_ARG,
+    Report,
+    check_failed,
+    load,
+)
 
 
 @app.command()
 @guarded
 def export(
-    spec: Path = SPEC_ARG,
+    spec: Path = SPEC_OR_DIR_ARG,
     out: Path = OUT_OPT,
     scheme: str = typer.Option(
         "consistent", "--scheme", help="Controller to export: consistent or explicit."
@@ -32,6 +43,11 @@ def export(
         "(1e4 states, ‖x‖ from 1e-300 to 1e300, and the spec's closed loop); prints the "
         "max relative error and ns per call. Exit 1 if a check fails.",
     ),
+    gains: Path | None = GAINS_OPT,
+    sets: list[str] | None = SET_OPT,
+    quiet: bool = QUIET_OPT,
+    as_json: bool = JSON_OPT,
+    no_progress: bool = NO_PROGRESS_OPT,
 ) -> None:
     """Generate the sampled-time controller as dependency-free C99.
 
@@ -40,19 +56,21 @@ def export(
     tables; only <math.h>), NAME_test.c (a harness) and README.md; with --verify also
     verify.json.
     """
-    from ..config import load_spec
     from ..export import run_export
 
-    s = load_spec(spec)
+    rep = Report(quiet, as_json, no_progress)
+    s = load(spec, sets, gains)
     summary, code = run_export(s, out, scheme=scheme, precision=precision, prefix=prefix,
-                               verify=verify, source=str(spec))
-    typer.echo(f"export: {summary['entry_point']} ({scheme}, {precision})")
+                               verify=verify, source=s.source)
+    rep.echo(f"export: {summary['entry_point']} ({scheme}, {precision})")
     v = summary.get("verify")
     if v is not None:
         from ..export.verify import VerifyReport
 
         for line in VerifyReport(**v).summary_lines():
-            typer.echo(line)
-    typer.echo(f"wrote {out}/: " + ", ".join(summary["files"]))
+            rep.echo(line)
+    rep.echo(f"wrote {out}/: " + ", ".join(summary["files"]))
+    rep.summary(summary)
     if code:
-        fail("verification failed (see verify.json)", EXIT_CHECK_FAILED)
+        check_failed(f"{s.source}: the exported controller failed verification "
+                     f"(see {out / 'verify.json'})")

@@ -8,23 +8,40 @@ from pathlib import Path
 import typer
 
 from . import app, guarded
+from .options import JSON_OPT, NO_PROGRESS_OPT, QUIET_OPT
+
+SCHEMA_FILE = "homdisc.schema.json"
 
 
 @app.command()
 @guarded
 def schema(
     out: Path | None = typer.Option(
-        None, "--out", "-o", help="Write the JSON Schema to this file instead of stdout."
+        None, "--out", "-o",
+        help=f"Write the JSON Schema to this file (a directory: DIR/{SCHEMA_FILE}) "
+        "instead of stdout.",
     ),
+    quiet: bool = QUIET_OPT,
+    as_json: bool = JSON_OPT,
+    no_progress: bool = NO_PROGRESS_OPT,
 ) -> None:
-    """Print the JSON Schema of the YAML spec."""
+    """Print the JSON Schema of the YAML spec (with --json or without -o: on stdout)."""
     from ..config import spec_json_schema
+    from ..errors import HomdiscError
     from ..output import json_text, write_json
 
     sch = spec_json_schema()
-    if out is None:
+    if out is None or as_json:
         sys.stdout.write(json_text(sch))
-    else:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        write_json(out, sch)
-        typer.echo(f"wrote {out}")
+    if out is not None:
+        target = out / SCHEMA_FILE if out.is_dir() else out
+        if not target.parent.is_dir():
+            if target.parent.exists():
+                raise HomdiscError(f"{target.parent}: not a directory")
+            target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            write_json(target, sch)
+        except OSError as exc:  # never show the temporary file of the atomic write
+            raise HomdiscError(f"{target}: cannot write ({exc.strerror or exc})") from None
+        if not (quiet or as_json):
+            typer.echo(f"wrote {target}")

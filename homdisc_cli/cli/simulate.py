@@ -7,30 +7,47 @@ from pathlib import Path
 import typer
 
 from ..registry import SCHEMES
-from . import EXIT_CHECK_FAILED, app, console, fail, guarded
-from .options import ALLOW_LARGE_OPT, OUT_OPT, SPEC_ARG, fail_on_divergence_opt
+from . import EXIT_CHECK_FAILED, app, guarded
+from .options import (
+    ALLOW_LARGE_OPT,
+    GAINS_OPT,
+    JSON_OPT,
+    NO_PROGRESS_OPT,
+    OUT_OPT,
+    QUIET_OPT,
+    SET_OPT,
+    SPEC_OR_DIR_ARG,
+    Report,
+    check_failed,
+    comma_list,
+    fail_on_divergence_opt,
+    load,
+)
 
 
 @app.command()
 @guarded
 def simulate(
-    spec: Path = SPEC_ARG,
+    spec: Path = SPEC_OR_DIR_ARG,
     out: Path = OUT_OPT,
     scheme: list[str] | None = typer.Option(
         None, "--scheme", "-s",
-        help=f"Scheme to simulate (repeatable): {', '.join(SCHEMES)}. "
-        "Default: the spec's simulation.schemes.",
+        help=f"Schemes to simulate, a comma list and/or repeated: {', '.join(SCHEMES)} "
+        "(-s explicit,consistent). Default: the spec's simulation.schemes.",
     ),
     explicit_vs_consistent: bool = typer.Option(
         False, "--explicit-vs-consistent",
         help="Compare the explicit and the consistent schemes (the paper's figures).",
+    ),
+    overlay: bool = typer.Option(
+        False, "--overlay", help="Draw all schemes on shared axes (instead of one column each)."
     ),
     fmt: str = typer.Option("png", "--format", help="Figure format: png or pdf."),
     fail_on_divergence: bool = fail_on_divergence_opt(
         "Exit 1 when a simulated scheme diverges."
     ),
     t_final: float | None = typer.Option(
-        None, "--t-final", help="Horizon (overrides simulation.t_final)."
+        None, "--t-final", help="Horizon in seconds (overrides simulation.t_final)."
     ),
     intersample: int | None = typer.Option(
         None, "--intersample",
@@ -38,29 +55,37 @@ def simulate(
         "(overrides simulation.intersample).",
     ),
     allow_large: bool = ALLOW_LARGE_OPT,
+    gains: Path | None = GAINS_OPT,
+    sets: list[str] | None = SET_OPT,
+    quiet: bool = QUIET_OPT,
+    as_json: bool = JSON_OPT,
+    no_progress: bool = NO_PROGRESS_OPT,
 ) -> None:
     """Simulate the sampled-time schemes in closed loop with the plant.
 
     Writes trajectory_<scheme>.csv (t,x1..xn,u1..um), summary.json (per scheme:
-    settling_time, final_norm, max_norm, residual_amplitude, diverged, diverged_at)
-    and comparison.png|pdf (one column per scheme). A divergence is reported, not
+    settling_time, final_norm, max_norm, residual_amplitude, diverged, diverged_at,
+    time_to_unit_ball; the theory's times under `theory`) and comparison.png|pdf (one
+    column per scheme, or shared axes with --overlay). A divergence is reported, not
     raised; with --fail-on-divergence it makes the exit code 1.
     """
     from ..app_simulate import run_simulate
-    from ..config import load_spec
-    from ..tables import num, simulate_table
+    from ..tables import num, simulate_table, theory_lines
 
-    s = load_spec(spec, allow_large=allow_large)
+    rep = Report(quiet, as_json, no_progress)
+    s = load(spec, sets, gains, allow_large=allow_large)
     run = run_simulate(
-        s, out, schemes=scheme, fmt=fmt, fail_on_divergence=fail_on_divergence,
+        s, out, schemes=comma_list(scheme), fmt=fmt, fail_on_divergence=fail_on_divergence,
         intersample=intersample, t_final=t_final, explicit_vs_consistent=explicit_vs_consistent,
-        allow_large=allow_large,
+        overlay=overlay, progress=rep.progress, allow_large=allow_large,
     )
     for w in run.warnings:
-        typer.echo(f"warning: {w}", err=True)
-    con = console()
-    con.print(simulate_table(f"simulate: {s.name} (h = {num(run.h)})", run.summary))
-    typer.echo(f"wrote {out}/: " + ", ".join(run.files))
+        rep.warn(w)
+    rep.print(simulate_table(f"simulate: {s.name} (h = {num(run.h)} s)", run.summary))
+    for line in theory_lines(run.summary):
+        rep.print(line)
+    rep.echo(f"wrote {out}/: " + ", ".join(run.files))
+    rep.summary(run.summary)
     if run.exit_code:
-        fail("diverged: " + ", ".join(s for s, d in run.diverged.items() if d),
-             EXIT_CHECK_FAILED)
+        div = ", ".join(k for k, d in run.diverged.items() if d)
+        check_failed(f"{s.source}: diverged: {div} (--fail-on-divergence)", EXIT_CHECK_FAILED)

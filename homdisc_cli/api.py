@@ -1,0 +1,382 @@
+"""The Python API at the package top: ``homdisc_cli.load_spec``, ``design``, ``certify``,
+``simulate``.
+
+Each takes what the command line takes (a spec file, a directory written by
+``homdisc design``, a dict, or a loaded :class:`~homdisc_cli.config.Spec`), computes
+without writing anything, and returns objects with the numbers and a ``.plot()``.
+The command line is a thin layer over the same application functions.
+
+Example
+-------
+>>> import homdisc_cli as hd
+>>> spec = hd.load_spec("configs/paper_si_ft.yaml")
+>>> runs = hd.simulate(spec, schemes=["explicit", "consistent"])
+>>> runs["consistent"].metrics["settling_time"]
+4.65
+>>> fig = runs.plot(overlay=True)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "load_spec",
+    "design",
+    "certify",
+    "simulate",
+    "SimulationResult",
+    "Simulations",
+    "CertifyResult",
+]
+
+
+# ----------------------------------------------------------------------------- spec
+
+
+def load_spec(source: Any, overrides: Sequence[str] | Mapping[str, Any] | None = None):
+    """Load and validate a spec.
+
+    Parameters
+    ----------
+    source : str, Path, dict or Spec
+        A YAML spec file; a directory written by ``homdisc design`` (its ``frozen.yaml``,
+        the spec with the designed X, Y filled in, is read); a dict with the spec's keys;
+        or an already loaded spec (returned as is, or re-validated with ``overrides``).
+    overrides : sequence of "dotted.key=value" strings, or mapping, optional
+        Changes applied on top of the file and validated like it, e.g.
+        ``["simulation.t_final=20", "h=0.01"]`` or ``{"simulation.x0": [1, 0, 0]}``.
+        Values given as strings are read as YAML scalars or lists.
+
+    Returns
+    -------
+    Spec
+        The validated spec (``spec.source`` is the file read, ``spec.sha256`` the hash of
+        its bytes).
+
+    Raises
+    ------
+    SpecError
+        One line ``<file>: <field>: <reason>`` for anything invalid.
+    """
+    from . import config
+
+    if isinstance(source, config.Spec):
+        if not overrides:
+            return source
+        from .overrides import apply_overrides
+
+        data = source.model_dump(mode="json", exclude_unset=True)
+        data = apply_overrides(data, overrides, source.source)
+        spec = config.parse_spec(data, source=source.source, default_name=source.name)
+        spec._sha256 = source.sha256
+        spec._overrides = [*source.overrides, *_as_list(overrides)]
+        return spec
+    if isinstance(source, Mapping):
+        data = dict(source)
+        if overrides:
+            from .overrides import apply_overrides
+
+            data = apply_overrides(data, overrides, "<spec>")
+        spec = config.parse_spec(data, source="<spec>", default_name=str(data.get("name",
+                                                                              "spec")))
+        spec._overrides = _as_list(overrides)
+        return spec
+    return config.load_spec(Path(source), overrides=overrides)
+
+
+def _as_list(overrides) -> list[str]:
+    if not overrides:
+        return []
+    if isinstance(overrides, Mapping):
+        return [f"{k}={v}" for k, v in overrides.items()]
+    return [str(o) for o in overrides]
+
+
+def _spec(spec: Any, gains: Any = None):
+    s = load_spec(spec)
+    if gains is not None:
+        from .frozen import apply_gains
+
+        s = apply_gains(s, gains)
+    return s
+
+
+# ----------------------------------------------------------------------------- design
+
+
+def design(spec: Any, B: Any = None, *, mu: float | None = None, rho: float | None = None,
+           X: Any = None, Y: Any = None, objective: str | None = None,
+           normalization: str = "x11"):
+    """Design the homogeneous controller (Theorem 3 of the paper).
+
+    Parameters
+    ----------
+    spec : spec file, design directory, dict, Spec, matrix A, or state-space object
+        What to design for. With a matrix A, give ``B``, ``mu`` and ``rho``; a
+        state-space object (anything with ``.A`` and ``.B``, such as a python-control
+        ``StateSpace``) needs only ``mu`` and ``rho``.
+    B : array_like, optional
+        Input matrix, when ``spec`` is the matrix A.
+    mu, rho : float, optional
+        Homogeneity degree μ ∈ [−1, 1/ñ], μ ≠ 0, and convergence rate ρ > 0 (plant
+        form only).
+    X, Y : array_like, optional
+        A given solution of the linear matrix inequality (plant form only): no SDP is
+        solved, the residual is still checked.
+    objective, normalization : str, optional
+        SDP objective (max_margin, min_cond, feasibility) and scale of the solution
+        (x11, trace, none) (plant form only).
+
+    Returns
+    -------
+    Design or MultiDesign
+        ``G0, Gd, K0, K, P, X, Y, alpha, beta, lmi_residual``; ``.to_dict()`` gives the
+        keys of ``gains.json``. A multi-input spec gives a ``MultiDesign`` with one
+        ``Design`` per block in ``.designs``.
+
+    Examples
+    --------
+    >>> import numpy as np, homdisc_cli as hd
+    >>> A = np.diag([1.0, 1.0], 1)
+    >>> d = hd.design(A, [0, 0, 1], mu=-0.25, rho=1.0)
+    >>> np.diag(d.Gd).tolist()
+    [1.5, 1.25, 1.0]
+    """
+    from . import config
+
+    plant = not isinstance(spec, (str, Path, Mapping, config.Spec))
+    if plant:
+        from .design import design_controller
+        from .linalg import state_space
+
+        A_, B_ = state_space(spec, B)
+        return design_controller(A_, B_, mu=mu, rho=rho, X=X, Y=Y, objective=objective,
+                                 normalization=normalization)
+    s = load_spec(spec)
+    if s.is_multi:
+        from .multi import design_blocks
+
+        return design_blocks(**s.multi_design_kwargs())
+    from .design import design_controller
+
+    return design_controller(**s.design_kwargs())
+
+
+# ----------------------------------------------------------------------------- certify
+
+
+class CertifyResult:
+    """The certificate of a spec (Theorem 5 and Remark 3 of the paper).
+
+    Attributes
+    ----------
+    holds : bool
+        True when the consistency condition holds on the grid (evidence, not a proof).
+    certificate : dict
+        The content of ``certificate.json``.
+    certs : list of Certificate
+        The numeric certificates (one, or one per block), with the δ grid, λ_min(Δ(δ))
+        and the worst ‖Θ_k(δ,v)v‖_d per k.
+    """
+
+    def __init__(self, run: Any):
+        self._run = run
+        self.certificate: dict[str, Any] = run.certificate
+        self.certs = run.certs
+        self.name = run.name
+
+    @property
+    def holds(self) -> bool:
+        return bool(self.certificate.get("holds"))
+
+    @property
+    def verdict(self) -> str:
+        return str(self.certificate.get("verdict"))
+
+    def plot(self, which: str = "lambda_min", block: int = 0):
+        """A matplotlib Figure: ``which`` = "lambda_min" (the k* = 1 test) or "theta"
+        (worst ‖Θ_k(δ,v)v‖_d per k); ``block`` selects the block of a multi-input spec."""
+        from .certify_plots import lambda_min_figure, theta_figure
+
+        cert = self.certs[block]
+        part = self.certificate["blocks"][block] if self.certificate.get("multi_input") \
+            else self.certificate
+        at_h = part.get("at_h") or {}
+        h, xd = at_h.get("h"), at_h.get("x0_delta")
+        if which == "lambda_min":
+            return lambda_min_figure(cert, self.name, h, xd)
+        if which == "theta":
+            return theta_figure(cert, self.name, h, xd)
+        raise ValueError(f"which: use 'lambda_min' or 'theta', got {which!r}")
+
+    def __repr__(self) -> str:
+        return f"CertifyResult({self.name!r}, holds={self.holds})"
+
+
+def certify(spec: Any, *, gains: Any = None, delta_points: int | None = None,
+            sphere_points: int | None = None, k_max: int | None = None,
+            seed: int | None = None, progress: bool = False) -> CertifyResult:
+    """Certify the consistent discretization of a spec (Theorem 5 of the paper).
+
+    A certified design is consistent for every sampling period h > 0: by homogeneity a
+    state with ‖x‖_d = r sampled with period h behaves like a unit state sampled with
+    h·r^μ, so the grid δ ∈ (0, r*] of steps δĥ covers all h at once; the spec's h only
+    decides which states each δ stands for (``certificate["at_h"]``).
+
+    Parameters
+    ----------
+    spec : spec file, design directory, dict or Spec
+    gains : path to a gains.json, optional
+        Use this frozen design (checked against the spec's A, B, μ, ρ and the LMI).
+    delta_points, sphere_points, k_max, seed : int, optional
+        Override the spec's ``certify:`` section.
+    progress : bool
+        Show a progress bar on a terminal.
+
+    Returns
+    -------
+    CertifyResult
+    """
+    from .app_certify import compute_certify
+
+    s = _spec(spec, gains)
+    run = compute_certify(s, delta_points, sphere_points, k_max, seed, progress)
+    return CertifyResult(run)
+
+
+# ----------------------------------------------------------------------------- simulate
+
+
+class SimulationResult:
+    """One simulated scheme.
+
+    Attributes
+    ----------
+    scheme : str
+    t : ndarray, shape (K+1,)
+        Sample times t_k = k h (s).
+    x : ndarray, shape (K+1, n)
+        States at the samples.
+    u : ndarray, shape (K+1, m)
+        u[k] is the input held on [t_k, t_{k+1}) (the last row repeats the last input).
+    hnorm : ndarray or None
+        ‖x_k‖_d (single-input specs).
+    metrics : dict
+        settling_time, final_norm, max_norm, residual_amplitude, diverged, diverged_at,
+        time_to_unit_ball (first t_k with ‖x_k‖_d ≤ 1), ...
+    theory : dict
+        What Theorem 3 promises the continuous loop from x0 (settling time T(x0) for
+        μ < 0; time to enter ‖x‖_d ≤ 1 and its bound 1/(ρμ) for μ > 0).
+    """
+
+    def __init__(self, res: Any, hnorm: np.ndarray | None, metrics: dict, theory: dict,
+                 title: str = "", settle_tol: float = 1e-9):
+        self.raw = res
+        self.scheme = res.name
+        self.t = res.t
+        self.x = res.x
+        self.u = res.u_rows()
+        self.hnorm = hnorm
+        self.metrics = metrics
+        self.theory = theory
+        self._title = title
+        self._tol = settle_tol
+
+    def plot(self):
+        """A matplotlib Figure in the paper's layout (states, control, norms)."""
+        from .plotting import comparison_figure
+
+        hn = None if self.hnorm is None else {self.scheme: self.hnorm}
+        return comparison_figure([self.raw], self._title, hn, settle_tol=self._tol)
+
+    def __repr__(self) -> str:
+        return (f"SimulationResult({self.scheme!r}, steps={len(self.t) - 1}, "
+                f"settling_time={self.metrics.get('settling_time')})")
+
+
+class Simulations(dict):
+    """Mapping scheme name -> :class:`SimulationResult`, with the whole ``summary``
+    (the content of ``summary.json``) and ``plot(overlay=False)``."""
+
+    summary: dict[str, Any]
+
+    def plot(self, overlay: bool = False):
+        """All schemes in one Figure: one column each, or, with ``overlay``, on shared
+        axes."""
+        from .plotting import comparison_figure, overlay_figure
+
+        results = [r.raw for r in self.values()]
+        hn = {k: r.hnorm for k, r in self.items() if r.hnorm is not None} or None
+        tol = float(self.summary.get("settle_tol", 1e-9))
+        if overlay:
+            return overlay_figure(results, self._title, hn, settle_tol=tol)
+        return comparison_figure(results, self._title, hn, settle_tol=tol)
+
+
+def simulate(spec: Any, schemes: str | Sequence[str] | None = None, *, gains: Any = None,
+             t_final: float | None = None, intersample: int | None = None,
+             overrides: Sequence[str] | Mapping[str, Any] | None = None):
+    """Simulate the sampled-time schemes of a spec.
+
+    Parameters
+    ----------
+    spec : spec file, design directory, dict or Spec
+        Needs a ``simulation:`` section (x0, t_final).
+    schemes : str or list of str, optional
+        One scheme name (explicit, full, consistent, semi_implicit, continuous), a list,
+        or a comma list "explicit,consistent"; default: the spec's simulation.schemes.
+    gains : path to a gains.json, optional
+        Use this frozen design (checked against the spec's A, B, μ, ρ and the LMI).
+    t_final : float, optional
+        Horizon in seconds (overrides simulation.t_final).
+    intersample : int, optional
+        Exact points recorded inside each sample.
+    overrides : optional
+        Dotted overrides, as for :func:`load_spec` (e.g. ``["simulation.x0=[2, 0, 0]"]``).
+
+    Returns
+    -------
+    SimulationResult or Simulations
+        One result when a single scheme was given as a string, else a mapping scheme ->
+        result (``.summary`` holds ``summary.json``).
+
+    Examples
+    --------
+    >>> import homdisc_cli as hd
+    >>> r = hd.simulate("configs/paper_si_ft.yaml", "consistent")
+    >>> r.metrics["settling_time"]
+    4.65
+    """
+    from .app_simulate import compute_simulate
+
+    s = _spec(load_spec(spec, overrides) if overrides else spec, gains)
+    single = isinstance(schemes, str) and "," not in schemes
+    names = _names(schemes)
+    run = compute_simulate(s, schemes=names, intersample=intersample, t_final=t_final)
+    summary = run.summary
+    tol = float(summary.get("settle_tol", 1e-9))
+    out = Simulations()
+    for nm, res in run.results.items():
+        out[nm] = SimulationResult(res, run.hnorms.get(nm), summary["schemes"][nm],
+                                   summary.get("theory", {}), run.title, tol)
+    out.summary = summary
+    out._title = run.title
+    if single:
+        return out[names[0]]
+    return out
+
+
+def _names(schemes) -> list[str] | None:
+    if schemes is None:
+        return None
+    if isinstance(schemes, str):
+        schemes = [schemes]
+    out: list[str] = []
+    for s in schemes:
+        out.extend(p.strip() for p in str(s).split(",") if p.strip())
+    return out

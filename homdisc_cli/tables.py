@@ -222,14 +222,22 @@ def simulate_table(title: str, summary: Mapping[str, Any]) -> Any:
         return num(x, ".4g")
 
     table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, padding=(0, 1),
-                  pad_edge=False)
-    unit = any("time_to_unit_ball" in m for m in summary.get("schemes", {}).values())
-    cols = ["scheme", "settled at", "‖x‖_d≤1 at", "final ‖x‖₂", "max ‖x‖₂", "residual",
-            "diverged"]
+                  pad_edge=False,
+                  caption="settled: first t_k with ‖x‖₂ ≤ tol from then on; ‖x‖_d≤1: first "
+                  "t_k inside the unit ball of the homogeneous norm; final, max, residual "
+                  "(last 20% of the horizon): ‖x‖₂; times in s", caption_justify="left")
+    th = summary.get("theory") or {}
+    mus = [b.get("mu", 0) for b in th.get("blocks", [th])]
+    # the time to enter ‖x‖_d ≤ 1 is what μ > 0 promises (those loops never settle)
+    unit = any(m > 0 for m in mus) and any(
+        "time_to_unit_ball" in m for m in summary.get("schemes", {}).values())
+    # times in s, norms ‖x‖₂ (the caption says so)
+    cols = ["scheme", "settled", "‖x‖_d≤1", "final", "max", "residual", "diverged"]
     if not unit:
-        cols.remove("‖x‖_d≤1 at")
+        cols.remove("‖x‖_d≤1")
     for col in cols:
-        table.add_column(col, justify="left" if col == "scheme" else "right", no_wrap=True)
+        table.add_column(col, justify="left" if col == "scheme" else "right", no_wrap=True,
+                         min_width={"scheme": 13, "diverged": 8}.get(col))
     for name, m in summary.get("schemes", {}).items():
         div = f"t = {g(m.get('diverged_at'))}" if m.get("diverged") else "no"
         cells = [name, g(m.get("settling_time")), g(m.get("time_to_unit_ball")),

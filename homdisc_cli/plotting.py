@@ -98,7 +98,23 @@ def overlay_figure(
 ) -> Figure:
     """All schemes on shared axes (``--overlay``): one colour per scheme, one line style
     per state / input component. Rows: states, control (staircase), ‖x_k‖₂ (log) with the
-    settling times and divergences marked."""
+    settling times and divergences marked.
+
+    Parameters
+    ----------
+    results : sequence of SimResult
+        The schemes to draw.
+    title : str, optional
+        Figure title.
+    hnorms : mapping, optional
+        ``{scheme name: ‖x_k‖_d}`` (accepted for the same call as the column figure).
+    settle_tol : float, optional
+        The settling threshold drawn on the norm panel.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     fig = Figure(figsize=(10.0, 8.2), layout="constrained")
     ax = fig.subplots(3, 1, sharex=True)
     colors = [f"C{i}" for i in range(10)]

@@ -93,6 +93,9 @@ def run_batch(
         mentioning the timeout; the batch goes on.
     allow_large : bool, optional
         Skip the resource estimates of each stage (``--allow-large``).
+    overrides : sequence of str, optional
+        ``--set KEY=VALUE`` assignments applied to every case (after the sweep expansion),
+        validated like the file.
 
     Returns
     -------

@@ -230,6 +230,18 @@ def state_space(A, B=None) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) as float arrays from a matrix pair, or from a state-space object in ``A``
     (duck-typed: anything with ``.A`` and ``.B``, e.g. a python-control ``StateSpace``;
     python-control itself is not needed) when ``B`` is None. B of shape (n,) is a column.
+
+    Parameters
+    ----------
+    A : array_like or state-space object
+        The (n, n) state matrix, or an object with ``.A`` and ``.B``.
+    B : array_like, optional
+        The (n, m) input matrix (omitted for a state-space object).
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        A (n, n) and B (n, m) as float arrays.
     """
     if B is None:
         if not (hasattr(A, "A") and hasattr(A, "B")):

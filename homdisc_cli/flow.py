@@ -396,9 +396,13 @@ class ClosedLoopQuadrature:
 
     The switching rule (the only one): a state is evaluated this way iff
     δ_eff = |μ|ρτ‖x‖_d^μ ≤ ``delta_switch``, where ``delta_switch`` is the largest δ
-    at which the cancellation factor of the direct formula, κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖
-    (:meth:`Flow.kappa`; by homogeneity the factor of any state with that δ_eff), exceeds
-    :data:`QUAD_TOL`/eps, capped at ``delta_max`` = min(QUAD_DELTA_MAX, 2|μ|ρ/ω_max)
+    at which the larger cancellation factor of the direct formulas exceeds
+    :data:`QUAD_TOL`/eps: that of the state map, κ(δ) = ‖F_{δĥ}‖ + ‖L_{δĥ}‖
+    (:meth:`Flow.kappa`), and that of the consistent control ũ_h, κ_u(δ)
+    (``kappa_u_grid``; for n = 1, ũ = (x(τ) − x)/B_h cancels by ≈ 1/δ although κ = 1);
+    by homogeneity both are the factors of any state with that δ_eff. One switch for
+    the flow, the schemes and the certificate kernel; capped at ``delta_max`` =
+    min(QUAD_DELTA_MAX, 2|μ|ρ/ω_max)
     (the rotation e^{Ãŝ} turns by at most 2 rad over the window). The node count is the
     smallest (:meth:`nodes_for`) whose estimated error at ``delta_nodes`` =
     min(delta_max, 2·delta_switch) is below 1e-18 (``nodes`` overrides it).
@@ -427,7 +431,12 @@ class ClosedLoopQuadrature:
             self.delta_max = min(QUAD_DELTA_MAX, 2.0 * abs(d.mu) * d.rho / omax)
         self.deltas = np.geomspace(self.delta_max, 1e-8, 81)
         self.kappa_grid = flow.kappa(self.deltas)
-        over = np.finfo(float).eps * self.kappa_grid > QUAD_TOL
+        # the control's own factor, from a provisional (generous) node set
+        x, w = leggauss(QUAD_NODES_MAX)
+        self.nodes, self.weights = 0.5 * (x + 1.0), 0.5 * w
+        self.lnc = np.log(self.nodes)
+        self.kappa_u_grid = self._control_kappa(self.deltas)
+        over = np.finfo(float).eps * np.maximum(self.kappa_grid, self.kappa_u_grid) > QUAD_TOL
         self.delta_switch = float(self.deltas[np.argmax(over)]) if np.any(over) else 0.0
         # nodes: error ~ max(ϱ^{−2q}, (φ/4)^{2q}/(2q)!), ϱ ≈ 4/δ the Bernstein ellipse
         # through the singularity, φ the rotation phase over the window
@@ -441,6 +450,37 @@ class ClosedLoopQuadrature:
         self._lnc1 = self.lnc.tolist()
         self._Kl1 = [complex(v) for v in np.asarray(self.Kl).tolist()]
         self._k1 = [complex(-1j * o) for o in np.asarray(flow.om).tolist()]
+
+    def _control_kappa(self, deltas: np.ndarray) -> np.ndarray:
+        """κ_u(δ), the cancellation factor of the direct consistent control
+        ũ = e_nᵀW_h⁻¹Q_{nh}x − e_nᵀW_h⁻¹A_hⁿx (equation (22)) at δ_eff = δ:
+        Σ_v (|w Q v| + |w A_hⁿ v|) / Σ_v |ũ(v)| over the coordinate axes and their sum
+        scaled to ‖v‖_d^μ = δ (window nĥ; by homogeneity the factor of any step), with ũ
+        from the current nodes (accurate for δ ≤ delta_max). inf where the scaling leaves
+        the float range or ũ vanishes (the quadrature is used there)."""
+        from .sampling import closed_loop_matrices
+
+        d = self.flow.design
+        n, dil = d.n, d.dil
+        cl = closed_loop_matrices(d, d.hhat)
+        tau = n * d.hhat
+        G = n * self.weights * np.linalg.solve(cl.W1, self.expA_B(n * (1.0 - self.nodes)).T)[-1]
+        V = np.vstack([np.eye(n), np.ones((1, n))])
+        _, Y = dil.lognorm(V, return_projection=True)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            s = np.log(np.asarray(deltas, dtype=float)) / d.mu
+        lam = float(np.max(np.abs(np.real(dil.lam)))) if np.size(dil.lam) else 1.0
+        out = np.full(np.shape(s), np.inf)
+        for k, sk in enumerate(np.ravel(s)):
+            if not (np.isfinite(sk) and abs(sk) * max(lam, 1e-300) <= 600.0):
+                continue
+            X = Y @ dil.d(sk).T
+            u = self.integrate(tau, np.full(len(Y), sk), Y, G)
+            wa = X @ cl.wnAhn
+            den = float(np.sum(np.abs(u)))
+            if den > 0:
+                out.flat[k] = float(np.sum(np.abs(u + wa) + np.abs(wa))) / den
+        return out
 
     def nodes_for(self, delta: float, tol: float) -> int:
         """The fewest nodes (at most :data:`QUAD_NODES_MAX`) whose Gauss–Legendre error

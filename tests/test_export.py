@@ -215,20 +215,9 @@ def test_run_export_bad_prefix_writes_nothing(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
-_CORE_N1 = (
-    "Python reference inaccurate here: Sampler.quad_delta = 0 for the n = 1 block (the "
-    "switch uses κ = ‖F‖ + ‖L‖ = 1 for n = 1, but ũ_h = (x(τ) − x)/B_h cancels by ~1/δ_eff), "
-    "so for tiny ‖x_5‖ both the reference and the C return rounding noise"
-)
-
-
 @pytest.mark.slow
 @needs_cc
-@pytest.mark.parametrize("cfg", [
-    pytest.param(c, marks=pytest.mark.xfail(strict=True, reason=_CORE_N1))
-    if c == "multi_three_block_fxt" else c
-    for c in sorted(p.stem for p in CONFIGS.glob("*.yaml"))
-])
+@pytest.mark.parametrize("cfg", sorted(p.stem for p in CONFIGS.glob("*.yaml")))
 def test_verify_every_shipped_config(cfg):
     spec = load_spec(CONFIGS / f"{cfg}.yaml")
     pt = plant_tables(spec)

@@ -272,6 +272,8 @@ class SimulationResult:
     theory : dict
         What Theorem 3 promises the continuous loop from x0 (settling time T(x0) for
         μ < 0; time to enter ‖x‖_d ≤ 1 and its bound 1/(ρμ) for μ > 0).
+    runs : RunsResult or None
+        The Monte Carlo runs of this scheme (``simulate(..., runs=N)``), else None.
     """
 
     def __init__(self, res: Any, hnorm: np.ndarray | None, metrics: dict, theory: dict,
@@ -286,6 +288,7 @@ class SimulationResult:
         self.theory = theory
         self._title = title
         self._tol = settle_tol
+        self.runs = None
 
     def plot(self):
         """A matplotlib Figure in the paper's layout (states, control, norms)."""
@@ -320,7 +323,8 @@ class Simulations(dict):
 
 def simulate(spec: Any, schemes: str | Sequence[str] | None = None, *, gains: Any = None,
              t_final: float | None = None, intersample: int | None = None,
-             overrides: Sequence[str] | Mapping[str, Any] | None = None):
+             overrides: Sequence[str] | Mapping[str, Any] | None = None,
+             runs: int | None = None):
     """Simulate the sampled-time schemes of a spec.
 
     Parameters
@@ -338,6 +342,11 @@ def simulate(spec: Any, schemes: str | Sequence[str] | None = None, *, gains: An
         Exact points recorded inside each sample.
     overrides : optional
         Dotted overrides, as for :func:`load_spec` (e.g. ``["simulation.x0=[2, 0, 0]"]``).
+    runs : int, optional
+        A Monte Carlo study of N runs (overrides ``simulation.runs``): each result's
+        ``.runs`` is then a :class:`homdisc_cli.montecarlo.RunsResult` (per-run metrics,
+        ``bands()``, ``distribution(key)``), and ``.summary["runs"]`` holds the
+        percentiles.
 
     Returns
     -------
@@ -357,13 +366,15 @@ def simulate(spec: Any, schemes: str | Sequence[str] | None = None, *, gains: An
     s = _spec(load_spec(spec, overrides) if overrides else spec, gains)
     single = isinstance(schemes, str) and "," not in schemes
     names = _names(schemes)
-    run = compute_simulate(s, schemes=names, intersample=intersample, t_final=t_final)
+    run = compute_simulate(s, schemes=names, intersample=intersample, t_final=t_final,
+                           runs=runs)
     summary = run.summary
     tol = float(summary.get("settle_tol", 1e-9))
     out = Simulations()
     for nm, res in run.results.items():
         out[nm] = SimulationResult(res, run.hnorms.get(nm), summary["schemes"][nm],
                                    summary.get("theory", {}), run.title, tol)
+        out[nm].runs = run.runs.get(nm)
     out.summary = summary
     out._title = run.title
     if single:

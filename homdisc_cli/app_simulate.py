@@ -15,7 +15,11 @@ everything was computed (docs/outputs.md):
 - ``summary.json``: ``name``, ``h``, ``schemes: {<scheme>: {settling_time, final_norm,
   max_norm, residual_amplitude, diverged, diverged_at, ...}}``, ``warnings`` and the run
   parameters;
-- ``comparison.png`` (or ``.pdf``): the paper's layout, one column per scheme.
+- ``comparison.png`` (or ``.pdf``): the paper's layout, one column per scheme;
+- with ``runs`` N > 1 (a Monte Carlo study, :mod:`homdisc_cli.montecarlo`):
+  ``runs_<scheme>.csv`` (one row per run: its x0 and metrics), ``summary.json → runs``
+  (percentiles of every metric per scheme) and ``runs.png`` (percentile bands of ‖x_k‖₂
+  and the histogram of settling times).
 
 Exit code: 1 when ``fail_on_divergence`` and some scheme diverged, else 0 (bad input
 raises :class:`~homdisc_cli.errors.HomdiscError`; the CLI maps it to exit 2).
@@ -32,6 +36,7 @@ import numpy as np
 from . import multi
 from .errors import SpecError
 from .homogeneity import fixed_time_bound, settling_time, time_to_level
+from .montecarlo import MAX_RUNS, PERCENTILES, RunsResult, draw_x0, simulate_runs
 from .noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
 from .output import OutputDir
 from .provenance import run_metadata
@@ -50,6 +55,8 @@ __all__ = [
     "compute_simulate",
     "run_simulate",
     "summary_of",
+    "runs_summary",
+    "RUN_METRICS",
 ]
 
 FORMATS = ("png", "pdf")
@@ -172,6 +179,7 @@ def compute_simulate(
     allow_large: bool = False,
     out_dir: str | Path | None = None,
     progress: Any = False,
+    runs: int | None = None,
 ) -> SimulateRun:
     """Design, build the schemes and simulate them (no I/O). See the module docstring.
     Refuses (BudgetError, before any work) a run whose estimated cost exceeds the limits
@@ -197,6 +205,9 @@ def compute_simulate(
     progress : bool or callable, optional
         True for a progress bar on a terminal, or a callback ``cb(done, total, desc)``
         (done/total in samples over all schemes).
+    runs : int, optional
+        Number of Monte Carlo runs (overrides ``simulation.runs``; 1 = the nominal run
+        only). Runs > 1 need ``simulation.x0_set`` or random noise.
 
     Returns
     -------
@@ -219,14 +230,22 @@ def compute_simulate(
     J = int(sim.intersample if intersample is None else intersample)
     if J < 0:
         raise SpecError(f"--intersample: must be >= 0 (got {J})")
+    N = int(sim.runs if runs is None else runs)
+    if not 1 <= N <= MAX_RUNS:
+        raise SpecError(f"runs: must be an integer in [1, {MAX_RUNS}] (got {runs})")
     from . import budget
 
-    est = budget.simulate_estimate(spec, names, T, J)
+    est = budget.simulate_estimate(spec, names, T, J, runs=N)
     budget.check(est, f"{budget.where(spec)}simulate", out_dir, allow_large)
     noise = spec.noise
     pert = signal_from_spec(noise.perturbation if noise else None, ROLE_PERTURBATION)
     meas = signal_from_spec(noise.measurement if noise else None, ROLE_MEASUREMENT)
 
+    if N > 1 and sim.x0_set is None and not any(
+            sg is not None and sg.held for sg in (pert, meas)):
+        raise SpecError("runs: a Monte Carlo study of N > 1 runs needs simulation.x0_set "
+                        "or random noise (uniform or gaussian); otherwise every run is the "
+                        "same")
     warnings: list[str] = []
     from .progress import given, progress_bar
 
@@ -249,6 +268,20 @@ def compute_simulate(
             results[nm] = res
             if hnorm is not None:
                 hnorms[nm] = hnorm(res.x)
+        mc: dict[str, RunsResult] = {}
+        if N > 1:
+            dsg = extra.get("design")
+            xs = sim.x0_set.model_dump() if sim.x0_set is not None else None
+            X0 = draw_x0(x0, N, xs, None if dsg is None else dsg.dil)
+            for i, nm in enumerate(names):
+                hook = None
+                if cb is not None:
+                    def hook(k, K, i=i, nm=nm):
+                        cb(i * K + k, len(names) * K, f"{nm}, {N} runs")
+                mc[nm] = simulate_runs(
+                    A, B, h, built[nm], X0, T, perturbation=pert, measurement=meas,
+                    settle_tol=sim.settle_tol, divergence_bound=sim.divergence_bound,
+                    channel=channel, P=None if dsg is None else dsg.P, progress=hook)
     summary = summary_of(spec, results, h=h, t_final=T, intersample=J, pert=pert, meas=meas,
                          warnings=warnings)
     dsg = extra.get("multi", extra.get("design"))
@@ -272,14 +305,57 @@ def compute_simulate(
         for nm, res in results.items():
             summary["schemes"][nm]["time_to_unit_ball"] = first_time_below(
                 res.t, hnorms[nm], 1.0)
+    if mc:
+        summary["runs"] = runs_summary(mc, sim.x0_set)
     title = f"{spec.name}: μ = {vec(spec.mu)}, ρ = {vec(spec.rho)}, h = {h:g}"
     if pert is not None or meas is not None:
         title += " (with " + " and ".join(
             w for w, s in (("perturbation", pert), ("measurement noise", meas)) if s
         ) + ")"
     return SimulateRun(name=str(spec.name), summary=summary, h=h, t_final=T, results=results,
-                       hnorms=hnorms, warnings=warnings, title=title,
+                       hnorms=hnorms, warnings=warnings, title=title, runs=mc,
                        wall_time_s=time.perf_counter() - t0)
+
+
+#: the per-run metrics of runs_<scheme>.csv and summary.json → runs, in column order
+RUN_METRICS = ("settling_time", "time_to_unit_ball", "residual_amplitude", "max_norm",
+               "final_norm", "diverged_at")
+
+
+# times are sample times k·h, written like the trajectories' t column
+_RUN_FMT = {"settling_time": "%.12g", "time_to_unit_ball": "%.12g", "diverged_at": "%.12g"}
+
+
+def runs_summary(mc: dict, x0_set=None) -> dict[str, Any]:
+    """``summary.json → runs``: per scheme, the distribution of every run metric
+    (:meth:`homdisc_cli.montecarlo.RunsResult.distribution`) and the count of diverged and
+    settled runs.
+
+    Parameters
+    ----------
+    mc : dict
+        ``{scheme: RunsResult}``.
+    x0_set : X0SetSpec, optional
+        The spec's ``simulation.x0_set``.
+
+    Returns
+    -------
+    dict
+    """
+    first = next(iter(mc.values()))
+    return {
+        "runs": first.runs,
+        "x0_set": None if x0_set is None else x0_set.model_dump(exclude_none=True),
+        "percentiles": list(PERCENTILES),
+        "schemes": {
+            nm: {
+                "diverged": int(np.sum(r.metrics["diverged"])),
+                "settled": int(np.sum(np.isfinite(r.metrics["settling_time"]))),
+                **{k: r.distribution(k) for k in RUN_METRICS},
+            }
+            for nm, r in mc.items()
+        },
+    }
 
 
 def summary_of(spec, results, h, t_final, intersample, pert, meas, warnings) -> dict[str, Any]:
@@ -352,6 +428,23 @@ def _stage(run: SimulateRun, od: OutputDir, fmt: str, overlay: bool = False) -> 
     kw: dict[str, Any] = {"dpi": 130} if fmt == "png" else {"metadata": {"CreationDate": None}}
     od.figure(fname, fig, **kw)
     names.append(fname)
+    for nm, r in run.runs.items():
+        n = r.x0.shape[1]
+        fname = f"runs_{nm}.csv"
+        cols = [r.metrics[k] for k in RUN_METRICS]
+        od.csv(fname, ["run"] + [f"x0_{i + 1}" for i in range(n)] + list(RUN_METRICS)
+               + ["diverged"],
+               np.column_stack([np.arange(r.runs), r.x0, *cols,
+                                r.metrics["diverged"].astype(float)]),
+               fmt=["%d"] + ["%.17g"] * n
+               + [_RUN_FMT.get(k, "%.17g") for k in RUN_METRICS] + ["%d"])
+        names.append(fname)
+    if run.runs:
+        from .plotting import runs_figure
+
+        fname = f"runs.{fmt}"
+        od.figure(fname, runs_figure(list(run.runs.values()), run.title, settle_tol), **kw)
+        names.append(fname)
     return names
 
 
@@ -367,6 +460,7 @@ def run_simulate(
     allow_large: bool = False,
     overlay: bool = False,
     progress: Any = False,
+    runs: int | None = None,
 ) -> SimulateRun:
     """Simulate ``spec`` and write the outputs to ``out_dir``.
 
@@ -395,6 +489,8 @@ def run_simulate(
         comparison.png draws all schemes on shared axes instead of one column each.
     progress : bool or callable, optional
         A progress bar on a terminal, or a callback ``cb(done, total, desc)``.
+    runs : int, optional
+        Number of Monte Carlo runs (overrides ``simulation.runs``).
 
     Returns
     -------
@@ -412,7 +508,8 @@ def run_simulate(
     od = OutputDir(out_dir, command=COMMAND) if out_dir is not None else None
     run = compute_simulate(spec, schemes=schemes, intersample=intersample, t_final=t_final,
                            explicit_vs_consistent=explicit_vs_consistent,
-                           allow_large=allow_large, out_dir=out_dir, progress=progress)
+                           allow_large=allow_large, out_dir=out_dir, progress=progress,
+                           runs=runs)
     run.fail_on_divergence = bool(fail_on_divergence)
     if od is not None:
         run.files = _stage(run, od, fmt, overlay) + ["summary.json"]

@@ -55,6 +55,7 @@ _CSV_BYTES_PER_VALUE = 25
 _FLOP_S = 1e-9  # one dense linear-algebra flop (LAPACK, one core), pessimistic
 _THETA_S = 1e-6  # one (δ, v, k, state component) of the certify trajectories
 _PLOT_POINTS_S = 2e-6  # matplotlib, per plotted point
+_RUN_STEP_S = 5e-6  # one state-step of a Monte Carlo array step (pessimistic: ~1 µs measured)
 
 
 class BudgetError(HomdiscError):
@@ -190,12 +191,29 @@ def design_estimate(spec: Any) -> Estimate:
     return Estimate(mem + 50 * 2**20, t, 4000.0 * n * n, {"states": str(n)})
 
 
-def simulate_estimate(spec: Any, schemes: list[str], t_final: float, intersample: int) -> Estimate:
+def simulate_estimate(spec: Any, schemes: list[str], t_final: float, intersample: int,
+                      runs: int = 1) -> Estimate:
     """Simulation: ⌈t_final / h⌉ samples per scheme, each recording n + m numbers, plus
-    ``intersample`` points of n numbers inside each sample; CSV files and one figure."""
+    ``intersample`` points of n numbers inside each sample; CSV files and one figure.
+    A Monte Carlo study of ``runs`` > 1 adds one (K+1) × runs norm history per scheme and
+    ``runs`` array steps per sample (one row per run in runs_<scheme>.csv)."""
     n, m = int(spec.n), int(spec.m)
     steps = math.ceil(min(float(t_final) / float(spec.h), 1e300))
     k = max(len(schemes), 1)
+    if runs > 1:
+        from .montecarlo import NOISE_CHUNK
+        from .simulate import IVP_SUBSTEPS
+
+        N = float(runs)
+        exact = sum(1 for s in schemes if s == "continuous")
+        mc = Estimate(
+            8.0 * (steps + 1) * N * 3 + 8.0 * N * (NOISE_CHUNK * n + 8 * n),
+            k * steps * (N * (_RUN_STEP_S + _STEP_N2_S * n * n) + _STEP_S)
+            + exact * steps * N * _RUN_STEP_S * 4 * IVP_SUBSTEPS,
+            k * N * (n + 8) * _CSV_BYTES_PER_VALUE,
+            {"runs": str(runs)},
+        )
+        return mc + simulate_estimate(spec, schemes, t_final, intersample)
     dense = float(steps) * (intersample + 1) if intersample else 0.0
     values = k * (float(steps + 1) * (n + m) + dense * n)
     t = k * steps * (_STEP_S + _STEP_N2_S * n * n) + k * dense * _DENSE_POINT_S

@@ -32,8 +32,9 @@ from pydantic import (
 from .blockform import block_form_hint, block_form_violation, block_slices
 from .errors import FieldError, SpecError
 from .linalg import controllability_index as _controllability_index
+from .montecarlo import MAX_RUNS
 from .registry import DESIGN_METHODS as METHODS
-from .registry import NOISE_KINDS, NORMALIZATIONS, OBJECTIVES, SCHEMES
+from .registry import NOISE_KINDS, NORMALIZATIONS, OBJECTIVES, SCHEMES, X0_SET_KINDS
 from .tables import field_path, num, one_line
 from .yamlfile import SpecLoader, read_yaml, yaml_error_message
 
@@ -206,6 +207,38 @@ class DesignSpec(BaseModel):
         return self
 
 
+class X0SetSpec(BaseModel):
+    """Initial states of a Monte Carlo study (``homdisc simulate --runs N``): run 0 starts
+    at ``x0``, runs 1..N−1 are drawn from this set."""
+
+    model_config = _cfg()
+
+    kind: Literal[X0_SET_KINDS] = Field(  # type: ignore[valid-type]
+        ..., description="box: uniform in [lo, hi] componentwise; ball: ‖x0‖_d uniform in "
+        "(0, radius] with a uniform direction on the unit sphere"
+    )
+    lo: list[float] | None = Field(None, description="box: lower corner, length n")
+    hi: list[float] | None = Field(None, description="box: upper corner, length n")
+    radius: float | None = Field(None, gt=0, description="ball: largest ‖x0‖_d")
+    seed: int = Field(0, ge=0, description="seed of the draw")
+
+    @model_validator(mode="after")
+    def _fields(self) -> X0SetSpec:
+        if self.kind == "box":
+            if self.lo is None or self.hi is None or self.radius is not None:
+                raise ValueError("kind box needs lo and hi (and no radius)")
+            if any(not (a <= b) for a, b in zip(self.lo, self.hi, strict=False)):
+                raise ValueError("lo must be <= hi componentwise")
+            if not all(np.isfinite(self.lo + self.hi)):
+                raise ValueError("lo and hi must be finite")
+        else:
+            if self.radius is None or self.lo is not None or self.hi is not None:
+                raise ValueError("kind ball needs radius (and no lo, hi)")
+            if not np.isfinite(self.radius):
+                raise ValueError("radius must be finite")
+        return self
+
+
 class SimulationSpec(BaseModel):
     model_config = _cfg()
 
@@ -218,6 +251,13 @@ class SimulationSpec(BaseModel):
     divergence_bound: float = Field(1e12, gt=0, description="‖x‖₂ above this = diverged")
     intersample: int = Field(
         0, ge=0, description="extra points recorded inside each sample (0 = samples only)"
+    )
+    runs: int = Field(
+        1, ge=1, le=MAX_RUNS,
+        description="number of Monte Carlo runs (1 = the single nominal run; see --runs)",
+    )
+    x0_set: X0SetSpec | None = Field(
+        None, description="initial states of runs 1..N-1 (absent: all start at x0)"
     )
 
     @field_validator("schemes")
@@ -504,6 +544,16 @@ class Spec(BaseModel):
             raise FieldError(
                 "simulation.x0", f"must have length n = {n}, got {len(self.simulation.x0)}"
             )
+        xs = self.simulation.x0_set
+        if xs is not None and xs.kind == "box":
+            for f in ("lo", "hi"):
+                if len(getattr(xs, f)) != n:
+                    raise FieldError(f"simulation.x0_set.{f}",
+                                     f"must have length n = {n}, got {len(getattr(xs, f))}")
+        if xs is not None and xs.kind == "ball" and self.m > 1:
+            raise FieldError("simulation.x0_set.kind",
+                             "ball needs one homogeneous norm (a single-input plant); "
+                             "use kind box")
         if self.simulation.t_final < self.h:
             raise FieldError(
                 "simulation.t_final",

@@ -402,6 +402,25 @@ class MultiScheme(Scheme):
         )
         return self._u(uz)
 
+    def batch_stepper(self):
+        """A fresh per-sample input function for N trajectories advanced together (one
+        stepper per block; the ``full`` scheme keeps each block's n_i-input window).
+
+        Returns
+        -------
+        callable
+            ``step(X)``: (N, n) measured states (user's coordinates) -> (N, m) inputs.
+        """
+        steps = [sc.batch_stepper() for sc in self.subschemes]
+        slices = self.md.slices
+
+        def step(X):
+            Z = self._z(np.atleast_2d(np.asarray(X, dtype=float)))
+            return self._u(np.column_stack([f(Z[:, s]) for f, s in zip(steps, slices,
+                                                                        strict=True)]))
+
+        return step
+
 
 class MultiContinuous(ExactFlowScheme):
     """Sampling-free closed loop of the coupled plant, u = (u_1(x_1), …, u_m(x_m)).
@@ -417,6 +436,7 @@ class MultiContinuous(ExactFlowScheme):
     name = "continuous"
     exact_flow = True
     stateful = False
+    vector_advance = False
 
     def __init__(self, md: MultiDesign, h: float | None = None, rtol: float = 1e-10,
                  atol: float = 1e-14):
@@ -472,6 +492,16 @@ class MultiContinuous(ExactFlowScheme):
         ndarray, shape (N, m)
         """
         return np.array([self.continuous(x) for x in np.atleast_2d(X)])
+
+    def batch_stepper(self):
+        """The per-sample input function u(x) for N trajectories (stateless).
+
+        Returns
+        -------
+        callable
+            ``step(X)``: (N, n) -> (N, m).
+        """
+        return self.batch
 
     def _free(self, z):
         """free[i]: block i is undriven on the whole step (see class docstring)."""

@@ -16,7 +16,8 @@ Seeding: the random stream of a signal is ``default_rng(SeedSequence(seed,
 spawn_key=(role,)))`` with role 0 for the perturbation and 1 for the measurement
 noise, so the same spec repeats bit for bit, and the two signals are independent
 even when they share a seed. Values are drawn sample by sample in row-major order
-(k, component), so the first K samples do not depend on the horizon.
+(k, component), so the first K samples do not depend on the horizon. Realisation i > 0
+of a Monte Carlo study (``simulate --runs``) uses ``spawn_key=(role, i)``.
 
 The one-sample effect of q_p on the zero-order-hold model,
 ``w_k = ∫₀ʰ e^{A(h−τ)} q_p(t_k+τ) dτ``, is computed exactly by
@@ -76,6 +77,9 @@ class Signal:
         Seed of the random kinds.
     role : int
         :data:`ROLE_PERTURBATION` or :data:`ROLE_MEASUREMENT` (independent streams).
+    run : int
+        Realisation index of a Monte Carlo study: run 0 is the spec's own stream, run i > 0
+        an independent one (:meth:`for_run`).
 
     Raises
     ------
@@ -96,6 +100,7 @@ class Signal:
     clip: float | None = None
     seed: int = 0
     role: int = ROLE_PERTURBATION
+    run: int = 0
 
     def __post_init__(self):
         check_name(self.kind, NOISE_KINDS, "kind", field="noise.kind")
@@ -155,7 +160,24 @@ class Signal:
         -------
         numpy.random.Generator
         """
-        return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(self.role,)))
+        key = (self.role,) if self.run == 0 else (self.role, self.run)
+        return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=key))
+
+    def for_run(self, run: int) -> Signal:
+        """The same signal in realisation ``run`` of a Monte Carlo study (run 0 = this one).
+
+        Parameters
+        ----------
+        run : int
+            Realisation index ≥ 0.
+
+        Returns
+        -------
+        Signal
+        """
+        from dataclasses import replace
+
+        return replace(self, run=int(run))
 
     def sequence(self, K: int, n: int, h: float) -> np.ndarray:
         """q(t_k), k = 0..K−1 (t_k = k h). Deterministic in the seed.

@@ -18,7 +18,7 @@ from .linalg import norm2
 from .registry import SCHEME_TITLES
 from .tables import num
 
-__all__ = ["comparison_figure", "overlay_figure", "SCHEME_TITLES", "TIME_LABEL"]
+__all__ = ["comparison_figure", "overlay_figure", "runs_figure", "SCHEME_TITLES", "TIME_LABEL"]
 
 TIME_LABEL = "time t (s)"
 
@@ -274,3 +274,65 @@ def _column(ax, r, hn, tol, legend: bool = True):
                    ha="left", va="bottom", fontsize=9, color=_DIVERGED, fontweight="bold")
         ax[0].text(0.02, 0.13, met.get("diverged_reason") or "", transform=ax[0].transAxes,
                    ha="left", va="bottom", fontsize=7, color=_DIVERGED)
+
+
+def runs_figure(runs: Sequence, title: str | None = None, settle_tol: float = 1e-9) -> Figure:
+    """Figure of a Monte Carlo study, one column per scheme
+    (:class:`~homdisc_cli.montecarlo.RunsResult`).
+
+    Top: the percentile bands of ‖x_k‖₂ over the runs (5–95 % and 25–75 % shaded, the
+    median as a line, the envelope min–max dotted) on a log axis; a run that stopped
+    (diverged) counts above every running one. Bottom: the histogram of the settling
+    times of the runs that settled below ``settle_tol``, with the number that did not.
+
+    Parameters
+    ----------
+    runs : sequence of RunsResult
+        One column each.
+    title : str, optional
+        Figure title.
+    settle_tol : float, optional
+        The settling threshold drawn on the norm panel.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    ncol = max(1, len(runs))
+    fig = Figure(figsize=(4.2 * ncol + 0.6, 6.4), layout="constrained")
+    axes = fig.subplots(2, ncol, squeeze=False)
+    floor = settle_tol * 1e-3  # exact zeros are drawn here, below the settling line
+    for j, r in enumerate(runs):
+        ax, hx = axes[0, j], axes[1, j]
+        b = r.bands((0, 5, 25, 50, 75, 95, 100))
+        with np.errstate(invalid="ignore"):
+            b = np.where(np.isfinite(b), np.maximum(b, floor), np.nan)
+        b, _ = _drawable(b)
+        ax.fill_between(r.t, b[:, 1], b[:, 5], color="tab:blue", alpha=0.2, lw=0,
+                        label="5–95 %")
+        ax.fill_between(r.t, b[:, 2], b[:, 4], color="tab:blue", alpha=0.4, lw=0,
+                        label="25–75 %")
+        ax.plot(r.t, b[:, 3], color="tab:blue", lw=1.2, label="median")
+        ax.plot(r.t, b[:, 0], color="0.4", lw=0.7, ls=":", label="min / max")
+        ax.plot(r.t, b[:, 6], color="0.4", lw=0.7, ls=":")
+        ax.axhline(settle_tol, color=_SETTLED, lw=0.8, ls="--", label=f"tol {num(settle_tol)}")
+        ax.set_yscale("log")
+        ax.set_xlabel(TIME_LABEL)
+        ax.set_ylabel("‖x_k‖₂ over the runs")
+        nd = int(np.sum(r.metrics["diverged"]))
+        ax.set_title(f"{SCHEME_TITLES.get(r.name, r.name)}: {r.runs} runs"
+                     + (f", {nd} diverged" if nd else ""), fontsize=10)
+        if j == 0:
+            ax.legend(fontsize=7, loc="upper right")
+        st = np.asarray(r.metrics["settling_time"], dtype=float)
+        ok = st[np.isfinite(st)]
+        if ok.size:
+            hx.hist(ok, bins=min(40, max(5, int(np.sqrt(ok.size)))), color="tab:green",
+                    alpha=0.8)
+        hx.set_xlim(float(r.t[0]), float(r.t[-1]))
+        hx.set_xlabel(f"settling time (s), ‖x‖₂ ≤ {num(settle_tol)}")
+        hx.set_ylabel("runs")
+        hx.set_title(f"{ok.size} of {r.runs} runs settled", fontsize=9)
+    if title:
+        fig.suptitle(title + " — Monte Carlo", fontsize=11)
+    return fig

@@ -26,6 +26,7 @@ __all__ = [
     "NORMALIZATIONS",
     "DEFAULT_NORMALIZATION",
     "NOISE_KINDS",
+    "X0_SET_KINDS",
     "DESIGN_METHODS",
     "DEFAULT_DESIGN_METHOD",
     "EXPORT_SCHEMES",
@@ -61,6 +62,9 @@ DEFAULT_NORMALIZATION = "x11"
 
 #: perturbation / measurement-noise signals (``noise.Signal``)
 NOISE_KINDS: tuple[str, ...] = ("none", "uniform", "sinusoid", "gaussian")
+
+#: simulation.x0_set kinds (Monte Carlo initial states): a box, or a ball of ‖x‖_d
+X0_SET_KINDS: tuple[str, ...] = ("box", "ball")
 
 #: how the gains are constructed: ``sdp`` = the LMI of the design theorem solved by cvxpy,
 #: ``block`` = the SDP-free closed-form block construction (``design_block``)

@@ -193,6 +193,9 @@ class SimulateRun(StageRun):
         Title of the comparison figure.
     fail_on_divergence : bool
         Whether a divergence makes :attr:`exit_code` 1.
+    runs : dict
+        ``{scheme: montecarlo.RunsResult}`` of a Monte Carlo study (``--runs N`` with
+        N > 1; empty otherwise).
     """
 
     h: float = 0.0
@@ -202,6 +205,7 @@ class SimulateRun(StageRun):
     warnings: list[str] = field(default_factory=list)
     title: str = ""
     fail_on_divergence: bool = False
+    runs: dict[str, Any] = field(default_factory=dict)
 
     @property
     def diverged(self) -> dict[str, bool]:

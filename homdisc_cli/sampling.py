@@ -515,6 +515,16 @@ class Scheme(SchemeProtocol):
         """
         raise NotImplementedError
 
+    def batch_stepper(self):
+        """A fresh per-sample input function for N trajectories advanced together.
+
+        Returns
+        -------
+        callable
+            ``step(X)``: (N, n) measured states at this sample -> (N, m) inputs.
+        """
+        return self.batch
+
     def control(self, x):
         """The input u_k for the measured state x_k.
 
@@ -586,6 +596,7 @@ class ContinuousScheme(ExplicitScheme):
 
     name = "continuous"
     exact_flow = True
+    vector_advance = True
 
     def __init__(self, design, h, sampler=None):
         super().__init__(design, h, sampler)
@@ -704,6 +715,29 @@ class FullScheme(Scheme):
             Always: the scheme is stateful.
         """
         raise DesignError("the full scheme is stateful; call control() sample by sample")
+
+    def batch_stepper(self):
+        """A fresh per-sample input function for N trajectories advanced together: every n
+        samples the n inputs of each trajectory are computed from its measured state.
+
+        Returns
+        -------
+        callable
+            ``step(X)``: (N, n) measured states at this sample -> (N, 1) inputs.
+        """
+        n = self.design.n
+        state = {"block": None, "j": n}
+
+        def step(X):
+            if state["j"] >= n:
+                # rows: [u_{k+n-1}, ..., u_k] per trajectory; applied in time order
+                state["block"] = self.sampler.full_block(np.atleast_2d(X))[:, ::-1]
+                state["j"] = 0
+            u = state["block"][:, state["j"]]
+            state["j"] += 1
+            return u[:, None]
+
+        return step
 
     def control(self, x):
         """The input u_k for the measured state x_k.

@@ -20,7 +20,13 @@ must provide
   ``advance`` instead of the zero-order hold;
 - ``reset()``: forget any internal state;
 - ``control(x)``: one state, shape (n,) -> input, shape (m,);
-- ``batch(X)``: states, shape (N, n) -> inputs, shape (N, m), for a stateless scheme.
+- ``batch(X)``: states, shape (N, n) -> inputs, shape (N, m), for a stateless scheme;
+- ``batch_stepper()``: a fresh function ``step(X) -> U`` that gives the inputs of N
+  trajectories advanced together, called once per sample in time order (stateless
+  schemes return ``batch``; the ``full`` scheme keeps its n-input windows per trajectory).
+  Used by the Monte Carlo simulator (:mod:`homdisc_cli.montecarlo`);
+- ``vector_advance`` (exact-flow schemes): True when ``advance(tau, X)`` also takes a batch
+  (N, n) (else the Monte Carlo simulator runs such a scheme trajectory by trajectory).
 
 Subclassing :class:`Scheme` explicitly (as ``sampling.Scheme`` and the ``multi`` schemes
 do) documents the intent; a structural match is enough for ``isinstance`` checks.
@@ -70,6 +76,16 @@ class Scheme(Protocol):
         Returns
         -------
         ndarray, shape (N, m)
+        """
+        ...
+
+    def batch_stepper(self):
+        """A fresh per-sample input function for N trajectories advanced together.
+
+        Returns
+        -------
+        callable
+            ``step(X)``: (N, n) measured states at this sample -> (N, m) inputs.
         """
         ...
 

@@ -36,7 +36,8 @@ from .noise import PerturbationEffect, Signal
 from .sampling import zoh
 from .scheme import Scheme
 
-__all__ = ["SimResult", "simulate", "compute_metrics", "n_samples", "sample_times"]
+__all__ = ["SimResult", "simulate", "compute_metrics", "norm_metrics", "n_samples", "sample_times",
+           "rk4_interval"]
 
 RESIDUAL_FRACTION = 0.2  # residual amplitude: max ‖x_k‖₂ over the last 20% of the horizon
 IVP_SUBSTEPS = 20  # RK4 steps per sample for the sampling-free reference with noise
@@ -140,6 +141,58 @@ def sample_times(K: int, h: float) -> np.ndarray:
     return np.array([float(f"{v:.12g}") for v in t])
 
 
+def norm_metrics(t: np.ndarray, nr: np.ndarray, t_final: float, settle_tol: float,
+                 diverged: np.ndarray) -> dict[str, np.ndarray]:
+    """The norm-based run metrics of N runs at once (the one implementation behind
+    :func:`compute_metrics` and the Monte Carlo runs of :mod:`homdisc_cli.montecarlo`).
+
+    Parameters
+    ----------
+    t : ndarray
+        (K+1,) sample times.
+    nr : ndarray
+        (K+1, N) ‖x_k‖₂ of each run; NaN after the last recorded sample of a run.
+    t_final : float
+        The planned horizon (for the residual window).
+    settle_tol : float
+        ‖x‖₂ threshold of the settling time.
+    diverged : ndarray
+        (N,) bool: the run stopped early (no settling time, no residual).
+
+    Returns
+    -------
+    dict
+        (N,) arrays: ``settling_time`` (NaN = none), ``final_norm``, ``max_norm`` (NaN when
+        no sample is finite), ``residual_amplitude`` (NaN when diverged); see
+        :func:`compute_metrics` for the definitions.
+    """
+    t = np.asarray(t, dtype=float)
+    nr = np.asarray(nr, dtype=float).reshape(len(t), -1)
+    diverged = np.asarray(diverged, dtype=bool).reshape(-1)
+    K1, N = nr.shape
+    recorded = ~np.isnan(nr)
+    last = K1 - 1 - np.argmax(recorded[::-1], axis=0)  # last recorded sample of each run
+    cols = np.arange(N)
+    above = ~(nr <= settle_tol) & recorded
+    any_above = above.any(axis=0)
+    last_above = K1 - 1 - np.argmax(above[::-1], axis=0)
+    settled = ~diverged & (~any_above | (last_above < last))
+    idx = np.where(any_above, last_above + 1, 0).clip(max=K1 - 1)
+    settling = np.where(settled, t[idx], np.nan)
+    finite = np.isfinite(nr)
+    with np.errstate(invalid="ignore"):
+        mx = np.where(finite, nr, -np.inf).max(axis=0)
+    max_norm = np.where(finite.any(axis=0), mx, np.nan)
+    tail = t >= (1.0 - RESIDUAL_FRACTION) * t_final - 1e-12 * max(1.0, abs(t_final))
+    res_rows = np.where(tail[:, None] & recorded, nr, -np.inf)
+    residual = res_rows.max(axis=0) if np.any(tail) else np.full(N, -np.inf)
+    final = nr[last, cols]
+    residual = np.where(np.isfinite(residual) | (residual > 0), residual, final)
+    residual = np.where(diverged, np.nan, residual)
+    return {"settling_time": settling, "final_norm": final, "max_norm": max_norm,
+            "residual_amplitude": residual, "last": last}
+
+
 def compute_metrics(
     t: np.ndarray,
     x: np.ndarray,
@@ -185,22 +238,19 @@ def compute_metrics(
     x = np.asarray(x, dtype=float)
     with np.errstate(over="ignore", invalid="ignore"):
         nr = norm2(x, axis=1)
-    settling = None
-    residual = None
-    if not diverged:
-        above = np.flatnonzero(~(nr <= settle_tol))
-        if above.size == 0:
-            settling = float(t[0])
-        elif above[-1] + 1 < len(t):
-            settling = float(t[above[-1] + 1])
-        tail = t >= (1.0 - RESIDUAL_FRACTION) * t_final - 1e-12 * max(1.0, abs(t_final))
-        residual = float(np.max(nr[tail])) if np.any(tail) else float(nr[-1])
-    finite = nr[np.isfinite(nr)]
+    # a non-finite norm is a recorded value (NaN marks "not recorded" in norm_metrics)
+    nr = np.where(np.isnan(nr), np.inf, nr)
+    m = norm_metrics(t, nr[:, None], t_final, settle_tol, np.array([bool(diverged)]))
+
+    def _f(v):
+        v = float(v[0])
+        return None if math.isnan(v) else v
+
     return {
-        "settling_time": settling,
+        "settling_time": _f(m["settling_time"]),
         "final_norm": float(nr[-1]),
-        "max_norm": float(np.max(finite)) if finite.size else None,
-        "residual_amplitude": residual,
+        "max_norm": _f(m["max_norm"]),
+        "residual_amplitude": _f(m["residual_amplitude"]),
         "diverged": bool(diverged),
         "diverged_at": None if diverged_at is None else float(diverged_at),
         "diverged_reason": reason,
@@ -446,6 +496,47 @@ def _direction(E, n: int) -> np.ndarray:
     return np.ones(n) if E is None else E @ np.ones(E.shape[1])
 
 
+def rk4_interval(rhs, y, t0: float, dt: float, steps: int, record_every: int = 0):
+    """``steps`` classical RK4 steps of y' = rhs(t, y) from (t0, y), for one state (n,) or a
+    batch (N, n) (the one integrator of the sampling-free loop with noise).
+
+    Parameters
+    ----------
+    rhs : callable
+        ``rhs(t, y)`` of the shape of ``y``.
+    y : ndarray
+        Start state(s).
+    t0 : float
+        Start time.
+    dt : float
+        Step.
+    steps : int
+        Number of steps.
+    record_every : int, optional
+        Also return the states after every ``record_every`` steps (before the last).
+
+    Returns
+    -------
+    (ndarray, list of ndarray)
+        The state after the steps, and the recorded intermediate states. A single state
+        stops early when it is no longer finite.
+    """
+    pts = []
+    single = np.ndim(y) == 1
+    for j in range(steps):
+        tt = t0 + j * dt
+        k1 = rhs(tt, y)
+        k2 = rhs(tt + 0.5 * dt, y + 0.5 * dt * k1)
+        k3 = rhs(tt + 0.5 * dt, y + 0.5 * dt * k2)
+        k4 = rhs(tt + dt, y + dt * k3)
+        y = y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if single and not np.all(np.isfinite(y)):
+            break
+        if record_every and (j + 1) % record_every == 0 and j + 1 < steps:
+            pts.append(y)
+    return y, pts
+
+
 def _run_ivp(A, B, scheme, x0, t, pert, qp, meas, qm, bound, taus, E=None, tick=None):
     """Exact-flow scheme with noise: fixed-step classical RK4 (see module doc).
 
@@ -489,20 +580,7 @@ def _run_ivp(A, B, scheme, x0, t, pert, qp, meas, qm, bound, taus, E=None, tick=
                 u = np.asarray(scheme.continuous(y + q_at(meas, qm, k, tt)), dtype=float)
                 return A @ y + B @ u.reshape(-1) + q_at(pert, qp, k, tt, pdir)
 
-            dt = (t[k + 1] - t[k]) / M
-            y, tt, pts = x, t[k], []
-            for j in range(M):
-                k1 = rhs(tt, y)
-                k2 = rhs(tt + 0.5 * dt, y + 0.5 * dt * k1)
-                k3 = rhs(tt + 0.5 * dt, y + 0.5 * dt * k2)
-                k4 = rhs(tt + dt, y + dt * k3)
-                y = y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-                tt = t[k] + (j + 1) * dt
-                if not np.all(np.isfinite(y)):
-                    break
-                if (j + 1) % per == 0 and j + 1 < M:
-                    pts.append(y)
-            xn = y
+            xn, pts = rk4_interval(rhs, x, t[k], (t[k + 1] - t[k]) / M, M, per)
             r = _check_state(xn, bound)
             if r is not None:
                 diverged_at, reason = float(t[k + 1]), r

@@ -20,6 +20,7 @@ __all__ = [
     "field_path",
     "design_table",
     "simulate_table",
+    "runs_table",
     "certificate_table",
 ]
 
@@ -221,16 +222,17 @@ def simulate_table(title: str, summary: Mapping[str, Any]) -> Any:
     def g(x: Any) -> str:
         return num(x, ".4g")
 
-    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, padding=(0, 1),
-                  pad_edge=False,
-                  caption="settled: first t_k with ‖x‖₂ ≤ tol from then on; ‖x‖_d≤1: first "
-                  "t_k inside the unit ball of the homogeneous norm; final, max, residual "
-                  "(last 20% of the horizon): ‖x‖₂; times in s", caption_justify="left")
     th = summary.get("theory") or {}
     mus = [b.get("mu", 0) for b in th.get("blocks", [th])]
     # the time to enter ‖x‖_d ≤ 1 is what μ > 0 promises (those loops never settle)
     unit = any(m > 0 for m in mus) and any(
         "time_to_unit_ball" in m for m in summary.get("schemes", {}).values())
+    caption = ("settled: first t_k with ‖x‖₂ ≤ tol from then on; "
+               + ("‖x‖_d≤1: first t_k inside the unit ball of the homogeneous norm; "
+                  if unit else "")
+               + "final, max, residual (last 20% of the horizon): ‖x‖₂; times in s")
+    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, padding=(0, 1),
+                  pad_edge=False, caption=caption, caption_justify="left")
     # times in s, norms ‖x‖₂ (the caption says so)
     cols = ["scheme", "settled", "‖x‖_d≤1", "final", "max", "residual", "diverged"]
     if not unit:
@@ -246,6 +248,44 @@ def simulate_table(title: str, summary: Mapping[str, Any]) -> Any:
         if not unit:
             del cells[2]
         table.add_row(*cells)
+    return table
+
+
+def runs_table(title: str, runs: Mapping[str, Any]) -> Any:
+    """A rich Table of a Monte Carlo study (``summary["runs"]``): per scheme, the median
+    and the 5–95 % range of the settling time and the residual, and the runs that
+    settled / diverged.
+
+    Parameters
+    ----------
+    title : str
+        Table title.
+    runs : mapping
+        ``summary.json → runs`` (``homdisc_cli.app_simulate.runs_summary``).
+
+    Returns
+    -------
+    rich.table.Table
+    """
+    from rich import box
+    from rich.table import Table
+
+    def g(x: Any) -> str:
+        return num(x, ".3g")
+
+    n = runs.get("runs")
+    table = Table(title=f"{title} ({n} runs)", title_justify="left", box=box.SIMPLE_HEAD,
+                  padding=(0, 1), pad_edge=False, caption_justify="left",
+                  caption="T: settling time (s), over the runs that settled; res: residual, "
+                  "max ‖x‖₂ over the last 20% of the horizon, over all runs; med: median")
+    cols = ("scheme", "settled", "T med", "T 95%", "res med", "res 95%", "diverged")
+    for col in cols:
+        table.add_column(col, justify="left" if col == "scheme" else "right", no_wrap=True,
+                         min_width={"scheme": 13}.get(col))
+    for name, m in runs.get("schemes", {}).items():
+        st, rs = m["settling_time"], m["residual_amplitude"]
+        table.add_row(name, f"{m['settled']}", g(st.get("p50")), g(st.get("p95")),
+                      g(rs.get("p50")), g(rs.get("p95")), f"{m['diverged']}")
     return table
 
 

@@ -54,6 +54,13 @@ def simulate(
         help="Exact points recorded inside each sample for smooth plots "
         "(overrides simulation.intersample).",
     ),
+    runs: int | None = typer.Option(
+        None, "--runs", min=1,
+        help="Monte Carlo: simulate N runs at once (initial states from simulation.x0_set "
+        "and/or independent noise realisations; run 1 is the nominal one). Writes "
+        "runs_<scheme>.csv, runs.png and percentiles under `runs` in summary.json "
+        "(overrides simulation.runs).",
+    ),
     allow_large: bool = ALLOW_LARGE_OPT,
     gains: Path | None = GAINS_OPT,
     sets: list[str] | None = SET_OPT,
@@ -70,20 +77,22 @@ def simulate(
     raised; with --fail-on-divergence it makes the exit code 1.
     """
     from ..app_simulate import run_simulate
-    from ..tables import num, simulate_table, theory_lines
+    from ..tables import num, runs_table, simulate_table, theory_lines
 
     rep = Report(quiet, as_json, no_progress)
     s = load(spec, sets, gains, allow_large=allow_large)
     run = run_simulate(
         s, out, schemes=comma_list(scheme), fmt=fmt, fail_on_divergence=fail_on_divergence,
         intersample=intersample, t_final=t_final, explicit_vs_consistent=explicit_vs_consistent,
-        overlay=overlay, progress=rep.progress, allow_large=allow_large,
+        overlay=overlay, progress=rep.progress, allow_large=allow_large, runs=runs,
     )
     for w in run.warnings:
         rep.warn(w)
     rep.print(simulate_table(f"simulate: {s.name} (h = {num(run.h)} s)", run.summary))
     for line in theory_lines(run.summary):
         rep.print(line)
+    if run.runs:
+        rep.print(runs_table(f"Monte Carlo: {s.name}", run.summary["runs"]))
     rep.echo(f"wrote {out}/: " + ", ".join(run.files))
     rep.summary(run.summary)
     if run.exit_code:

@@ -10,6 +10,8 @@ that the numbers do not swing with the load of a shared machine's other cores:
 - the consistent controller ũ_h: one call on one state (``Scheme.control``), and per
   state in a batch of 1e4 (``Scheme.batch``);
 - simulating 1e4 sampling steps of the consistent scheme (``simulate.simulate``);
+- Monte Carlo: N = 1000 trajectories of the consistent scheme advanced together
+  (``montecarlo.simulate_runs``), per state-step, against the single-trajectory step;
 - certification at 200 δ × 2000 v × k_max 10 (``certify.certify_design``);
 - SDP design time for integrator chains n = 3..10.
 
@@ -55,6 +57,7 @@ TARGETS = {
     "norm_speedup_n3": 1000.0,  # × naive
     "control_one_us": 20.0,  # µs per call
     "simulate_s": 0.2,  # s, 1e4 steps paper_si_fxt consistent
+    "montecarlo_state_step_us": 1.0,  # µs per state-step, N = 1000, n = 3
     "certify_s": 5.0,  # s
 }
 
@@ -386,6 +389,24 @@ def target_line(name: str, value: float, target: float, higher_is_better: bool) 
             "factor_of_target": factor}
 
 
+def bench_montecarlo(design, spec, N: int, t_final: float, repeats: int) -> dict:
+    """N runs of the consistent scheme from a ball of initial states, per state-step."""
+    from homdisc_cli.montecarlo import draw_x0, simulate_runs
+
+    h = spec.h
+    sch = make_scheme("consistent", design, h)
+    X0 = draw_x0(spec.x0_array(), N, {"kind": "ball", "radius": 3.0, "seed": 1}, design.dil)
+    steps = int(round(t_final / h))
+
+    def run():
+        return simulate_runs(design.A, design.B, h, sch, X0, t_final, P=design.P)
+
+    t = timeit(run, repeats=repeats, warmup=1)
+    per = 1.0 / (N * steps)
+    return {"case": spec.name, "N": N, "steps": steps, "time": _stats(t),
+            "per_state_step": _stats(t, per), "per_state_step_s": t["median"] * per}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", "-o", default=str(ROOT / "out" / "bench.json"),
@@ -420,6 +441,8 @@ def main(argv=None) -> int:
                 bench_control(d6, 0.05, "chain n=6", N_ctrl, N_ctrl_naive, rep)]
         print("simulate ...", file=sys.stderr, flush=True)
         sim = bench_simulate(d_fxt, spec_fxt, steps, naive_steps, 3 if not q else 1)
+        print("Monte Carlo ...", file=sys.stderr, flush=True)
+        mc = bench_montecarlo(d3, spec_ft, 100 if q else 1000, 8.0, 2 if q else 5)
         print("certify ...", file=sys.stderr, flush=True)
         cer = bench_certify(d3, spec_ft.h, *cert, repeats=3 if not q else 1,
                             naive_step_s=ctrl[0]["naive_per_call_s"])
@@ -437,6 +460,8 @@ def main(argv=None) -> int:
                     TARGETS["control_one_us"], False),
         target_line(f"simulate {steps} steps paper_si_fxt consistent (s)", sim["time_s"],
                     TARGETS["simulate_s"], False),
+        target_line("Monte Carlo N=1000 paper_si_ft consistent, per state-step (µs)",
+                    mc["per_state_step_s"] * 1e6, TARGETS["montecarlo_state_step_us"], False),
     ]
     if "time_s" in cer:
         targets.append(target_line("certify 200×2000×10 (s)", cer["time_s"],
@@ -449,7 +474,7 @@ def main(argv=None) -> int:
                     "cpus": os.cpu_count(), "threads_pinned_to_1": pinned,
                     "loadavg_1_5_15": load_start, "loadavg_end": _loadavg()},
         "quick": q, "norm_one": one, "norm": norm, "control": ctrl, "simulate": sim,
-        "certify": cer, "design": des, "external_reference": EXTERNAL_REFERENCE,
+        "montecarlo": mc, "certify": cer, "design": des, "external_reference": EXTERNAL_REFERENCE,
         "targets": targets, "total_time_s": time.perf_counter() - t_start,
     }
     out = Path(args.out)
@@ -494,6 +519,12 @@ def print_table(r: dict) -> None:
     s = r["simulate"]
     rows.append((f"simulate {s['steps']} steps ({s['case']}, consistent)", _mmm(s["time"]),
                  fmt_t(s["naive_extrapolated_s"]) + " (extrap.)", f"{s['speedup']:.0f}×"))
+    mc = r.get("montecarlo")
+    if mc:
+        rows.append((f"Monte Carlo {mc['N']} runs × {mc['steps']} steps ({mc['case']}, "
+                     "consistent), per state-step", _mmm(mc["per_state_step"]),
+                     fmt_t(s["per_step_s"]) + " (1 run, per step)",
+                     f"{s['per_step_s'] / mc['per_state_step_s']:.0f}×"))
     c = r["certify"]
     if "time_s" in c:
         rows.append((f"certify {c['delta_points']}δ × {c['sphere_points']}v × k_max "

@@ -59,6 +59,8 @@ _EXPORTS: dict[str, str] = {
     "tune_design": "tune",
     "TuneResult": "tune",
     "run_tune": "app_tune",
+    "to_control": "interop",
+    "MissingExtraError": "errors",
 }
 
 __all__ = ["__version__", *_EXPORTS]

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 __all__ = [
     "HomdiscError",
+    "MissingExtraError",
     "SpecError",
     "DesignError",
     "AssumptionError",
@@ -45,6 +46,11 @@ class AssumptionError(DesignError):
 
 class OutputError(HomdiscError):
     """An output location cannot be used (not a directory, not writable, ...)."""
+
+
+class MissingExtraError(HomdiscError):
+    """An optional dependency (an extra: ``homdisc[verified]``, ``homdisc[control]``) is
+    not installed."""
 
 
 class FieldError(ValueError):

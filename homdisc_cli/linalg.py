@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from .errors import DesignError
+from .errors import DesignError, SpecError
 
 #: rank test of the controllability matrix: singular values below RANK_RTOL·σ_max (after
 #: scaling every column to unit norm) count as zero
@@ -242,17 +242,31 @@ def state_space(A, B=None) -> tuple[np.ndarray, np.ndarray]:
     -------
     (ndarray, ndarray)
         A (n, n) and B (n, m) as float arrays.
+
+    Raises
+    ------
+    SpecError
+        B missing for a matrix A, a discrete-time state-space object (``dt`` not 0 or
+        None: homdisc discretizes the continuous plant itself), or A not square.
     """
     if B is None:
         if not (hasattr(A, "A") and hasattr(A, "B")):
-            raise TypeError(
+            raise SpecError(
                 "B is missing: give the pair (A, B), or a state-space object with .A and .B "
                 "(e.g. control.ss(A, B, C, D))"
+            )
+        dt = getattr(A, "dt", 0)
+        # python-control: dt = 0 continuous, None unspecified, True or h > 0 discrete
+        if dt is not None and not (dt is False or (not isinstance(dt, bool) and dt == 0)):
+            raise SpecError(
+                f"dt: the state-space object is discrete-time (dt = {dt}); homdisc needs the "
+                "continuous plant x' = Ax + Bu (it discretizes it itself with the spec's h): "
+                "pass the system before control.c2d"
             )
         A, B = A.A, A.B
     A = np.asarray(A, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
-        raise ValueError(f"A: must be a square matrix, got shape {A.shape}")
+        raise SpecError(f"A: must be a square matrix, got shape {A.shape}")
     B = np.asarray(B, dtype=float)
     if B.ndim == 1:
         B = B.reshape(-1, 1)

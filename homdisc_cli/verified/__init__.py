@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from ..errors import HomdiscError
+from ..errors import HomdiscError, MissingExtraError
 
 __all__ = ["VerifiedReport", "verify_design", "require_flint", "MISSING_EXTRA", "DEFAULTS"]
 
@@ -34,10 +34,6 @@ MISSING_EXTRA = (
     "certify --verified needs python-flint (ball arithmetic): "
     "pip install 'homdisc[verified]'"
 )
-
-
-class MissingExtraError(HomdiscError):
-    """The optional dependency of --verified is not installed."""
 
 
 def require_flint():

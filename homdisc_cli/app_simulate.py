@@ -62,8 +62,8 @@ __all__ = [
 FORMATS = ("png", "pdf")
 EXPLICIT_VS_CONSISTENT = ("explicit", "consistent")
 METRIC_KEYS = (
-    "settling_time", "final_norm", "max_norm", "residual_amplitude", "diverged", "diverged_at",
-    "diverged_reason", "steps",
+    "settling_time", "final_norm", "max_norm", "residual_amplitude", "max_input", "diverged",
+    "diverged_at", "diverged_reason", "steps",
 )
 
 NOT_NILPOTENT_WARNING = (
@@ -319,7 +319,7 @@ def compute_simulate(
 
 #: the per-run metrics of runs_<scheme>.csv and summary.json → runs, in column order
 RUN_METRICS = ("settling_time", "time_to_unit_ball", "residual_amplitude", "max_norm",
-               "final_norm", "diverged_at")
+               "max_input", "final_norm", "diverged_at")
 
 
 # times are sample times k·h, written like the trajectories' t column

@@ -71,8 +71,8 @@ class RunsResult:
         (K+1, N) ‖x_k‖₂ of each run (NaN after a run stopped).
     metrics : dict
         (N,) arrays: ``settling_time``, ``time_to_unit_ball`` (NaN = none or not
-        applicable), ``final_norm``, ``max_norm``, ``residual_amplitude``, ``diverged``
-        (bool), ``diverged_at`` (NaN = no).
+        applicable), ``final_norm``, ``max_norm``, ``residual_amplitude``, ``max_input``,
+        ``diverged`` (bool), ``diverged_at`` (NaN = no).
     """
 
     name: str
@@ -296,6 +296,7 @@ def simulate_runs(
     Pm = None if P is None else np.asarray(P, dtype=float)
     alive = np.ones(N, dtype=bool)
     div_at = np.full(N, np.nan)
+    max_u = np.full(N, -np.inf)
     bound2 = float(divergence_bound) ** 2
     meas = None if measurement is None else _Noise(measurement, N, n, K + 1, h)
     p = n if E is None else E.shape[1]
@@ -355,6 +356,10 @@ def simulate_runs(
             if not np.any(alive):
                 break
             Xm = X if meas is None else X + meas.at(k)
+            if exact:  # the recorded input of the sampling-free loop: u(x_k + q_m)
+                Ua = np.abs(step(Xm)).max(axis=1)
+                upd = alive & np.isfinite(Ua)
+                max_u[upd] = np.maximum(max_u[upd], Ua[upd])
             if exact and pert is None and meas is None:
                 Xn = scheme.advance(h, X)
             elif exact:
@@ -378,6 +383,9 @@ def simulate_runs(
                 Xn, _ = rk4_interval(rhs, X, t[k], (t[k + 1] - t[k]) / M, M)
             else:
                 U = step(Xm)
+                Ua = np.abs(U).max(axis=1)
+                upd = alive & np.isfinite(Ua)
+                max_u[upd] = np.maximum(max_u[upd], Ua[upd])
                 Xn = X @ AhT + U @ BhT
                 if pert is not None:
                     Xn += pert.at(k) @ Gh.T if perturbation.held else w_sin[k]
@@ -395,6 +403,7 @@ def simulate_runs(
     if inside is not None:
         tub[inside >= 0] = t[inside[inside >= 0]]
     m["time_to_unit_ball"] = tub
+    m["max_input"] = np.where(np.isfinite(max_u), max_u, np.nan)
     return RunsResult(name=scheme.name, h=h, t=t, x0=np.array(X0, dtype=float).reshape(N, n),
                       norms=norms, metrics=m)
 
@@ -408,6 +417,7 @@ def _per_run(A, B, h, scheme, X0, t_final, pert, meas, tol, bound, E, P, t, prog
     diverged = np.zeros(N, dtype=bool)
     div_at = np.full(N, np.nan)
     tub = np.full(N, np.nan)
+    max_u = np.full(N, np.nan)
     for i in range(N):
         if progress is not None:
             progress(int(i * K / N), K)
@@ -423,6 +433,8 @@ def _per_run(A, B, h, scheme, X0, t_final, pert, meas, tol, bound, E, P, t, prog
         diverged[i] = r.diverged
         if r.diverged:
             div_at[i] = r.metrics["diverged_at"]
+        mu_i = r.metrics.get("max_input")
+        max_u[i] = np.nan if mu_i is None else mu_i
         if P is not None:
             with np.errstate(all="ignore"):
                 q = np.einsum("ij,jk,ik->i", r.x, np.asarray(P, dtype=float), r.x)
@@ -431,5 +443,5 @@ def _per_run(A, B, h, scheme, X0, t_final, pert, meas, tol, bound, E, P, t, prog
                 tub[i] = r.t[idx[0]]
     m = norm_metrics(t, norms, t_final, tol, diverged)
     m.pop("last")
-    m.update(diverged=diverged, diverged_at=div_at, time_to_unit_ball=tub)
+    m.update(diverged=diverged, diverged_at=div_at, time_to_unit_ball=tub, max_input=max_u)
     return RunsResult(name=scheme.name, h=h, t=t, x0=X0.copy(), norms=norms, metrics=m)

@@ -228,9 +228,12 @@ class SimulateRun(StageRun):
         return "divergence: " + ", ".join(s for s, d in self.diverged.items() if d)
 
     def report_fields(self) -> dict[str, Any]:
-        """``settling_time`` and ``diverged`` per scheme."""
+        """``settling_time``, ``residual_amplitude``, ``max_input`` and ``diverged`` per
+        scheme."""
         schemes = self.summary.get("schemes", {})
         return {
             "settling_time": {s: m.get("settling_time") for s, m in schemes.items()},
+            "residual_amplitude": {s: m.get("residual_amplitude") for s, m in schemes.items()},
+            "max_input": {s: m.get("max_input") for s, m in schemes.items()},
             "diverged": self.diverged,
         }

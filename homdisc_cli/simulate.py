@@ -201,6 +201,7 @@ def compute_metrics(
     diverged: bool = False,
     diverged_at: float | None = None,
     reason: str | None = None,
+    u: np.ndarray | None = None,
 ) -> dict:
     """The run metrics from the samples (t_k, x_k).
 
@@ -220,6 +221,8 @@ def compute_metrics(
         When it stopped.
     reason : str, optional
         Why it stopped.
+    u : ndarray, optional
+        (K_u, m) the inputs applied, for ``max_input``.
 
     Returns
     -------
@@ -232,12 +235,19 @@ def compute_metrics(
     - ``max_norm``: max_k ‖x_k‖₂;
     - ``residual_amplitude``: max ‖x_k‖₂ over samples with t_k ≥ 0.8 t_final
       (None if the run diverged);
+    - ``max_input``: max_k max_j |u_k,j| over the finite inputs (the actuator's peak; None
+      without ``u`` or without a finite input);
     - ``diverged``, ``diverged_at`` (time or None), ``diverged_reason`` (text or None).
     """
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     with np.errstate(over="ignore", invalid="ignore"):
         nr = norm2(x, axis=1)
+    max_input = None
+    if u is not None:
+        ua = np.abs(np.asarray(u, dtype=float))
+        ua = ua[np.isfinite(ua)]
+        max_input = float(ua.max()) if ua.size else None
     # a non-finite norm is a recorded value (NaN marks "not recorded" in norm_metrics)
     nr = np.where(np.isnan(nr), np.inf, nr)
     m = norm_metrics(t, nr[:, None], t_final, settle_tol, np.array([bool(diverged)]))
@@ -251,6 +261,7 @@ def compute_metrics(
         "final_norm": float(nr[-1]),
         "max_norm": _f(m["max_norm"]),
         "residual_amplitude": _f(m["residual_amplitude"]),
+        "max_input": max_input,
         "diverged": bool(diverged),
         "diverged_at": None if diverged_at is None else float(diverged_at),
         "diverged_reason": reason,
@@ -353,7 +364,7 @@ def simulate(
     xs, us, xms, dense, diverged_at, reason = run
     k_end = len(xs) - 1
     metrics = compute_metrics(t[: k_end + 1], xs, t_final, settle_tol, reason is not None,
-                              diverged_at, reason)
+                              diverged_at, reason, u=np.asarray(us, dtype=float).reshape(-1, m))
     t_dense = x_dense = None
     if J > 0:
         # samples interleaved with the J points inside each completed interval

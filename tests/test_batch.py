@@ -516,8 +516,20 @@ def test_shipped_configs_all_stages(tmp_path: Path):
     assert not any(c.find("failure") is not None or c.find("error") is not None for c in cases)
 
 
+@pytest.mark.parametrize("fname, count", [("guide_mu_rho.yaml", 12),
+                                          ("guide_h_noise.yaml", 9)])
+def test_guide_sweeps_expand(fname, count):
+    """The sweeps behind docs/guide.md expand to valid specs."""
+    from homdisc_cli.config import parse_spec
+
+    cases = B.make_cases([ROOT / "configs" / "sweeps" / fname])
+    assert len(cases) == count and all(c["error"] is None for c in cases)
+    for c in cases:
+        parse_spec(c["data"], source=c["source"])
+
+
 def test_shipped_sweep_config_expands():
-    cases = B.make_cases([ROOT / "configs" / "sweeps"])
+    cases = B.make_cases([ROOT / "configs" / "sweeps" / "chain3_mu_h.yaml"])
     names = [c["name"] for c in cases]
     assert len(names) == 6 and all(c["error"] is None for c in cases)
     assert names[0] == "chain3-sweep[mu=-0.5,h=0.05]"

@@ -1,7 +1,7 @@
 # A parameter sweep for `homdisc batch` (not run by `homdisc batch configs/`, which
 # does not recurse): triple integrator, SDP design, 3 values of mu × 2 sampling periods
 # = 6 cases named chain3-sweep[mu=-0.5,h=0.05], chain3-sweep[mu=-0.5,h=0.1], ...
-#   homdisc batch configs/sweeps/ -o out/sweep
+#   homdisc batch configs/sweeps/chain3_mu_h.yaml -o out/sweep
 # Syntax: docs/batch.md.
 name: chain3-sweep
 A: [[0, 1, 0], [0, 0, 1], [0, 0, 0]]

@@ -29,7 +29,8 @@ def _csv_cell(v: Any) -> str:
 
 
 def summary_csv(rows: list[dict[str, Any]]) -> str:
-    """``summary.csv``: one line per case; per-scheme settling time / divergence columns.
+    """``summary.csv``: one line per case; per-scheme settling time, divergence, residual
+    and input-peak columns.
 
     Parameters
     ----------
@@ -46,6 +47,7 @@ def summary_csv(rows: list[dict[str, Any]]) -> str:
     header = ["name", "status", "exit_code", "source", "params", "holds", "k_star",
               "kstar_margin", "k1_holds", "r_star"]
     header += [f"settling_{s}" for s in schemes] + [f"diverged_{s}" for s in schemes]
+    header += [f"residual_{s}" for s in schemes] + [f"max_input_{s}" for s in schemes]
     header += ["wall_time_s", "error", "verdict"]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -56,6 +58,8 @@ def summary_csv(rows: list[dict[str, Any]]) -> str:
                 r.get("params") or None, r.get("holds"), r.get("k_star"),
                 r.get("kstar_margin"), r.get("k1_holds"), r.get("r_star")]
         line += [st.get(s) for s in schemes] + [dv.get(s) for s in schemes]
+        rs, mi = r.get("residual_amplitude") or {}, r.get("max_input") or {}
+        line += [rs.get(s) for s in schemes] + [mi.get(s) for s in schemes]
         line += [r.get("wall_time_s"), r.get("error") or r.get("failure"), r.get("verdict")]
         w.writerow([_csv_cell(v) for v in line])
     return buf.getvalue()

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import SpecError
+
 __all__ = [
     "load_spec",
     "design",
@@ -97,7 +99,63 @@ def _as_list(overrides) -> list[str]:
     return [str(o) for o in overrides]
 
 
+def spec_of_design(design: Any, h: float | None = None, x0: Any = None,
+                   t_final: float | None = None, name: str = "design") -> dict[str, Any]:
+    """A spec dict that reproduces a single-input design (its A, B, μ, ρ and the solution
+    X, Y of the linear matrix inequality (10)), so that :func:`certify` and
+    :func:`simulate` can take a ``Design`` object.
+
+    Parameters
+    ----------
+    design : Design
+        A single-input design (:func:`design`, :func:`homdisc_cli.design_controller`).
+    h : float, optional
+        Sampling period; default ĥ = 1/(|μ|ρn), the time unit of the certificate (the
+        certificate itself does not depend on h; h only places x0 under ``at_h``).
+    x0 : array_like, optional
+        Initial state (adds a ``simulation`` section with ``t_final``).
+    t_final : float, optional
+        Horizon (with ``x0``).
+    name : str, optional
+        The spec's name.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    SpecError
+        A multi-input design (give its spec instead), or x0 without t_final.
+    """
+    if hasattr(design, "designs"):
+        raise SpecError("a multi-input design object cannot be turned into a spec: give "
+                        "the spec (or the directory written by `homdisc design`) instead")
+    mu, rho, n = float(design.mu), float(design.rho), int(design.n)
+    data: dict[str, Any] = {
+        "name": name, "A": np.asarray(design.A).tolist(), "B": np.asarray(design.B).tolist(),
+        "mu": mu, "rho": rho,
+        "h": float(h) if h is not None else 1.0 / (abs(mu) * rho * n),
+        "design": {"X": np.asarray(design.X).tolist(), "Y": np.asarray(design.Y).tolist()},
+    }
+    if x0 is not None or t_final is not None:
+        if x0 is None or t_final is None:
+            raise SpecError("x0 and t_final: give both to simulate a design object")
+        data["simulation"] = {"x0": np.asarray(x0, dtype=float).reshape(-1).tolist(),
+                              "t_final": float(t_final)}
+    return data
+
+
+def _is_design(obj: Any) -> bool:
+    from .design import Design
+    from .multi import MultiDesign
+
+    return isinstance(obj, (Design, MultiDesign))
+
+
 def _spec(spec: Any, gains: Any = None):
+    if _is_design(spec):
+        spec = spec_of_design(spec)
     s = load_spec(spec)
     if gains is not None:
         from .frozen import apply_gains
@@ -176,7 +234,20 @@ class CertifyResult:
     Attributes
     ----------
     holds : bool
-        True when the consistency condition holds on the grid (evidence, not a proof).
+        True when the consistency condition holds on the grid and at the points refined
+        off it (evidence, not a proof).
+    verdict : str
+        The one-sentence verdict of ``certificate.json``.
+    kstar : int or None (list for a multi-input spec, one per block)
+        The smallest k with max ‖Θ_k(δ,v)v‖_d < 1 on the grid (None: none up to k_max).
+    worst : float or None (list per block)
+        max ‖Θ_{k*}(δ,v)v‖_d over the grid and the refined points (below 1 when it holds).
+    margin : float or None (list per block)
+        The normalized margin: min (1 − ‖Θ_{k*}(δ,v)v‖_d)/δ (k* = 1: min λ_min(Δ(δ))/δ),
+        which does not depend on the grid's smallest δ.
+    refined : dict or None (list per block)
+        ``{k, worst, delta, v}``: the largest ‖Θ_k v‖_d found by local maximization off
+        the grid.
     certificate : dict
         The content of ``certificate.json``.
     certs : list of Certificate
@@ -184,11 +255,24 @@ class CertifyResult:
         and the worst ‖Θ_k(δ,v)v‖_d per k.
     """
 
+    #: figure names accepted by :meth:`plot` (the file stems of ``homdisc certify``)
+    PLOTS = ("lambda_min", "theta_worst")
+
     def __init__(self, run: Any):
         self._run = run
         self.certificate: dict[str, Any] = run.certificate
         self.certs = run.certs
         self.name = run.name
+
+    @property
+    def parts(self) -> list[dict[str, Any]]:
+        """The per-block certificate dicts (one for a single-input spec)."""
+        c = self.certificate
+        return list(c["blocks"]) if c.get("multi_input") else [c]
+
+    def _kstar_field(self, key: str) -> Any:
+        vals = [(p.get("kstar") or {}).get(key) for p in self.parts]
+        return vals[0] if len(vals) == 1 else vals
 
     @property
     def holds(self) -> bool:
@@ -198,29 +282,59 @@ class CertifyResult:
     def verdict(self) -> str:
         return str(self.certificate.get("verdict"))
 
-    def plot(self, which: str = "lambda_min", block: int = 0):
-        """A matplotlib Figure: ``which`` = "lambda_min" (the k* = 1 test) or "theta"
-        (worst ‖Θ_k(δ,v)v‖_d per k); ``block`` selects the block of a multi-input spec."""
-        from .certify_plots import lambda_min_figure, theta_figure
+    @property
+    def kstar(self) -> Any:
+        return self._kstar_field("found")
 
+    @property
+    def worst(self) -> Any:
+        return self._kstar_field("worst")
+
+    @property
+    def margin(self) -> Any:
+        return self._kstar_field("margin")
+
+    @property
+    def refined(self) -> Any:
+        return self._kstar_field("refined")
+
+    def plot(self, which: str = "lambda_min", block: int = 0):
+        """A matplotlib Figure, as the file of ``homdisc certify`` with the same stem.
+
+        Parameters
+        ----------
+        which : str
+            ``lambda_min`` (the k* = 1 test, λ_min(Δ(δ))) or ``theta_worst`` (worst
+            ‖Θ_k(δ,v)v‖_d per k; ``theta`` is accepted too).
+        block : int
+            The block of a multi-input spec.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from .certify_plots import lambda_min_figure, theta_figure
+        from .registry import check_name
+
+        which = "theta_worst" if which == "theta" else which
+        check_name(which, self.PLOTS, "figure", field="which")
         cert = self.certs[block]
-        part = self.certificate["blocks"][block] if self.certificate.get("multi_input") \
-            else self.certificate
+        part = self.parts[block]
         at_h = part.get("at_h") or {}
         h, xd = at_h.get("h"), at_h.get("x0_delta")
         if which == "lambda_min":
             return lambda_min_figure(cert, self.name, h, xd)
-        if which == "theta":
-            return theta_figure(cert, self.name, h, xd)
-        raise ValueError(f"which: use 'lambda_min' or 'theta', got {which!r}")
+        return theta_figure(cert, self.name, h, xd)
 
     def __repr__(self) -> str:
-        return f"CertifyResult({self.name!r}, holds={self.holds})"
+        return (f"CertifyResult({self.name!r}, holds={self.holds}, kstar={self.kstar}, "
+                f"worst={self.worst}, margin={self.margin})")
 
 
 def certify(spec: Any, *, gains: Any = None, delta_points: int | None = None,
             sphere_points: int | None = None, k_max: int | None = None,
-            seed: int | None = None, progress: bool = False) -> CertifyResult:
+            seed: int | None = None, progress: bool = False,
+            h: float | None = None) -> CertifyResult:
     """Certify the consistent discretization of a spec (Theorem 5 of the paper).
 
     A certified design is consistent for every sampling period h > 0: by homogeneity a
@@ -230,9 +344,13 @@ def certify(spec: Any, *, gains: Any = None, delta_points: int | None = None,
 
     Parameters
     ----------
-    spec : spec file, design directory, dict or Spec
+    spec : spec file, design directory, dict, Spec or Design
+        A ``Design`` object (single input) is certified as it is (see
+        :func:`spec_of_design`; the spec's h is then ĥ unless ``h`` is given).
     gains : path to a gains.json, optional
         Use this frozen design (checked against the spec's A, B, μ, ρ and the LMI).
+    h : float, optional
+        Sampling period for a ``Design`` object (only places x0 under ``at_h``).
     delta_points, sphere_points, k_max, seed : int, optional
         Override the spec's ``certify:`` section.
     progress : bool
@@ -244,6 +362,8 @@ def certify(spec: Any, *, gains: Any = None, delta_points: int | None = None,
     """
     from .app_certify import compute_certify
 
+    if _is_design(spec):
+        spec = spec_of_design(spec, h=h)
     s = _spec(spec, gains)
     run = compute_certify(s, delta_points, sphere_points, k_max, seed, progress)
     return CertifyResult(run)
@@ -324,13 +444,14 @@ class Simulations(dict):
 def simulate(spec: Any, schemes: str | Sequence[str] | None = None, *, gains: Any = None,
              t_final: float | None = None, intersample: int | None = None,
              overrides: Sequence[str] | Mapping[str, Any] | None = None,
-             runs: int | None = None):
+             runs: int | None = None, h: float | None = None, x0: Any = None):
     """Simulate the sampled-time schemes of a spec.
 
     Parameters
     ----------
-    spec : spec file, design directory, dict or Spec
-        Needs a ``simulation:`` section (x0, t_final).
+    spec : spec file, design directory, dict, Spec or Design
+        Needs a ``simulation:`` section (x0, t_final); a ``Design`` object needs ``h``,
+        ``x0`` and ``t_final``.
     schemes : str or list of str, optional
         One scheme name (explicit, full, consistent, semi_implicit, continuous), a list,
         or a comma list "explicit,consistent"; default: the spec's simulation.schemes.
@@ -347,6 +468,10 @@ def simulate(spec: Any, schemes: str | Sequence[str] | None = None, *, gains: An
         ``.runs`` is then a :class:`homdisc_cli.montecarlo.RunsResult` (per-run metrics,
         ``bands()``, ``distribution(key)``), and ``.summary["runs"]`` holds the
         percentiles.
+    h : float, optional
+        Sampling period (a ``Design`` object only).
+    x0 : array_like, optional
+        Initial state (a ``Design`` object only).
 
     Returns
     -------
@@ -363,6 +488,10 @@ def simulate(spec: Any, schemes: str | Sequence[str] | None = None, *, gains: An
     """
     from .app_simulate import compute_simulate
 
+    if _is_design(spec):
+        if h is None:
+            raise SpecError("h: give the sampling period to simulate a design object")
+        spec = spec_of_design(spec, h=h, x0=x0, t_final=t_final)
     s = _spec(load_spec(spec, overrides) if overrides else spec, gains)
     single = isinstance(schemes, str) and "," not in schemes
     names = _names(schemes)

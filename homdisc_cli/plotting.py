@@ -143,6 +143,10 @@ def overlay_figure(
         if met.get("diverged"):
             td = met.get("diverged_at")
             ax[2].axvline(float(r.t[-1]) if td is None else td, color=_DIVERGED, lw=1.2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        all_norms = np.concatenate([norm2(r.x, axis=1) for r in results]) if results else []
+    _norm_limits(ax[2], np.where(np.asarray(all_norms) <= PLOT_MAX, all_norms, np.nan),
+                 settle_tol, True)
     ax[2].axhline(settle_tol, color="0.5", lw=0.7, ls=":", label=f"tol {settle_tol:.0e}")
     calm = [r for r in results if not r.diverged]
     if calm and len(calm) < len(results):  # a diverged scheme would flatten the others
@@ -166,6 +170,29 @@ def overlay_figure(
     if title:
         fig.suptitle(title + " (all schemes on shared axes; dashed verticals: settling times)")
     return fig
+
+
+def _norm_limits(a, values, tol: float, settled: bool) -> bool:
+    """The y range of a log-scale norm panel (the one rule for every figure): from a decade
+    below min(values, tol) -- but never below 1e−6·tol, so that rounding-level residues of
+    a dead-beat tail (1e−300) run off the bottom instead of compressing the rest -- to a
+    decade above the largest finite value. Returns whether the settling line belongs on the
+    panel (some run settled or came within 100·tol)."""
+    v = np.asarray(values, dtype=float)
+    finite = v[np.isfinite(v) & (v > 0)]
+    show_tol = bool(settled)
+    if finite.size:
+        fmin = float(finite.min())
+        show_tol = show_tol or fmin < 100.0 * tol
+        lo = min(fmin, tol) / 10.0 if show_tol else fmin / 10.0
+        lo = max(lo, tol * 1e-6, 1e-300)
+        big = 1e280  # matplotlib's log-axis margins overflow near the float maximum
+        hi = min(float(finite.max()), big / 10.0) * 10.0
+        with np.errstate(over="ignore"):
+            a.set_ylim(lo, min(max(hi, lo * 100), big))
+    else:  # ‖x_k‖ = 0 throughout (x0 = 0): nothing to draw on a log axis
+        a.set_ylim(tol * 1e-3, 1.0)
+    return show_tol
 
 
 def _outside_legend(a) -> None:
@@ -236,21 +263,7 @@ def _column(ax, r, hn, tol, legend: bool = True):
     a.set_ylabel("norm (log scale)")
     a.grid(alpha=0.3, which="both")
     st = met.get("settling_time")
-    finite = pos[np.isfinite(pos)]
-    show_tol = st is not None
-    if finite.size:
-        fmin = float(finite.min())
-        show_tol = show_tol or fmin < 100.0 * tol
-        # values far below the settling threshold (rounding-level residues of a dead-beat
-        # tail) run off the bottom of the axis instead of compressing the rest
-        lo = min(fmin, tol) / 10.0 if show_tol else fmin / 10.0
-        lo = max(lo, tol * 1e-6, 1e-300)
-        big = 1e280  # matplotlib's log-axis margins overflow near the float maximum
-        hi = min(float(finite.max()), big / 10.0) * 10.0
-        with np.errstate(over="ignore"):
-            a.set_ylim(lo, min(max(hi, lo * 100), big))
-    else:  # ‖x_k‖ = 0 throughout (x0 = 0): nothing to draw on a log axis
-        a.set_ylim(tol * 1e-3, 1.0)
+    show_tol = _norm_limits(a, pos, tol, st is not None)
     if show_tol:
         a.axhline(tol, color="0.5", lw=0.7, ls=":", label=f"tol {tol:.0e}")
     if legend:

@@ -38,8 +38,8 @@ __all__ = [
 #: Implemented by ``sampling.make_scheme`` (single input) and ``multi.make_multi_scheme``.
 SCHEME_TITLES: dict[str, str] = {
     "explicit": "explicit: u(x_k) held over each sample",
-    "full": "full consistent scheme (blocks of n samples)",
-    "consistent": "consistent scheme (reduced, every sample)",
+    "full": "full consistent scheme: n inputs per block of n samples",
+    "consistent": "consistent scheme: last row of the full one, every sample",
     "semi_implicit": "semi-implicit comparator",
     "continuous": "continuous time (no sampling)",
 }

@@ -305,7 +305,8 @@ def theory_lines(summary: Mapping[str, Any]) -> list[str]:
                 f"theory ({who}continuous loop, Theorem 3): settles exactly at T(x0) = "
                 f"‖x0‖_d^(−μ)/(−μρ) = {num(p.get('settling_time'), '.4g')} s "
                 f"(‖x0‖_d = {num(p.get('hnorm_x0'), '.4g')})"
-                + ("; couplings from later blocks can delay it" if who else "")
+                + ("; couplings from later blocks can delay it"
+                   if who and i < len(parts) - 1 else "")
             )
         else:
             out.append(

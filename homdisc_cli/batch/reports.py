@@ -45,7 +45,7 @@ def summary_csv(rows: list[dict[str, Any]]) -> str:
 
     schemes = _schemes_in(rows)
     header = ["name", "status", "exit_code", "source", "params", "holds", "k_star",
-              "kstar_margin", "k1_holds", "r_star"]
+              "kstar_worst", "kstar_margin", "k1_holds", "r_star"]
     header += [f"settling_{s}" for s in schemes] + [f"diverged_{s}" for s in schemes]
     header += [f"residual_{s}" for s in schemes] + [f"max_input_{s}" for s in schemes]
     header += ["wall_time_s", "error", "verdict"]
@@ -56,7 +56,8 @@ def summary_csv(rows: list[dict[str, Any]]) -> str:
         st, dv = r.get("settling_time") or {}, r.get("diverged") or {}
         line = [r.get("name"), r.get("status"), r.get("exit_code"), r.get("source"),
                 r.get("params") or None, r.get("holds"), r.get("k_star"),
-                r.get("kstar_margin"), r.get("k1_holds"), r.get("r_star")]
+                r.get("kstar_worst"), r.get("kstar_margin"), r.get("k1_holds"),
+                r.get("r_star")]
         line += [st.get(s) for s in schemes] + [dv.get(s) for s in schemes]
         rs, mi = r.get("residual_amplitude") or {}, r.get("max_input") or {}
         line += [rs.get(s) for s in schemes] + [mi.get(s) for s in schemes]

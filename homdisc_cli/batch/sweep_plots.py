@@ -12,10 +12,15 @@ __all__ = ["sweep_figures", "sweep_metrics"]
 
 _METRICS = (
     ("k_star", "k* found (certify)"),
-    ("kstar_margin", "worst ‖Θ_k* v‖_d (certify, < 1 wanted)"),
+    ("kstar_worst", "worst ‖Θ_k* v‖_d (certify, < 1 wanted)"),
+    ("kstar_margin", "normalized margin (certify, > 0 wanted)"),
     ("r_star", "r* (certify)"),
     ("lmi_residual", "LMI residual (design)"),
 )
+
+
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X")
+_STYLES = ("-", "--", ":", "-.")
 
 
 def _num(v: Any) -> float | None:
@@ -76,16 +81,25 @@ def sweep_figures(rows: list[dict[str, Any]]) -> list[tuple[str, Any]]:
         fig = Figure(figsize=(4.4 * ncol + 1.8, 3.2 * nrow + 0.6), layout="constrained")
         axes = fig.subplots(nrow, ncol, squeeze=False)
         for ax, (key, label) in zip(axes.flat, metrics, strict=False):
-            for gkey, grp in groups.items():
+            for gi, (gkey, grp) in enumerate(groups.items()):
                 grp = sorted(grp, key=lambda r: float(r["params"][p]))
                 xs = [float(r["params"][p]) for r in grp]
                 ys = [_value(r, key) for r in grp]
                 ys = [math.nan if y is None else y for y in ys]
                 name = ", ".join(f"{q} = {v}" for q, v in gkey) or "all cases"
-                ax.plot(xs, ys, "o-", ms=4, lw=1.0, label=name)
-                bad = [x for x, r in zip(xs, grp, strict=True) if r.get("status") != "ok"]
-                if bad:
-                    ax.plot(bad, [0.0] * len(bad), "x", color="tab:red")
+                # lines that coincide stay visible: open markers of decreasing size and a
+                # line style per group, drawn from the largest marker down
+                ax.plot(xs, ys, ls=_STYLES[gi % len(_STYLES)],
+                        marker=_MARKERS[gi % len(_MARKERS)], mfc="none",
+                        ms=max(3.0, 8.0 - 1.2 * gi), lw=1.0, label=name, zorder=2 + gi)
+                bad = [(x, y) for x, y, r in zip(xs, ys, grp, strict=True)
+                       if r.get("status") != "ok"]
+                for x, y in bad:  # at its value when it has one, else on the bottom edge
+                    if math.isnan(y):
+                        ax.plot([x], [0.0], "x", color="tab:red", ms=7, clip_on=False,
+                                transform=ax.get_xaxis_transform(), zorder=10)
+                    else:
+                        ax.plot([x], [y], "x", color="tab:red", ms=7, zorder=10)
             if all(_value(r, key) is None for g in groups.values() for r in g):
                 ax.text(0.5, 0.5, "no value in any case\n(e.g. never settled)",
                         transform=ax.transAxes, ha="center", va="center", fontsize=9)
@@ -101,7 +115,8 @@ def sweep_figures(rows: list[dict[str, Any]]) -> list[tuple[str, Any]]:
             fig.legend(handles, labels, loc="outside right upper", fontsize=8, frameon=False)
         fig.suptitle(f"sweep over {p}: each metric against {p}"
                      + (f" (one line per {', '.join(others)})" if others and len(groups) > 1
-                        else "") + "; red x: case failed or errored", fontsize=10)
+                        else "") + "; red x: case failed or errored (on the bottom edge when it has no value)",
+                     fontsize=10)
         safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", p)
         figs.append((f"sweep_{safe}.png", fig))
     return figs

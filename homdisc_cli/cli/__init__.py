@@ -66,6 +66,7 @@ app = typer.Typer(
     name="homdisc",
     no_args_is_help=True,
     add_completion=False,
+    rich_markup_mode="markdown",
     pretty_exceptions_enable=False,
     help=(
         "Consistent discretization of finite/fixed-time homogeneous controllers "

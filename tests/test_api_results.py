@@ -4,11 +4,10 @@ file stem, Design objects accepted by certify and simulate)."""
 from __future__ import annotations
 
 import pytest
+from conftest import CONFIGS
 
 import homdisc_cli as hd
 from homdisc_cli.errors import SpecError
-
-from conftest import CONFIGS
 
 REMARK = CONFIGS / "paper_remark_n2.yaml"
 

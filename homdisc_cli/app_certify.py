@@ -35,7 +35,7 @@ import numpy as np
 from . import multi
 from .errors import HomdiscError
 from .homogeneity import delta_of_hnorm, hnorm_of_delta
-from .output import OutputDir
+from .output import OutputDir, spec_inputs
 from .provenance import run_metadata
 from .runs import CertifyRun
 
@@ -378,7 +378,8 @@ def run_certify(
         Bad input, or a plant outside Assumptions 1–2, or python-flint missing with
         ``verified`` (the CLI maps it to exit 2).
     """
-    od = OutputDir(out_dir, command=COMMAND) if out_dir is not None else None
+    od = (OutputDir(out_dir, command=COMMAND, inputs=spec_inputs(spec))
+          if out_dir is not None else None)
     run = compute_certify(spec, delta_points, sphere_points, k_max, seed, progress,
                           verified=verified, allow_large=allow_large, out_dir=out_dir)
     if od is not None:

@@ -15,7 +15,7 @@ from typing import Any
 
 from .config import FROZEN_SPEC
 from .frozen import frozen_spec_data
-from .output import OutputDir, yaml_text
+from .output import OutputDir, spec_inputs, yaml_text
 from .provenance import run_metadata
 from .runs import DesignRun
 
@@ -125,7 +125,8 @@ def run_design(spec: Any, out_dir: str | Path | None, allow_large: bool = False
     HomdiscError
         When the design cannot be done (the CLI maps it to exit 2).
     """
-    od = OutputDir(out_dir, command=COMMAND) if out_dir is not None else None
+    od = (OutputDir(out_dir, command=COMMAND, inputs=spec_inputs(spec))
+          if out_dir is not None else None)
     run = compute_design(spec, allow_large=allow_large, out_dir=out_dir)
     if od is not None:
         od.json("gains.json", run.summary)

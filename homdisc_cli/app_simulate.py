@@ -33,7 +33,7 @@ from . import multi
 from .errors import SpecError
 from .homogeneity import fixed_time_bound, settling_time, time_to_level
 from .noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
-from .output import OutputDir
+from .output import OutputDir, spec_inputs
 from .provenance import run_metadata
 from .registry import SAMPLER_SCHEMES, SCHEMES, check_name
 from .runs import SimulateRun
@@ -409,7 +409,8 @@ def run_simulate(
     fmt = str(fmt).lower()
     if fmt not in FORMATS:
         raise SpecError(f"--format: must be one of {', '.join(FORMATS)} (got {fmt!r})")
-    od = OutputDir(out_dir, command=COMMAND) if out_dir is not None else None
+    od = (OutputDir(out_dir, command=COMMAND, inputs=spec_inputs(spec))
+          if out_dir is not None else None)
     run = compute_simulate(spec, schemes=schemes, intersample=intersample, t_final=t_final,
                            explicit_vs_consistent=explicit_vs_consistent,
                            allow_large=allow_large, out_dir=out_dir, progress=progress)

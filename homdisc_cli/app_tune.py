@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from .errors import HomdiscError
-from .output import OutputDir
+from .output import OutputDir, spec_inputs
 
 __all__ = ["run_tune", "compute_tune", "tune_kwargs"]
 
@@ -193,10 +193,17 @@ def run_tune(spec: Any, out_dir: str | Path | None, budget: float | None = None,
     from .app_certify import stage_files
     from .output import yaml_text
 
-    res = compute_tune(spec, budget, progress)
+    # the output directory is checked (and locked) before the search starts
+    od = OutputDir(out_dir, command="tune", inputs=spec_inputs(spec)) if out_dir is not None \
+        else None
+    try:
+        res = compute_tune(spec, budget, progress)
+    except BaseException:
+        if od is not None:
+            od.close()
+        raise
     run = res["run"]
-    if out_dir is not None:
-        od = OutputDir(out_dir)
+    if od is not None:
         head = ("# written by `homdisc tune`: the input spec with the tuned mu, rho and "
                 "design X, Y\n")
         od.text("tuned.yaml", head + yaml_text(res["raw"]))

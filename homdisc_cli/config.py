@@ -352,6 +352,10 @@ class TuneSpec(BaseModel):
         return [float(v[0]), float(v[1])]
 
 
+#: longest accepted ``name`` (it becomes a folder name and a report label)
+MAX_NAME_CHARS = 200
+
+
 class Spec(BaseModel):
     """A homdisc spec (docs/spec.md)."""
 
@@ -373,6 +377,19 @@ class Spec(BaseModel):
     tune: TuneSpec | None = Field(None, description="homdisc tune: search ranges and budget")
 
     _source: str = PrivateAttr("<spec>")
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, v: str | None) -> str | None:
+        # the name reaches reports (junit.xml), folder names and the terminal
+        if v is None:
+            return v
+        if len(v) > MAX_NAME_CHARS:
+            raise ValueError(f"at most {MAX_NAME_CHARS} characters, got {len(v)}")
+        bad = next((c for c in v if ord(c) < 32 or 127 <= ord(c) < 160), None)
+        if bad is not None:
+            raise ValueError(f"control character {bad!r} is not allowed in a name")
+        return v
     _sha256: str | None = PrivateAttr(None)
     _overrides: list[str] = PrivateAttr(default_factory=list)
     _gains_file: str | None = PrivateAttr(None)

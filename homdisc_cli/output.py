@@ -31,6 +31,8 @@ import yaml
 from .errors import OutputError
 
 __all__ = [
+    "safe_name",
+    "spec_inputs",
     "OutputDir",
     "OutputError",
     "atomic_path",
@@ -286,32 +288,51 @@ def write_csv(path: str | Path, header: str | Sequence[str], rows: Any, fmt: str
 
 
 # ----------------------------------------------------------------------------
-# staged output directory: lock, build aside, swap in, manifest
+# staged output directory: lock, stage inside OUT, journal, move in place, manifest
+#
+# Layout while a command writes OUT (all hidden names are reserved):
+#   OUT/.homdisc-stage/...        the new files, written before anything in OUT changes
+#   OUT/.homdisc-journal.json     written atomically once the stage is complete: the commit
+#                                 point. It lists the files to move in, the stale files to
+#                                 remove and the new manifest. Moving in is idempotent, so
+#                                 after a crash (kill -9) the next run on OUT finishes it.
+# A stage without a journal is an unfinished run: the next run removes it (the previous
+# results were never touched). Files homdisc did not write are never moved or deleted.
 
 #: hidden file in every output directory: which files each command wrote there last
 MANIFEST = ".homdisc-manifest.json"
+STAGE = ".homdisc-stage"
+JOURNAL = ".homdisc-journal.json"
+_RESERVED = (MANIFEST, STAGE, JOURNAL)
 _LOCK_SUFFIX = ".homdisc-lock"
-_NEW_TAG = ".homdisc-new-"
-_OLD_TAG = ".homdisc-old-"
+_MANIFEST_MAX_BYTES = 64 * 1024 * 1024
 
 # locks held by this process: lock path -> [fd, count] (re-entrant within a process, so
 # that the stages of one batch case can write the same directory one after the other)
 _HELD: dict[str, list[int]] = {}
 
 
-def _nearest_existing(path: Path) -> Path:
-    p = path.parent
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    return p
+def _lock_dir() -> Path:
+    """A private folder for the lock files (``$TMPDIR/homdisc-locks-<uid>``): a fixed place,
+    so the lock of an output directory does not move when the directory is created."""
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    d = Path(tempfile.gettempdir()) / f"homdisc-locks-{uid}"
+    with contextlib.suppress(FileExistsError):
+        os.mkdir(d, 0o700)
+    st = os.lstat(d)
+    import stat as _stat
+
+    if not _stat.S_ISDIR(st.st_mode) or (hasattr(os, "getuid") and st.st_uid != uid):
+        raise OutputError(f"{d}: lock folder is not a private directory of this user")
+    return d
 
 
 def _lock_path(target: Path) -> Path:
-    """Lock file of ``target``: a hidden file in the nearest existing ancestor directory
-    (outside ``target``, which is swapped; nothing is created on the way)."""
-    base = _nearest_existing(target)
-    rel = target.relative_to(base).as_posix().replace("/", "%")
-    return base / f".{rel}{_LOCK_SUFFIX}"
+    """Lock file of ``target`` (an absolute, symlink-resolved path), keyed on that path."""
+    import hashlib
+
+    key = hashlib.sha256(os.fsencode(str(target))).hexdigest()[:32]
+    return _lock_dir() / f"{key}{_LOCK_SUFFIX}"
 
 
 def _acquire(lock: Path, target: Path) -> None:
@@ -323,18 +344,18 @@ def _acquire(lock: Path, target: Path) -> None:
         return
     for _ in range(20):
         try:
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o600)
         except OSError as e:
             raise OutputError(
-                f"{target}: cannot use as output directory: {e.strerror or e} ({lock.parent})"
+                f"{target}: cannot lock the output directory: {e.strerror or e}"
             ) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
             raise OutputError(
-                f"{target}: another homdisc run is writing this output directory (lock "
-                f"{lock}); wait for it to finish or choose another --out"
+                f"{target}: another homdisc run is writing this output directory; wait for "
+                "it to finish or choose another --out"
             ) from None
         try:  # the holder before us may have unlinked the file after we opened it
             same = os.fstat(fd).st_ino == os.stat(lock).st_ino
@@ -344,7 +365,7 @@ def _acquire(lock: Path, target: Path) -> None:
             _HELD[key] = [fd, 1]
             return
         os.close(fd)
-    raise OutputError(f"{target}: cannot lock the output directory ({lock})")
+    raise OutputError(f"{target}: cannot lock the output directory")
 
 
 def _release(lock: Path) -> None:
@@ -362,131 +383,270 @@ def _release(lock: Path) -> None:
         os.close(held[0])
 
 
+def safe_name(name: Any) -> str | None:
+    """``name`` as a relative POSIX path of plain components inside a directory, or None
+    when it is not one (absolute, ``..``, ``.``, empty parts, backslashes, NUL, control
+    characters). Manifest and journal entries are untrusted and go through this."""
+    if not isinstance(name, str) or not name or len(name) > 4096:
+        return None
+    if name.startswith("/") or "\\" in name or any(ord(c) < 32 or ord(c) == 127 for c in name):
+        return None
+    parts = name.split("/")
+    if any(p in ("", ".", "..") for p in parts):
+        return None
+    return name
+
+
+def _read_json_file(path: Path) -> Any:
+    """JSON content of a regular file (never through a symlink; size-capped), else None."""
+    import stat as _stat
+
+    try:
+        flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | getattr(os, "O_NONBLOCK", 0)
+        fd = os.open(path, flags)
+    except OSError:
+        return None
+    try:
+        st = os.fstat(fd)
+        if not _stat.S_ISREG(st.st_mode) or st.st_size > _MANIFEST_MAX_BYTES:
+            return None
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            raw = f.read(_MANIFEST_MAX_BYTES + 1)
+        return json.loads(raw.decode("utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None
+    finally:
+        os.close(fd)
+
+
 def read_manifest(directory: str | Path) -> dict[str, list[str]]:
     """``{command: [relative file names]}`` of the manifest in ``directory`` ({} if none
-    or unreadable)."""
-    try:
-        data = json.loads((Path(directory) / MANIFEST).read_text(encoding="utf-8"))
-        files = data.get("files", {})
-        return {str(k): [str(f) for f in v] for k, v in files.items() if isinstance(v, list)}
-    except (OSError, ValueError, AttributeError):
+    or unreadable). Entries that are not plain relative names inside the directory are
+    dropped: a manifest is untrusted input."""
+    data = _read_json_file(Path(directory) / MANIFEST)
+    files = data.get("files", {}) if isinstance(data, dict) else {}
+    if not isinstance(files, dict):
         return {}
+    out: dict[str, list[str]] = {}
+    for k, v in files.items():
+        if isinstance(v, list):
+            out[str(k)] = [s for s in (safe_name(f) for f in v) if s is not None]
+    return out
 
 
-@contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
-    """Hold SIGINT/SIGTERM/SIGHUP back while the directories are swapped (main thread)."""
-    import signal
-    import threading
-
-    sigs = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+def _lstat(p: Path) -> os.stat_result | None:
     try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        return os.lstat(p)
+    except FileNotFoundError:
+        return None
+    except NotADirectoryError:
+        return None
 
 
-def _exchange(a: Path, b: Path) -> bool:
-    """Atomically exchange two directory entries (Linux ``renameat2(RENAME_EXCHANGE)``);
-    False when the system cannot."""
-    import ctypes
-    import ctypes.util
-    import sys
+def _walk_inside(root: Path, name: str) -> tuple[str, Path] | None:
+    """Check ``root/name`` without following symlinks: returns None when every parent
+    folder is a real directory (or missing) and the entry itself is missing or a regular
+    file; else ``(what, path)`` of the first obstacle."""
+    import stat as _stat
 
-    if not sys.platform.startswith("linux"):
+    parts = name.split("/")
+    p = root
+    for i, part in enumerate(parts):
+        p = p / part
+        st = _lstat(p)
+        if st is None:
+            return None
+        last = i == len(parts) - 1
+        if _stat.S_ISLNK(st.st_mode):
+            return ("is a symbolic link", p)
+        if last:
+            if _stat.S_ISDIR(st.st_mode):
+                return ("is a directory", p)
+            if not _stat.S_ISREG(st.st_mode):
+                return ("is not a regular file", p)
+        elif not _stat.S_ISDIR(st.st_mode):
+            return ("is a file where a folder is needed", p)
+    return None
+
+
+def _regular_file_inside(root: Path, name: str) -> bool:
+    """True if ``root/name`` exists and is a regular file reached without symlinks."""
+    import stat as _stat
+
+    if _walk_inside(root, name) is not None:
         return False
+    st = _lstat(root / name)
+    return st is not None and _stat.S_ISREG(st.st_mode)
+
+
+def _fsync_dir(d: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(d, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _write_file(path: Path, data: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.chmod(path, _FILE_MODE)
+
+
+def _roll_forward(target: Path) -> bool:
+    """Finish a commit of OUT that a crash interrupted (journal present), or remove the
+    stage of a run that never reached its commit point. True if anything was done."""
+    import shutil
+
+    journal, stage = target / JOURNAL, target / STAGE
+    j_st, s_st = _lstat(journal), _lstat(stage)
+    if j_st is None and s_st is None:
+        return False
+    data = _read_json_file(journal) if j_st is not None else None
+    if isinstance(data, dict):
+        _apply(target, stage,
+               [s for s in (safe_name(f) for f in data.get("move", []) or []) if s],
+               [s for s in (safe_name(f) for f in data.get("stale", []) or []) if s],
+               data.get("manifest"))
+    if j_st is not None:
+        with contextlib.suppress(OSError):
+            os.unlink(journal)
+    import stat as _stat
+
+    st = _lstat(stage)
+    if st is not None:
+        if _stat.S_ISDIR(st.st_mode):
+            shutil.rmtree(stage, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                os.unlink(stage)
+    return True
+
+
+def _apply(target: Path, stage: Path, move: list[str], stale: list[str],
+           manifest: Any) -> None:
+    """The idempotent second half of a commit (also the crash recovery)."""
+    for name in move:
+        src = stage / name
+        if not _regular_file_inside(stage, name):
+            continue  # moved already
+        if _walk_inside(target, name) is not None:
+            continue  # something appeared in the way since: leave it, keep ours staged
+        dst = target / name
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(src, dst)
+    for name in stale:
+        if _regular_file_inside(target, name):
+            with contextlib.suppress(OSError):
+                os.unlink(target / name)
+            # remove folders left empty (never following symlinks; never OUT itself)
+            parent = (target / name).parent
+            while parent != target:
+                try:
+                    os.rmdir(parent)
+                except OSError:
+                    break
+                parent = parent.parent
+    if isinstance(manifest, dict):
+        tmp = target / f"{MANIFEST}.tmp"
+        _write_file(tmp, json_text(manifest).encode("utf-8"))
+        os.replace(tmp, target / MANIFEST)
+    _fsync_dir(target)
+
+
+def spec_inputs(spec: Any) -> list[str]:
+    """The input files of a loaded spec (its source file, when it is one): an output
+    directory never is the folder that holds them."""
+    src = getattr(spec, "source", None)
+    return [src] if isinstance(src, str) and src and os.path.isfile(src) else []
+
+
+def _is_home(p: Path) -> bool:
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        fn = libc.renameat2
-    except (OSError, AttributeError):
+        return p == Path.home().resolve()
+    except (OSError, RuntimeError, KeyError):
         return False
-    at_fdcwd, rename_exchange = -100, 2
-    r = fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange)
-    return r == 0
 
 
-def _carry_over(old: Path, new: Path, mine_before: set[str]) -> None:
-    """After the swap: move every entry of the previous directory ``old`` into ``new``
-    unless it is superseded (``new`` has a file of that name now) or stale (this command
-    wrote it last time, ``mine_before``, and not this time); delete those. ``old`` is
-    removed when nothing is left in it (what cannot be moved stays there, never lost)."""
-
-    def walk(rel: str) -> bool:  # True if old/rel is now empty
-        d = old / rel if rel else old
-        empty = True
-        for entry in sorted(os.listdir(d)):
-            r = f"{rel}/{entry}" if rel else entry
-            src, dst = d / entry, new / r
-            if src.is_dir() and not src.is_symlink():
-                if not any(f == r or f.startswith(r + "/") for f in mine_before):
-                    if not os.path.lexists(dst):  # nothing of ours inside: move it whole
-                        os.rename(src, dst)
-                        continue
-                made = False
-                if not os.path.lexists(dst):
-                    os.mkdir(dst, src.stat().st_mode & 0o7777)
-                    made = True
-                if dst.is_dir() and not dst.is_symlink() and walk(r):
-                    src.rmdir()
-                    if made and not os.listdir(dst):
-                        dst.rmdir()
-                else:
-                    empty = False
-            elif r == MANIFEST or os.path.lexists(dst) or r in mine_before:
-                src.unlink()
-            else:
-                os.rename(src, dst)
-        return empty
-
-    if walk(""):
-        os.rmdir(old)
-
-
-def _is_cwd_or_ancestor(p: Path) -> bool:
-    try:
-        cwd = Path.cwd().resolve()
-    except OSError:
-        return False
-    return cwd == p or p in cwd.parents
+def _refuse_target(target: Path, shown: Path, inputs: Sequence[str | Path],
+                   inputs_anywhere: bool) -> None:
+    if target == target.parent:
+        raise OutputError(f"{shown}: refusing to write into a filesystem root; choose a "
+                          "folder for the outputs with --out")
+    if _is_home(target):
+        raise OutputError(f"{shown}: refusing to write into the home directory; choose a "
+                          "folder for the outputs with --out")
+    for f in inputs:
+        try:
+            fp = Path(os.path.realpath(f))
+        except (OSError, ValueError):
+            continue
+        holder = fp.parent
+        if holder == target or (inputs_anywhere and target in fp.parents):
+            raise OutputError(
+                f"{shown}: refusing to write into the folder that holds the input {f}; "
+                "choose another --out"
+            )
 
 
 class OutputDir:
     """Collect a command's output files, then put them in place with :meth:`commit`.
 
-    - Constructing it takes a lock on the directory (a hidden ``.<name>.homdisc-lock``
-      file beside it): a second run into the same directory fails with
-      :class:`OutputError` instead of mixing its files with ours.
+    - Constructing it checks the destination (never a filesystem root, the home
+      directory or the folder holding one of ``inputs``; writable) and takes a lock keyed
+      on its absolute path: a second run into the same directory fails with
+      :class:`OutputError` instead of mixing its files with ours. It also finishes or
+      cleans up what a crashed earlier run left in the directory.
     - Files are staged in memory (:meth:`json`, :meth:`csv`, ...) or, for large
-      outputs, written at once into the staging folder (:meth:`write_now`).
-    - :meth:`commit` builds the complete new directory in a hidden sibling folder and
-      swaps it in with one rename; until then the previous results stay untouched, and
-      when anything fails the previous results are exactly as they were.
+      outputs, written at once into the hidden staging folder (:meth:`write_now`).
+    - :meth:`commit` checks every destination before anything changes (a directory,
+      symlink or file homdisc did not write in the way is refused, naming it), writes the
+      files into ``OUT/.homdisc-stage``, records the commit in a journal and then moves
+      each file into place atomically. After a crash at any point the next run on the
+      directory finishes the commit (journal) or drops the unfinished stage.
     - The manifest ``.homdisc-manifest.json`` lists, per command, the files it wrote.
       On a re-run, the files this command wrote last time and did not write now are
       removed (no stale trajectories of other schemes); every other file in the
       directory (the user's, other commands' outputs) is kept. A file not listed in
-      the manifest is never deleted; if it sits where this run wants to write, the
-      commit is refused (unless the directory has no manifest at all: a directory
-      from an earlier homdisc version, whose files are overwritten as before).
+      the manifest is never replaced or deleted.
     """
 
-    def __init__(self, path: str | Path, command: str = "homdisc", lock: bool = True):
+    def __init__(self, path: str | Path, command: str = "homdisc", lock: bool = True,
+                 inputs: Sequence[str | Path] = (), inputs_anywhere: bool = False):
         self.path = Path(path)
-        if self.path.exists() and not self.path.is_dir():
+        try:
+            self._target = Path(os.path.realpath(self.path))
+            exists = self._target.exists()
+        except (OSError, RuntimeError, ValueError) as e:
+            raise OutputError(f"{self.path}: cannot use as output directory: {e}") from None
+        if self.path.is_symlink() and not exists:
+            raise OutputError(f"{self.path}: is a symbolic link that leads nowhere (or in a "
+                              "loop); choose another --out")
+        if exists and not self._target.is_dir():
             raise OutputError(f"{self.path}: exists and is not a directory")
+        _refuse_target(self._target, self.path, inputs, inputs_anywhere)
+        if exists and not os.access(self._target, os.W_OK | os.X_OK):
+            raise OutputError(f"{self.path}: the output directory is not writable")
         self.command = command
         self._files: dict[str, bytes] = {}
-        self._target = Path(os.path.realpath(self.path))
         self._stage: Path | None = None
+        self._created: list[Path] = []
         self._on_disk: set[str] = set()
         self._lock: Path | None = None
         if lock:
             self._lock = _lock_path(self._target)
             _acquire(self._lock, self.path)
+            if exists:
+                try:
+                    _roll_forward(self._target)
+                except OSError as e:
+                    self.close()
+                    raise OutputError(
+                        f"{self.path}: cannot finish an interrupted earlier run: "
+                        f"{e.strerror or e}") from None
 
     # -- staging ---------------------------------------------------------------
 
@@ -512,7 +672,9 @@ class OutputDir:
         if p.is_absolute() or ".." in p.parts or not p.parts:
             raise OutputError(f"{name}: output names must be relative paths inside the directory")
         s = p.as_posix()
-        if s == MANIFEST or p.parts[0].endswith(_LOCK_SUFFIX):
+        if safe_name(s) is None:
+            raise OutputError(f"{name!r}: output names must be plain relative names")
+        if s in _RESERVED or p.parts[0] in _RESERVED or s.startswith(f"{MANIFEST}."):
             raise OutputError(f"{name}: reserved name")
         return s
 
@@ -597,10 +759,17 @@ class OutputDir:
 
     def _stage_dir(self) -> Path:
         if self._stage is None:
-            parent = self._target.parent
-            parent.mkdir(parents=True, exist_ok=True)
-            self._stage = Path(tempfile.mkdtemp(prefix=f".{self._target.name}{_NEW_TAG}",
-                                                dir=parent))
+            target = self._target
+            missing = []
+            p = target
+            while not p.exists() and p != p.parent:
+                missing.append(p)
+                p = p.parent
+            for d in reversed(missing):
+                os.mkdir(d, _DIR_MODE)
+                self._created.append(d)
+            os.mkdir(target / STAGE, 0o700)
+            self._stage = target / STAGE
         return self._stage
 
     def write_now(self, name: str, data: str | bytes) -> None:
@@ -622,16 +791,21 @@ class OutputDir:
             with open(dest, "wb") as f:
                 f.write(data.encode("utf-8") if isinstance(data, str) else data)
         except OSError as e:
-            raise OutputError(f"{self.path}: cannot write: {e.strerror or e}") from None
+            raise OutputError(f"{self.path / name}: cannot write: {e.strerror or e}") from None
         self._on_disk.add(name)
 
     def close(self) -> None:
-        """Give up without committing: remove the staging folder, release the lock."""
+        """Give up without committing: remove the staging folder (and the folders this
+        run created for it), release the lock."""
         if self._stage is not None:
             import shutil
 
             shutil.rmtree(self._stage, ignore_errors=True)
             self._stage = None
+        for d in reversed(self._created):
+            with contextlib.suppress(OSError):
+                os.rmdir(d)
+        self._created = []
         self._files.clear()
         self._on_disk.clear()
         if self._lock is not None:
@@ -639,6 +813,32 @@ class OutputDir:
             self._lock = None
 
     # -- commit ----------------------------------------------------------------
+
+    def check(self) -> None:
+        """Refuse (OutputError naming the path) when a destination is in the way: a
+        directory, a symlink, a special file, a file where a folder is needed, or a file
+        homdisc did not write (not in the manifest). Nothing is written."""
+        self.check_names(self.names)
+
+    def check_names(self, names: Sequence[str]) -> None:
+        """:meth:`check` for the given output names (e.g. before a batch starts)."""
+        target = self._target
+        if not target.exists():
+            return
+        old = read_manifest(target)
+        known = {f for files in old.values() for f in files}
+        for name in names:
+            name = self._check_name(name)
+            bad = _walk_inside(target, name)
+            if bad is not None:
+                what, p = bad
+                raise OutputError(f"{self.path / p.relative_to(target)}: {what} in the way of "
+                                  "an output; move it away or choose another --out")
+            if name not in known and os.path.lexists(target / name):
+                raise OutputError(
+                    f"{self.path / name}: exists and was not written by homdisc (not in "
+                    f"{MANIFEST}); move it away or choose another --out"
+                )
 
     def commit(self) -> list[Path]:
         """Put the staged files in place (see the class docstring); returns their paths.
@@ -649,78 +849,74 @@ class OutputDir:
             try:
                 written = self._commit()
             except OSError as e:
-                where = e.filename or self.path
+                where = self._shown(e.filename)
                 raise OutputError(f"{where}: cannot write: {e.strerror or e}") from None
-        finally:
+        except BaseException:
             self.close()
+            raise
+        self._stage = None
+        self._created = []
+        self.close()
         return written
+
+    def _shown(self, filename: Any) -> Path:
+        """A path for messages: inside the stage -> the final name in OUT."""
+        if not filename:
+            return self.path
+        p = Path(os.fsdecode(filename))
+        for base in (self._target / STAGE, self._target):
+            with contextlib.suppress(ValueError):
+                rel = p.relative_to(base)
+                return self.path / rel if rel.parts else self.path
+        return self.path
 
     def _commit(self) -> list[Path]:
         target = self._target
-        stage = self._stage_dir()
+        self.check()  # before anything is written
         order = self.names
+        stage = self._stage_dir()
         for name, data in self._files.items():
             dest = stage / name
             dest.parent.mkdir(parents=True, exist_ok=True)
-            dest.write_bytes(data)
+            _write_file(dest, data)
             self._on_disk.add(name)
         ours = sorted(self._on_disk)
-        old = read_manifest(target) if target.is_dir() else {}
-        has_manifest = (target / MANIFEST).is_file()
-        mine_before = set(old.get(self.command, []))
-        known = {f for files in old.values() for f in files}
-        if has_manifest:
-            foreign = [n for n in ours if n not in known and (target / n).exists()]
-            if foreign:
-                raise OutputError(
-                    f"{target / foreign[0]}: exists and was not written by homdisc (not in "
-                    f"{MANIFEST}); move it away or choose another --out"
-                )
         for name in ours:
-            p = stage / name
-            os.chmod(p, _FILE_MODE)
-        manifest = {"files": {k: v for k, v in old.items() if k != self.command}}
-        # files of other commands that this run overwrites now belong to this command
-        for k, v in manifest["files"].items():
-            manifest["files"][k] = [f for f in v if f not in self._on_disk]
+            os.chmod(stage / name, _FILE_MODE)
+        old = read_manifest(target)
+        mine_before = set(old.get(self.command, []))
+        manifest = {"files": {k: [f for f in v if f not in self._on_disk]
+                              for k, v in old.items() if k != self.command}}
         manifest["files"][self.command] = ours
-        (stage / MANIFEST).write_text(json_text(manifest), encoding="utf-8")
-        os.chmod(stage / MANIFEST, _FILE_MODE)
+        stale = sorted(mine_before - self._on_disk)
+        # the commit point: the journal, written atomically
+        tmp = target / f"{JOURNAL}.tmp"
+        _write_file(tmp, json_text({"move": ours, "stale": stale,
+                                    "manifest": manifest}).encode("utf-8"))
+        _fsync_dir(stage)
         with _signals_deferred():
-            if not target.exists():
-                os.chmod(stage, _DIR_MODE)
-                os.rename(stage, target)
-                self._stage = None
-            elif _is_cwd_or_ancestor(target):
-                self._update_in_place(stage, target, mine_before)
-            else:
-                os.chmod(stage, target.stat().st_mode & 0o7777)
-                previous = Path(tempfile.mkdtemp(prefix=f".{target.name}{_OLD_TAG}",
-                                                 dir=target.parent))
-                if _exchange(stage, target):  # one atomic rename of both
-                    os.rmdir(previous)
-                    os.rename(stage, previous)  # the stage path now holds the old directory
-                else:
-                    os.rmdir(previous)
-                    os.rename(target, previous)
-                    os.rename(stage, target)
-                self._stage = None
-                _carry_over(previous, target, mine_before)
+            os.replace(tmp, target / JOURNAL)
+            _fsync_dir(target)
+            _apply(target, stage, ours, stale, manifest)
+            os.unlink(target / JOURNAL)
+            import shutil
+
+            shutil.rmtree(stage, ignore_errors=True)
         return [self.path / n for n in order]
 
-    def _update_in_place(self, stage: Path, target: Path, mine_before: set[str]) -> None:
-        """The output directory is the working directory (or contains it): it cannot be
-        swapped, so move the new files in one by one (each atomically) and remove this
-        command's stale files."""
-        import shutil
 
-        for p in sorted(stage.rglob("*")):
-            if p.is_file():
-                rel = p.relative_to(stage)
-                (target / rel).parent.mkdir(parents=True, exist_ok=True)
-                os.replace(p, target / rel)
-        for r in sorted(mine_before - self._on_disk):
-            with contextlib.suppress(OSError):
-                (target / r).unlink()
-        shutil.rmtree(stage, ignore_errors=True)
-        self._stage = None
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM/SIGHUP back while the files are moved in (main thread)."""
+    import signal
+    import threading
+
+    sigs = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)

@@ -174,10 +174,13 @@ def test_missing_paths_and_bad_yaml_are_error_cases(specs: Path, tmp_path: Path)
 
 
 def test_no_cases_is_exit_2(tmp_path: Path):
-    res = B.run_batch([str(tmp_path / "*.yaml")], tmp_path / "out", stages="design", jobs=1,
-                      progress=False)
-    assert res.exit_code == 2
-    assert res["totals"]["error"] == 1
+    """Nothing to run is a usage error (exit 2) that writes nothing (issue 20 item 9)."""
+    from homdisc_cli.errors import SpecError
+
+    with pytest.raises(SpecError, match="no spec files to run.*matches no file"):
+        B.run_batch([str(tmp_path / "*.yaml")], tmp_path / "out", stages="design", jobs=1,
+                    progress=False)
+    assert not (tmp_path / "out").exists()
 
 
 def test_duplicate_names_get_unique_dirs(specs: Path, tmp_path: Path):

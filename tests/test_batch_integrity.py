@@ -16,7 +16,7 @@ import pytest
 
 from homdisc_cli import batch as B
 from homdisc_cli.batch.executors import _probe_scheduler, job_count
-from homdisc_cli.errors import HomdiscError
+from homdisc_cli.errors import HomdiscError, SpecError
 
 GOOD = """\
 A: [[0, 1], [0, 0]]
@@ -87,7 +87,14 @@ def test_never_reads_specs_inside_its_own_output(tmp_path):
     pattern = str(tmp_path / "tree" / "**" / "*.yaml")
     counts = [_run([pattern], out)["totals"]["cases"] for _ in range(3)]
     assert counts == [1, 1, 1]
-    assert _run([out / "a"], tmp_path / "tree" / "out")["totals"]["cases"] == 0 or True
+    # issue 20 item 9: `batch tree/out -o tree/out` has nothing to run: refused, and the
+    # previous batch's case folders stay
+    before = sorted(p.relative_to(out).as_posix() for p in out.rglob("*"))
+    with pytest.raises(SpecError, match="no spec files to run"):
+        _run([out / "a"], out)
+    with pytest.raises(SpecError, match="no spec files to run"):
+        _run([out], out)
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*")) == before
 
 
 def test_interrupt_writes_final_reports_of_this_run(tmp_path):

@@ -52,16 +52,18 @@ def test_user_file_at_an_output_name_is_never_overwritten(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["o"]
 
 
-def test_directory_without_manifest_is_overwritten_as_before(tmp_path):
-    """A folder from homdisc 0.1 (no manifest): same-named outputs are replaced, other
-    files kept (we cannot know they are stale)."""
+def test_directory_without_manifest_is_never_overwritten(tmp_path):
+    """Issue 20 item 2: a folder without a manifest (the user's, or from homdisc 0.1): a
+    same-named file is not homdisc's, so the commit is refused naming it."""
     out = tmp_path / "o"
     out.mkdir()
     (out / "summary.json").write_text("old")
     (out / "other.txt").write_text("kept")
-    _commit(out, {"summary.json": "new"})
-    assert (out / "summary.json").read_text() == "new"
+    with pytest.raises(OutputError, match="summary.json: exists and was not written"):
+        _commit(out, {"summary.json": "new"})
+    assert (out / "summary.json").read_text() == "old"
     assert (out / "other.txt").read_text() == "kept"
+    assert sorted(os.listdir(out)) == ["other.txt", "summary.json"]
 
 
 def test_failed_write_leaves_previous_results_untouched(tmp_path):

@@ -9,10 +9,28 @@ from typing import Any
 from ..errors import SpecError
 from ..yamlfile import read_yaml
 from .discovery import discover
-from .sweeps import _is_marker, dir_name, expand_sweeps
+from .sweeps import MAX_CASES, _is_marker, dir_name, expand_sweeps
+
+#: most cases in one batch (all files and sweeps together), refused before any work
+MAX_BATCH_CASES = MAX_CASES
 
 #: stages in the order they run
 STAGES: tuple[str, ...] = ("design", "certify", "simulate")
+
+
+def _usable_name(name: Any) -> bool:
+    """A spec's ``name`` can label its case (else the file stem does; the spec's own
+    validation then reports the bad name): a plain, not too long string."""
+    from ..config import MAX_NAME_CHARS
+
+    return (isinstance(name, str) and bool(name) and not _is_marker(name)
+            and len(name) <= MAX_NAME_CHARS
+            and not any(ord(ch) < 32 or 127 <= ord(ch) < 160 for ch in name))
+
+
+def _is_report_like(d: str) -> bool:
+    """Names the batch may write as reports besides the fixed ones (``sweep_<p>.png``)."""
+    return d.startswith("sweep_") and d.endswith(".png")
 
 
 def _read_raw(path: Path) -> Any:
@@ -42,8 +60,12 @@ def make_cases(paths: Iterable[str | Path], exclude: str | Path | None = None,
     """
     cases: list[dict[str, Any]] = []
     for label, path, err in discover(paths, exclude=exclude):
+        if len(cases) > MAX_BATCH_CASES:
+            raise SpecError(f"the batch has more than {MAX_BATCH_CASES} cases; split it into "
+                            "several batches")
         stem = Path(label).stem if path is not None else label
-        base = {"source": label, "params": {}, "data": None, "error": err, "stem": stem}
+        base = {"source": label, "params": {}, "data": None, "error": err, "stem": stem,
+                "found": path is not None}
         if err is not None:
             cases.append({**base, "name": label})
             continue
@@ -54,7 +76,7 @@ def make_cases(paths: Iterable[str | Path], exclude: str | Path | None = None,
             cases.append({**base, "name": stem, "error": str(e)})
             continue
         name = data.get("name") if isinstance(data, dict) else None
-        base_name = name if isinstance(name, str) and name and not _is_marker(name) else stem
+        base_name = name if _usable_name(name) else stem
         try:
             expanded = expand_sweeps(data, base_name)
         except SpecError as e:
@@ -62,11 +84,16 @@ def make_cases(paths: Iterable[str | Path], exclude: str | Path | None = None,
             continue
         for case_name, d, params in expanded:
             cases.append({**base, "name": case_name, "data": d, "params": params})
+        if len(cases) > MAX_BATCH_CASES:
+            raise SpecError(
+                f"{label}: the batch has more than {MAX_BATCH_CASES} cases (all files and "
+                "sweeps together); split it into several batches"
+            )
     # unique names and directories
     used: set[str] = set(reserved)  # report names are never case directories
     for c in cases:
         name, k = c["name"], 1
-        while dir_name(name) in used:
+        while dir_name(name) in used or _is_report_like(dir_name(name)):
             k += 1
             name = f"{c['name']}-{k}"
         c["name"] = name

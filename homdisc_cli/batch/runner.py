@@ -132,9 +132,20 @@ def run_batch(
     out_root = Path(out_dir)
     if out_root.exists() and not out_root.is_dir():
         raise OutputError(f"{out_root}: exists and is not a directory")
+    late: list[int] = []
     od = OutputDir(out_root, command="batch")  # locks OUT now: a second batch fails here
     try:
         cases = make_cases(paths, exclude=out_root, reserved=REPORT_NAMES)
+        if not any(c.get("found", True) for c in cases):  # nothing to run: OUT untouched
+            why = "; ".join(str(c["error"]) for c in cases[:3]) or \
+                f"{', '.join(str(p) for p in paths) or 'batch'}: nothing given"
+            raise SpecError(
+                f"no spec files to run ({why}; spec files inside the output directory "
+                f"{out_root} are never read as cases)"
+            )
+        # every destination checked before any case runs: a user's file or symlink where a
+        # case folder or a report goes is refused, naming it
+        od.check_names([f"{c['dir']}/case.json" for c in cases] + list(REPORT_NAMES))
         requested = jobs
         jobs = job_count(jobs, len(cases))
         options = CaseOptions(fail_on_divergence=bool(fail_on_divergence), timeout=timeout,
@@ -205,6 +216,8 @@ def run_batch(
         finally:
             if bar is not None:
                 bar.stop()
+        # from here on a further Ctrl-C / SIGTERM waits until the reports are committed
+        late = _defer_signals(handlers)
         rows = [rows_by_dir[c["dir"]] if c["dir"] in rows_by_dir else
                 _not_run_row(c, st, "interrupted: the batch was stopped before this case "
                              "finished") for c in cases] if interrupted else \
@@ -219,7 +232,30 @@ def run_batch(
             signal.signal(sig, h)
     if interrupted is not None:
         raise interrupted
+    if late:
+        if late[0] == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise BatchInterrupted(late[0])
     return result
+
+
+def _defer_signals(handlers: dict[Any, Any]) -> list[int]:
+    """Make SIGINT/SIGTERM/SIGHUP only record themselves (main thread): the list gets the
+    signal numbers; the caller raises after the commit. The previous handlers go into
+    ``handlers`` so the caller's ``finally`` restores them."""
+    import signal
+
+    late: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        return late
+
+    def record(signum: int, frame: Any) -> None:
+        late.append(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        prev = signal.signal(sig, record)
+        handlers.setdefault(sig, prev)
+    return late
 
 
 def _finish(od, rows, st, jobs, requested, scheduler, fail_on_divergence, timeout, t0,

@@ -230,4 +230,8 @@ def dir_name(case_name: str) -> str:
     """
     s = case_name.replace("[", "_").replace(",", "_").replace("]", "")
     s = re.sub(r"[^A-Za-z0-9._=+\-]", "_", s).strip(".")
+    if len(s) > 120:  # folder names stay short: a prefix and a digest of the whole name
+        import hashlib
+
+        s = s[:100] + "-" + hashlib.sha256(case_name.encode("utf-8", "replace")).hexdigest()[:12]
     return s or "case"

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..output import OutputDir
+from ..output import OutputDir, spec_inputs
 from .codegen import Generated, check_options, check_prefix, default_prefix, generate
 from .readme import readme_text
 from .tables import PlantTables, plant_tables
@@ -93,7 +93,8 @@ def run_export(spec: Any, out_dir: str | Path | None, scheme: str = "consistent"
                timing: bool = True) -> tuple[dict[str, Any], int]:
     """Export ``spec``'s controller as C to ``out_dir`` (nothing is written when it is None
     or when anything fails). Returns ``(summary, exit_code)``."""
-    od = OutputDir(out_dir, command="export") if out_dir is not None else None
+    od = (OutputDir(out_dir, command="export", inputs=spec_inputs(spec))
+          if out_dir is not None else None)
     run = compute_export(spec, scheme=scheme, precision=precision, prefix=prefix,
                          verify=verify, source=source, states=states, timing=timing)
     if od is not None:

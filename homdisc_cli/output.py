@@ -551,7 +551,8 @@ def _apply(target: Path, stage: Path, move: list[str], stale: list[str],
                     break
                 parent = parent.parent
     if isinstance(manifest, dict):
-        tmp = target / f"{MANIFEST}.tmp"
+        stage.mkdir(exist_ok=True)
+        tmp = stage / ".homdisc-manifest.tmp"
         _write_file(tmp, json_text(manifest).encode("utf-8"))
         os.replace(tmp, target / MANIFEST)
     _fsync_dir(target)
@@ -674,7 +675,7 @@ class OutputDir:
         s = p.as_posix()
         if safe_name(s) is None:
             raise OutputError(f"{name!r}: output names must be plain relative names")
-        if s in _RESERVED or p.parts[0] in _RESERVED or s.startswith(f"{MANIFEST}."):
+        if s in _RESERVED or p.parts[0] in _RESERVED or p.parts[0].startswith(".homdisc-"):
             raise OutputError(f"{name}: reserved name")
         return s
 
@@ -890,7 +891,7 @@ class OutputDir:
         manifest["files"][self.command] = ours
         stale = sorted(mine_before - self._on_disk)
         # the commit point: the journal, written atomically
-        tmp = target / f"{JOURNAL}.tmp"
+        tmp = stage / ".homdisc-journal.tmp"
         _write_file(tmp, json_text({"move": ours, "stale": stale,
                                     "manifest": manifest}).encode("utf-8"))
         _fsync_dir(stage)

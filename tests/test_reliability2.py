@@ -1,0 +1,356 @@
+"""Issue 20 ("nothing lost, round 2"): hostile manifests, foreign files, crash-safe commit,
+refused output folders, stable locks, batch collisions, limits and hostile inputs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from homdisc_cli import batch as B
+from homdisc_cli.cli import app
+from homdisc_cli.errors import SpecError
+from homdisc_cli.output import MANIFEST, OutputDir, OutputError, read_manifest
+
+SPEC = """\
+A: [[0, 1], [0, 0]]
+B: [[0], [1]]
+mu: -1.0
+rho: 2.0
+h: 0.05
+design:
+  X: [[1.0, -4.0], [-4.0, 63.0]]
+  Y: [[-39.0, -126.0]]
+simulation:
+  x0: [1, 0]
+  t_final: 1.0
+certify: {delta_points: 8, sphere_points: 40, k_max: 3}
+"""
+
+
+def _tree(d: Path) -> list[str]:
+    return sorted(p.relative_to(d).as_posix() for p in d.rglob("*"))
+
+
+def _commit(path, files, command="design"):
+    od = OutputDir(path, command=command)
+    for k, v in files.items():
+        od.text(k, v)
+    return od.commit()
+
+
+def _cli(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def _batch(paths, out, **kw):
+    kw.setdefault("stages", "design")
+    return B.run_batch([str(p) for p in paths], out, jobs=1, progress=False, **kw)
+
+
+# -- item 1: a crafted manifest never reaches outside OUT ------------------------------
+
+
+def test_crafted_manifest_cannot_delete_outside(tmp_path, monkeypatch):
+    out = tmp_path / "o"
+    _commit(out, {"gains.json": "1"})
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    absolute = tmp_path / "abs.txt"
+    absolute.write_text("precious too")
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "f").write_text("x")
+    (out / "lnk").symlink_to(tmp_path / "elsewhere")
+    (out / MANIFEST).write_text(json.dumps({"files": {"design": [
+        "gains.json", "../victim.txt", str(absolute), "lnk/f", "./gains.json", "a/../../x"]}}))
+    assert read_manifest(out) == {"design": ["gains.json", "lnk/f"]}
+    monkeypatch.chdir(out)
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC)
+    r = _cli("design", spec, "-o", ".")
+    assert r.exit_code == 0, r.output
+    assert victim.read_text() == "precious"
+    assert absolute.read_text() == "precious too"
+    assert (tmp_path / "elsewhere" / "f").read_text() == "x"  # never through a symlink
+
+
+# -- item 2: a file homdisc did not write is never replaced -----------------------------
+
+
+def test_user_gains_json_without_manifest_is_refused(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "gains.json").write_text("user's")
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC)
+    r = _cli("design", spec, "-o", out)
+    assert r.exit_code == 2
+    assert "gains.json: exists and was not written by homdisc" in r.output
+    assert (out / "gains.json").read_text() == "user's"
+    assert _tree(out) == ["gains.json"]
+
+
+def test_output_folder_holding_the_spec_is_refused(tmp_path):
+    sp = tmp_path / "sp"
+    sp.mkdir()
+    (sp / "gains.yaml").write_text(SPEC)
+    r = _cli("design", sp / "gains.yaml", "-o", sp)
+    assert r.exit_code == 2 and "holds the input" in r.output
+    assert (sp / "gains.yaml").read_text() == SPEC
+    assert _tree(sp) == ["gains.yaml"]
+    # a design folder used as SPEC: reading it while writing elsewhere still works
+    d = tmp_path / "d"
+    assert _cli("design", sp / "gains.yaml", "-o", d).exit_code == 0
+    r = _cli("certify", d, "-o", tmp_path / "c")
+    assert r.exit_code in (0, 1), r.output
+    r = _cli("certify", d, "-o", d)
+    assert r.exit_code == 2 and "holds the input" in r.output
+
+
+# -- item 3: batch never replaces a user's file or symlink by a case folder ------------
+
+
+@pytest.mark.parametrize("kind", ["file", "symlink"])
+def test_batch_refuses_user_entry_at_case_folder(tmp_path, kind):
+    s = tmp_path / "s"
+    s.mkdir()
+    (s / "first.yaml").write_text("name: first\n" + SPEC)
+    out = tmp_path / "bo"
+    _batch([s], out)
+    (s / "second.yaml").write_text("name: second\n" + SPEC)
+    if kind == "file":
+        (out / "second").write_text("user's")
+    else:
+        (tmp_path / "target").mkdir()
+        (out / "second").symlink_to(tmp_path / "target")
+    before = _tree(out)
+    with pytest.raises(OutputError, match="second"):
+        _batch([s], out)
+    assert _tree(out) == before
+    if kind == "file":
+        assert (out / "second").read_text() == "user's"
+    else:
+        assert (out / "second").is_symlink() and os.listdir(tmp_path / "target") == []
+
+
+# -- item 4: read-only OUT is found before anything changes ----------------------------
+
+
+def test_unwritable_stage_leaves_everything_as_it_was(tmp_path, monkeypatch):
+    out = tmp_path / "o"
+    _commit(out, {"gains.json": "old"})
+    (out / "notes.txt").write_text("mine")
+    before = {p: (out / p).read_bytes() for p in _tree(out)}
+    import homdisc_cli.output as O
+
+    real_mkdir = os.mkdir
+
+    def deny(p, *a, **k):
+        if str(p).endswith(O.STAGE):
+            raise PermissionError(13, "Permission denied", str(p))
+        return real_mkdir(p, *a, **k)
+
+    monkeypatch.setattr(O.os, "mkdir", deny)
+    od = OutputDir(out, command="design")
+    od.text("gains.json", "new")
+    with pytest.raises(OutputError) as e:
+        od.commit()
+    assert ".homdisc" not in str(e.value) and "Permission denied" in str(e.value)
+    assert {p: (out / p).read_bytes() for p in _tree(out)} == before
+    assert os.listdir(tmp_path) == ["o"]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_read_only_out_refused_at_once(tmp_path):
+    out = tmp_path / "o"
+    _commit(out, {"gains.json": "old"})
+    os.chmod(out, 0o555)
+    try:
+        with pytest.raises(OutputError, match="not writable"):
+            OutputDir(out, command="design")
+    finally:
+        os.chmod(out, 0o755)
+    assert (out / "gains.json").read_text() == "old"
+
+
+# -- item 5: kill -9 at any point of the commit ----------------------------------------
+
+_KILLER = r"""
+import os, shutil, signal, sys
+n = int(sys.argv[2]); calls = [0]
+def wrap(f):
+    def g(*a, **k):
+        calls[0] += 1
+        if calls[0] == n:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return f(*a, **k)
+    return g
+from homdisc_cli.output import OutputDir
+for name in ("replace", "rename", "unlink", "rmdir", "mkdir", "fsync", "chmod"):
+    setattr(os, name, wrap(getattr(os, name)))
+od = OutputDir(sys.argv[1], command="simulate")
+od.text("a.csv", "new a")
+od.text("sub/c.csv", "new c")
+od.commit()
+print("done")
+"""
+
+
+def test_kill_9_anywhere_in_commit_is_recovered(tmp_path):
+    old = {"a.csv": "old a", "b.csv": "old b"}
+    new = {"a.csv": "new a", "sub/c.csv": "new c"}
+    seen_partial = False
+    for n in range(1, 60):
+        root = tmp_path / f"r{n}"
+        root.mkdir()
+        out = root / "o"
+        _commit(out, old, command="simulate")
+        (out / "notes.txt").write_text("mine")
+        r = subprocess.run([sys.executable, "-c", _KILLER, str(out), str(n)],
+                           capture_output=True, text=True, check=False,
+                           env={**os.environ, "PYTHONPATH": os.environ.get("PYTHONPATH", "")})
+        finished = r.returncode == 0
+        OutputDir(out, command="design").close()  # the next run recovers
+        files = {p: (out / p).read_text() for p in _tree(out) if (out / p).is_file()
+                 and p != MANIFEST}
+        files.pop("notes.txt")
+        assert files in (old, new), (n, files)
+        assert (out / "notes.txt").read_text() == "mine"
+        assert sorted(os.listdir(root)) == ["o"]
+        assert [e for e in os.listdir(out) if e.startswith(".")] == [MANIFEST]
+        listed = read_manifest(out)["simulate"]
+        assert sorted(listed) == sorted(files), n
+        seen_partial |= not finished
+        if finished:
+            break
+    assert seen_partial and finished
+
+
+# -- items 6, 7: refused destinations; a directory in the way --------------------------
+
+
+def test_filesystem_root_and_home_refused(tmp_path, monkeypatch):
+    with pytest.raises(OutputError, match="filesystem root"):
+        OutputDir("/", command="design")
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    with pytest.raises(OutputError, match="home directory"):
+        OutputDir(home, command="design")
+    assert os.listdir(home) == []
+
+
+def test_directory_in_the_way_refused_before_anything(tmp_path, monkeypatch):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "gains.yaml").mkdir()
+    monkeypatch.chdir(out)
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC)
+    r = _cli("design", spec, "-o", ".")
+    assert r.exit_code == 2
+    assert "gains.yaml: is a directory in the way" in r.output
+    assert ".homdisc" not in r.output
+    assert _tree(out) == ["gains.yaml"]
+
+
+# -- item 8: the lock holds while OUT is being created ---------------------------------
+
+
+def test_lock_stable_when_out_does_not_exist(tmp_path):
+    out = tmp_path / "nx" / "a" / "b"
+    first = OutputDir(out, command="batch")
+    first.write_now("case/x.txt", "1")  # creates nx/a/b while the run works
+    code = ("from homdisc_cli.output import OutputDir, OutputError\n"
+            f"try:\n    OutputDir({str(out)!r})\nexcept OutputError as e:\n"
+            "    print(e); raise SystemExit(2)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       check=False)
+    assert r.returncode == 2 and "another homdisc run" in r.stdout
+    first.commit()
+    assert (out / "case" / "x.txt").read_text() == "1"
+
+
+# -- item 9: report names, a second Ctrl-C --------------------------------------------
+
+
+def test_case_named_like_a_sweep_figure_keeps_off_it(tmp_path):
+    s = tmp_path / "s"
+    s.mkdir()
+    (s / "a.yaml").write_text("name: sweep_mu.png\n" + SPEC)
+    (s / "b.yaml").write_text("name: b\n" + SPEC.replace("mu: -1.0", "mu: {sweep: [-1, -0.5]}"))
+    cases = B.make_cases([s], reserved=B.runner.REPORT_NAMES)
+    assert all(not (c["dir"].startswith("sweep_") and c["dir"].endswith(".png"))
+               for c in cases)
+    out = tmp_path / "out"
+    res = _batch([s], out)
+    assert res.exit_code == 0
+    assert (out / "summary.json").is_file() and (out / "junit.xml").is_file()
+
+
+def test_second_interrupt_while_writing_reports_keeps_them(tmp_path, monkeypatch):
+    s = tmp_path / "s"
+    s.mkdir()
+    for n in ("a", "b"):
+        (s / f"{n}.yaml").write_text(f"name: {n}\n" + SPEC)
+    out = tmp_path / "out"
+    real = B.runner.junit_xml
+
+    def interrupted_again(*a, **k):
+        os.kill(os.getpid(), signal.SIGINT)  # the second Ctrl-C, while reports are written
+        return real(*a, **k)
+
+    monkeypatch.setattr(B.runner, "junit_xml", interrupted_again)
+
+    def stop(row):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _batch([s], out, on_case=stop)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["totals"]["interrupted"] is True
+    ET.parse(out / "junit.xml")
+
+
+# -- item 15: a batch-wide case limit -------------------------------------------------
+
+
+def test_batch_wide_case_limit(tmp_path):
+    s = tmp_path / "s"
+    s.mkdir()
+    sweep = SPEC.replace("h: 0.05", "h: {sweep: {start: 0.01, stop: 0.1, num: 6000}}")
+    for i in range(2):
+        (s / f"c{i}.yaml").write_text(sweep)
+    with pytest.raises(SpecError, match="more than 10000 cases"):
+        _batch([s], tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+# -- item 19: names ---------------------------------------------------------------------
+
+
+def test_control_characters_and_huge_names_refused(tmp_path):
+    from homdisc_cli.config import parse_spec
+
+    import yaml
+
+    base = yaml.safe_load(SPEC)
+    for bad, why in (("a\x1b[31mb", "control character"), ("x" * 100_000, "at most")):
+        with pytest.raises(SpecError, match=why):
+            parse_spec({**base, "name": bad})
+    s = tmp_path / "s"
+    s.mkdir()
+    (s / "c.yaml").write_text(json.dumps({**base, "name": "bad\x07\x1bname"}))
+    (s / "d.yaml").write_text(json.dumps({**base, "name": "y" * 100_000}))
+    out = tmp_path / "out"
+    res = _batch([s], out)
+    assert {r["name"] for r in res["cases"]} == {"c", "d"}
+    ET.parse(out / "junit.xml")
+    assert max(len(line) for line in (out / "summary.md").read_text().splitlines()) < 2000

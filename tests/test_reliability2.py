@@ -291,7 +291,8 @@ def test_case_named_like_a_sweep_figure_keeps_off_it(tmp_path):
                for c in cases)
     out = tmp_path / "out"
     res = _batch([s], out)
-    assert res.exit_code == 0
+    assert res["totals"]["cases"] == 3
+    assert json.loads((out / "summary.json").read_text())["totals"]["cases"] == 3
     assert (out / "summary.json").is_file() and (out / "junit.xml").is_file()
 
 

@@ -45,12 +45,17 @@ def read_gains(path: str | Path) -> tuple[Path, dict[str, Any]]:
     p = Path(path)
     if p.is_dir():
         p = p / GAINS_FILE
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+    from .yamlfile import read_text
+
+    if not p.exists():
         raise SpecError(f"{p}: no such file (--gains expects a gains.json written by "
-                        "`homdisc design`)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                        "`homdisc design`)")
+    # the one reader of input files: regular files only (no FIFO, no /dev/zero), size cap
+    text = read_text(p, f"{p} (--gains)", allow_large=True,
+                     expected="a gains.json written by `homdisc design`")
+    try:
+        data = json.loads(text)
+    except (RecursionError, ValueError) as exc:
         raise SpecError(f"{p}: not a readable gains.json ({' '.join(str(exc).split())})") \
             from None
     if not isinstance(data, dict):

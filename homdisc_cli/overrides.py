@@ -14,8 +14,6 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import yaml
-
 from .errors import SpecError
 
 __all__ = ["apply_overrides", "parse_assignment"]
@@ -46,15 +44,18 @@ def parse_assignment(text: str, where: str = "--set") -> tuple[list[str | int], 
     if "=" not in text:
         raise SpecError(f"{where}: --set {text!r}: expected KEY=VALUE (e.g. simulation.t_final=20)")
     key, _, raw = text.partition("=")
-    from .config import SpecLoader
+    path = _path(key, where)
+    # the value goes through the one YAML reader, with the limits and refusals of a spec
+    # file (size, depth, alias expansion, YAML 1.1 number forms, duplicate keys)
+    from .tables import one_line
+    from .yamlfile import parse_yaml
 
+    shown = raw if len(raw) <= 60 else raw[:57] + "..."
     try:
-        value = yaml.load(raw, Loader=SpecLoader) if raw.strip() else None  # noqa: S506
-    except yaml.YAMLError as exc:
-        reason = " ".join(str(getattr(exc, "problem", exc)).split())
-        raise SpecError(f"{where}: --set {key.strip()}: value {raw!r} is not YAML ({reason})") \
-            from None
-    return _path(key, where), value
+        value = parse_yaml(raw, f"--set {key.strip()}") if raw.strip() else None
+    except SpecError as exc:
+        raise SpecError(one_line(f"{where}: {exc} (value {shown!r})")) from None
+    return path, value
 
 
 def apply_overrides(data: Any, overrides: Sequence[str] | Mapping[str, Any], source: str):

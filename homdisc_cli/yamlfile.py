@@ -216,8 +216,10 @@ def parse_yaml(text: str, source: str = "<spec>", allow_large: bool = False) -> 
         loader.dispose()
 
 
-def read_text(path: str | Path, source: str | None = None, allow_large: bool = False) -> str:
-    """The UTF-8 text of a regular file of at most :data:`MAX_FILE_BYTES` bytes."""
+def read_text(path: str | Path, source: str | None = None, allow_large: bool = False,
+              expected: str = "a YAML spec file") -> str:
+    """The UTF-8 text of a regular file of at most :data:`MAX_FILE_BYTES` bytes
+    (``expected`` names the file in the messages)."""
     source = str(path) if source is None else source
     limit = MAX_FILE_BYTES * (LARGE_FACTOR if allow_large else 1)
     try:
@@ -227,13 +229,13 @@ def read_text(path: str | Path, source: str | None = None, allow_large: bool = F
     except OSError as e:
         raise SpecError(" ".join(f"{source}: cannot read: {e.strerror or e}".split())) from None
     if stat.S_ISDIR(st.st_mode):
-        raise SpecError(f"{source}: is a directory, expected a YAML spec file")
+        raise SpecError(f"{source}: is a directory, expected {expected}")
     if not stat.S_ISREG(st.st_mode):
         raise SpecError(f"{source}: not a regular file (a pipe, device or socket); "
-                        "give a YAML spec file")
+                        f"give {expected}")
     if st.st_size > limit:
         raise SpecError(f"{source}: {st.st_size} bytes, larger than the {limit}-byte limit "
-                        "of a spec file" + ("" if allow_large else " (--allow-large raises it)"))
+                        f"of {expected}" + ("" if allow_large else " (--allow-large raises it)"))
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
         try:
@@ -246,7 +248,7 @@ def read_text(path: str | Path, source: str | None = None, allow_large: bool = F
     except OSError as e:
         raise SpecError(" ".join(f"{source}: cannot read: {e.strerror or e}".split())) from None
     if len(data) > limit:
-        raise SpecError(f"{source}: larger than the {limit}-byte limit of a spec file")
+        raise SpecError(f"{source}: larger than the {limit}-byte limit of {expected}")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError:

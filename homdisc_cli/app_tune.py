@@ -59,14 +59,21 @@ def tune_kwargs(spec: Any, budget: float | None = None) -> dict[str, Any]:
 
 
 def compute_tune(spec: Any, budget: float | None = None,
-                 progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
+                 progress: Callable[[dict], None] | None = None,
+                 allow_large: bool = False) -> dict[str, Any]:
     """Tune every block of ``spec``; returns the tuned raw spec, the results and the final
-    certify run (nothing is written)."""
+    certify run (nothing is written). Refused before any work (BudgetError) when one
+    certification of the full grid alone exceeds the limits of :mod:`homdisc_cli.budget`
+    (the search runs several), unless ``allow_large``."""
+    from . import budget as _budget
     from .app_certify import compute_certify
     from .config import parse_spec
     from .tune import tune_design
 
     kw = tune_kwargs(spec, budget)
+    est = _budget.certify_estimate(spec, kw["delta_points"], kw["sphere_points"], kw["k_max"])
+    _budget.check(est, f"{_budget.where(spec)}tune (one certification of the full grid)",
+                  None, allow_large)
     t0 = time.perf_counter()
     raw = spec.model_dump(exclude_unset=True, exclude_none=True)
     raw.pop("tune", None)  # written back below unchanged
@@ -92,7 +99,8 @@ def compute_tune(spec: Any, budget: float | None = None,
                 progress({**st, "block": i + 1, "blocks": len(blocks)})
 
         try:
-            r = tune_design(Ai, Bi, mus[i], rhos[i], progress=cb,
+            # room is kept for the final check below (one full grid of every block)
+            r = tune_design(Ai, Bi, mus[i], rhos[i], progress=cb, reserve_checks=1,
                             start={**common, **starts[i]}, **{**kw, "budget": per})
         except HomdiscError as exc:
             if len(blocks) > 1:
@@ -186,7 +194,8 @@ def _figure(results, k_max: int, title: str):
 
 
 def run_tune(spec: Any, out_dir: str | Path | None, budget: float | None = None,
-             progress: Callable[[dict], None] | None = None) -> tuple[dict[str, Any], int]:
+             progress: Callable[[dict], None] | None = None, allow_large: bool = False
+             ) -> tuple[dict[str, Any], int]:
     """Tune ``spec`` and write the files of the module docstring into ``out_dir``
     (nothing is written when it is None, or when the computation fails).
     Returns (certificate dict with its ``tune`` section, exit code)."""
@@ -197,7 +206,7 @@ def run_tune(spec: Any, out_dir: str | Path | None, budget: float | None = None,
     od = OutputDir(out_dir, command="tune", inputs=spec_inputs(spec)) if out_dir is not None \
         else None
     try:
-        res = compute_tune(spec, budget, progress)
+        res = compute_tune(spec, budget, progress, allow_large=allow_large)
     except BaseException:
         if od is not None:
             od.close()

@@ -168,10 +168,14 @@ class _Search:
         self.cache: dict = {}
         self.phase = "start"
         self.mu_deadline = deadline
+        self.full_s = 0.0  # longest full-grid check so far (the budget keeps room for one)
+        self.coarse_s = 0.0  # longest coarse + medium evaluation so far
 
     # ---------------------------------------------------------------- evaluation
-    def _check_time(self):
-        now = time.perf_counter()
+    def _check_time(self, ahead: float = 0.0):
+        """Stop when the next piece of work (``ahead`` seconds, measured on the previous
+        ones) would end past the deadline: the budget is a deadline, not a start time."""
+        now = time.perf_counter() + ahead
         if now > self.deadline:
             raise _Budget
         if now > self.mu_deadline:
@@ -199,10 +203,11 @@ class _Search:
 
     def evaluate(self, mu: float, rho: float, gamma: np.ndarray, phase: str):
         """Coarse score of the family member; full check when it passes coarsely."""
-        self._check_time()
         key = (round(mu, 14), round(rho, 14), tuple(np.round(np.log(gamma), 12)))
         if key in self.cache:
             return self.cache[key]
+        self._check_time(self.coarse_s)
+        t_eval = time.perf_counter()
         try:
             d = family_design(self.A, self.B, mu, rho, gamma)
             score, k, _ = self.coarse(d)
@@ -222,7 +227,9 @@ class _Search:
                 self._harvest(d, o.medium_delta_points, o.medium_sphere_points, cm)
                 score = self.o.k_max + 0.25 + 0.25 * math.tanh(score)
                 k = None
+        self.coarse_s = max(self.coarse_s, time.perf_counter() - t_eval)
         if d is not None and k is not None:
+            self._check_time(self.full_s)
             cert = self.full(d)
             row["full_check"] = True
             row["certified"] = cert.holds
@@ -250,9 +257,11 @@ class _Search:
 
         o = self.o
         self.full_checks += 1
+        t = time.perf_counter()
         cert = certify_design(design, delta_points=o.delta_points,
                               sphere_points=o.sphere_points, k_max=o.k_max,
                               seed=o.certify_seed, delta_min_fraction=o.delta_min_fraction)
+        self.full_s = max(self.full_s, time.perf_counter() - t)
         if not cert.holds:
             self._harvest(design, o.delta_points, o.sphere_points, cert, o.certify_seed)
         return cert
@@ -375,6 +384,7 @@ def tune_design(
     rho_range: tuple[float, float] | None = None,
     budget: float = 120.0,
     seed: int = 0,
+    reserve_checks: int = 0,
     progress: Callable[[dict], None] | None = None,
     start: dict | None = None,
     **options,
@@ -420,6 +430,7 @@ def tune_design(
 
     # the starting point everything is compared with: the default design
     d_start = design_controller(A, B, mu, rho, **(start or {}))
+    t_full = time.perf_counter()
     c_start = certify_design(d_start, delta_points=opts.delta_points,
                              sphere_points=opts.sphere_points, k_max=opts.k_max,
                              seed=opts.certify_seed, delta_min_fraction=opts.delta_min_fraction)
@@ -430,7 +441,11 @@ def tune_design(
              "score": s_start, "objective": d_start.objective, "source": d_start.source,
              "mu": mu, "rho": rho}
 
-    S = _Search(A, B, opts, progress, t0 + opts.budget)
+    full_s = time.perf_counter() - t_full
+    # the search ends early enough for what follows it: possibly one more full-grid
+    # check of the best design here, and the caller's final check (``reserve_checks``)
+    S = _Search(A, B, opts, progress, t0 + opts.budget - (1 + reserve_checks) * full_s)
+    S.full_s = full_s
     S.mu0 = mu
     if c_start.holds:
         S.best_cert = ((0.0, s_start), d_start, c_start, design_gamma(d_start), mu, rho)
@@ -467,7 +482,8 @@ def tune_design(
         certified = False
         # the best design reached (coarse score), compared with the start on the full grid
         d, cert, g, m_b, r_b = d_start, c_start, design_gamma(d_start), mu, rho
-        if S.best is not None and S.best[0] < s_start:
+        room = t0 + opts.budget - reserve_checks * S.full_s - time.perf_counter()
+        if S.best is not None and S.best[0] < s_start and room >= S.full_s:
             _, d2, g2, m2, r2 = S.best
             c2 = certify_design(d2, delta_points=opts.delta_points,
                                 sphere_points=opts.sphere_points, k_max=opts.k_max,

@@ -8,6 +8,7 @@ import typer
 
 from . import app, guarded
 from .options import (
+    ALLOW_LARGE_OPT,
     GAINS_OPT,
     JSON_OPT,
     NO_PROGRESS_OPT,
@@ -48,6 +49,7 @@ def export(
     quiet: bool = QUIET_OPT,
     as_json: bool = JSON_OPT,
     no_progress: bool = NO_PROGRESS_OPT,
+    allow_large: bool = ALLOW_LARGE_OPT,
 ) -> None:
     """Generate the sampled-time controller as dependency-free C99.
 
@@ -59,9 +61,9 @@ def export(
     from ..export import run_export
 
     rep = Report(quiet, as_json, no_progress)
-    s = load(spec, sets, gains)
+    s = load(spec, sets, gains, allow_large=allow_large)
     summary, code = run_export(s, out, scheme=scheme, precision=precision, prefix=prefix,
-                               verify=verify, source=s.source)
+                               verify=verify, source=s.source, allow_large=allow_large)
     rep.echo(f"export: {summary['entry_point']} ({scheme}, {precision})")
     v = summary.get("verify")
     if v is not None:

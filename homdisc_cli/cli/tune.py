@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from . import EXIT_CHECK_FAILED, app, console, fail, guarded
-from .options import NO_PROGRESS_OPT, OUT_OPT, SPEC_ARG
+from .options import ALLOW_LARGE_OPT, NO_PROGRESS_OPT, OUT_OPT, SPEC_ARG
 
 
 @app.command()
@@ -21,6 +21,7 @@ def tune(
         "default 120).", show_default=False,
     ),
     no_progress: bool = NO_PROGRESS_OPT,
+    allow_large: bool = ALLOW_LARGE_OPT,
 ) -> None:
     """Search the designs that solve the linear matrix inequality (10) (and μ, ρ in the
     ranges of the spec's tune section) for one whose consistent discretization is
@@ -35,11 +36,12 @@ def tune(
     from ..config import load_spec
     from ..tables import certificate_table
 
-    s = load_spec(spec)
+    s = load_spec(spec, allow_large=allow_large)
     if budget is not None and not budget > 0:
         fail(f"--budget: must be a positive number of seconds (got {budget})")
     with _tune_progress(not no_progress) as cb:
-        cert, code = run_tune(s, out, budget=budget, progress=cb)
+        cert, code = run_tune(s, out, budget=budget, progress=cb,
+                              allow_large=allow_large)
     con = console()
     con.print(certificate_table(cert, f"tune: {s.name}"))
     t = cert["tune"]

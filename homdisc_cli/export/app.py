@@ -35,9 +35,19 @@ class ExportRun:
 
 def compute_export(spec: Any, scheme: str = "consistent", precision: str = "double",
                    prefix: str | None = None, verify: bool = False, source: str | None = None,
-                   states: int = 10000, timing: bool = True) -> ExportRun:
+                   states: int = 10000, timing: bool = True,
+                   allow_large: bool = False) -> ExportRun:
     """Generate (and with ``verify`` check) the C code of ``spec``'s controller; no I/O
-    outside a temporary directory."""
+    outside a temporary directory. With ``verify``, the closed-loop run (two simulations
+    of the spec's run) is checked against the limits of :mod:`homdisc_cli.budget` before
+    any work (BudgetError), unless ``allow_large``."""
+    if verify and getattr(spec, "simulation", None) is not None:
+        from .. import budget
+
+        est = budget.simulate_estimate(spec, ["python", "c"], float(spec.simulation.t_final), 0)
+        est.output_bytes = 0.0  # the trajectories are compared, not written
+        budget.check(est, f"{budget.where(spec)}export --verify (closed loop)", None,
+                     allow_large)
     prefix = check_prefix(prefix) if prefix else default_prefix(spec.name)
     src = source or str(getattr(spec, "source", None) or spec.name or "a spec")
     check_options(scheme, precision)
@@ -90,13 +100,14 @@ def _readme_verify(rep) -> dict:
 def run_export(spec: Any, out_dir: str | Path | None, scheme: str = "consistent",
                precision: str = "double", prefix: str | None = None, verify: bool = False,
                source: str | None = None, states: int = 10000,
-               timing: bool = True) -> tuple[dict[str, Any], int]:
+               timing: bool = True, allow_large: bool = False) -> tuple[dict[str, Any], int]:
     """Export ``spec``'s controller as C to ``out_dir`` (nothing is written when it is None
     or when anything fails). Returns ``(summary, exit_code)``."""
     od = (OutputDir(out_dir, command="export", inputs=spec_inputs(spec))
           if out_dir is not None else None)
     run = compute_export(spec, scheme=scheme, precision=precision, prefix=prefix,
-                         verify=verify, source=source, states=states, timing=timing)
+                         verify=verify, source=source, states=states, timing=timing,
+                         allow_large=allow_large)
     if od is not None:
         for name, text in run.generated.files.items():
             od.text(name, text)

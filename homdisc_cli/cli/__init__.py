@@ -129,8 +129,10 @@ class _SafeStdout:
     the interpreter's final flush cannot fail either)."""
 
     def __init__(self, stream: Any):
-        self._s = stream
         self.failed: OSError | None = None
+        if stream is None:  # no standard output at all (closed before we started)
+            stream = open(os.devnull, "w")  # noqa: SIM115
+        self._s = stream
 
     def _fail(self, e: OSError) -> None:
         if self.failed is None:
@@ -271,9 +273,28 @@ def _main(
     _DEBUG["on"] = debug or os.environ.get("HOMDISC_DEBUG", "") not in ("", "0")
 
 
+def _reopen_closed_std_streams() -> None:
+    """A closed fd 0/1/2 (``homdisc ... >&-``) gets /dev/null: the output is dropped like
+    on a broken pipe (an ordinary exit), and no file this run opens can land on fd 1 and
+    receive the terminal output."""
+    for fd, name, mode in ((0, "stdin", "r"), (1, "stdout", "w"), (2, "stderr", "w")):
+        try:
+            os.fstat(fd)
+        except OSError:
+            with contextlib.suppress(OSError):
+                nfd = os.open(os.devnull, os.O_RDWR)
+                if nfd != fd:
+                    os.dup2(nfd, fd)
+                    os.close(nfd)
+        if getattr(sys, name) is None:
+            with contextlib.suppress(OSError):
+                setattr(sys, name, open(fd, mode, closefd=False))  # noqa: SIM115
+
+
 def main() -> None:
     """Console-script entry point (``homdisc``)."""
     _DEBUG["hard_exit"] = True
+    _reopen_closed_std_streams()
     app(prog_name="homdisc")
 
 

@@ -352,6 +352,10 @@ class TuneSpec(BaseModel):
         return [float(v[0]), float(v[1])]
 
 
+#: accepted convergence rates ρ (far beyond any time scale; outside it the matrices of
+#: the design and of the flow overflow or underflow double precision)
+RHO_RANGE = (1e-50, 1e50)
+
 #: longest accepted ``name`` (it becomes a folder name and a report label)
 MAX_NAME_CHARS = 200
 
@@ -473,6 +477,12 @@ class Spec(BaseModel):
         for i, r in enumerate(rhos):
             if not r > 0:
                 raise FieldError(self._idx("rho", i, nblk), f"must be > 0, got {num(r)}")
+            if not RHO_RANGE[0] <= r <= RHO_RANGE[1]:
+                raise FieldError(
+                    self._idx("rho", i, nblk),
+                    f"{num(r)} is outside [{RHO_RANGE[0]:g}, {RHO_RANGE[1]:g}]: the design and "
+                    "the flow of such a rate leave double precision; rescale time instead",
+                )
 
         if blocks is None:
             bounds = [n_tilde]

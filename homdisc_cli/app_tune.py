@@ -74,6 +74,16 @@ def compute_tune(spec: Any, budget: float | None = None,
     est = _budget.certify_estimate(spec, kw["delta_points"], kw["sphere_points"], kw["k_max"])
     _budget.check(est, f"{_budget.where(spec)}tune (one certification of the full grid)",
                   None, allow_large)
+    # the budget is a deadline: it must hold at least the check of the starting design
+    # and the final check (two certifications of the full grid), estimated before work
+    if not allow_large and 2.0 * est.time_s > kw["budget"]:
+        raise _budget.BudgetError(
+            f"{_budget.where(spec)}tune: a budget of {kw['budget']:g} s cannot hold the two "
+            f"certifications of the full grid every tune runs (the starting design and the "
+            f"final check, about {2.0 * est.time_s:.3g} s estimated); raise --budget "
+            "(tune.budget) or reduce certify.delta_points / sphere_points, or pass "
+            "--allow-large to run anyway"
+        )
     t0 = time.perf_counter()
     raw = spec.model_dump(exclude_unset=True, exclude_none=True)
     raw.pop("tune", None)  # written back below unchanged

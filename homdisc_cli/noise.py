@@ -178,7 +178,11 @@ class Signal:
         if self.is_zero:
             return np.zeros((K, n))
         if self.kind == "uniform":
-            return self.rng().uniform(-self.amplitude, self.amplitude, size=(K, n))
+            a = self.amplitude
+            if math.isfinite(2.0 * a):
+                return self.rng().uniform(-a, a, size=(K, n))
+            # the width 2a overflows (a near the largest double): scale unit samples
+            return a * self.rng().uniform(-1.0, 1.0, size=(K, n))
         if self.kind == "gaussian":
             c = self.clip_value
             return np.clip(self.rng().normal(0.0, self.std, size=(K, n)), -c, c)

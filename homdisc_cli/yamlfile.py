@@ -209,7 +209,12 @@ def parse_yaml(text: str, source: str = "<spec>", allow_large: bool = False) -> 
         if node is None:
             return None
         _check_tree(node, source, MAX_VALUES * f, MAX_LIST * f)
-        return loader.construct_document(node)
+        try:
+            return loader.construct_document(node)
+        except (ValueError, TypeError, OverflowError) as e:
+            # an explicit tag on a value it cannot build (``!!float '0x10'``, ``!!int x``)
+            raise SpecError(" ".join(f"{source}: a tagged value cannot be read ({e})"
+                                     .split())) from None
     except yaml.YAMLError as e:
         raise SpecError(yaml_error_message(e, source)) from None
     finally:

@@ -355,3 +355,140 @@ def test_control_characters_and_huge_names_refused(tmp_path):
     assert {r["name"] for r in res["cases"]} == {"c", "d"}
     ET.parse(out / "junit.xml")
     assert max(len(line) for line in (out / "summary.md").read_text().splitlines()) < 2000
+
+
+# -- item 20: scratch folders of stopped workers -------------------------------------
+
+
+def test_interrupted_workers_leave_no_scratch_folders(tmp_path, monkeypatch):
+    import tempfile
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    (scratch / "homdisc-batch-999999999-old").mkdir()  # of a batch killed with -9
+    s = tmp_path / "s"
+    s.mkdir()
+    (s / "a.yaml").write_text("name: a\n" + SPEC)
+    slow = SPEC.replace("certify: {delta_points: 8, sphere_points: 40, k_max: 3}",
+                        "certify: {delta_points: 400, sphere_points: 40000, k_max: 10}")
+    (s / "b.yaml").write_text("name: b\n" + slow)
+
+    def stop(row):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        B.run_batch([str(s / "a.yaml"), str(s / "b.yaml")], tmp_path / "out",
+                    stages="design,certify", jobs=2, progress=False, on_case=stop)
+    assert [p.name for p in scratch.iterdir() if p.name.startswith("homdisc-batch-")] == []
+
+
+# -- items 10, 18: --set values go through the file reader ----------------------------
+
+BOMB = ("[" + ",".join(["&a [1,1,1,1,1,1,1,1,1]"] + [f"&{c} [*{p},*{p},*{p},*{p},*{p},*{p},"
+                                                     f"*{p},*{p},*{p}]"
+                                                     for p, c in zip("abcdefgh", "bcdefghi")])
+        + "]")
+
+
+@pytest.mark.parametrize("value", ["h=0x10", "h=1_000", "h=1:30", "h=017", "h=0b1",
+                                   "design={objective: a, objective: b}",
+                                   "name=" + "[" * 1200, f"name={BOMB}"])
+def test_set_values_refused_like_file_values(tmp_path, value):
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC)
+    r = _cli("design", spec, "-o", tmp_path / "o", "--set", value)
+    assert r.exit_code == 2, r.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_set_alias_bomb_in_batch_is_an_error_case(tmp_path):
+    s = tmp_path / "s"
+    s.mkdir()
+    (s / "a.yaml").write_text(SPEC)
+    res = _batch([s], tmp_path / "out", overrides=[f"name={BOMB}"])
+    assert res["cases"][0]["status"] == "error"
+    assert "values" in res["cases"][0]["error"]
+
+
+# -- item 13: --gains reads regular files only ----------------------------------------
+
+
+def test_gains_fifo_and_device_refused(tmp_path):
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for g in (fifo, Path("/dev/zero")):
+        r = subprocess.run([sys.executable, "-m", "homdisc_cli.cli", "simulate", str(spec),
+                            "--gains", str(g), "-o", str(tmp_path / "o"), "--no-progress"],
+                           capture_output=True, text=True, timeout=60, check=False)
+        assert r.returncode == 2 and "not a regular file" in r.stderr, r.stderr
+
+
+# -- items 11, 12: budgets before work ------------------------------------------------
+
+
+def test_tune_and_export_verify_refused_before_work(tmp_path):
+    big = tmp_path / "big.yaml"
+    big.write_text(SPEC.replace("certify: {delta_points: 8, sphere_points: 40, k_max: 3}",
+                                "certify: {delta_points: 100000, sphere_points: 100000}"))
+    r = _cli("tune", big, "-o", tmp_path / "t", "--no-progress")
+    assert r.exit_code == 2 and "too large" in r.output
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC)
+    r = _cli("tune", spec, "-o", tmp_path / "t", "--no-progress", "--budget", "1e-6")
+    assert r.exit_code == 2 and "cannot hold" in r.output
+    r = _cli("export", spec, "-o", tmp_path / "e", "--verify", "--set",
+             "simulation.t_final=1e7")
+    assert r.exit_code == 2 and "too large" in r.output
+    assert not (tmp_path / "t").exists() and not (tmp_path / "e").exists()
+
+
+# -- item 16: closed standard output --------------------------------------------------
+
+
+def test_closed_stdout_is_an_ordinary_exit(tmp_path):
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC)
+    for args, code in (([str(spec), "-o", str(tmp_path / "o")], 0),
+                       ([str(tmp_path / "missing.yaml")], 2)):
+        r = subprocess.run([sys.executable, "-m", "homdisc_cli.cli", "design", *args],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                           timeout=120, check=False, close_fds=True,
+                           preexec_fn=lambda: os.close(1))
+        assert r.returncode == code, r.stderr
+        assert "Traceback" not in r.stderr
+
+
+# -- item 17: no exit 3 from inputs that passed validation ----------------------------
+
+
+@pytest.mark.parametrize("edits, cmd", [
+    ([("h: 0.05", "h: !!float '0x10'")], "design"),
+    ([("rho: 2.0", "rho: 1e-300")], "simulate"),
+    ([("rho: 2.0", "rho: 5e-324")], "simulate"),
+    ([("rho: 2.0", "rho: 1e-300"), ("mu: -1.0", "mu: -1e-100")], "simulate"),
+    ([("certify:", "noise: {perturbation: {kind: uniform, amplitude: 1e308}}\ncertify:")],
+     "simulate"),
+    ([("mu: -1.0", "mu: -1.0000000000000002")], "design"),
+])
+def test_hostile_values_are_not_internal_errors(tmp_path, edits, cmd):
+    text = SPEC
+    for a, b in edits:
+        text = text.replace(a, b)
+    spec = tmp_path / "s.yaml"
+    spec.write_text(text)
+    r = _cli(cmd, spec, "-o", tmp_path / "o", "--no-progress")
+    assert r.exit_code in (0, 1, 2), r.output
+    assert "internal error" not in r.output
+
+
+def test_output_symlink_loop_is_exit_2(tmp_path):
+    loop = tmp_path / "loop"
+    loop.symlink_to(loop)
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC)
+    r = _cli("design", spec, "-o", loop)
+    assert r.exit_code == 2 and "symbolic link" in r.output

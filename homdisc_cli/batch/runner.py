@@ -133,6 +133,7 @@ def run_batch(
     if out_root.exists() and not out_root.is_dir():
         raise OutputError(f"{out_root}: exists and is not a directory")
     late: list[int] = []
+    tmp_root: str | None = None
     od = OutputDir(out_root, command="batch")  # locks OUT now: a second batch fails here
     try:
         cases = make_cases(paths, exclude=out_root, reserved=REPORT_NAMES)
@@ -148,11 +149,13 @@ def run_batch(
         od.check_names([f"{c['dir']}/case.json" for c in cases] + list(REPORT_NAMES))
         requested = jobs
         jobs = job_count(jobs, len(cases))
+        tmp_root = _make_tmp_root()
         options = CaseOptions(fail_on_divergence=bool(fail_on_divergence), timeout=timeout,
-                              allow_large=bool(allow_large))
+                              allow_large=bool(allow_large), tmp_root=tmp_root)
         client = _dask_client(scheduler) if scheduler else None  # before anything runs
     except BaseException:
         od.close()
+        _remove_tmp_root(tmp_root)
         raise
     if overrides:  # --set: applied to every case (after the sweep expansion)
         from ..overrides import apply_overrides
@@ -230,6 +233,7 @@ def run_batch(
     finally:
         for sig, h in handlers.items():
             signal.signal(sig, h)
+        _remove_tmp_root(tmp_root)
     if interrupted is not None:
         raise interrupted
     if late:
@@ -237,6 +241,47 @@ def run_batch(
             raise KeyboardInterrupt
         raise BatchInterrupted(late[0])
     return result
+
+
+_TMP_PREFIX = "homdisc-batch-"
+
+
+def _make_tmp_root() -> str:
+    """The batch's private scratch folder ``$TMPDIR/homdisc-batch-<pid>-…`` (the workers'
+    case folders go inside; removed when the batch ends). Folders of earlier batches whose
+    process is gone (killed with -9) are removed first."""
+    import os
+    import tempfile
+
+    base = tempfile.gettempdir()
+    try:
+        names = os.listdir(base)
+    except OSError:
+        names = []
+    for name in names:
+        if not name.startswith(_TMP_PREFIX):
+            continue
+        pid_text = name[len(_TMP_PREFIX):].split("-", 1)[0]
+        if not pid_text.isdigit():
+            continue
+        path = os.path.join(base, name)
+        try:
+            st = os.lstat(path)
+            if st.st_uid != os.getuid() or not os.path.isdir(path) or os.path.islink(path):
+                continue
+            os.kill(int(pid_text), 0)  # still running: leave it
+        except ProcessLookupError:
+            _remove_tmp_root(path)
+        except (OSError, ValueError):
+            continue
+    return tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}-")
+
+
+def _remove_tmp_root(path: str | None) -> None:
+    if path:
+        import shutil
+
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def _defer_signals(handlers: dict[Any, Any]) -> list[int]:

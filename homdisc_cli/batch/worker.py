@@ -35,11 +35,15 @@ class CaseOptions:
         Seconds per case (``--timeout``); the case becomes an error mentioning it.
     allow_large : bool
         ``--allow-large``: skip the resource estimates of :mod:`homdisc_cli.budget`.
+    tmp_root : str or None
+        The batch's private temporary folder (removed by the batch when it ends, also
+        when workers are killed); cases make their scratch folders inside it.
     """
 
     fail_on_divergence: bool = False
     timeout: float | None = None
     allow_large: bool = False
+    tmp_root: str | None = None
 
 
 def _design(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
@@ -149,7 +153,9 @@ def run_case(case: dict[str, Any], stages: Sequence[str],
         set_error(f"internal error: {type(e).__name__}: {e}", traceback.format_exc())
         spec = None
 
-    with tempfile.TemporaryDirectory(prefix="homdisc-batch-") as tmp:
+    root = options.tmp_root if options.tmp_root and os.path.isdir(options.tmp_root) else None
+    with tempfile.TemporaryDirectory(prefix="case-" if root else "homdisc-batch-",
+                                     dir=root) as tmp:
         out = Path(tmp) / "out"
         for st in stages:
             if spec is None or row["status"] == "error":

@@ -338,9 +338,9 @@ def test_batch_wide_case_limit(tmp_path):
 
 
 def test_control_characters_and_huge_names_refused(tmp_path):
-    from homdisc_cli.config import parse_spec
-
     import yaml
+
+    from homdisc_cli.config import parse_spec
 
     base = yaml.safe_load(SPEC)
     for bad, why in (("a\x1b[31mb", "control character"), ("x" * 100_000, "at most")):
@@ -388,7 +388,7 @@ def test_interrupted_workers_leave_no_scratch_folders(tmp_path, monkeypatch):
 
 BOMB = ("[" + ",".join(["&a [1,1,1,1,1,1,1,1,1]"] + [f"&{c} [*{p},*{p},*{p},*{p},*{p},*{p},"
                                                      f"*{p},*{p},*{p}]"
-                                                     for p, c in zip("abcdefgh", "bcdefghi")])
+                                                     for p, c in zip("abcdefgh", "bcdefghi", strict=True)])
         + "]")
 
 

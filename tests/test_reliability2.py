@@ -386,10 +386,9 @@ def test_interrupted_workers_leave_no_scratch_folders(tmp_path, monkeypatch):
 
 # -- items 10, 18: --set values go through the file reader ----------------------------
 
-BOMB = ("[" + ",".join(["&a [1,1,1,1,1,1,1,1,1]"] + [f"&{c} [*{p},*{p},*{p},*{p},*{p},*{p},"
-                                                     f"*{p},*{p},*{p}]"
-                                                     for p, c in zip("abcdefgh", "bcdefghi", strict=True)])
-        + "]")
+_LEVELS = zip("abcdefgh", "bcdefghi", strict=True)
+BOMB = "[" + ",".join(["&a [1,1,1,1,1,1,1,1,1]"]
+                      + [f"&{c} [" + ",".join([f"*{p}"] * 9) + "]" for p, c in _LEVELS]) + "]"
 
 
 @pytest.mark.parametrize("value", ["h=0x10", "h=1_000", "h=1:30", "h=017", "h=0b1",

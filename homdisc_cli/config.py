@@ -352,6 +352,9 @@ class TuneSpec(BaseModel):
         return [float(v[0]), float(v[1])]
 
 
+#: magnitudes accepted for the nonzero entries of B
+B_RANGE = (1e-100, 1e100)
+
 #: accepted convergence rates ρ (far beyond any time scale; outside it the matrices of
 #: the design and of the flow overflow or underflow double precision)
 RHO_RANGE = (1e-50, 1e50)
@@ -445,6 +448,13 @@ class Spec(BaseModel):
 
         A = np.asarray(self.A, dtype=float)
         B = np.asarray(self.B, dtype=float)
+        nz = np.abs(B[B != 0])  # the input's scale: the gains are about 1/B
+        if nz.size and not (B_RANGE[0] <= nz.min() and nz.max() <= B_RANGE[1]):
+            raise FieldError(
+                "B", f"nonzero entries range from {nz.min():.3g} to {nz.max():.3g}, outside "
+                f"[{B_RANGE[0]:g}, {B_RANGE[1]:g}] where the gains (about 1/B) stay in double "
+                "precision; rescale the input u"
+            )
         n_tilde, rank = controllability_index(A, B)
         if n_tilde is None:
             raise FieldError(
@@ -515,7 +525,7 @@ class Spec(BaseModel):
                 which = "ñ" if blocks is None else f"n_{i + 1}"
                 raise FieldError(
                     f, f"must lie in [-1, 1/{which}] = [-1, {num(1.0 / nt)}] "
-                    f"({which} = {nt}), got {num(mu)}",
+                    f"({which} = {nt}), got {float(mu)!r}",
                 )
 
         if self.simulation is not None:

@@ -335,17 +335,20 @@ def _solve_lmi_balanced(A0, B, Gd, mu, rho, objective):
 
 
 def _numerical(what: str, A, rho: float, source: str) -> str:
-    """A numerical failure of the design, said as such, with what to try."""
+    """A numerical failure of the design, said as such, with what to try. ``A`` is the
+    matrix the solver saw (after the balancing of the state), not the spec's A."""
     nz = np.abs(np.asarray(A, dtype=float))
     nz = nz[nz > 0]
-    spread = (f"; A's nonzero entries range from {float(nz.min()):.3g} to "
-              f"{float(nz.max()):.3g}" if nz.size else "")
+    n = int(np.asarray(A).shape[0])
+    spread = (f"; the balanced matrix the solver sees has entries from {float(nz.min()):.3g}"
+              f" to {float(nz.max()):.3g}" if nz.size else "")
     if source != "sdp":
         return f"design: {what}"
     return (f"design: numerical failure of the LMI solver: {what} (this is not a property of "
-            f"the plant: the problem is badly scaled{spread}, rho = {rho:.3g}); try rescaling "
-            "the state or time so that A's entries and rho are near 1, another "
-            "design.objective (min_cond), or giving design.X, design.Y")
+            f"the plant: the LMI (10) with n = {n} states is too ill-conditioned for the "
+            f"solver in double precision{spread}, rho = {rho:.3g}); try design.method block, "
+            "another design.objective (min_cond), rescaling the state or time so that A's "
+            "entries and rho are near 1, or giving design.X, design.Y")
 
 
 def design_controller(
@@ -396,7 +399,11 @@ def design_controller(
     if not (-1.0 - 1e-12 <= mu <= 1.0 / n_tilde + 1e-12):
         raise DesignError(f"mu: must lie in [-1, 1/ñ] = [-1, {1.0 / n_tilde:.4g}] (got {mu})")
 
-    G0, Y0, res0 = solve_G0_Y0(A, B)
+    # (8) is solved for B / c (c = its largest entry) and Y0 scaled back: the equations
+    # are invariant under B -> B / c, Y0 -> c Y0, and their tolerances are absolute
+    c_B = float(np.abs(B).max()) or 1.0
+    Bs = B / c_B if c_B != 1.0 else B
+    G0, Y0, res0 = solve_G0_Y0(A, Bs)
     if res0 > 1e-8:
         raise DesignError(f"the linear equations (8) have no solution (residual {res0:.3g})")
     # least-squares round-off (~1e-16) is not structure: under Assumption 1, Y0 = 0 and G0
@@ -404,17 +411,20 @@ def design_controller(
     chop = 1e-12 * max(1.0, float(np.abs(G0).max()))
     G0 = np.where(np.abs(G0) < chop, 0.0, G0)
     Y0 = np.where(np.abs(Y0) < chop, 0.0, Y0)
+    if c_B != 1.0:
+        Y0 = Y0 / c_B
     eye = np.eye(n)
     G0mI = G0 - eye
     if np.linalg.cond(G0mI) > 1e12:
-        raise DesignError("G0 - I is singular")
+        raise DesignError("A, B: G0 - I of the linear equations (8) is singular (condition "
+                          "number > 1e12): no dilation G_d = I + mu G0 for this pair")
     G0mI_inv = np.linalg.inv(G0mI)
     Gd = eye + mu * G0
     if np.max(np.linalg.eigvals(-Gd).real) >= 0:
         raise DesignError("G_d = I + mu G0 is not anti-Hurwitz")
     A0 = A + B @ Y0 @ G0mI_inv
     K0 = Y0 @ G0mI_inv
-    id_res = np.linalg.norm(A0 @ Gd - (Gd + mu * eye) @ A0) + np.linalg.norm(Gd @ B - B)
+    id_res = np.linalg.norm(A0 @ Gd - (Gd + mu * eye) @ A0) + np.linalg.norm(Gd @ Bs - Bs)
     id_res = float(id_res / max(1.0, np.linalg.norm(A0)))
     if id_res > 1e-8:
         raise DesignError(f"the identity of equation (9) fails (residual {id_res:.3g})")

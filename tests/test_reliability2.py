@@ -491,3 +491,44 @@ def test_output_symlink_loop_is_exit_2(tmp_path):
     spec.write_text(SPEC)
     r = _cli("design", spec, "-o", loop)
     assert r.exit_code == 2 and "symbolic link" in r.output
+
+
+# -- item 21: messages say the true reason --------------------------------------------
+
+CHAIN3 = "A: [[0,1,0],[0,0,1],[0,0,0]]\nmu: -0.5\nrho: 1\nh: 0.1\n"
+
+
+@pytest.mark.parametrize("b", ["1e300", "1e-300"])
+def test_extreme_input_scale_is_named_as_scale(tmp_path, b):
+    spec = tmp_path / "s.yaml"
+    spec.write_text(CHAIN3 + f"B: [0, 0, {b}]\n")
+    r = _cli("design", spec, "-o", tmp_path / "o")
+    assert r.exit_code == 2
+    assert "B: nonzero entries range" in r.output and "rank" not in r.output
+
+
+@pytest.mark.parametrize("b", ["1e20", "1e-20", "1e-100"])
+def test_design_is_invariant_under_input_scaling(b):
+    """Equations (8) are invariant under B -> B/c, Y0 -> c Y0: the same dilation G_d, and
+    the LMI (10) is solved to its accuracy (the SDP's optimum itself need not scale)."""
+    import numpy as np
+
+    from homdisc_cli.design import design_controller
+
+    A = np.diag([1.0, 1.0], 1)
+    c = float(b)
+    d1 = design_controller(A, np.array([[0.0], [0.0], [1.0]]), -0.5, 1.0)
+    dc = design_controller(A, np.array([[0.0], [0.0], [c]]), -0.5, 1.0)
+    np.testing.assert_allclose(dc.Gd, d1.Gd, rtol=1e-12, atol=1e-12)
+    assert dc.lmi_residual < 1e-6
+    assert np.all(np.isfinite(dc.K))
+
+
+def test_mu_message_shows_the_value_given():
+    import yaml
+
+    from homdisc_cli.config import parse_spec
+
+    base = yaml.safe_load(SPEC)
+    with pytest.raises(SpecError, match=r"got -1\.0000000000000002"):
+        parse_spec({**base, "mu": -1.0000000000000002, "design": {}})

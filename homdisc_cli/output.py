@@ -386,7 +386,17 @@ def _release(lock: Path) -> None:
 def safe_name(name: Any) -> str | None:
     """``name`` as a relative POSIX path of plain components inside a directory, or None
     when it is not one (absolute, ``..``, ``.``, empty parts, backslashes, NUL, control
-    characters). Manifest and journal entries are untrusted and go through this."""
+    characters). Manifest and journal entries are untrusted and go through this.
+
+    Parameters
+    ----------
+    name : Any
+        A candidate name (anything: it may come from a file).
+
+    Returns
+    -------
+    str or None
+    """
     if not isinstance(name, str) or not name or len(name) > 4096:
         return None
     if name.startswith("/") or "\\" in name or any(ord(c) < 32 or ord(c) == 127 for c in name):
@@ -560,7 +570,17 @@ def _apply(target: Path, stage: Path, move: list[str], stale: list[str],
 
 def spec_inputs(spec: Any) -> list[str]:
     """The input files of a loaded spec (its source file, when it is one): an output
-    directory never is the folder that holds them."""
+    directory never is the folder that holds them.
+
+    Parameters
+    ----------
+    spec : Any
+        A loaded spec (anything with a ``source`` attribute).
+
+    Returns
+    -------
+    list of str
+    """
     src = getattr(spec, "source", None)
     return [src] if isinstance(src, str) and src and os.path.isfile(src) else []
 
@@ -822,7 +842,13 @@ class OutputDir:
         self.check_names(self.names)
 
     def check_names(self, names: Sequence[str]) -> None:
-        """:meth:`check` for the given output names (e.g. before a batch starts)."""
+        """:meth:`check` for the given output names (e.g. before a batch starts).
+
+        Parameters
+        ----------
+        names : sequence of str
+            Relative output names inside the directory.
+        """
         target = self._target
         if not target.exists():
             return

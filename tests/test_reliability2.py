@@ -532,3 +532,48 @@ def test_mu_message_shows_the_value_given():
     base = yaml.safe_load(SPEC)
     with pytest.raises(SpecError, match=r"got -1\.0000000000000002"):
         parse_spec({**base, "mu": -1.0000000000000002, "design": {}})
+
+
+# -- item 14: the scheduler handshake has one deadline for the whole exchange ----------
+
+
+@pytest.mark.parametrize("mode", ["eight-bytes-then-silence", "trickle"])
+def test_scheduler_handshake_deadline_is_for_the_whole_exchange(mode):
+    import socket
+    import struct
+    import threading
+
+    from homdisc_cli.batch.executors import _probe_scheduler
+    from homdisc_cli.errors import HomdiscError
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen()
+    port = srv.getsockname()[1]
+    done = threading.Event()
+
+    def serve():
+        c, _ = srv.accept()
+        data = struct.pack("<Q", 100) + b"x" * 100
+        try:
+            if mode == "trickle":  # each read returns in time, the whole never does
+                for b in data:
+                    if done.wait(0.3):
+                        break
+                    c.sendall(bytes([b]))
+            else:
+                c.sendall(data[:8])
+                done.wait(10)
+        except OSError:
+            pass
+        c.close()
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    try:  # on main both were accepted (8 bytes read, each within its own timeout)
+        with pytest.raises(HomdiscError, match="no complete Dask handshake within 1 s"):
+            _probe_scheduler(f"tcp://127.0.0.1:{port}", 1.0)
+    finally:
+        done.set()
+        th.join(2)
+        srv.close()

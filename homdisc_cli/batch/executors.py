@@ -219,28 +219,40 @@ def _probe_scheduler(address: str, deadline: float) -> None:
         host, port = None, None
     if not host or not port:
         raise HomdiscError(f"--scheduler {address}: expected tcp://HOST:PORT")
+    import time
+
+    end = time.monotonic() + deadline  # one deadline for the whole exchange, not per read
+
+    def read(sk: Any, count: int) -> bytes:
+        got = b""
+        while len(got) < count:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise TimeoutError
+            sk.settimeout(left)
+            chunk = sk.recv(min(count - len(got), 1 << 16))
+            if not chunk:
+                raise HomdiscError(f"--scheduler {address}: the server closed the "
+                                   "connection without a Dask handshake")
+            got += chunk
+        return got
+
     try:
         with socket.create_connection((host, port), timeout=deadline) as sk:
             if u.scheme == "tls":
                 return
-            sk.settimeout(deadline)
-            head = b""
-            while len(head) < 8:
-                chunk = sk.recv(8 - len(head))
-                if not chunk:
-                    raise HomdiscError(f"--scheduler {address}: the server closed the "
-                                       "connection without a Dask handshake")
-                head += chunk
+            head = read(sk, 8)
+            (nbytes,) = struct.unpack("<Q", head)
+            if not 0 < nbytes <= 2**26:
+                raise HomdiscError(f"--scheduler {address}: the server does not speak "
+                                   "Dask's protocol (not a Dask scheduler?)")
+            read(sk, nbytes)  # the whole handshake message, within the same deadline
     except TimeoutError:
-        raise HomdiscError(f"--scheduler {address}: no Dask handshake within "
+        raise HomdiscError(f"--scheduler {address}: no complete Dask handshake within "
                            f"{deadline:g} s (is it a Dask scheduler?)") from None
     except OSError as e:
         raise HomdiscError(f"--scheduler {address}: cannot connect: "
                            f"{one_line(e.strerror or e)}") from None
-    (nbytes,) = struct.unpack("<Q", head)
-    if not 0 < nbytes <= 2**26:
-        raise HomdiscError(f"--scheduler {address}: the server does not speak Dask's "
-                           "protocol (not a Dask scheduler?)")
 
 
 def _dask_client(scheduler: str, deadline: float = SCHEDULER_DEADLINE_S):

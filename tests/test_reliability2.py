@@ -577,3 +577,22 @@ def test_scheduler_handshake_deadline_is_for_the_whole_exchange(mode):
         done.set()
         th.join(2)
         srv.close()
+
+
+def test_dask_batch_without_workers_ends_with_error_rows(tmp_path, monkeypatch):
+    """Item 14: every worker gone (here: none at all) -- the batch does not hang; the
+    waiting cases become errors and the reports are written."""
+    distributed = pytest.importorskip("distributed")
+    from homdisc_cli.batch import executors
+
+    monkeypatch.setattr(executors, "NO_WORKER_GRACE_S", 1.0)
+    s = tmp_path / "s"
+    s.mkdir()
+    (s / "a.yaml").write_text("name: a\n" + SPEC)
+    with distributed.LocalCluster(processes=False, n_workers=0, dashboard_address=":0") as cl:
+        out = tmp_path / "out"
+        res = B.run_batch([str(s)], out, stages="design", scheduler=cl.scheduler_address,
+                          progress=False)
+    assert res.exit_code == 2
+    assert "no Dask worker left" in res["cases"][0]["error"]
+    ET.parse(out / "junit.xml")

@@ -287,18 +287,53 @@ def _dask_client(scheduler: str, deadline: float = SCHEDULER_DEADLINE_S):
                        f"{one_line(f'{type(e).__name__}: {e}')}") from None
 
 
+#: seconds the cluster may have no worker at all (all died, the scheduler is gone)
+#: before the cases still waiting become errors and the batch ends
+NO_WORKER_GRACE_S = 30.0
+
+
+def _worker_count(client) -> int:
+    try:
+        return len(client.scheduler_info().get("workers", {}))
+    except Exception:  # the scheduler is gone or does not answer: no worker either
+        return 0
+
+
 def _run_dask(cases, stages, options, client, on_done):
-    from distributed import as_completed
+    import time
+
+    from distributed import wait
 
     try:
         futs = client.map(_run_task, [(c, list(stages), options) for c in cases], pure=False)
         by_key = {f.key: c for f, c in zip(futs, cases, strict=True)}
-        for fut in as_completed(futs):
-            c = by_key[fut.key]
+        pending = set(futs)
+        lonely_since: float | None = None
+        while pending:
             try:
-                row, files = fut.result()
-            except Exception as e:
-                row, files = _crash_row(c, stages, e)
-            on_done(c, row, files)
+                done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            for fut in done:
+                c = by_key[fut.key]
+                try:
+                    row, files = fut.result()
+                except Exception as e:
+                    row, files = _crash_row(c, stages, e)
+                on_done(c, row, files)
+            if not pending:
+                break
+            if _worker_count(client):
+                lonely_since = None
+            elif lonely_since is None:
+                lonely_since = time.monotonic()
+            elif time.monotonic() - lonely_since > NO_WORKER_GRACE_S:
+                why = HomdiscError(f"no Dask worker left for {NO_WORKER_GRACE_S:g} s (the "
+                                   "workers died or the scheduler is gone)")
+                for fut in sorted(pending, key=lambda f: str(f.key)):
+                    c = by_key[fut.key]
+                    fut.cancel()
+                    on_done(c, *_crash_row(c, stages, why))
+                break
     finally:
         client.close()

@@ -29,11 +29,13 @@ BASE = {
     "A": [[0, 1], [0, 0]], "B": [[0], [1]], "mu": -0.5, "rho": 1.0, "h": 0.1,
     "simulation": {"x0": [1, 0], "t_final": 0.5, "schemes": ["explicit", "consistent"]},
     "certify": {"delta_points": 4, "sphere_points": 6, "k_max": 2},
+    "noise": {"perturbation": {"kind": "uniform", "amplitude": 0.0, "seed": 1}},
 }
 PATHS = [("mu",), ("rho",), ("h",), ("A", 0, 1), ("A", 1, 0), ("B", 1, 0), ("B", 0, 0),
          ("simulation", "x0", 0), ("simulation", "t_final"), ("simulation", "settle_tol"),
          ("simulation", "divergence_bound"), ("simulation", "intersample"),
-         ("certify", "delta_min_fraction"), ("certify", "k_max"), ("certify", "seed")]
+         ("certify", "delta_min_fraction"), ("certify", "k_max"), ("certify", "seed"),
+         ("noise", "perturbation", "amplitude")]  # issue 20: amplitude 1e308
 
 
 def _nest(v, depth):

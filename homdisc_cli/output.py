@@ -585,6 +585,52 @@ def spec_inputs(spec: Any) -> list[str]:
     return [src] if isinstance(src, str) and src and os.path.isfile(src) else []
 
 
+_LEGACY_TAGS = (".homdisc-new-", ".homdisc-old-")
+
+
+def _legacy_leftovers(target: Path) -> bool:
+    """Finish what a homdisc before the staged commit left beside ``target`` when it was
+    killed while swapping directories (hidden ``.<OUT>.homdisc-new-…`` / ``-old-…``
+    siblings): the previous directory is put back when ``target`` is missing, files that
+    homdisc did not write (not in that folder's manifest) are moved into ``target`` when
+    nothing is there, and the leftover is removed. True if anything was found."""
+    import shutil
+    import stat as _stat
+
+    parent = target.parent
+    try:
+        names = sorted(os.listdir(parent))
+    except OSError:
+        return False
+    found = [parent / n for n in names
+             if n.startswith(f".{target.name}.") and any(t in n for t in _LEGACY_TAGS)]
+    found = [p for p in found if (st := _lstat(p)) is not None and _stat.S_ISDIR(st.st_mode)]
+    if not found:
+        return False
+    if not os.path.lexists(target):
+        olds = [p for p in found if _LEGACY_TAGS[1] in p.name]
+        if olds:  # killed between the two renames: the previous directory is here
+            os.rename(olds[0], target)
+            found.remove(olds[0])
+    for left in found:
+        if not (left / MANIFEST).is_file():  # a stage that never got to its swap: ours
+            shutil.rmtree(left, ignore_errors=True)
+            continue
+        ours = {f for files in read_manifest(left).values() for f in files}
+        for p in sorted(left.rglob("*")):
+            st = _lstat(p)
+            if st is None or not (_stat.S_ISREG(st.st_mode) or _stat.S_ISLNK(st.st_mode)):
+                continue
+            rel = p.relative_to(left).as_posix()
+            if rel == MANIFEST or rel in ours or safe_name(rel) is None:
+                continue
+            if not os.path.lexists(target / rel) and _walk_inside(target, rel) is None:
+                (target / rel).parent.mkdir(parents=True, exist_ok=True)
+                os.rename(p, target / rel)
+        shutil.rmtree(left, ignore_errors=True)
+    return True
+
+
 def _is_home(p: Path) -> bool:
     try:
         return p == Path.home().resolve()
@@ -660,6 +706,9 @@ class OutputDir:
         if lock:
             self._lock = _lock_path(self._target)
             _acquire(self._lock, self.path)
+            with contextlib.suppress(OSError):
+                _legacy_leftovers(self._target)
+                exists = self._target.is_dir()
             if exists:
                 try:
                     _roll_forward(self._target)

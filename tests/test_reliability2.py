@@ -596,3 +596,36 @@ def test_dask_batch_without_workers_ends_with_error_rows(tmp_path, monkeypatch):
     assert res.exit_code == 2
     assert "no Dask worker left" in res["cases"][0]["error"]
     ET.parse(out / "junit.xml")
+
+
+def test_leftovers_of_the_old_directory_swap_are_recovered(tmp_path):
+    """Item 5, for folders left by a homdisc that swapped whole directories: the
+    previous contents hidden in `.OUT.homdisc-new-…` (after an exchange) give back the
+    user's files; a missing OUT is restored from `.OUT.homdisc-old-…`."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "gains.json").write_text("new")
+    (out / MANIFEST).write_text(json.dumps({"files": {"design": ["gains.json"]}}))
+    hidden = tmp_path / ".o.homdisc-new-abc"
+    hidden.mkdir()
+    (hidden / "gains.json").write_text("old")
+    (hidden / "notes.txt").write_text("mine")
+    (hidden / MANIFEST).write_text(json.dumps({"files": {"design": ["gains.json"]}}))
+    OutputDir(out, command="design").close()
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / "gains.json").read_text() == "new"
+    assert sorted(os.listdir(tmp_path)) == ["o"]
+
+    out2 = tmp_path / "p"
+    old = tmp_path / ".p.homdisc-old-xyz"
+    old.mkdir()
+    (old / "gains.json").write_text("previous")
+    (old / MANIFEST).write_text(json.dumps({"files": {"design": ["gains.json"]}}))
+    new = tmp_path / ".p.homdisc-new-uvw"
+    new.mkdir()
+    (new / "gains.json").write_text("unfinished")
+    (new / "trajectory.csv").write_text("unfinished")  # no manifest: an unfinished stage
+    OutputDir(out2, command="design").close()
+    assert not (out2 / "trajectory.csv").exists()
+    assert (out2 / "gains.json").read_text() == "previous"
+    assert sorted(os.listdir(tmp_path)) == ["o", "p"]

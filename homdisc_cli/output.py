@@ -561,6 +561,11 @@ def _apply(target: Path, stage: Path, move: list[str], stale: list[str],
                     break
                 parent = parent.parent
     if isinstance(manifest, dict):
+        files = manifest.get("files")
+        if isinstance(files, dict):  # list only what is really in place
+            manifest = {**manifest, "files": {
+                k: [f for f in (safe_name(x) for x in v) if f and _regular_file_inside(target, f)]
+                for k, v in files.items() if isinstance(v, list)}}
         stage.mkdir(exist_ok=True)
         tmp = stage / ".homdisc-manifest.tmp"
         _write_file(tmp, json_text(manifest).encode("utf-8"))
@@ -700,6 +705,7 @@ class OutputDir:
         self.command = command
         self._files: dict[str, bytes] = {}
         self._stage: Path | None = None
+        self._committed = False
         self._created: list[Path] = []
         self._on_disk: set[str] = set()
         self._lock: Path | None = None
@@ -867,11 +873,13 @@ class OutputDir:
     def close(self) -> None:
         """Give up without committing: remove the staging folder (and the folders this
         run created for it), release the lock."""
-        if self._stage is not None:
+        if self._stage is not None and not getattr(self, "_committed", False):
             import shutil
 
             shutil.rmtree(self._stage, ignore_errors=True)
-            self._stage = None
+        self._stage = None
+        if getattr(self, "_committed", False):
+            self._created = []  # the journal and the stage stay for the next run
         for d in reversed(self._created):
             with contextlib.suppress(OSError):
                 os.rmdir(d)
@@ -972,6 +980,7 @@ class OutputDir:
         _fsync_dir(stage)
         with _signals_deferred():
             os.replace(tmp, target / JOURNAL)
+            self._committed = True  # from here on a failure is finished by the next run
             _fsync_dir(target)
             _apply(target, stage, ours, stale, manifest)
             os.unlink(target / JOURNAL)

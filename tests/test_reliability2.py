@@ -629,3 +629,31 @@ def test_leftovers_of_the_old_directory_swap_are_recovered(tmp_path):
     assert not (out2 / "trajectory.csv").exists()
     assert (out2 / "gains.json").read_text() == "previous"
     assert sorted(os.listdir(tmp_path)) == ["o", "p"]
+
+
+def test_failure_after_the_commit_point_is_finished_by_the_next_run(tmp_path, monkeypatch):
+    import homdisc_cli.output as O
+
+    out = tmp_path / "o"
+    _commit(out, {"a.csv": "old a", "b.csv": "old b"})
+    real = os.replace
+    calls = []
+
+    def flaky(src, dst, *a, **k):
+        calls.append(dst)
+        if str(dst).endswith("b.csv"):
+            raise OSError(5, "Input/output error", str(dst))
+        return real(src, dst, *a, **k)
+
+    monkeypatch.setattr(O.os, "replace", flaky)
+    od = OutputDir(out, command="design")
+    od.text("a.csv", "new a")
+    od.text("b.csv", "new b")
+    with pytest.raises(OutputError, match="b.csv: cannot write"):
+        od.commit()
+    monkeypatch.setattr(O.os, "replace", real)
+    OutputDir(out, command="design").close()  # the next run finishes the commit
+    assert (out / "a.csv").read_text() == "new a"
+    assert (out / "b.csv").read_text() == "new b"
+    assert sorted(os.listdir(out)) == [MANIFEST, "a.csv", "b.csv"]
+    assert sorted(read_manifest(out)["design"]) == ["a.csv", "b.csv"]

@@ -651,31 +651,28 @@ def _refuse_target(target: Path, shown: Path, inputs: Sequence[str | Path],
     if _is_home(target):
         raise OutputError(f"{shown}: refusing to write into the home directory; choose a "
                           "folder for the outputs with --out")
-    for f in inputs:
-        try:
-            fp = Path(os.path.realpath(f))
-        except (OSError, ValueError):
-            continue
-        holder = fp.parent
-        if holder == target or (inputs_anywhere and target in fp.parents):
-            raise OutputError(
-                f"{shown}: refusing to write into the folder that holds the input {f}; "
-                "choose another --out"
-            )
+    if inputs_anywhere:
+        for f in inputs:
+            with contextlib.suppress(OSError, ValueError):
+                if target in Path(os.path.realpath(f)).parents:
+                    raise OutputError(f"{shown}: refusing to write into a folder that holds "
+                                      f"the input {f}; choose another --out")
 
 
 class OutputDir:
     """Collect a command's output files, then put them in place with :meth:`commit`.
 
-    - Constructing it checks the destination (never a filesystem root, the home
-      directory or the folder holding one of ``inputs``; writable) and takes a lock keyed
+    - Constructing it checks the destination (never a filesystem root or the home
+      directory; writable; with ``inputs_anywhere`` never a folder holding one of
+      ``inputs``) and takes a lock keyed
       on its absolute path: a second run into the same directory fails with
       :class:`OutputError` instead of mixing its files with ours. It also finishes or
       cleans up what a crashed earlier run left in the directory.
     - Files are staged in memory (:meth:`json`, :meth:`csv`, ...) or, for large
       outputs, written at once into the hidden staging folder (:meth:`write_now`).
     - :meth:`commit` checks every destination before anything changes (a directory,
-      symlink or file homdisc did not write in the way is refused, naming it), writes the
+      symlink or file homdisc did not write in the way is refused, naming it, and so is
+      replacing or deleting one of ``inputs``, the files the command read), writes the
       files into ``OUT/.homdisc-stage``, records the commit in a journal and then moves
       each file into place atomically. After a crash at any point the next run on the
       directory finishes the commit (journal) or drops the unfinished stage.
@@ -700,6 +697,10 @@ class OutputDir:
         if exists and not self._target.is_dir():
             raise OutputError(f"{self.path}: exists and is not a directory")
         _refuse_target(self._target, self.path, inputs, inputs_anywhere)
+        self._inputs: dict[Path, str] = {}
+        for f in inputs:
+            with contextlib.suppress(OSError, ValueError):
+                self._inputs[Path(os.path.realpath(f))] = str(f)
         if exists and not os.access(self._target, os.W_OK | os.X_OK):
             raise OutputError(f"{self.path}: the output directory is not writable")
         self.command = command
@@ -913,6 +914,7 @@ class OutputDir:
         known = {f for files in old.values() for f in files}
         for name in names:
             name = self._check_name(name)
+            self._not_an_input(name, "replace")
             bad = _walk_inside(target, name)
             if bad is not None:
                 what, p = bad
@@ -923,6 +925,12 @@ class OutputDir:
                     f"{self.path / name}: exists and was not written by homdisc (not in "
                     f"{MANIFEST}); move it away or choose another --out"
                 )
+
+    def _not_an_input(self, name: str, what: str) -> None:
+        f = self._inputs.get(self._target / name)
+        if f is not None:
+            raise OutputError(f"{self.path / name}: this run would {what} its own input {f}; "
+                              "choose another --out")
 
     def commit(self) -> list[Path]:
         """Put the staged files in place (see the class docstring); returns their paths.
@@ -973,6 +981,8 @@ class OutputDir:
                               for k, v in old.items() if k != self.command}}
         manifest["files"][self.command] = ours
         stale = sorted(mine_before - self._on_disk)
+        for name in stale:
+            self._not_an_input(name, "delete")
         # the commit point: the journal, written atomically
         tmp = stage / ".homdisc-journal.tmp"
         _write_file(tmp, json_text({"move": ours, "stale": stale,

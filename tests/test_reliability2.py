@@ -97,21 +97,27 @@ def test_user_gains_json_without_manifest_is_refused(tmp_path):
     assert _tree(out) == ["gains.json"]
 
 
-def test_output_folder_holding_the_spec_is_refused(tmp_path):
+def test_output_never_replaces_its_own_spec(tmp_path):
     sp = tmp_path / "sp"
     sp.mkdir()
     (sp / "gains.yaml").write_text(SPEC)
     r = _cli("design", sp / "gains.yaml", "-o", sp)
-    assert r.exit_code == 2 and "holds the input" in r.output
+    assert r.exit_code == 2 and "would replace its own input" in r.output
     assert (sp / "gains.yaml").read_text() == SPEC
     assert _tree(sp) == ["gains.yaml"]
-    # a design folder used as SPEC: reading it while writing elsewhere still works
+    # a design folder used as SPEC: reading it and writing into it (certify) still works,
+    # re-designing it in place (frozen.yaml is the input) does not
     d = tmp_path / "d"
     assert _cli("design", sp / "gains.yaml", "-o", d).exit_code == 0
+    frozen = (d / "frozen.yaml").read_text()
+    r = _cli("certify", d, "-o", d)
+    assert r.exit_code in (0, 1), r.output
+    assert (d / "certificate.json").is_file()
     r = _cli("certify", d, "-o", tmp_path / "c")
     assert r.exit_code in (0, 1), r.output
-    r = _cli("certify", d, "-o", d)
-    assert r.exit_code == 2 and "holds the input" in r.output
+    r = _cli("design", d, "-o", d)
+    assert r.exit_code == 2 and "frozen.yaml" in r.output and "own input" in r.output
+    assert (d / "frozen.yaml").read_text() == frozen
 
 
 # -- item 3: batch never replaces a user's file or symlink by a case folder ------------

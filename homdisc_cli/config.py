@@ -392,6 +392,17 @@ class TuneSpec(BaseModel):
         return [float(v[0]), float(v[1])]
 
 
+#: magnitudes accepted for the nonzero entries of B
+B_RANGE = (1e-100, 1e100)
+
+#: accepted convergence rates ρ (far beyond any time scale; outside it the matrices of
+#: the design and of the flow overflow or underflow double precision)
+RHO_RANGE = (1e-50, 1e50)
+
+#: longest accepted ``name`` (it becomes a folder name and a report label)
+MAX_NAME_CHARS = 200
+
+
 class Spec(BaseModel):
     """A homdisc spec (docs/spec.md)."""
 
@@ -413,6 +424,19 @@ class Spec(BaseModel):
     tune: TuneSpec | None = Field(None, description="homdisc tune: search ranges and budget")
 
     _source: str = PrivateAttr("<spec>")
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, v: str | None) -> str | None:
+        # the name reaches reports (junit.xml), folder names and the terminal
+        if v is None:
+            return v
+        if len(v) > MAX_NAME_CHARS:
+            raise ValueError(f"at most {MAX_NAME_CHARS} characters, got {len(v)}")
+        bad = next((c for c in v if ord(c) < 32 or 127 <= ord(c) < 160), None)
+        if bad is not None:
+            raise ValueError(f"control character {bad!r} is not allowed in a name")
+        return v
     _sha256: str | None = PrivateAttr(None)
     _overrides: list[str] = PrivateAttr(default_factory=list)
     _gains_file: str | None = PrivateAttr(None)
@@ -464,6 +488,13 @@ class Spec(BaseModel):
 
         A = np.asarray(self.A, dtype=float)
         B = np.asarray(self.B, dtype=float)
+        nz = np.abs(B[B != 0])  # the input's scale: the gains are about 1/B
+        if nz.size and not (B_RANGE[0] <= nz.min() and nz.max() <= B_RANGE[1]):
+            raise FieldError(
+                "B", f"nonzero entries range from {nz.min():.3g} to {nz.max():.3g}, outside "
+                f"[{B_RANGE[0]:g}, {B_RANGE[1]:g}] where the gains (about 1/B) stay in double "
+                "precision; rescale the input u"
+            )
         n_tilde, rank = controllability_index(A, B)
         if n_tilde is None:
             raise FieldError(
@@ -496,6 +527,12 @@ class Spec(BaseModel):
         for i, r in enumerate(rhos):
             if not r > 0:
                 raise FieldError(self._idx("rho", i, nblk), f"must be > 0, got {num(r)}")
+            if not RHO_RANGE[0] <= r <= RHO_RANGE[1]:
+                raise FieldError(
+                    self._idx("rho", i, nblk),
+                    f"{num(r)} is outside [{RHO_RANGE[0]:g}, {RHO_RANGE[1]:g}]: the design and "
+                    "the flow of such a rate leave double precision; rescale time instead",
+                )
 
         if blocks is None:
             bounds = [n_tilde]
@@ -528,7 +565,7 @@ class Spec(BaseModel):
                 which = "ñ" if blocks is None else f"n_{i + 1}"
                 raise FieldError(
                     f, f"must lie in [-1, 1/{which}] = [-1, {num(1.0 / nt)}] "
-                    f"({which} = {nt}), got {num(mu)}",
+                    f"({which} = {nt}), got {float(mu)!r}",
                 )
 
         if self.simulation is not None:

@@ -219,28 +219,40 @@ def _probe_scheduler(address: str, deadline: float) -> None:
         host, port = None, None
     if not host or not port:
         raise HomdiscError(f"--scheduler {address}: expected tcp://HOST:PORT")
+    import time
+
+    end = time.monotonic() + deadline  # one deadline for the whole exchange, not per read
+
+    def read(sk: Any, count: int) -> bytes:
+        got = b""
+        while len(got) < count:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise TimeoutError
+            sk.settimeout(left)
+            chunk = sk.recv(min(count - len(got), 1 << 16))
+            if not chunk:
+                raise HomdiscError(f"--scheduler {address}: the server closed the "
+                                   "connection without a Dask handshake")
+            got += chunk
+        return got
+
     try:
         with socket.create_connection((host, port), timeout=deadline) as sk:
             if u.scheme == "tls":
                 return
-            sk.settimeout(deadline)
-            head = b""
-            while len(head) < 8:
-                chunk = sk.recv(8 - len(head))
-                if not chunk:
-                    raise HomdiscError(f"--scheduler {address}: the server closed the "
-                                       "connection without a Dask handshake")
-                head += chunk
+            head = read(sk, 8)
+            (nbytes,) = struct.unpack("<Q", head)
+            if not 0 < nbytes <= 2**26:
+                raise HomdiscError(f"--scheduler {address}: the server does not speak "
+                                   "Dask's protocol (not a Dask scheduler?)")
+            read(sk, nbytes)  # the whole handshake message, within the same deadline
     except TimeoutError:
-        raise HomdiscError(f"--scheduler {address}: no Dask handshake within "
+        raise HomdiscError(f"--scheduler {address}: no complete Dask handshake within "
                            f"{deadline:g} s (is it a Dask scheduler?)") from None
     except OSError as e:
         raise HomdiscError(f"--scheduler {address}: cannot connect: "
                            f"{one_line(e.strerror or e)}") from None
-    (nbytes,) = struct.unpack("<Q", head)
-    if not 0 < nbytes <= 2**26:
-        raise HomdiscError(f"--scheduler {address}: the server does not speak Dask's "
-                           "protocol (not a Dask scheduler?)")
 
 
 def _dask_client(scheduler: str, deadline: float = SCHEDULER_DEADLINE_S):
@@ -275,18 +287,53 @@ def _dask_client(scheduler: str, deadline: float = SCHEDULER_DEADLINE_S):
                        f"{one_line(f'{type(e).__name__}: {e}')}") from None
 
 
+#: seconds the cluster may have no worker at all (all died, the scheduler is gone)
+#: before the cases still waiting become errors and the batch ends
+NO_WORKER_GRACE_S = 30.0
+
+
+def _worker_count(client) -> int:
+    try:
+        return len(client.scheduler_info().get("workers", {}))
+    except Exception:  # the scheduler is gone or does not answer: no worker either
+        return 0
+
+
 def _run_dask(cases, stages, options, client, on_done):
-    from distributed import as_completed
+    import time
+
+    from distributed import wait
 
     try:
         futs = client.map(_run_task, [(c, list(stages), options) for c in cases], pure=False)
         by_key = {f.key: c for f, c in zip(futs, cases, strict=True)}
-        for fut in as_completed(futs):
-            c = by_key[fut.key]
+        pending = set(futs)
+        lonely_since: float | None = None
+        while pending:
             try:
-                row, files = fut.result()
-            except Exception as e:
-                row, files = _crash_row(c, stages, e)
-            on_done(c, row, files)
+                done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            for fut in done:
+                c = by_key[fut.key]
+                try:
+                    row, files = fut.result()
+                except Exception as e:
+                    row, files = _crash_row(c, stages, e)
+                on_done(c, row, files)
+            if not pending:
+                break
+            if _worker_count(client):
+                lonely_since = None
+            elif lonely_since is None:
+                lonely_since = time.monotonic()
+            elif time.monotonic() - lonely_since > NO_WORKER_GRACE_S:
+                why = HomdiscError(f"no Dask worker left for {NO_WORKER_GRACE_S:g} s (the "
+                                   "workers died or the scheduler is gone)")
+                for fut in sorted(pending, key=lambda f: str(f.key)):
+                    c = by_key[fut.key]
+                    fut.cancel()
+                    on_done(c, *_crash_row(c, stages, why))
+                break
     finally:
         client.close()

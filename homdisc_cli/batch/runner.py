@@ -132,16 +132,30 @@ def run_batch(
     out_root = Path(out_dir)
     if out_root.exists() and not out_root.is_dir():
         raise OutputError(f"{out_root}: exists and is not a directory")
+    late: list[int] = []
+    tmp_root: str | None = None
     od = OutputDir(out_root, command="batch")  # locks OUT now: a second batch fails here
     try:
         cases = make_cases(paths, exclude=out_root, reserved=REPORT_NAMES)
+        if not any(c.get("found", True) for c in cases):  # nothing to run: OUT untouched
+            why = "; ".join(str(c["error"]) for c in cases[:3]) or \
+                f"{', '.join(str(p) for p in paths) or 'batch'}: nothing given"
+            raise SpecError(
+                f"no spec files to run ({why}; spec files inside the output directory "
+                f"{out_root} are never read as cases)"
+            )
+        # every destination checked before any case runs: a user's file or symlink where a
+        # case folder or a report goes is refused, naming it
+        od.check_names([f"{c['dir']}/case.json" for c in cases] + list(REPORT_NAMES))
         requested = jobs
         jobs = job_count(jobs, len(cases))
+        tmp_root = _make_tmp_root()
         options = CaseOptions(fail_on_divergence=bool(fail_on_divergence), timeout=timeout,
-                              allow_large=bool(allow_large))
+                              allow_large=bool(allow_large), tmp_root=tmp_root)
         client = _dask_client(scheduler) if scheduler else None  # before anything runs
     except BaseException:
         od.close()
+        _remove_tmp_root(tmp_root)
         raise
     if overrides:  # --set: applied to every case (after the sweep expansion)
         from ..overrides import apply_overrides
@@ -205,6 +219,8 @@ def run_batch(
         finally:
             if bar is not None:
                 bar.stop()
+        # from here on a further Ctrl-C / SIGTERM waits until the reports are committed
+        late = _defer_signals(handlers)
         rows = [rows_by_dir[c["dir"]] if c["dir"] in rows_by_dir else
                 _not_run_row(c, st, "interrupted: the batch was stopped before this case "
                              "finished") for c in cases] if interrupted else \
@@ -217,9 +233,74 @@ def run_batch(
     finally:
         for sig, h in handlers.items():
             signal.signal(sig, h)
+        _remove_tmp_root(tmp_root)
     if interrupted is not None:
         raise interrupted
+    if late:
+        if late[0] == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise BatchInterrupted(late[0])
     return result
+
+
+_TMP_PREFIX = "homdisc-batch-"
+
+
+def _make_tmp_root() -> str:
+    """The batch's private scratch folder ``$TMPDIR/homdisc-batch-<pid>-…`` (the workers'
+    case folders go inside; removed when the batch ends). Folders of earlier batches whose
+    process is gone (killed with -9) are removed first."""
+    import os
+    import tempfile
+
+    base = tempfile.gettempdir()
+    try:
+        names = os.listdir(base)
+    except OSError:
+        names = []
+    for name in names:
+        if not name.startswith(_TMP_PREFIX):
+            continue
+        pid_text = name[len(_TMP_PREFIX):].split("-", 1)[0]
+        if not pid_text.isdigit():
+            continue
+        path = os.path.join(base, name)
+        try:
+            st = os.lstat(path)
+            if st.st_uid != os.getuid() or not os.path.isdir(path) or os.path.islink(path):
+                continue
+            os.kill(int(pid_text), 0)  # still running: leave it
+        except ProcessLookupError:
+            _remove_tmp_root(path)
+        except (OSError, ValueError):
+            continue
+    return tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}-")
+
+
+def _remove_tmp_root(path: str | None) -> None:
+    if path:
+        import shutil
+
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def _defer_signals(handlers: dict[Any, Any]) -> list[int]:
+    """Make SIGINT/SIGTERM/SIGHUP only record themselves (main thread): the list gets the
+    signal numbers; the caller raises after the commit. The previous handlers go into
+    ``handlers`` so the caller's ``finally`` restores them."""
+    import signal
+
+    late: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        return late
+
+    def record(signum: int, frame: Any) -> None:
+        late.append(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        prev = signal.signal(sig, record)
+        handlers.setdefault(sig, prev)
+    return late
 
 
 def _finish(od, rows, st, jobs, requested, scheduler, fail_on_divergence, timeout, t0,

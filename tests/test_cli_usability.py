@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, chain3
+from conftest import CONFIGS, ROOT, chain3
 
 FT = CONFIGS / "paper_si_ft.yaml"
 COMMANDS = ("design", "certify", "simulate", "batch", "schema", "export")
@@ -117,7 +117,8 @@ def test_batch_sweep_plots_each_metric(tmp_path, monkeypatch):
 
     rows = [
         {"name": f"c{i}", "status": "ok", "params": {"mu": mu, "h": h}, "k_star": 2,
-         "kstar_margin": 0.9 + 0.01 * i, "r_star": 1.0 + mu, "lmi_residual": 1e-16,
+         "kstar_worst": 0.9 + 0.01 * i, "kstar_margin": 0.05 - 0.01 * i,
+         "r_star": 1.0 + mu, "lmi_residual": 1e-16,
          "settling_time": {"consistent": 4.0 + i, "explicit": None}}
         for i, (mu, h) in enumerate([(-0.5, 0.05), (-0.25, 0.05), (-0.5, 0.1), (-0.25, 0.1)])
     ]
@@ -129,6 +130,7 @@ def test_batch_sweep_plots_each_metric(tmp_path, monkeypatch):
     ax = next(a for a in fig.axes if a.get_title().startswith("worst"))
     lines = ax.get_lines()
     assert len(lines) == 2  # one line per h
+    assert any(a.get_title().startswith("normalized margin") for a in fig.axes)
     np.testing.assert_allclose(sorted(lines[0].get_xdata()), [-0.5, -0.25])
     assert sweep_plots.sweep_figures([{**rows[0], "params": {}}]) == []
 
@@ -141,3 +143,32 @@ def test_batch_takes_a_design_directory(cli, tmp_path, write_spec):
     assert cli("design", p, "-o", out, "--quiet").exit_code == 0
     found = discover([out])
     assert [f[1] for f in found] == [out / "frozen.yaml"]  # not gains.yaml
+
+
+def test_tune_takes_the_common_options(cli):
+    r = cli("tune", "--help")
+    for opt in ("--set", "--json", "--quiet", "--allow-large", "--no-progress", "--budget"):
+        assert opt in r.stdout
+
+
+def test_flags_show_no_value_type(cli):
+    r = cli("simulate", "--help")
+    line = next(ln for ln in r.stdout.splitlines() if "--overlay" in ln)
+    assert "<bool>" not in line
+
+
+@pytest.mark.parametrize("args, text", [
+    (["certify", "--frobnicate"], "No such option: --frobnicate"),
+    (["simulate", "configs/paper_si_ft.yaml", "--runs", "0"], "--runs"),
+    (["frob"], "No such command"),
+])
+def test_usage_errors_are_one_line(args, text):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "homdisc_cli.cli", *args], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and text in lines[0], r.stderr
+    assert "Traceback" not in r.stderr and "╭" not in r.stderr

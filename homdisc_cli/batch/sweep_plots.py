@@ -115,7 +115,9 @@ def sweep_figures(rows: list[dict[str, Any]]) -> list[tuple[str, Any]]:
             fig.legend(handles, labels, loc="outside right upper", fontsize=8, frameon=False)
         fig.suptitle(f"sweep over {p}: each metric against {p}"
                      + (f" (one line per {', '.join(others)})" if others and len(groups) > 1
-                        else "") + "; red x: case failed or errored (on the bottom edge when it has no value)",
+                        else "")
+                     + "; red x: case failed or errored (on the bottom edge when it has no "
+                     "value)",
                      fontsize=10)
         safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", p)
         figs.append((f"sweep_{safe}.png", fig))

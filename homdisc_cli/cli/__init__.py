@@ -293,10 +293,64 @@ def _reopen_closed_std_streams() -> None:
 
 
 def main() -> None:
-    """Console-script entry point (``homdisc``)."""
+    """Console-script entry point (``homdisc``): usage errors (an unknown option, a value
+    out of range) are one line ``error: ...`` on stderr with exit 2, like every other bad
+    input."""
     _DEBUG["hard_exit"] = True
     _reopen_closed_std_streams()
-    app(prog_name="homdisc")
+    try:
+        rv = app(prog_name="homdisc", standalone_mode=False)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        sys.exit(130)
+    except _usage_errors() as e:
+        ctx = getattr(e, "ctx", None)
+        if type(e).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            typer.echo(ctx.get_help())  # `homdisc` alone: the help, as --help shows it
+            sys.exit(getattr(e, "exit_code", EXIT_BAD_INPUT))
+        where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        typer.echo(f"error: {one_line(e.format_message())}{where}", err=True)
+        sys.exit(getattr(e, "exit_code", EXIT_BAD_INPUT))
+    sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _usage_errors() -> tuple[type[BaseException], ...]:
+    """The exception classes of command-line usage errors: click's ClickException, and
+    typer's own base class where typer vendors click (typer >= 0.2x)."""
+    out: list[type[BaseException]] = []
+    base = getattr(typer, "TyperException", None)
+    if isinstance(base, type):
+        out.append(base)
+    try:
+        from click import ClickException
+
+        out.append(ClickException)
+    except ImportError:  # pragma: no cover - typer without click
+        pass
+    return tuple(out)
+
+
+def _hide_flag_types() -> None:
+    """On/off flags show no value type in ``--help`` (typer prints ``<bool>`` for them,
+    although they take no value)."""
+    from typer.core import TyperOption
+
+    if getattr(TyperOption.display_type_rich, "_homdisc", False):
+        return
+    shown = TyperOption.display_type_rich
+
+    def display_type_rich(self, ctx):
+        if getattr(self, "is_flag", False) and self.metavar is None:
+            return None
+        return shown(self, ctx)
+
+    display_type_rich._homdisc = True  # type: ignore[attr-defined]
+    TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+
+
+_hide_flag_types()
 
 
 # The commands: each module registers its command(s) on ``app`` when imported. The

@@ -7,21 +7,35 @@ from pathlib import Path
 
 import typer
 
-from . import EXIT_CHECK_FAILED, app, console, fail, guarded
-from .options import ALLOW_LARGE_OPT, NO_PROGRESS_OPT, OUT_OPT, SPEC_ARG
+from . import EXIT_CHECK_FAILED, app, fail, guarded
+from .options import (
+    ALLOW_LARGE_OPT,
+    JSON_OPT,
+    NO_PROGRESS_OPT,
+    OUT_OPT,
+    QUIET_OPT,
+    SET_OPT,
+    SPEC_OR_DIR_ARG,
+    Report,
+    check_failed,
+    load,
+)
 
 
 @app.command()
 @guarded
 def tune(
-    spec: Path = SPEC_ARG,
+    spec: Path = SPEC_OR_DIR_ARG,
     out: Path = OUT_OPT,
     budget: float | None = typer.Option(
         None, "--budget", help="Time budget of the search in seconds (spec: tune.budget, "
         "default 120).", show_default=False,
     ),
-    no_progress: bool = NO_PROGRESS_OPT,
     allow_large: bool = ALLOW_LARGE_OPT,
+    sets: list[str] | None = SET_OPT,
+    quiet: bool = QUIET_OPT,
+    as_json: bool = JSON_OPT,
+    no_progress: bool = NO_PROGRESS_OPT,
 ) -> None:
     """Search the designs that solve the linear matrix inequality (10) (and μ, ρ in the
     ranges of the spec's tune section) for one whose consistent discretization is
@@ -33,17 +47,16 @@ def tune(
     the best design reached); 2: bad input.
     """
     from ..app_tune import run_tune
-    from ..config import load_spec
     from ..tables import certificate_table
 
-    s = load_spec(spec, allow_large=allow_large)
+    rep = Report(quiet, as_json, no_progress)
+    s = load(spec, sets, allow_large=allow_large)
     if budget is not None and not budget > 0:
         fail(f"--budget: must be a positive number of seconds (got {budget})")
-    with _tune_progress(not no_progress) as cb:
+    with _tune_progress(rep.progress) as cb:
         cert, code = run_tune(s, out, budget=budget, progress=cb,
                               allow_large=allow_large)
-    con = console()
-    con.print(certificate_table(cert, f"tune: {s.name}"))
+    rep.print(certificate_table(cert, f"tune: {s.name}"))
     t = cert["tune"]
 
     def _m(x):
@@ -51,7 +64,7 @@ def tune(
 
     for i, b in enumerate(t["blocks"], start=1):
         st = b["start"]
-        con.print(
+        rep.print(
             (f"block {i}: " if len(t["blocks"]) > 1 else "")
             + f"start (the spec's design): k* = {st['kstar'] or 'none'}, margin {_m(st['margin'])}"
             + f"; tuned: mu = {b['mu']:.4g}, rho = {b['rho']:.4g}, k* = {b['kstar'] or 'none'}, "
@@ -59,12 +72,17 @@ def tune(
             f"{b['full_checks']} full-grid checks"
             + (" (stopped by the budget)" if b["stopped_by_budget"] else "")
         )
-    con.print(f"tune: {t['wall_s']:.1f} s")
-    con.print(cert["verdict"])
-    typer.echo(f"wrote {out}/ ({cert['wall_time_s']:.2f} s)")
+    rep.print(f"tune: {t['wall_s']:.1f} s")
+    rep.print(cert["verdict"])
+    rep.echo(f"wrote {out}/ ({cert['wall_time_s']:.2f} s)")
+    rep.summary(cert)
     if code:
-        fail("no certified design found (the files hold the best design reached)",
-             EXIT_CHECK_FAILED)
+        hint = ""
+        if s.tune is None or s.tune.mu is None:
+            hint = ("; μ was kept at the spec's value: let tune search a range, e.g. "
+                    "--set 'tune.mu=[-0.6, -0.2]' (μ closer to 0 certifies more easily)")
+        check_failed(f"{s.source}: no certified design found (the files hold the best "
+                     f"design reached){hint}", EXIT_CHECK_FAILED)
 
 
 def _tune_progress(enabled: bool):

@@ -215,14 +215,9 @@ def design(spec: Any, B: Any = None, *, mu: float | None = None, rho: float | No
         A_, B_ = state_space(spec, B)
         return design_controller(A_, B_, mu=mu, rho=rho, X=X, Y=Y, objective=objective,
                                  normalization=normalization)
-    s = load_spec(spec)
-    if s.is_multi:
-        from .multi import design_blocks
+    from .app_design import design_of
 
-        return design_blocks(**s.multi_design_kwargs())
-    from .design import design_controller
-
-    return design_controller(**s.design_kwargs())
+    return design_of(load_spec(spec))
 
 
 # ----------------------------------------------------------------------------- certify

@@ -24,8 +24,10 @@ outside Assumptions 1–2 or bad input raises :class:`~homdisc_cli.errors.Homdis
 
 from __future__ import annotations
 
+import copy
 import math
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -33,10 +35,11 @@ from typing import Any
 import numpy as np
 
 from . import multi
+from .app_design import design_of
 from .errors import HomdiscError
 from .homogeneity import delta_of_hnorm, hnorm_of_delta
 from .output import OutputDir, spec_inputs
-from .provenance import run_metadata
+from .provenance import content_hash, run_metadata
 from .runs import CertifyRun
 
 #: the command name under which the outputs are listed in the manifest
@@ -96,6 +99,51 @@ def progress_bar(enabled: bool = True):
     return bar(enabled, "certify")
 
 
+#: certificates kept per process, by the content hash of (design, grid options): the
+#: certificate does not depend on h, so the cases of a sweep over h (or repeated specs)
+#: compute it once per worker process
+CERT_CACHE_SIZE = 16
+_CERT_CACHE: OrderedDict[str, Any] = OrderedDict()
+
+
+def design_hash(design: Any, opts: dict[str, Any]) -> str:
+    """sha256 of what a certificate depends on: A, B, μ, ρ, the LMI solution X, Y and the
+    grid options (not h).
+
+    Parameters
+    ----------
+    design : Design
+    opts : dict
+        The grid options (:func:`certify_options`).
+
+    Returns
+    -------
+    str
+        Hex digest.
+    """
+    return content_hash({"A": np.asarray(design.A, dtype=float),
+                         "B": np.asarray(design.B, dtype=float),
+                         "X": np.asarray(design.X, dtype=float),
+                         "Y": np.asarray(design.Y, dtype=float),
+                         "mu": float(design.mu), "rho": float(design.rho), "opts": dict(opts)})
+
+
+def _certify_cached(design: Any, progress: Any, opts: dict[str, Any]) -> tuple[Any, str, bool]:
+    """(certificate, design hash, reused): :func:`certify_design` once per content hash."""
+    from .certify import certify_design
+
+    key = design_hash(design, opts)
+    hit = _CERT_CACHE.get(key)
+    if hit is not None:
+        _CERT_CACHE.move_to_end(key)
+        return copy.deepcopy(hit), key, True
+    cert = certify_design(design, h=None, progress=progress, **opts)
+    _CERT_CACHE[key] = copy.deepcopy(cert)
+    while len(_CERT_CACHE) > CERT_CACHE_SIZE:
+        _CERT_CACHE.popitem(last=False)
+    return cert, key, False
+
+
 def compute_certify(
     spec: Any,
     delta_points: int | None = None,
@@ -134,7 +182,6 @@ def compute_certify(
         the estimated cost exceeds the limits of :mod:`homdisc_cli.budget`.
     """
     from . import budget
-    from .certify import certify_design
 
     if verified is not None:
         from .verified import require_flint
@@ -149,7 +196,7 @@ def compute_certify(
     cb_ctx = progress_bar(bool(progress)) if not callable(progress) else _given(progress)
     with cb_ctx as cb:
         if spec.is_multi:
-            md = multi.design_blocks(**spec.multi_design_kwargs())
+            md = design_of(spec)
             nb = len(md.designs)
 
             def block_cb(i):
@@ -158,12 +205,15 @@ def compute_certify(
                 return lambda done, total: cb(i * total + done, nb * total,
                                               f"block {i + 1}/{nb}")
 
-            certs = []
+            certs, hashes, reused = [], [], []
             for i, d in enumerate(md.designs):
                 try:
-                    certs.append(certify_design(d, h=None, progress=block_cb(i), **opts))
+                    c, key, hit = _certify_cached(d, block_cb(i), opts)
                 except HomdiscError as exc:
                     raise type(exc)(f"block {i + 1}: {exc}") from exc
+                certs.append(c)
+                hashes.append(key)
+                reused.append(hit)
             for c in certs:
                 c.set_sampling_period(spec.h)
             body = multi.mimo_certificate(md, certs)
@@ -175,10 +225,9 @@ def compute_certify(
             body["all_h"] = all_h_statement(body["holds"], certs[0].mu, spec.h)
             dsg: Any = md
         else:
-            from .design import design_controller
-
-            design = design_controller(**spec.design_kwargs())
-            cert = certify_design(design, h=None, progress=cb, **opts)
+            design = design_of(spec)
+            cert, key, hit = _certify_cached(design, cb, opts)
+            hashes, reused = [key], [hit]
             cert.set_sampling_period(spec.h)
             certs, labels = [cert], [""]
             body = cert.to_dict()
@@ -192,6 +241,10 @@ def compute_certify(
         "h": spec.h,
         **body,
         "options": dict(opts),
+        # the content hash of (design, grid); reused: computed earlier in this process for
+        # the same hash (a sweep over h: the certificate does not depend on h)
+        "design_hash": hashes[0] if len(hashes) == 1 else hashes,
+        "certificate_reused": all(reused),
         **run_metadata(spec, dsg),
     }
     run = CertifyRun(name=str(spec.name), summary=certificate, certs=certs, labels=labels,

@@ -10,13 +10,14 @@ the computation succeeded.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
 from .config import FROZEN_SPEC
 from .frozen import frozen_spec_data
 from .output import OutputDir, spec_inputs, yaml_text
-from .provenance import run_metadata
+from .provenance import content_hash, run_metadata
 from .runs import DesignRun
 
 #: the command name under which the outputs are listed in the manifest
@@ -29,7 +30,47 @@ def frozen_text(spec: Any, gains: dict[str, Any]) -> str:
             "# give this directory (or this file) to certify / simulate instead of the spec\n")
     return head + yaml_text(frozen_spec_data(spec, gains))
 
-__all__ = ["DesignRun", "compute_design", "design_gains", "run_design"]
+__all__ = ["DesignRun", "compute_design", "design_gains", "run_design", "design_of"]
+
+
+#: designs kept per process by the content of their inputs (A, B, μ, ρ, X, Y, method,
+#: objective, normalization, blocks): every stage of a batch case, and the cases of a sweep
+#: over h or over the noise, share one SDP solve
+DESIGN_CACHE_SIZE = 32
+_DESIGN_CACHE: OrderedDict[str, Any] = OrderedDict()
+
+
+def design_of(spec: Any) -> Any:
+    """The design of a loaded spec (``design_controller`` or, multi-input,
+    ``design_blocks``), computed once per process for the same inputs (designs are values:
+    callers do not modify them). h does not enter the design.
+
+    Parameters
+    ----------
+    spec : homdisc_cli.config.Spec
+
+    Returns
+    -------
+    Design or MultiDesign
+    """
+    if spec.is_multi:
+        from .multi import design_blocks
+
+        kw, fn = spec.multi_design_kwargs(), design_blocks
+    else:
+        from .design import design_controller
+
+        kw, fn = spec.design_kwargs(), design_controller
+    key = content_hash({"multi": spec.is_multi, **kw})
+    hit = _DESIGN_CACHE.get(key)
+    if hit is not None:
+        _DESIGN_CACHE.move_to_end(key)
+        return hit
+    d = fn(**kw)
+    _DESIGN_CACHE[key] = d
+    while len(_DESIGN_CACHE) > DESIGN_CACHE_SIZE:
+        _DESIGN_CACHE.popitem(last=False)
+    return d
 
 
 def compute_design(spec: Any, allow_large: bool = False, out_dir: str | Path | None = None
@@ -63,14 +104,7 @@ def compute_design(spec: Any, allow_large: bool = False, out_dir: str | Path | N
 
     budget.check(budget.design_estimate(spec), f"{budget.where(spec)}design", out_dir, allow_large)
     t0 = time.perf_counter()
-    if spec.is_multi:
-        from .multi import design_blocks
-
-        design: Any = design_blocks(**spec.multi_design_kwargs())
-    else:
-        from .design import design_controller
-
-        design = design_controller(**spec.design_kwargs())
+    design = design_of(spec)
     gains = {"name": spec.name, **design.to_dict()}
     # the plant (per block for multi-input, so --gains can check it) and the run metadata
     if spec.is_multi:

@@ -111,14 +111,15 @@ def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False
 def _build(spec: Any, names: list[str], warnings: list[str]):
     """(A, B, {name: scheme}, hnorm function or None, extra summary fields)."""
     h = float(spec.h)
+    from .app_design import design_of
+
     if spec.is_multi:
-        md = multi.design_blocks(**spec.multi_design_kwargs())
+        md = design_of(spec)
         schemes = {nm: multi.make_multi_scheme(nm, md, h) for nm in names}
         return md.A, md.B, schemes, None, {"multi": md}
-    from .design import design_controller
     from .sampling import Sampler, make_scheme
 
-    d = design_controller(**spec.design_kwargs())
+    d = design_of(spec)
     if not d.nilpotent:
         warnings.append(NOT_NILPOTENT_WARNING)
     sampler = Sampler(d, h) if any(nm in SAMPLER_SCHEMES for nm in names) else None

@@ -30,12 +30,9 @@ import numpy as np
 
 from .errors import HomdiscError
 from .output import OutputDir, spec_inputs
+from .runs import TuneRun
 
 __all__ = ["run_tune", "compute_tune", "tune_kwargs"]
-
-EXIT_CERTIFIED = 0
-EXIT_NOT_CERTIFIED = 1
-
 
 def tune_kwargs(spec: Any, budget: float | None = None) -> dict[str, Any]:
     """Keyword arguments of :func:`homdisc_cli.tune.tune_design` from a loaded spec (its
@@ -205,10 +202,11 @@ def _figure(results, k_max: int, title: str):
 
 def run_tune(spec: Any, out_dir: str | Path | None, budget: float | None = None,
              progress: Callable[[dict], None] | None = None, allow_large: bool = False
-             ) -> tuple[dict[str, Any], int]:
+             ) -> TuneRun:
     """Tune ``spec`` and write the files of the module docstring into ``out_dir``
     (nothing is written when it is None, or when the computation fails).
-    Returns (certificate dict with its ``tune`` section, exit code)."""
+    Returns the :class:`~homdisc_cli.runs.TuneRun` (its ``summary`` is the certificate
+    dict with its ``tune`` section; it unpacks as ``summary, exit_code``)."""
     from .app_certify import stage_files
     from .output import yaml_text
 
@@ -226,11 +224,15 @@ def run_tune(spec: Any, out_dir: str | Path | None, budget: float | None = None,
         head = ("# written by `homdisc tune`: the input spec with the tuned mu, rho and "
                 "design X, Y\n")
         od.text("tuned.yaml", head + yaml_text(res["raw"]))
-        stage_files(run, od)
+        cert_files = stage_files(run, od)
         od.text("tune_trace.csv", _trace_csv(res["results"]))
         od.figure("tune_search.png", _figure(res["results"], spec.certify.k_max,
                                              f"homdisc tune: {spec.name}"), dpi=110)
         od.commit()
     out = dict(run.certificate)
     out["wall_time_s"] = res["tune"]["wall_s"]
-    return out, EXIT_CERTIFIED if run.holds else EXIT_NOT_CERTIFIED
+    tr = TuneRun(name=str(spec.name), summary=out, wall_time_s=res["tune"]["wall_s"],
+                 certify_run=run)
+    if od is not None:
+        tr.files = ["tuned.yaml", *cert_files, "tune_trace.csv", "tune_search.png"]
+    return tr

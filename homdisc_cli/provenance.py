@@ -12,6 +12,46 @@ import numpy as np
 __all__ = ["run_metadata", "design_K"]
 
 
+def content_hash(obj: Any) -> str:
+    """sha256 of a value made of arrays, numbers, strings, lists and dicts: equal exactly
+    when the contents are (floats by their exact bits, arrays with their shapes); the key of
+    the per-process design and certificate caches.
+
+    Parameters
+    ----------
+    obj : Any
+
+    Returns
+    -------
+    str
+        Hex digest.
+    """
+    import hashlib
+
+    hsh = hashlib.sha256()
+
+    def feed(v: Any) -> None:
+        if isinstance(v, np.ndarray):
+            a = np.ascontiguousarray(v, dtype=float)
+            hsh.update(f"a{a.shape}".encode())
+            hsh.update(a.tobytes())
+        elif isinstance(v, dict):
+            for k in sorted(v):
+                hsh.update(f"k{k}".encode())
+                feed(v[k])
+        elif isinstance(v, (list, tuple)):
+            hsh.update(f"l{len(v)}".encode())
+            for e in v:
+                feed(e)
+        elif isinstance(v, float):
+            hsh.update(f"f{v.hex()}".encode())
+        else:
+            hsh.update(f"r{v!r}".encode())
+
+    feed(obj)
+    return hsh.hexdigest()
+
+
 def design_K(design_or_multi: Any) -> Any:
     """K of a design (1×n list of rows), or one K per block for a multi-input design."""
     designs = getattr(design_or_multi, "designs", None)

@@ -24,8 +24,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["StageRun", "DesignRun", "CertifyRun", "SimulateRun", "EXIT_OK", "EXIT_FAILED",
-           "EXIT_ERROR"]
+__all__ = ["StageRun", "DesignRun", "CertifyRun", "SimulateRun", "TuneRun", "ExportRun",
+           "EXIT_OK", "EXIT_FAILED", "EXIT_ERROR"]
 
 # the exit codes of every command (and of a batch case)
 EXIT_OK = 0
@@ -170,6 +170,7 @@ class CertifyRun(StageRun):
             "kstar_margin": _one_or_list([k.get("margin") for k in kstar]),
             "k1_holds": _one_or_list([(p.get("k1") or {}).get("holds") for p in parts]),
             "r_star": _one_or_list([p.get("r_star") for p in parts]),
+            "certificate_reused": self.summary.get("certificate_reused"),
         }
 
 
@@ -237,3 +238,73 @@ class SimulateRun(StageRun):
             "max_input": {s: m.get("max_input") for s, m in schemes.items()},
             "diverged": self.diverged,
         }
+
+
+@dataclass
+class TuneRun(StageRun):
+    """``tune``: ``summary`` is the final ``certificate.json`` with its ``tune`` section.
+
+    Parameters
+    ----------
+    certify_run : CertifyRun or None
+        The full-grid certificate of the tuned design.
+    """
+
+    certify_run: Any = None
+
+    @property
+    def holds(self) -> bool:
+        return bool(self.summary.get("holds"))
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_OK if self.holds else EXIT_FAILED
+
+    @property
+    def failure(self) -> str | None:
+        return None if self.holds else "tune: no certified design found"
+
+    def report_fields(self) -> dict[str, Any]:
+        """``tuned_holds``, ``tuned_k_star``, ``tuned_mu``, ``tuned_rho`` (prefixed: a batch
+        case that also runs ``certify`` keeps the spec's own certificate fields)."""
+        cf = self.certify_run.report_fields() if self.certify_run is not None else {}
+        blocks = (self.summary.get("tune") or {}).get("blocks") or []
+        return {
+            "tuned_holds": self.holds,
+            "tuned_k_star": cf.get("k_star"),
+            "tuned_mu": _one_or_list([b.get("mu") for b in blocks]) if blocks else None,
+            "tuned_rho": _one_or_list([b.get("rho") for b in blocks]) if blocks else None,
+        }
+
+
+@dataclass
+class ExportRun(StageRun):
+    """``export``: ``summary`` is the export summary (files, entry point, ``verify``).
+
+    Parameters
+    ----------
+    generated : export.codegen.Generated
+        The C files (name -> text).
+    tables : export.tables.PlantTables
+        The numbers written into the C tables.
+    verify : export.verify.VerifyReport or None
+        With ``--verify``: the compiled code against the Python reference.
+    """
+
+    generated: Any = None
+    tables: Any = None
+    verify: Any = None
+
+    @property
+    def exit_code(self) -> int:
+        v = self.verify
+        return EXIT_FAILED if (v is not None and not v.skipped and not v.passed) else EXIT_OK
+
+    @property
+    def failure(self) -> str | None:
+        return "export --verify: the C code does not match the reference" \
+            if self.exit_code else None
+
+    def report_fields(self) -> dict[str, Any]:
+        v = self.summary.get("verify") or {}
+        return {"export_verified": None if not v else bool(v.get("passed"))}

@@ -12,11 +12,13 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import chain3  # noqa: E402
 
 from homdisc_cli import batch as B
 from homdisc_cli.errors import HomdiscError, SpecError
 
 ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
 
 GOOD_FT = """\
 name: good-ft
@@ -381,7 +383,8 @@ def test_stage_crash_is_error_with_traceback_and_batch_goes_on(specs: Path, tmp_
     row = res["cases"][0]
     assert row["stages"]["design"]["status"] == "ok"
     assert row["stages"]["certify"]["status"] == "error"
-    assert row["stages"]["simulate"]["status"] == "skipped"
+    # the stages are independent (each designs from the spec): simulate still runs
+    assert row["stages"]["simulate"]["status"] == "ok"
     assert "ZeroDivisionError" in row["traceback"]
     err = _testcases(_junit(out))[0].find("error")
     assert "internal error" in err.get("message") and "ZeroDivisionError" in err.text
@@ -542,3 +545,47 @@ def test_shipped_sweep_config_expands():
 
     for c in cases:  # every expanded case is a valid spec
         parse_spec(c["data"], source=c["source"])
+
+
+def test_stages_tune_and_export_are_accepted_and_opt_in():
+    assert B.parse_stages(None) == ["design", "certify", "simulate"]
+    assert B.parse_stages("export,design,tune") == ["design", "tune", "export"]
+    with pytest.raises(SpecError, match="tune"):
+        B.parse_stages("frob")
+
+
+def test_export_stage_in_a_batch(tmp_path):
+    res = B.run_batch([CONFIGS / "paper_remark_n2.yaml"], tmp_path / "o", jobs=1,
+                      progress=False, stages="design,export")
+    row = res["cases"][0]
+    assert row["stages"]["export"]["status"] == "ok", row
+    case_dir = tmp_path / "o" / row["dir"] / "export"
+    assert any(p.suffix == ".c" for p in case_dir.iterdir())
+    assert "export_verified" in (tmp_path / "o" / "summary.csv").read_text().splitlines()[0]
+
+
+def test_a_certify_refusal_does_not_skip_simulate(tmp_path, write_spec):
+    # A not nilpotent: certify refuses the plant, simulate still runs it
+    p = write_spec(chain3(A=[[0, 1, 0], [0, 0, 1], [0, 0, 0.5]]), name="nonnil.yaml")
+    res = B.run_batch([p], tmp_path / "o", jobs=1, progress=False)
+    row = res["cases"][0]
+    st = row["stages"]
+    if st["certify"]["status"] != "error":
+        pytest.skip("certify covers non-nilpotent plants now")
+    assert st["simulate"]["status"] == "ok" and row["status"] == "error"
+    assert row["error"].startswith("certify: ")
+
+
+def test_a_sweep_over_h_computes_the_certificate_once(tmp_path):
+    spec = chain3(h={"sweep": [0.05, 0.1]},
+                  certify={"delta_points": 20, "sphere_points": 100, "k_max": 4})
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(spec))
+    res = B.run_batch([p], tmp_path / "o", jobs=1, progress=False, stages="certify")
+    reused = [r["certificate_reused"] for r in res["cases"]]
+    assert reused == [False, True]
+    c = [json.loads((tmp_path / "o" / r["dir"] / "certificate.json").read_text())
+         for r in res["cases"]]
+    assert c[0]["design_hash"] == c[1]["design_hash"]
+    assert c[0]["kstar"]["per_k"] == c[1]["kstar"]["per_k"]  # h does not enter
+    assert c[0]["at_h"]["h"] != c[1]["at_h"]["h"]  # only where x0 sits at h differs

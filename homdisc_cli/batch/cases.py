@@ -14,8 +14,11 @@ from .sweeps import MAX_CASES, _is_marker, dir_name, expand_sweeps
 #: most cases in one batch (all files and sweeps together), refused before any work
 MAX_BATCH_CASES = MAX_CASES
 
-#: stages in the order they run
-STAGES: tuple[str, ...] = ("design", "certify", "simulate")
+#: stages in the order they run (tune and export only when asked for: they are slower,
+#: and write into the case's tune/ and export/ subfolders)
+STAGES: tuple[str, ...] = ("design", "certify", "simulate", "tune", "export")
+#: the stages of a batch without --stages
+DEFAULT_STAGES: tuple[str, ...] = ("design", "certify", "simulate")
 
 
 def _usable_name(name: Any) -> bool:
@@ -110,7 +113,7 @@ def parse_stages(stages: str | Sequence[str] | None) -> list[str]:
     Parameters
     ----------
     stages : str or sequence of str or None
-        Comma-separated names or a list; None = all of :data:`STAGES`.
+        Comma-separated names or a list; None = :data:`DEFAULT_STAGES`.
 
     Returns
     -------
@@ -122,7 +125,7 @@ def parse_stages(stages: str | Sequence[str] | None) -> list[str]:
         An unknown stage, or none given.
     """
     if stages is None:
-        return list(STAGES)
+        return list(DEFAULT_STAGES)
     items = stages.split(",") if isinstance(stages, str) else list(stages)
     names = [s.strip().lower() for s in items if s.strip()]
     bad = [s for s in names if s not in STAGES]

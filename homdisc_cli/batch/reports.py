@@ -28,6 +28,11 @@ def _csv_cell(v: Any) -> str:
     return str(v)
 
 
+#: columns of the stages that run only on request (tune, export)
+_OPTIONAL_COLUMNS = ("certificate_reused", "tuned_holds", "tuned_k_star", "tuned_mu", "tuned_rho",
+                     "export_verified")
+
+
 def summary_csv(rows: list[dict[str, Any]]) -> str:
     """``summary.csv``: one line per case; per-scheme settling time, divergence, residual
     and input-peak columns.
@@ -48,7 +53,9 @@ def summary_csv(rows: list[dict[str, Any]]) -> str:
               "kstar_worst", "kstar_margin", "k1_holds", "r_star"]
     header += [f"settling_{s}" for s in schemes] + [f"diverged_{s}" for s in schemes]
     header += [f"residual_{s}" for s in schemes] + [f"max_input_{s}" for s in schemes]
-    header += ["wall_time_s", "error", "verdict"]
+    # the opt-in stages' columns, only when some case ran them
+    extra = [k for k in _OPTIONAL_COLUMNS if any(k in r for r in rows)]
+    header += extra + ["wall_time_s", "error", "verdict"]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -61,6 +68,7 @@ def summary_csv(rows: list[dict[str, Any]]) -> str:
         line += [st.get(s) for s in schemes] + [dv.get(s) for s in schemes]
         rs, mi = r.get("residual_amplitude") or {}, r.get("max_input") or {}
         line += [rs.get(s) for s in schemes] + [mi.get(s) for s in schemes]
+        line += [r.get(k) for k in extra]
         line += [r.get("wall_time_s"), r.get("error") or r.get("failure"), r.get("verdict")]
         w.writerow([_csv_cell(v) for v in line])
     return buf.getvalue()

@@ -65,11 +65,29 @@ def _simulate(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
                         allow_large=options.allow_large)
 
 
+def _tune(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
+    from ..app_tune import run_tune
+
+    # its own subfolder: tune writes a certificate.json of the tuned design
+    return run_tune(spec, out / "tune", allow_large=options.allow_large)
+
+
+def _export(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
+    from ..export.app import run_export
+
+    # compiled and checked against the Python reference when a C compiler exists (the
+    # report says "skipped" otherwise); the closed loop needs the spec's simulation
+    return run_export(spec, out / "export", verify=True, timing=False,
+                      allow_large=options.allow_large)
+
+
 #: the function of each stage, ``(spec, out_dir, options) -> StageRun``, in run order
 STAGE_FUNCS: dict[str, Callable[[Spec, Path, CaseOptions], StageRun]] = {
     "design": _design,
     "certify": _certify,
     "simulate": _simulate,
+    "tune": _tune,
+    "export": _export,
 }
 
 
@@ -127,6 +145,8 @@ def run_case(case: dict[str, Any], stages: Sequence[str],
     files: dict[str, bytes] = {}
 
     def set_error(msg: str, tb: str | None = None) -> None:
+        if row["status"] == "error":  # the first error names the case's problem
+            return
         row["status"], row["exit_code"], row["error"] = "error", EXIT_ERROR, one_line(msg)
         if tb:
             row["traceback"] = tb
@@ -158,7 +178,9 @@ def run_case(case: dict[str, Any], stages: Sequence[str],
                                      dir=root) as tmp:
         out = Path(tmp) / "out"
         for st in stages:
-            if spec is None or row["status"] == "error":
+            # every stage designs from the spec itself: one stage's error (certify refusing
+            # a plant, say) does not stop the others; only an unreadable spec does
+            if spec is None:
                 row["stages"][st] = {"status": "skipped"}
                 continue
             ts = time.perf_counter()
@@ -168,7 +190,7 @@ def run_case(case: dict[str, Any], stages: Sequence[str],
                 info["exit_code"] = run.exit_code
                 info["status"] = "failed" if run.exit_code == EXIT_FAILED else "ok"
                 row.update(run.report_fields())
-                if run.exit_code == EXIT_FAILED and row["status"] == "ok":
+                if run.exit_code == EXIT_FAILED and row["status"] == "ok":  # not over an error
                     row["status"], row["exit_code"] = "failed", EXIT_FAILED
                     row["failure"] = run.failure
             except expected as e:

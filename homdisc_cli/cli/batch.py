@@ -29,7 +29,9 @@ def batch(
     out: Path = OUT_OPT,
     stages: list[str] = typer.Option(
         ["design,certify,simulate"], "--stages",
-        help="Stages to run per case, a comma list and/or repeated.",
+        help="Stages to run per case, a comma list and/or repeated: design, certify, "
+        "simulate (the default), tune (into the case's tune/ folder), export (C code, "
+        "verified when a C compiler exists, into export/).",
     ),
     jobs: int | None = typer.Option(
         None, "--jobs", "-j", help="Local worker processes (default: all cores; 1 = "

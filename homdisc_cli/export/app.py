@@ -13,24 +13,16 @@ skipped because no C compiler exists; the summary says why).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..output import OutputDir, spec_inputs
-from .codegen import Generated, check_options, check_prefix, default_prefix, generate
+from ..runs import ExportRun
+from .codegen import check_options, check_prefix, default_prefix, generate
 from .readme import readme_text
-from .tables import PlantTables, plant_tables
+from .tables import plant_tables
 
 __all__ = ["ExportRun", "compute_export", "run_export"]
-
-
-@dataclass
-class ExportRun:
-    generated: Generated
-    tables: PlantTables
-    verify: Any  # VerifyReport or None
-    summary: dict
 
 
 def compute_export(spec: Any, scheme: str = "consistent", precision: str = "double",
@@ -72,7 +64,8 @@ def compute_export(spec: Any, scheme: str = "consistent", precision: str = "doub
         "files": list(gen.files) + (["verify.json"] if rep is not None else []),
         "verify": rep.to_dict() if rep is not None else None,
     }
-    return ExportRun(generated=gen, tables=pt, verify=rep, summary=summary)
+    return ExportRun(name=str(spec.name), summary=summary, generated=gen, tables=pt,
+                     verify=rep)
 
 
 def _readme_verify(rep) -> dict:
@@ -100,9 +93,10 @@ def _readme_verify(rep) -> dict:
 def run_export(spec: Any, out_dir: str | Path | None, scheme: str = "consistent",
                precision: str = "double", prefix: str | None = None, verify: bool = False,
                source: str | None = None, states: int = 10000,
-               timing: bool = True, allow_large: bool = False) -> tuple[dict[str, Any], int]:
+               timing: bool = True, allow_large: bool = False) -> ExportRun:
     """Export ``spec``'s controller as C to ``out_dir`` (nothing is written when it is None
-    or when anything fails). Returns ``(summary, exit_code)``."""
+    or when anything fails). Returns the :class:`~homdisc_cli.runs.ExportRun` (it unpacks
+    as ``summary, exit_code``)."""
     od = (OutputDir(out_dir, command="export", inputs=spec_inputs(spec))
           if out_dir is not None else None)
     run = compute_export(spec, scheme=scheme, precision=precision, prefix=prefix,
@@ -114,5 +108,5 @@ def run_export(spec: Any, out_dir: str | Path | None, scheme: str = "consistent"
         if run.verify is not None:
             od.json("verify.json", run.verify.to_dict())
         od.commit()
-    code = 1 if (run.verify is not None and not run.verify.skipped and not run.verify.passed) else 0
-    return run.summary, code
+        run.files = list(run.generated.files) + (["verify.json"] if run.verify else [])
+    return run

@@ -237,14 +237,12 @@ def plant_tables(spec=None, *, design=None, multi_design=None, h=None, scheme="c
     if spec is not None:
         h = float(spec.h)
         name = str(spec.name or name)
+        from ..app_design import design_of
+
         if spec.is_multi:
-            from ..multi import design_blocks
-
-            multi_design = design_blocks(**spec.multi_design_kwargs())
+            multi_design = design_of(spec)
         else:
-            from ..design import design_controller
-
-            design = design_controller(**spec.design_kwargs())
+            design = design_of(spec)
     if h is None:
         raise DesignError("export: the sampling period h is required")
     if multi_design is not None:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from ..verified import DEFAULTS as VDEFAULTS
 from . import app, guarded
 from .options import (
     ALLOW_LARGE_OPT,
@@ -44,14 +45,23 @@ def certify(
         help="Also prove the k* = 1 condition on all of (0, r*] by ball arithmetic "
         "(needs the extra: pip install 'homdisc[verified]'); exit 0 only if proven.",
     ),
-    precision: int = typer.Option(
-        128, "--precision", min=53, help="--verified: working precision in bits."
+    precision: int | None = typer.Option(
+        None, "--precision", min=53, metavar="BITS", show_default=False,
+        help=f"--verified: working precision in bits (default {VDEFAULTS['precision']}).",
     ),
-    time_budget: float = typer.Option(
-        60.0, "--time-budget", min=0.001, help="--verified: time budget of the proof (s)."
+    time_budget: float | None = typer.Option(
+        None, "--time-budget", min=0.001, metavar="S", show_default=False,
+        help=f"--verified: time budget of the proof in s (default "
+        f"{VDEFAULTS['time_budget']:g}).",
     ),
-    max_boxes: int = typer.Option(
-        200_000, "--max-boxes", min=1, help="--verified: most δ-intervals evaluated."
+    max_boxes: int | None = typer.Option(
+        None, "--max-boxes", min=1, metavar="N", show_default=False,
+        help=f"--verified: most δ-intervals evaluated (default {VDEFAULTS['max_boxes']}).",
+    ),
+    refine_margin: bool = typer.Option(
+        False, "--refine-margin",
+        help="--verified: once everything is decided, spend the rest of the time budget "
+        "sharpening the proven margin (without it the proof stops when decided).",
     ),
     gains: Path | None = GAINS_OPT,
     sets: list[str] | None = SET_OPT,
@@ -81,7 +91,7 @@ def certify(
     if verified:
         from ..verified.app import verified_options
 
-        vopts = verified_options(precision, time_budget, max_boxes)
+        vopts = verified_options(precision, time_budget, max_boxes, refine_margin or None)
     rep = Report(quiet, as_json, no_progress)
     s = load(spec, sets, gains, allow_large=allow_large)
     run = run_certify(

@@ -27,8 +27,13 @@ from ..errors import HomdiscError, MissingExtraError
 
 __all__ = ["VerifiedReport", "verify_design", "require_flint", "MISSING_EXTRA", "DEFAULTS"]
 
-#: options of ``--verified`` (precision in bits, time budget in s, most boxes)
-DEFAULTS = dict(precision=128, time_budget=60.0, max_boxes=200_000)
+#: options of ``--verified`` (precision in bits, time budget in s, most boxes, and whether
+#: to go on refining the proven margin once everything is decided); the CLI and the API
+#: read them here
+DEFAULTS = dict(precision=128, time_budget=60.0, max_boxes=200_000, refine_margin=False)
+#: with refine_margin: proven pieces whose margin is below this fraction of the float
+#: estimate are bisected again while the budget lasts
+REFINE_FACTOR = 0.5
 
 MISSING_EXTRA = (
     "certify --verified needs python-flint (ball arithmetic): "
@@ -88,9 +93,10 @@ class VerifiedReport:
                 f" ∪ … ({len(lst)} ranges)" if len(lst) > 4 else "")
 
         if self.proven:
+            refined = (self.decided_s is not None
+                       and self.wall_s - self.decided_s > 0.05 * max(self.wall_s, 1e-9))
             when = (f"proof complete after {self.decided_s:.1f} s, margin refined until "
-                    f"{self.wall_s:.1f} s" if self.decided_s is not None
-                    else f"{self.wall_s:.1f} s")
+                    f"{self.wall_s:.1f} s" if refined else f"{self.wall_s:.2g} s")
             return (f"k* = 1 proven for every δ ∈ (0, {R:.6g}] and every v on the unit "
                     f"sphere ({self.boxes} boxes, {self.precision} bits, {when})")
         parts = [f"k* = 1 proven on {rng(pr)}"]
@@ -138,11 +144,14 @@ def verify_design(design, r_float: float, r_star_float: float,
                   precision: int = DEFAULTS["precision"],
                   time_budget: float = DEFAULTS["time_budget"],
                   max_boxes: int = DEFAULTS["max_boxes"],
-                  series_order: int | None = None, refine: float = 0.5,
+                  series_order: int | None = None, refine: float = 0.0,
                   progress: Callable[[float, float], None] | None = None) -> VerifiedReport:
     """Prove (or disprove) the k* = 1 condition of Theorem 5 on (0, R] for one
     Assumption-1 design (see the package docstring). ``r_float``, ``r_star_float``: the
-    float certificate's radius and r* (the proven radius starts from them)."""
+    float certificate's radius and r* (the proven radius starts from them). The search
+    stops as soon as every piece of (0, R] is decided, unless ``refine`` > 0 (then proven
+    pieces with a margin below ``refine`` × the float estimate are bisected again while the
+    budget lasts, for a sharper reported margin)."""
     require_flint()
     from . import arb as ab
     from .cover import FAILED, OPEN, PROVEN, check_cover, prove_k1

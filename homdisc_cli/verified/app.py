@@ -13,13 +13,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from . import DEFAULTS, VerifiedReport, require_flint, verify_design
+from . import DEFAULTS, REFINE_FACTOR, VerifiedReport, require_flint, verify_design
 
 
-def verified_options(precision=None, time_budget=None, max_boxes=None) -> dict[str, Any]:
+def verified_options(precision=None, time_budget=None, max_boxes=None,
+                     refine_margin=None) -> dict[str, Any]:
+    """The options of ``--verified``: :data:`DEFAULTS` with the given ones."""
     out = dict(DEFAULTS)
     for k, v in (("precision", precision), ("time_budget", time_budget),
-                 ("max_boxes", max_boxes)):
+                 ("max_boxes", max_boxes), ("refine_margin", refine_margin)):
         if v is not None:
             out[k] = v
     return out
@@ -42,7 +44,9 @@ def attach_verified(run, designs: list, options: dict[str, Any], progress=None) 
         rep = verify_design(d, cert.radius.value, cert.r_star,
                             precision=options["precision"],
                             time_budget=float(options["time_budget"]) / nb,
-                            max_boxes=int(options["max_boxes"]), progress=cb)
+                            max_boxes=int(options["max_boxes"]),
+                            refine=REFINE_FACTOR if options.get("refine_margin") else 0.0,
+                            progress=cb)
         reports.append(rep)
     c = run.certificate
     if nb == 1:

@@ -202,3 +202,20 @@ def test_cli_verified_remark_proven(cli, tmp_path):
     assert c["verified"]["covered"]["proven"] == [[0.0, c["verified"]["covered"]["R"]]]
     assert c["verified"]["covered"]["R"] >= 1.0
     assert c["verified"]["margin"] <= c["k1"]["lambda_min_over_delta_min"]
+
+
+def test_the_proof_stops_when_decided_unless_the_margin_is_refined():
+    """Deterministic (boxes, not seconds): without refinement the Remark's proof ends when
+    every piece is decided, well inside a box budget that refinement uses up."""
+    from homdisc_cli.verified import REFINE_FACTOR
+
+    d = _design("paper_remark_n2")
+    cert = certify_design(d, delta_points=20, sphere_points=10, k_max=1)
+    cap = 4000
+    plain = verify_design(d, cert.radius.value, cert.r_star, time_budget=600,
+                          max_boxes=cap, refine=0.0)
+    assert plain.proven and plain.boxes < cap
+    refined = verify_design(d, cert.radius.value, cert.r_star, time_budget=600,
+                            max_boxes=cap, refine=REFINE_FACTOR)
+    assert refined.proven and refined.boxes >= cap  # refinement runs until the box budget
+    assert refined.margin > plain.margin  # and sharpens the proven bound

@@ -102,7 +102,7 @@ def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False
         names = list(spec.require_simulation().schemes)
     out: list[str] = []
     for s in names:
-        check_name(s, SCHEMES, "scheme", field="--scheme")
+        check_name(s, SCHEMES, "scheme", field="schemes")
         if s not in out:
             out.append(s)
     return out
@@ -225,12 +225,12 @@ def compute_simulate(
     names = select_schemes(spec, schemes, explicit_vs_consistent)
     T = float(sim.t_final if t_final is None else t_final)
     if not np.isfinite(T) or T <= 0:
-        raise SpecError(f"--t-final: must be a positive number (got {t_final})")
+        raise SpecError(f"t_final: must be a positive number (got {t_final})")
     if T < h * (1 - 1e-9):
-        raise SpecError(f"--t-final: must be at least one sampling period h = {h:g} (got {T:g})")
+        raise SpecError(f"t_final: must be at least one sampling period h = {h:g} (got {T:g})")
     J = int(sim.intersample if intersample is None else intersample)
     if J < 0:
-        raise SpecError(f"--intersample: must be >= 0 (got {J})")
+        raise SpecError(f"intersample: must be >= 0 (got {J})")
     N = int(sim.runs if runs is None else runs)
     if not 1 <= N <= MAX_RUNS:
         raise SpecError(f"runs: must be an integer in [1, {MAX_RUNS}] (got {runs})")
@@ -505,7 +505,7 @@ def run_simulate(
     """
     fmt = str(fmt).lower()
     if fmt not in FORMATS:
-        raise SpecError(f"--format: must be one of {', '.join(FORMATS)} (got {fmt!r})")
+        raise SpecError(f"fmt: must be one of {', '.join(FORMATS)} (got {fmt!r})")
     od = (OutputDir(out_dir, command=COMMAND, inputs=spec_inputs(spec))
           if out_dir is not None else None)
     run = compute_simulate(spec, schemes=schemes, intersample=intersample, t_final=t_final,

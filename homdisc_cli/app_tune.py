@@ -51,7 +51,7 @@ def tune_kwargs(spec: Any, budget: float | None = None) -> dict[str, Any]:
         "certify_seed": cs.seed,
     }
     if not (kw["budget"] > 0 and math.isfinite(kw["budget"])):
-        raise HomdiscError(f"--budget: must be a positive number of seconds (got {budget})")
+        raise HomdiscError(f"budget: must be a positive number of seconds (got {budget})")
     return kw
 
 

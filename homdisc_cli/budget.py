@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import HomdiscError
+from .errors import BudgetError
 
 __all__ = [
     "BudgetError",
@@ -56,10 +56,6 @@ _FLOP_S = 1e-9  # one dense linear-algebra flop (LAPACK, one core), pessimistic
 _THETA_S = 1e-6  # one (δ, v, k, state component) of the certify trajectories
 _PLOT_POINTS_S = 2e-6  # matplotlib, per plotted point
 _RUN_STEP_S = 5e-6  # one state-step of a Monte Carlo array step (pessimistic: ~1 µs measured)
-
-
-class BudgetError(HomdiscError):
-    """The request exceeds the resource limits (the message holds the estimate)."""
 
 
 @dataclass

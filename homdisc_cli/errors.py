@@ -19,6 +19,8 @@ from __future__ import annotations
 __all__ = [
     "HomdiscError",
     "MissingExtraError",
+    "BudgetError",
+    "CompileError",
     "SpecError",
     "DesignError",
     "AssumptionError",
@@ -46,6 +48,15 @@ class AssumptionError(DesignError):
 
 class OutputError(HomdiscError):
     """An output location cannot be used (not a directory, not writable, ...)."""
+
+
+class BudgetError(HomdiscError):
+    """The request exceeds the resource limits (memory, time, output size; the message
+    holds the estimate and says how to go past it: ``--allow-large``)."""
+
+
+class CompileError(HomdiscError):
+    """Exported C code did not compile (a bug of the generator: report it)."""
 
 
 class MissingExtraError(HomdiscError):

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import DesignError
+
 __all__ = [
     "time_to_level",
     "settling_time",
@@ -37,9 +39,9 @@ __all__ = [
 def _check(mu: float, rho: float) -> tuple[float, float]:
     mu, rho = float(mu), float(rho)
     if mu == 0 or not np.isfinite(mu):
-        raise ValueError(f"mu must be finite and nonzero, got {mu}")
+        raise DesignError(f"mu: must be finite and nonzero, got {mu}")
     if not rho > 0:
-        raise ValueError(f"rho must be > 0, got {rho}")
+        raise DesignError(f"rho: must be > 0, got {rho}")
     return mu, rho
 
 

@@ -25,12 +25,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = ["StageRun", "DesignRun", "CertifyRun", "SimulateRun", "TuneRun", "ExportRun",
-           "EXIT_OK", "EXIT_FAILED", "EXIT_ERROR"]
+           "EXIT_OK", "EXIT_FAILED", "EXIT_ERROR", "EXIT_INTERNAL"]
 
 # the exit codes of every command (and of a batch case)
 EXIT_OK = 0
 EXIT_FAILED = 1  # the stage ran, the property it checks does not hold
 EXIT_ERROR = 2  # bad input or usage: the stage could not run
+EXIT_INTERNAL = 3  # a bug in homdisc (an unexpected exception); please report
 
 
 @dataclass

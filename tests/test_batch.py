@@ -127,7 +127,7 @@ def test_parse_stages():
 
 
 def test_bad_jobs_and_output_are_usage_errors(specs: Path, tmp_path: Path):
-    with pytest.raises(SpecError, match="--jobs"):
+    with pytest.raises(SpecError, match="jobs:"):
         B.run_batch([specs], tmp_path / "o", stages="design", jobs=0, progress=False)
     f = tmp_path / "file"
     f.write_text("x")

@@ -172,3 +172,13 @@ def test_usage_errors_are_one_line(args, text):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and text in lines[0], r.stderr
     assert "Traceback" not in r.stderr and "╭" not in r.stderr
+
+
+def test_cli_names_flags_where_the_app_layer_names_parameters(cli, tmp_path):
+    r = cli("simulate", CONFIGS / "paper_si_ft.yaml", "-o", tmp_path / "o", "--t-final",
+            "0.001")
+    assert r.exit_code == 2 and "--t-final:" in r.stderr
+    import homdisc_cli as hd
+
+    with pytest.raises(hd.SpecError, match="^t_final:"):
+        hd.simulate(CONFIGS / "paper_si_ft.yaml", "consistent", t_final=-1)

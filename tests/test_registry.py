@@ -138,3 +138,24 @@ def test_every_scheme_implements_the_protocol():
                 assert u.shape == (2, m)
                 s.reset()
                 np.testing.assert_allclose(u[0], s.control(x), rtol=1e-12, atol=1e-15)
+
+
+def test_every_public_exception_is_defined_in_errors():
+    """ARCHITECTURE.md: every exception lives in errors.py (private control-flow signals of
+    one module, named with a leading underscore, excepted)."""
+    import importlib
+    import inspect
+    import pkgutil
+
+    import homdisc_cli
+
+    bad = []
+    for info in pkgutil.walk_packages(homdisc_cli.__path__, "homdisc_cli."):
+        if info.name.endswith("__main__"):
+            continue
+        mod = importlib.import_module(info.name)
+        for name, cls in inspect.getmembers(mod, inspect.isclass):
+            if (cls.__module__ == mod.__name__ and issubclass(cls, Exception)
+                    and not name.startswith("_") and mod.__name__ != "homdisc_cli.errors"):
+                bad.append(f"{mod.__name__}.{name}")
+    assert not bad, f"exceptions outside errors.py: {bad}"

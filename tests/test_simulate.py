@@ -448,9 +448,9 @@ def test_run_simulate_divergence_exit_code_and_pdf(tmp_path):
     "kwargs, text",
     [
         ({"schemes": ["implicit"]}, "unknown scheme 'implicit'"),
-        ({"fmt": "svg"}, "--format"),
-        ({"t_final": 0.01}, "--t-final"),
-        ({"intersample": -1}, "--intersample"),
+        ({"fmt": "svg"}, "fmt:"),  # the app layer names its parameters, the CLI its flags
+        ({"t_final": 0.01}, "t_final:"),
+        ({"intersample": -1}, "intersample:"),
     ],
 )
 def test_run_simulate_bad_input_writes_nothing(tmp_path, kwargs, text):

@@ -130,7 +130,7 @@ def parse_stages(stages: str | Sequence[str] | None) -> list[str]:
     names = [s.strip().lower() for s in items if s.strip()]
     bad = [s for s in names if s not in STAGES]
     if bad:
-        raise SpecError(f"--stages: unknown stage(s) {', '.join(bad)}; use {','.join(STAGES)}")
+        raise SpecError(f"stages: unknown stage(s) {', '.join(bad)}; use {','.join(STAGES)}")
     if not names:
-        raise SpecError(f"--stages: give at least one of {','.join(STAGES)}")
+        raise SpecError(f"stages: give at least one of {','.join(STAGES)}")
     return [s for s in STAGES if s in names]

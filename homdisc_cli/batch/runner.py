@@ -126,9 +126,9 @@ def run_batch(
     t0 = time.perf_counter()
     st = parse_stages(stages)
     if jobs is not None and jobs < 1:
-        raise SpecError(f"--jobs: must be >= 1, got {jobs}")
+        raise SpecError(f"jobs: must be >= 1, got {jobs}")
     if timeout is not None and not (timeout > 0 and timeout < 1e9):
-        raise SpecError(f"--timeout: must be a positive number of seconds, got {timeout}")
+        raise SpecError(f"timeout: must be a positive number of seconds, got {timeout}")
     out_root = Path(out_dir)
     if out_root.exists() and not out_root.is_dir():
         raise OutputError(f"{out_root}: exists and is not a directory")

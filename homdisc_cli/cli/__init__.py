@@ -50,6 +50,7 @@ from pydantic import ValidationError
 from .. import __version__
 from ..errors import HomdiscError
 from ..runs import EXIT_ERROR, EXIT_FAILED, EXIT_OK
+from ..runs import EXIT_INTERNAL as _EXIT_INTERNAL
 from ..tables import one_line
 
 __all__ = ["app", "main", "guarded", "fail", "error_message", "console",
@@ -57,7 +58,7 @@ __all__ = ["app", "main", "guarded", "fail", "error_message", "console",
 
 EXIT_CHECK_FAILED = EXIT_FAILED  # the command ran, the property checked does not hold
 EXIT_BAD_INPUT = EXIT_ERROR  # bad input or usage (typer's own usage errors also exit 2)
-EXIT_INTERNAL = 3  # a bug in homdisc (an unexpected exception); please report
+EXIT_INTERNAL = _EXIT_INTERNAL  # a bug in homdisc (an unexpected exception); please report
 
 #: ``homdisc --debug``: tracebacks and warnings are shown
 _DEBUG = {"on": os.environ.get("HOMDISC_DEBUG", "") not in ("", "0")}
@@ -121,7 +122,35 @@ def error_message(exc: BaseException) -> str:
         where = exc.filename or ""
         what = exc.strerror or str(exc)
         return one_line(f"{where}: {what}" if where else what)
-    return one_line(exc)
+    return one_line(as_flags(str(exc)))
+
+
+#: the app layer names its parameters ("t_final: ..."); on the command line they are flags
+PARAM_FLAGS = {
+    "t_final": "--t-final", "intersample": "--intersample", "fmt": "--format",
+    "schemes": "--scheme", "runs": "--runs", "budget": "--budget", "stages": "--stages",
+    "jobs": "--jobs", "timeout": "--timeout", "scheduler": "--scheduler",
+    "prefix": "--prefix", "precision": "--precision", "scheme": "--scheme",
+}
+
+
+def as_flags(message: str) -> str:
+    """A message that starts with an app-layer parameter name (``t_final: …``) names the
+    command-line flag instead (``--t-final: …``).
+
+    Parameters
+    ----------
+    message : str
+
+    Returns
+    -------
+    str
+    """
+    head, sep, rest = message.partition(":")
+    name = head.split(" ")[0]
+    if sep and name in PARAM_FLAGS:
+        return PARAM_FLAGS[name] + head[len(name):] + sep + rest
+    return message
 
 
 class _SafeStdout:

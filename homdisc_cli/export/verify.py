@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import HomdiscError
+from ..errors import CompileError, HomdiscError
 
 __all__ = [
     "CFLAGS",
@@ -49,10 +49,6 @@ CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2")
 TOL_DOUBLE = 1e-12
 TOL_SINGLE = 1e-3
 DBL_MIN = float(np.finfo(float).tiny)
-
-
-class CompileError(HomdiscError):
-    """The generated code did not compile (a bug of the generator: report it)."""
 
 
 def find_compiler() -> str | None:

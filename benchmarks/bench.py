@@ -13,7 +13,10 @@ that the numbers do not swing with the load of a shared machine's other cores:
 - Monte Carlo: N = 1000 trajectories of the consistent scheme advanced together
   (``montecarlo.simulate_runs``), per state-step, against the single-trajectory step;
 - certification at 200 δ × 2000 v × k_max 10 (``certify.certify_design``);
-- SDP design time for integrator chains n = 3..10.
+- SDP design time for integrator chains n = 3..10;
+- user-level waits: ``certify --verified`` of paper_remark_n2 (the k* = 1 proof, to the
+  verdict), and ``tune`` of configs/tune_chain6.yaml (one run: it takes tens of seconds;
+  its count of evaluations is the deterministic part).
 
 The naive baseline is written here, the way a toolbox does it: the norm by bisection
 on s with ``scipy.linalg.expm`` at every evaluation; the consistent control with the
@@ -58,6 +61,7 @@ TARGETS = {
     "control_one_us": 20.0,  # µs per call
     "simulate_s": 0.2,  # s, 1e4 steps paper_si_fxt consistent
     "montecarlo_state_step_us": 1.0,  # µs per state-step, N = 1000, n = 3
+    "tune_chain6_s": 40.0,  # s, one tune of configs/tune_chain6.yaml
     "certify_s": 5.0,  # s
 }
 
@@ -364,6 +368,41 @@ def bench_design(ns, mu: float, repeats: int) -> list[dict]:
     return out
 
 
+def bench_verified(repeats: int) -> dict:
+    """The k* = 1 proof of paper_remark_n2 (python-flint), grid certificate excluded."""
+    try:
+        from homdisc_cli.verified import verify_design
+    except ImportError as e:  # pragma: no cover - the extra is in dev
+        return {"skipped": str(e)}
+    from homdisc_cli.certify import certify_design
+
+    d, _ = paper_design("paper_remark_n2")
+    c = certify_design(d, delta_points=20, sphere_points=10, k_max=1)
+    reps = []
+
+    def run():
+        reps.append(verify_design(d, c.radius.value, c.r_star))
+
+    t = timeit(run, repeats=repeats, warmup=0)
+    return {"case": "paper-remark-n2", "time": _stats(t), "time_s": t["median"],
+            "boxes": reps[-1].boxes, "proven": reps[-1].proven}
+
+
+def bench_tune(budget: float | None = None) -> dict:
+    """One ``tune`` of configs/tune_chain6.yaml (wall time; evaluations are deterministic
+    for the seed)."""
+    from homdisc_cli.app_tune import compute_tune
+
+    spec = load_spec(ROOT / "configs" / "tune_chain6.yaml")
+    t0 = time.perf_counter()
+    res = compute_tune(spec, budget)
+    wall = time.perf_counter() - t0
+    b = res["tune"]["blocks"][0]
+    return {"case": spec.name, "wall_s": wall, "certified": bool(res["run"].holds),
+            "kstar": b.get("kstar"), "evaluations": b.get("evaluations"),
+            "full_checks": b.get("full_checks"), "mu": b.get("mu")}
+
+
 # ----------------------------------------------------------------------------
 # report
 
@@ -448,6 +487,12 @@ def main(argv=None) -> int:
                             naive_step_s=ctrl[0]["naive_per_call_s"])
         print("design ...", file=sys.stderr, flush=True)
         des = bench_design(ns, -0.2, 3 if not q else 1)
+        print("verified ...", file=sys.stderr, flush=True)
+        ver = bench_verified(1 if q else 3)
+        tun = None
+        if not q:
+            print("tune (tune_chain6) ...", file=sys.stderr, flush=True)
+            tun = bench_tune()
 
     targets = [
         target_line("norm, one 3-vector via Dilation.norm (µs)", one["norm"]["median"] * 1e6,
@@ -466,6 +511,9 @@ def main(argv=None) -> int:
     if "time_s" in cer:
         targets.append(target_line("certify 200×2000×10 (s)", cer["time_s"],
                                    TARGETS["certify_s"], False))
+    if tun is not None:
+        targets.append(target_line("tune configs/tune_chain6.yaml (s)", tun["wall_s"],
+                                   TARGETS["tune_chain6_s"], False))
     import scipy
 
     result = {
@@ -474,7 +522,7 @@ def main(argv=None) -> int:
                     "cpus": os.cpu_count(), "threads_pinned_to_1": pinned,
                     "loadavg_1_5_15": load_start, "loadavg_end": _loadavg()},
         "quick": q, "norm_one": one, "norm": norm, "control": ctrl, "simulate": sim,
-        "montecarlo": mc, "certify": cer, "design": des, "external_reference": EXTERNAL_REFERENCE,
+        "montecarlo": mc, "certify": cer, "verified": ver, "tune": tun, "design": des, "external_reference": EXTERNAL_REFERENCE,
         "targets": targets, "total_time_s": time.perf_counter() - t_start,
     }
     out = Path(args.out)
@@ -535,6 +583,16 @@ def print_table(r: dict) -> None:
     for d in r["design"]:
         rows.append((f"SDP design, chain n={d['n']} (mu={d['mu']})",
                      _mmm(d.get("time")) if d["ok"] else "FAILED: " + d["error"][:40], "-", "-"))
+    v = r.get("verified") or {}
+    if "time" in v:
+        rows.append((f"certify --verified proof, {v['case']} ({v['boxes']} boxes, "
+                     f"{'proven' if v['proven'] else 'NOT proven'})", _mmm(v["time"]), "-", "-"))
+    tu = r.get("tune")
+    if tu:
+        rows.append((f"tune {tu['case']} ({tu['evaluations']} evaluations, "
+                     f"{tu['full_checks']} full checks, "
+                     f"{'certified' if tu['certified'] else 'NOT certified'})",
+                     fmt_t(tu["wall_s"]) + " (one run)", "-", "-"))
     for e in r.get("external_reference", []):
         rows.append((f"reference (external, not measured here): {e['what']}",
                      fmt_t(e["per_call_s"]), "-", "-"))

@@ -522,7 +522,8 @@ def main(argv=None) -> int:
                     "cpus": os.cpu_count(), "threads_pinned_to_1": pinned,
                     "loadavg_1_5_15": load_start, "loadavg_end": _loadavg()},
         "quick": q, "norm_one": one, "norm": norm, "control": ctrl, "simulate": sim,
-        "montecarlo": mc, "certify": cer, "verified": ver, "tune": tun, "design": des, "external_reference": EXTERNAL_REFERENCE,
+        "montecarlo": mc, "certify": cer, "verified": ver, "tune": tun, "design": des,
+        "external_reference": EXTERNAL_REFERENCE,
         "targets": targets, "total_time_s": time.perf_counter() - t_start,
     }
     out = Path(args.out)

@@ -178,6 +178,10 @@ def compute_certify(
             from .design import design_controller
 
             design = design_controller(**spec.design_kwargs())
+            if not design.nilpotent and design.m == 1:
+                run = _compute_general(spec, design, opts, cb, verified)
+                run.wall_time_s = time.perf_counter() - t0
+                return run
             cert = certify_design(design, h=None, progress=cb, **opts)
             cert.set_sampling_period(spec.h)
             certs, labels = [cert], [""]
@@ -204,6 +208,31 @@ def compute_certify(
             run.verified = attach_verified(run, designs, verified, cb)
     run.wall_time_s = time.perf_counter() - t0
     return run
+
+
+def _compute_general(spec: Any, design: Any, opts: dict[str, Any], cb, verified) -> CertifyRun:
+    """The certificate of a plant whose A is not nilpotent (:mod:`.certify.general`): at the
+    spec's h, on ``certify.radius_range`` (δ grid size reused as the number of radii)."""
+    from .certify.general import certify_general
+
+    if verified is not None:
+        raise HomdiscError("certify --verified: the ball-arithmetic proof covers integrator "
+                           "chains (A nilpotent) only; run certify without --verified")
+    x0 = spec.x0_array() if spec.simulation is not None else None
+    rr = spec.certify.radius_range
+    cert = certify_general(design, spec.h, radius_range=None if rr is None else tuple(rr),
+                           x0=x0, radius_points=opts["delta_points"],
+                           sphere_points=opts["sphere_points"], k_max=opts["k_max"],
+                           seed=opts["seed"], progress=cb)
+    body = cert.to_dict()
+    body["all_h"] = {"holds": False, "statement": (
+        f"A is not nilpotent: the sampled plant is not homogeneous, so this certificate holds "
+        f"at h = {spec.h:g} only (Lemma 1 of the paper does not carry over); certify again "
+        "for another sampling period.")}
+    certificate = {"name": spec.name, **body, "options": dict(opts),
+                   **run_metadata(spec, design)}
+    return CertifyRun(name=str(spec.name), summary=certificate, certs=[cert], labels=[""],
+                      options=opts)
 
 
 def _block_x0(spec: Any, md: Any) -> list:
@@ -294,6 +323,15 @@ def stage_files(run: CertifyRun, od: OutputDir) -> list[str]:
 
     od.json("certificate.json", run.certificate)
     names = ["certificate.json"]
+    if run.certificate.get("plant") == "general":
+        from .certify_plots import ratio_figure
+
+        cert = run.certs[0]
+        header = ["r"] + [f"k{k}" for k in range(1, cert.k_max + 1)]
+        W = np.where(np.isfinite(cert.worst), cert.worst, np.nan).T
+        od.text("kstar_ratio.csv", _csv_with_blanks(header, cert.radii, W))
+        od.figure("kstar_ratio.png", ratio_figure(cert, run.name), dpi=120)
+        return names + ["kstar_ratio.csv", "kstar_ratio.png"]
     for cert, lab in zip(run.certs, run.labels, strict=True):
         title = run.name + (f" (block {lab.split('block')[-1]})" if lab else "")
         od.csv(f"lambda_min{lab}.csv", "delta,lambda_min",

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure  # a bare Figure renders with Agg; pyplot i
 
 from .homogeneity import delta_of_hnorm, hnorm_of_delta
 
-__all__ = ["lambda_min_figure", "theta_figure", "continuous_reference"]
+__all__ = ["lambda_min_figure", "theta_figure", "continuous_reference", "ratio_figure"]
 
 _FAIL = "tab:red"
 _OK = "tab:blue"
@@ -174,3 +174,46 @@ def _cmap(name: str):
     from matplotlib import colormaps
 
     return colormaps[name]
+
+
+def ratio_figure(cert, title: str | None = None) -> Figure:
+    """A plant whose A is not nilpotent (:mod:`homdisc_cli.certify.general`): the worst
+    ‖y_k‖_d/‖y_0‖_d over the sphere samples against ‖y_0‖_d, one line per k, the level 1,
+    k* bold, the deadbeat radii r0, r1 (μ < 0) and ‖x0‖_d marked."""
+    r = np.asarray(cert.radii)
+    W = np.asarray(cert.worst, dtype=float)
+    K = W.shape[0]
+    ks = cert.kstar
+    fig = Figure(figsize=(8.0, 5.0), layout="constrained")
+    ax = fig.subplots()
+    cmap = _cmap("viridis")
+    floor = 1e-4
+    for k in range(1, K + 1):
+        w = W[k - 1]
+        y = np.where(np.isfinite(w), np.maximum(w, floor), np.nan)
+        star = ks == k
+        ax.plot(r, y, color="k" if star else cmap((k - 1) / max(K - 1, 1)),
+                lw=2.4 if star else 1.1, zorder=3 if star else 2,
+                label=f"k = {k}" + (" (k*)" if star else "") + ("" if cert.k_ok(k) else " ✗"))
+    ax.axhline(1.0, color=_FAIL, lw=1.0)
+    if cert.deadbeat is not None:
+        for key, ls in (("r0", ":"), ("r1", "--")):
+            ax.axvline(cert.deadbeat[key], color="tab:orange", lw=1.0, ls=ls,
+                       label=f"{key} = {cert.deadbeat[key]:.3g} (deadbeat)")
+    if cert.x0_hnorm is not None and np.isfinite(cert.x0_hnorm) and cert.x0_hnorm > 0:
+        ax.axvline(cert.x0_hnorm, color="tab:green", lw=1.0, ls="--",
+                   label=f"‖x0‖_d = {cert.x0_hnorm:.3g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    top = np.nanmax(np.where(np.isfinite(W), W, np.nan)) if np.any(np.isfinite(W)) else 1.0
+    ax.set_ylim(floor * 0.8, max(2.0, 1.5 * float(top)))
+    ax.set_xlabel(f"‖y_0‖_d (sampling period h = {cert.h:g})")
+    ax.set_ylabel(f"max over sphere samples of ‖y_k‖_d / ‖y_0‖_d   (clipped at {floor:g})")
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    if ks is not None:
+        head = f"k* = {ks} at h = {cert.h:g}, worst ratio {float(np.max(W[ks - 1])):.6g} < 1"
+    else:
+        head = f"no k* ≤ {cert.k_max} at h = {cert.h:g}"
+    fig.suptitle((f"{title}: " if title else "") + head, fontsize=10)
+    return fig

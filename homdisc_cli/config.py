@@ -14,6 +14,7 @@ Assumption 1) are left to the numeric core.
 from __future__ import annotations
 
 import hashlib
+import math
 from pathlib import Path
 from typing import Any, Literal
 
@@ -365,6 +366,25 @@ class CertifySpec(BaseModel):
     delta_min_fraction: float = Field(
         1e-3, gt=0, lt=1, description="smallest δ of the geometric grid, as a fraction of r*"
     )
+    radius_range: list[float] | None = Field(
+        None,
+        description="[lo, hi]: the range of ‖x‖_d certified for a plant whose A is not "
+        "nilpotent (default [1e-6, 1e6]·‖x0‖_d, or [1e-6, 1e6] without simulation.x0)",
+    )
+
+    @field_validator("radius_range")
+    @classmethod
+    def _radius_range(cls, v: list[float] | None) -> list[float] | None:
+        if v is None:
+            return v
+        if len(v) != 2:
+            raise ValueError(f"must be [lo, hi] (two numbers), got {len(v)} values")
+        lo, hi = float(v[0]), float(v[1])
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError(f"must be finite, got [{num(lo)}, {num(hi)}]")
+        if not 0 < lo < hi:
+            raise ValueError(f"must have 0 < lo < hi, got [{num(lo)}, {num(hi)}]")
+        return [lo, hi]
 
 
 class TuneSpec(BaseModel):

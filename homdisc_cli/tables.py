@@ -336,6 +336,8 @@ def certificate_table(cert: Mapping[str, Any], title: str | None = None) -> Any:
     """
     from rich import box
 
+    if cert.get("plant") == "general":
+        return general_certificate_table(cert, title)
     parts = _parts(cert, multi=bool(cert.get("multi_input")))
     table = _table(title, parts, no_wrap=True, box=box.SIMPLE_HEAD, padding=(0, 1),
                    pad_edge=False)
@@ -371,3 +373,55 @@ def certificate_table(cert: Mapping[str, Any], title: str | None = None) -> Any:
         ("holds", lambda p: g(p["holds"])),
     ])
     return table
+
+
+def general_certificate_table(cert: Mapping[str, Any], title: str | None = None) -> Any:
+    """A rich Table of the certificate of a plant whose A is not nilpotent (at one h, on a
+    range of ‖x‖_d; ``homdisc_cli.certify.general``).
+
+    Parameters
+    ----------
+    cert : mapping
+        The ``certificate.json`` content with ``plant: general``.
+    title : str, optional
+
+    Returns
+    -------
+    rich.table.Table
+    """
+    from rich import box
+    from rich.table import Table
+
+    g = num
+    t = Table(title=title, box=box.SIMPLE_HEAD, show_header=False, padding=(0, 1),
+              pad_edge=False)
+    t.add_column(no_wrap=True)
+    t.add_column()
+    ks = cert["kstar"]
+    db = cert.get("deadbeat")
+    rows = [
+        ("plant", "A not nilpotent: certified at this h on a range of ‖x‖_d"),
+        ("mu, rho, h", f"{g(cert['mu'])}, {g(cert['rho'])}, {g(cert['h'])}"),
+        ("range of ‖x‖_d", f"[{g(cert['radius_range'][0], '.4g')}, "
+         f"{g(cert['radius_range'][1], '.4g')}] ({cert['radius_range_source']})"),
+        ("‖x0‖_d", "-" if cert.get("x0_hnorm") is None else g(cert["x0_hnorm"], ".4g")),
+        ("‖F_h^n‖ (deadbeat residual)", g(cert["F_nilpotency_residual"], ".3g")),
+        ("deadbeat r0, r1", "- (μ > 0: none)" if db is None else
+         f"{g(db['r0'], '.4g')}, {g(db['r1'], '.4g')} (c = {g(db['c'], '.4g')}, closed form "
+         f"r1 ≥ {g(db['r1_closed_form'], '.4g')})"),
+        ("radius grid", f"{cert['grid']['radius_points']} pts, geometric "
+         f"[{g(cert['grid']['r_min'], '.4g')}, {g(cert['grid']['r_max'], '.4g')}]"),
+        ("k* found", g(ks["found"]) if ks["found"] is not None else f"none ≤ {ks['k_max']}"),
+        ("worst ‖y_k*‖_d/‖y_0‖_d", "-" if ks["worst"] is None else format(ks["worst"], ".8g")),
+        ("refined off the grid", "-" if not ks.get("refined") else
+         f"{ks['refined']['worst']:.8g} at ‖x‖_d = {g(ks['refined']['r_at_worst'], '.4g')} "
+         f"({ks['refined']['evaluations']} evaluations)"),
+        ("worst per k", ", ".join(
+            f"{e['k']}: " + ("inf" if e["worst"] is None else format(e["worst"], ".6g"))
+            + ("" if e["all_below_one"] else " ✗") for e in ks["per_k"])),
+        ("samples", f"{ks['sphere_points']}, seed {ks['seed']}"),
+        ("holds", g(cert["holds"])),
+    ]
+    for a, b in rows:
+        t.add_row(a, b)
+    return t

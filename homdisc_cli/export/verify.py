@@ -139,6 +139,34 @@ def _reference_u(ref, X) -> np.ndarray:
     return U
 
 
+def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
+    """Per state, the cancellation factor κ = (|e_nᵀW_h⁻¹Q_{nh}x| + |e_nᵀW_h⁻¹A_hⁿx|)/|u| of
+    the direct consistent formula, for a single-input plant whose A is not nilpotent (None
+    otherwise). There the cancellation-free quadrature form of the chain case does not
+    apply: states far from the time scale of the window nh lose about log10(κ) digits in
+    any double-precision evaluation, the reference's included."""
+    d = pt.reference
+    if pt.multi or scheme != "consistent" or getattr(d, "nilpotent", True):
+        return None
+    from ..sampling import Sampler
+
+    S = Sampler(d, pt.h)
+    kap = np.full(X.shape[0], np.inf)
+    with np.errstate(all="ignore"):
+        for k, x in enumerate(X):
+            try:
+                a = abs(float(S.wn @ S.Qx(x)))
+                b = abs(float(S.wnAhn @ x))
+            except (OverflowError, ValueError, HomdiscError):
+                continue
+            u = abs(a - b) if np.isfinite(a) and np.isfinite(b) else np.nan
+            if not np.any(x):
+                kap[k] = 1.0
+            elif u > 0 and np.isfinite(u):
+                kap[k] = max(1.0, (a + b) / u)
+    return kap
+
+
 def ref_m(ref) -> int:
     md = getattr(ref, "md", None)
     return md.m if md is not None else ref.design.m
@@ -160,14 +188,21 @@ def run_harness(exe: Path, X: np.ndarray, m: int) -> dict:
             "iters": A[:, 1 + m:1 + 2 * m].astype(int), "path": A[:, 1 + 2 * m:].astype(int)}
 
 
-def compare(out: dict, U_ref: np.ndarray, X: np.ndarray) -> dict:
+def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | None = None,
+            tol: float = TOL_DOUBLE) -> dict:
     """Element-wise relative error |u_C − u_py| / max(|u_py|, DBL_MIN) over the states where
     the C status is OK and the reference is finite (below the smallest normal double,
     2.2e-308, a result has fewer significant bits: there the error counts relative to
-    DBL_MIN)."""
+    DBL_MIN). With ``kappa`` (:func:`cancellation_factors`), states whose u is not
+    determined to ``tol`` in double precision (ε·κ > tol/10) are not compared; they
+    are counted as ``ill_conditioned`` (with the smallest ‖x‖ among them)."""
     st, U = out["status"], out["u"]
     fin_ref = np.all(np.isfinite(U_ref), axis=1)
     ok = (st == 0) & fin_ref
+    ill = np.zeros(X.shape[0], dtype=bool)
+    if kappa is not None:
+        ill = ok & (np.finfo(float).eps * np.asarray(kappa) > tol / 10.0)
+        ok = ok & ~ill
     with np.errstate(divide="ignore", invalid="ignore"):
         den = np.maximum(np.abs(U_ref), DBL_MIN)
         diff = np.abs(U - U_ref)
@@ -193,6 +228,9 @@ def compare(out: dict, U_ref: np.ndarray, X: np.ndarray) -> dict:
                                                                    return_counts=True),
                                                          strict=True)},
         "max_newton_iters": int(out["iters"].max()),
+        "ill_conditioned": int(np.count_nonzero(ill)),
+        "ill_conditioned_min_norm": (float(np.abs(X[ill]).max(axis=1).min())
+                                     if ill.any() else None),
         "norm_range": [float(np.abs(X).max(axis=1)[np.abs(X).max(axis=1) > 0].min()),
                        float(np.abs(X).max())],
     }
@@ -326,6 +364,12 @@ class VerifyReport:
         if c["overflow_both"]:
             lines.append(f"verify: {c['overflow_both']} states where u overflows in both "
                          "(status ERR_OVERFLOW)")
+        if c.get("ill_conditioned"):
+            lines.append(
+                f"verify: {c['ill_conditioned']} states (‖x‖ ≥ "
+                f"{c['ill_conditioned_min_norm']:.3g}) not compared: A is not nilpotent and the "
+                "direct consistent formula cancels there (ε·κ > tolerance/10), so u is not "
+                "determined in double precision, in C or in Python")
         if c["status_mismatch"]:
             lines.append(f"verify: {c['status_mismatch']} states where the C status disagrees "
                          "with the reference")
@@ -365,7 +409,8 @@ def verify_export(gen, pt, spec=None, count: int = 10000, timing: bool = True,
         X = verification_states(pt, count=count)
         out = run_harness(built["exe"], X, pt.m)
         U_ref = _reference_u(reference_scheme(pt, gen.scheme), X)
-        rep.comparison = compare(out, U_ref, X)
+        rep.comparison = compare(out, U_ref, X, cancellation_factors(pt, gen.scheme, X),
+                                 rep.tolerance)
         if spec is not None and spec.simulation is not None:
             rep.closed_loop = closed_loop(spec, pt, built["lib"], gen.prefix, gen.scheme)
         if timing:

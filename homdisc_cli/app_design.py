@@ -29,7 +29,13 @@ def frozen_text(spec: Any, gains: dict[str, Any]) -> str:
             "# give this directory (or this file) to certify / simulate instead of the spec\n")
     return head + yaml_text(frozen_spec_data(spec, gains))
 
-__all__ = ["DesignRun", "compute_design", "design_gains", "run_design"]
+#: gains.json's ``plant_note`` (and the design table's row) for a single-input plant whose A is
+#: not nilpotent
+PLANT_NOTE = ("A is not nilpotent (not an integrator chain): K0 makes A + B K0 nilpotent; the "
+              "sampled schemes act on the real plant, and `homdisc certify` certifies the "
+              "consistent scheme at the spec's h on certify.radius_range")
+
+__all__ = ["PLANT_NOTE", "DesignRun", "compute_design", "design_gains", "run_design"]
 
 
 def compute_design(spec: Any, allow_large: bool = False, out_dir: str | Path | None = None
@@ -78,6 +84,8 @@ def compute_design(spec: Any, allow_large: bool = False, out_dir: str | Path | N
             b["A"], b["B"] = Ai.tolist(), Bi.tolist()
     else:
         gains["A"], gains["B"] = spec.A, spec.B
+    if not spec.is_multi and not design.nilpotent:
+        gains["plant_note"] = PLANT_NOTE
     gains.update(run_metadata(spec, design))
     return DesignRun(name=str(spec.name), summary=gains, design=design,
                      wall_time_s=time.perf_counter() - t0)

@@ -67,8 +67,12 @@ METRIC_KEYS = (
 )
 
 NOT_NILPOTENT_WARNING = (
-    "A is not nilpotent: the consistency theory of the paper (Assumption 1) does not cover "
-    "this plant; the full/consistent schemes are simulated, but no property is guaranteed"
+    "A is not nilpotent: the design makes A + B K0 nilpotent and the continuous loop "
+    "x' = Ax + B(K0x + K(x)) homogeneous; the full scheme reproduces it exactly at every nth "
+    "sample (on the real sampled plant), the consistent and explicit schemes include K0x. "
+    "Homogeneity of the sampled plant is lost, so what holds for one h says nothing about "
+    "another: `homdisc certify` checks the consistent scheme at this h on a range of ‖x‖_d "
+    "(deadbeat ball near 0 proven for mu < 0, decrease outside on a grid)"
 )
 
 

@@ -89,6 +89,16 @@ def compute_tune(spec: Any, budget: float | None = None,
     raw.pop("tune", None)  # written back below unchanged
     blocks = spec.block_arrays()
     mus, rhos = list(spec.mu_values), list(spec.rho_values)
+    if not spec.is_multi:
+        from .linalg import is_nilpotent
+
+        if not is_nilpotent(np.asarray(blocks[0][0], dtype=float)):
+            raise HomdiscError(
+                f"{spec.source}: A: tune searches the design family with the scale-free "
+                "certificate of an integrator chain (A nilpotent); for this plant the "
+                "certificate depends on h and on the range of ‖x‖_d, and tune does not use it "
+                "yet: run `homdisc certify` (at the spec's h on certify.radius_range) for a "
+                "given design, and change mu, rho or design.X/Y by hand")
     results = []
     deadline = t0 + kw["budget"]
     if spec.is_multi:

@@ -167,6 +167,7 @@ _DESIGN_ROWS: list[tuple[str, str, Callable[[Any], str]]] = [
     ("min eig X", "x_min_eig", num),
     ("min eig G_dX+XG_dᵀ", "gdx_min_eig", num),
     ("Assumption 1", "assumption1", num),
+    ("plant", "plant_note", str),
 ]
 
 

@@ -16,7 +16,8 @@ the certificate below holds at the given h and on a given range of ‖x‖_d. No
    ‖F_h^j x‖_d ≤ r0 for j < n whenever ‖x‖_d ≤ r1, hence x_{k+n} = F_hⁿ x_k = 0. With
    c = max_j ‖d(−ln r0) F_h^j d(ln r0)‖ and the lower dilation rate β
    (‖d(s)‖ ≤ e^{βs} for s ≤ 0) the closed form r0·min(1, c^{−1/β}) ≤ r1 is reported too.
-2. Outside the ball: y_0 = d(ln r) v on a geometric grid of r ∈ [max(lo, r1), hi] times
+2. Outside the ball: y_0 = d(ln r) v on a geometric grid of r ∈ [r1, hi] (μ < 0; the grid
+   goes below lo when r1 < lo, so that it meets the ball) or [lo, hi] (μ > 0) times
    the P-sphere samples v, y_{i+1} = the consistent step of the real sampled plant
    (:meth:`homdisc_cli.sampling.Sampler.z`), and k* = the smallest k with
    max ‖y_k‖_d / r < 1 on the grid, refined off the grid by Nelder–Mead from the worst
@@ -216,11 +217,8 @@ class GeneralCertificate:
         if db is not None:
             text += (f" Proof (up to rounding): from ‖x‖_d ≤ r1 = {db['r1']:.4g} the state is "
                      f"exactly 0 after {self.n} samples (deadbeat of the real sampled plant)")
-            if g0 <= db["r1"] * (1 + 1e-12):
-                text += ("; together: every state in the range reaches 0 in finite time.")
-            else:
-                text += (f"; the range starts above r1, so between r1 and {g0:.4g} nothing is "
-                         "checked: trajectories decrease until they leave the range.")
+            text += (f"; the grid reaches down to r1{' (below lo)' if g0 < lo else ''}, "
+                     f"so every state with ‖x‖_d ≤ {hi:.4g} reaches x = 0 in finite time.")
         else:
             text += (f" Below ‖x‖_d = {lo:.4g} nothing is claimed (μ > 0: no deadbeat "
                      "ball); above, the decrease holds until the state leaves the range.")
@@ -390,9 +388,10 @@ def certify_general(
                 "exactly. A proof up to rounding (‖F_hⁿ‖ = "
                 f"{sampler.F_nilpotency_residual:.3g} in the P-norm)."),
         }
-        g_lo = max(lo, r1)
-        if g_lo >= hi:
-            g_lo = hi / 2.0 if lo < hi / 2.0 else lo
+        # the grid meets the deadbeat ball: from r1 up (also below lo, so that the
+        # decrease leads into the ball); a range inside the ball needs no grid, but a
+        # few radii below hi are still checked
+        g_lo = min(r1, hi / 2.0)
     radii = np.geomspace(g_lo, hi, int(radius_points))
     radii[0], radii[-1] = g_lo, hi
     V = sphere_samples(dil.P, int(sphere_points), int(seed))

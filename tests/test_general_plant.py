@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import CONFIGS
 from scipy.integrate import solve_ivp
 
 from homdisc_cli import load_spec
@@ -21,8 +22,6 @@ from homdisc_cli.errors import HomdiscError, SpecError
 from homdisc_cli.homogeneity import settling_time
 from homdisc_cli.sampling import Sampler, make_scheme, zoh
 from homdisc_cli.simulate import simulate
-
-from conftest import CONFIGS
 
 EPS = np.finfo(float).eps
 

@@ -366,14 +366,23 @@ def test_cli_certify_not_found_exit_1(cli, tmp_path):
     assert "does not hold on a grid" in cert["verdict"]
 
 
-def test_cli_certify_assumption_violation_exit_2(cli, write_spec, tmp_path):
+def test_cli_certify_non_nilpotent_plant(cli, write_spec, tmp_path):
+    """A not nilpotent (harmonic oscillator): certified at the spec's h on a range of ‖x‖_d
+    (plant "general"); --verified (integrator chains only) is refused with exit 2 before
+    anything is written."""
     spec = chain3(A=[[0, 1], [-1, 0]], B=[[0], [1]], mu=-0.5,
-                  simulation={"x0": [1, 0], "t_final": 1.0})
+                  simulation={"x0": [1, 0], "t_final": 1.0},
+                  certify={"delta_points": 10, "sphere_points": 50, "k_max": 3})
     out = tmp_path / "out"
-    r = cli("certify", write_spec(spec), "-o", out)
+    r = cli("certify", write_spec(spec), "-o", out, "--no-progress")
+    assert r.exit_code in (0, 1)
+    cert = json.loads((out / "certificate.json").read_text())
+    assert cert["plant"] == "general" and cert["h"] == 0.05
+    out2 = tmp_path / "out2"
+    r = cli("certify", write_spec(spec), "-o", out2, "--verified")
     assert r.exit_code == 2
-    assert "Assumption 1" in r.stderr and "not nilpotent" in r.stderr
-    assert not out.exists()
+    assert "integrator chains" in r.stderr
+    assert not out2.exists()
 
 
 def test_cli_certify_spec_section_and_overrides(cli, write_spec, tmp_path):

@@ -105,8 +105,9 @@ def test_schema_into_a_directory(cli, tmp_path):
 def test_batch_does_not_repeat_the_stage_name(tmp_path, write_spec):
     from homdisc_cli.batch import run_batch
 
-    # a plant that fails certify's assumption check (A not nilpotent)
-    p = write_spec(chain3(A=[[0, 1, 0], [0, 0, 1], [0, 0, 0.5]]), name="bad.yaml")
+    # a certify request over the resource limits (refused by the certify stage)
+    p = write_spec(chain3(certify={"delta_points": 100000, "sphere_points": 1000000}),
+                   name="bad.yaml")
     res = run_batch([p], tmp_path / "b", stages="certify", jobs=1, progress=False)
     err = res["cases"][0]["error"]
     assert err.startswith("certify: ") and "certify: certify:" not in err

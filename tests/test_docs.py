@@ -96,22 +96,29 @@ def multi_spec():
     return load_spec(CONFIGS / "paper_cascade.yaml")
 
 
-def test_gains_keys_are_in_outputs_md(single_spec, multi_spec):
+@pytest.fixture(scope="module")
+def general_spec():
+    from homdisc_cli import load_spec
+
+    return load_spec(CONFIGS / "dc_motor_ft.yaml")
+
+
+def test_gains_keys_are_in_outputs_md(single_spec, multi_spec, general_spec):
     from homdisc_cli.app_design import run_design
 
     names = _backtick_names("outputs.md")
-    for spec in (single_spec, multi_spec):
+    for spec in (single_spec, multi_spec, general_spec):
         gains, code = run_design(spec, None)
         assert code == 0
         missing = _undocumented(gains, names, _DATA)
         assert not missing, f"{spec.name}: gains.json keys missing in docs/outputs.md: {missing}"
 
 
-def test_certificate_keys_are_in_outputs_md(single_spec, multi_spec):
+def test_certificate_keys_are_in_outputs_md(single_spec, multi_spec, general_spec):
     from homdisc_cli.app_certify import run_certify
 
     names = _backtick_names("outputs.md")
-    for spec in (single_spec, multi_spec):
+    for spec in (single_spec, multi_spec, general_spec):
         cert, _code = run_certify(spec, None, delta_points=6, sphere_points=8, k_max=2,
                                   progress=False)
         cert.pop("wall_time_s", None)  # printed by the CLI, not a key of the file

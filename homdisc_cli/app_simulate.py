@@ -106,7 +106,7 @@ def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False
         names = list(spec.require_simulation().schemes)
     out: list[str] = []
     for s in names:
-        check_name(s, SCHEMES, "scheme", field="--scheme")
+        check_name(s, SCHEMES, "scheme", field="schemes")
         if s not in out:
             out.append(s)
     return out
@@ -115,14 +115,15 @@ def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False
 def _build(spec: Any, names: list[str], warnings: list[str]):
     """(A, B, {name: scheme}, hnorm function or None, extra summary fields)."""
     h = float(spec.h)
+    from .app_design import design_of
+
     if spec.is_multi:
-        md = multi.design_blocks(**spec.multi_design_kwargs())
+        md = design_of(spec)
         schemes = {nm: multi.make_multi_scheme(nm, md, h) for nm in names}
         return md.A, md.B, schemes, None, {"multi": md}
-    from .design import design_controller
     from .sampling import Sampler, make_scheme
 
-    d = design_controller(**spec.design_kwargs())
+    d = design_of(spec)
     if not d.nilpotent:
         warnings.append(NOT_NILPOTENT_WARNING)
     sampler = Sampler(d, h) if any(nm in SAMPLER_SCHEMES for nm in names) else None
@@ -228,12 +229,12 @@ def compute_simulate(
     names = select_schemes(spec, schemes, explicit_vs_consistent)
     T = float(sim.t_final if t_final is None else t_final)
     if not np.isfinite(T) or T <= 0:
-        raise SpecError(f"--t-final: must be a positive number (got {t_final})")
+        raise SpecError(f"t_final: must be a positive number (got {t_final})")
     if T < h * (1 - 1e-9):
-        raise SpecError(f"--t-final: must be at least one sampling period h = {h:g} (got {T:g})")
+        raise SpecError(f"t_final: must be at least one sampling period h = {h:g} (got {T:g})")
     J = int(sim.intersample if intersample is None else intersample)
     if J < 0:
-        raise SpecError(f"--intersample: must be >= 0 (got {J})")
+        raise SpecError(f"intersample: must be >= 0 (got {J})")
     N = int(sim.runs if runs is None else runs)
     if not 1 <= N <= MAX_RUNS:
         raise SpecError(f"runs: must be an integer in [1, {MAX_RUNS}] (got {runs})")
@@ -508,7 +509,7 @@ def run_simulate(
     """
     fmt = str(fmt).lower()
     if fmt not in FORMATS:
-        raise SpecError(f"--format: must be one of {', '.join(FORMATS)} (got {fmt!r})")
+        raise SpecError(f"fmt: must be one of {', '.join(FORMATS)} (got {fmt!r})")
     od = (OutputDir(out_dir, command=COMMAND, inputs=spec_inputs(spec))
           if out_dir is not None else None)
     run = compute_simulate(spec, schemes=schemes, intersample=intersample, t_final=t_final,

@@ -50,6 +50,7 @@ from pydantic import ValidationError
 from .. import __version__
 from ..errors import HomdiscError
 from ..runs import EXIT_ERROR, EXIT_FAILED, EXIT_OK
+from ..runs import EXIT_INTERNAL as _EXIT_INTERNAL
 from ..tables import one_line
 
 __all__ = ["app", "main", "guarded", "fail", "error_message", "console",
@@ -57,7 +58,7 @@ __all__ = ["app", "main", "guarded", "fail", "error_message", "console",
 
 EXIT_CHECK_FAILED = EXIT_FAILED  # the command ran, the property checked does not hold
 EXIT_BAD_INPUT = EXIT_ERROR  # bad input or usage (typer's own usage errors also exit 2)
-EXIT_INTERNAL = 3  # a bug in homdisc (an unexpected exception); please report
+EXIT_INTERNAL = _EXIT_INTERNAL  # a bug in homdisc (an unexpected exception); please report
 
 #: ``homdisc --debug``: tracebacks and warnings are shown
 _DEBUG = {"on": os.environ.get("HOMDISC_DEBUG", "") not in ("", "0")}
@@ -121,7 +122,35 @@ def error_message(exc: BaseException) -> str:
         where = exc.filename or ""
         what = exc.strerror or str(exc)
         return one_line(f"{where}: {what}" if where else what)
-    return one_line(exc)
+    return one_line(as_flags(str(exc)))
+
+
+#: the app layer names its parameters ("t_final: ..."); on the command line they are flags
+PARAM_FLAGS = {
+    "t_final": "--t-final", "intersample": "--intersample", "fmt": "--format",
+    "schemes": "--scheme", "runs": "--runs", "budget": "--budget", "stages": "--stages",
+    "jobs": "--jobs", "timeout": "--timeout", "scheduler": "--scheduler",
+    "prefix": "--prefix", "precision": "--precision", "scheme": "--scheme",
+}
+
+
+def as_flags(message: str) -> str:
+    """A message that starts with an app-layer parameter name (``t_final: …``) names the
+    command-line flag instead (``--t-final: …``).
+
+    Parameters
+    ----------
+    message : str
+
+    Returns
+    -------
+    str
+    """
+    head, sep, rest = message.partition(":")
+    name = head.split(" ")[0]
+    if sep and name in PARAM_FLAGS:
+        return PARAM_FLAGS[name] + head[len(name):] + sep + rest
+    return message
 
 
 class _SafeStdout:
@@ -293,10 +322,64 @@ def _reopen_closed_std_streams() -> None:
 
 
 def main() -> None:
-    """Console-script entry point (``homdisc``)."""
+    """Console-script entry point (``homdisc``): usage errors (an unknown option, a value
+    out of range) are one line ``error: ...`` on stderr with exit 2, like every other bad
+    input."""
     _DEBUG["hard_exit"] = True
     _reopen_closed_std_streams()
-    app(prog_name="homdisc")
+    try:
+        rv = app(prog_name="homdisc", standalone_mode=False)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        sys.exit(130)
+    except _usage_errors() as e:
+        ctx = getattr(e, "ctx", None)
+        if type(e).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            typer.echo(ctx.get_help())  # `homdisc` alone: the help, as --help shows it
+            sys.exit(getattr(e, "exit_code", EXIT_BAD_INPUT))
+        where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        typer.echo(f"error: {one_line(e.format_message())}{where}", err=True)
+        sys.exit(getattr(e, "exit_code", EXIT_BAD_INPUT))
+    sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _usage_errors() -> tuple[type[BaseException], ...]:
+    """The exception classes of command-line usage errors: click's ClickException, and
+    typer's own base class where typer vendors click (typer >= 0.2x)."""
+    out: list[type[BaseException]] = []
+    base = getattr(typer, "TyperException", None)
+    if isinstance(base, type):
+        out.append(base)
+    try:
+        from click import ClickException
+
+        out.append(ClickException)
+    except ImportError:  # pragma: no cover - typer without click
+        pass
+    return tuple(out)
+
+
+def _hide_flag_types() -> None:
+    """On/off flags show no value type in ``--help`` (typer prints ``<bool>`` for them,
+    although they take no value)."""
+    from typer.core import TyperOption
+
+    if getattr(TyperOption.display_type_rich, "_homdisc", False):
+        return
+    shown = TyperOption.display_type_rich
+
+    def display_type_rich(self, ctx):
+        if getattr(self, "is_flag", False) and self.metavar is None:
+            return None
+        return shown(self, ctx)
+
+    display_type_rich._homdisc = True  # type: ignore[attr-defined]
+    TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+
+
+_hide_flag_types()
 
 
 # The commands: each module registers its command(s) on ``app`` when imported. The

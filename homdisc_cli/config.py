@@ -434,7 +434,9 @@ class Spec(BaseModel):
     mu: float | list[float] = Field(..., description="μ ∈ [−1, 1/ñ], μ ≠ 0; or one per block")
     rho: float | list[float] = Field(..., description="ρ > 0; or one per block")
     h: float = Field(..., gt=0, description="sampling period")
-    blocks: list[int] | None = Field(None, description="block sizes n_i (Assumption 2)")
+    blocks: list[int] | Literal["auto"] | None = Field(
+        None, description="block sizes n_i (Assumption 2), or 'auto': homdisc finds x = T z "
+        "with (T⁻¹AT, T⁻¹B) in block form and designs in z; everything else stays in x")
     design: DesignSpec = Field(default_factory=DesignSpec)
     simulation: SimulationSpec | None = Field(
         None, description="needed by simulate only (design and certify do without it)"
@@ -461,6 +463,7 @@ class Spec(BaseModel):
     _overrides: list[str] = PrivateAttr(default_factory=list)
     _gains_file: str | None = PrivateAttr(None)
     _n_tilde: int | None = PrivateAttr(None)
+    _transform: Any = PrivateAttr(None)
 
     # -- shape normalisation -------------------------------------------------
 
@@ -485,8 +488,8 @@ class Spec(BaseModel):
 
     @field_validator("blocks")
     @classmethod
-    def _pos_blocks(cls, v: list[int] | None) -> list[int] | None:
-        if v is not None:
+    def _pos_blocks(cls, v: list[int] | str | None) -> list[int] | str | None:
+        if v is not None and v != "auto":
             if not v:
                 raise ValueError("must be a non-empty list of block sizes")
             if any(k < 1 for k in v):
@@ -523,11 +526,24 @@ class Spec(BaseModel):
         self._n_tilde = n_tilde
 
         blocks = self.blocks
+        if blocks == "auto":
+            blocks = None
+            if m > 1:
+                from .blockform import find_block_form
+
+                try:
+                    self._transform = find_block_form(A, B)
+                except SpecError as exc:
+                    raise FieldError("blocks", f"auto: {exc}") from None
+                blocks = list(self._transform.blocks)
+                # the structure checks below run on the block coordinates z = T⁻¹x
+                A, B = self._transform.Az, self._transform.Bz
         if blocks is None and m > 1:
             raise FieldError(
                 "blocks",
                 f"required for multi-input (B has m = {m} columns): give the block sizes n_i "
-                "of Assumption 2, one single-input block per column of B"
+                "of Assumption 2, one single-input block per column of B, or `blocks: auto` "
+                "(homdisc then finds the block coordinates itself)"
                 + _block_form_hint(A, B, None),
             )
         if blocks is not None:
@@ -735,11 +751,26 @@ class Spec(BaseModel):
     @property
     def is_multi(self) -> bool:
         """True for a multi-input spec (``blocks`` with more than one block)."""
-        return self.blocks is not None and len(self.blocks) > 1
+        return len(self.block_sizes) > 1
+
+    @property
+    def auto_blocks(self) -> bool:
+        """``blocks: auto`` on a multi-input plant: designed in the detected block
+        coordinates z = T⁻¹x (:attr:`transform`), run in the user's x."""
+        return self._transform is not None
+
+    @property
+    def transform(self) -> Any:
+        """The detected :class:`~homdisc_cli.blockform.BlockForm` (``blocks: auto``), or None."""
+        return self._transform
 
     @property
     def block_sizes(self) -> list[int]:
-        return list(self.blocks) if self.blocks is not None else [self.n]
+        if self._transform is not None:
+            return list(self._transform.blocks)
+        if self.blocks is None or self.blocks == "auto":
+            return [self.n]
+        return list(self.blocks)
 
     @property
     def mu_values(self) -> list[float]:
@@ -789,6 +820,8 @@ class Spec(BaseModel):
         A, B = self.A_array(), self.B_array()
         if not self.is_multi:
             return [(A, B)]
+        if self._transform is not None:
+            A, B = self._transform.Az, self._transform.Bz
         return [(A[s, s], B[s, i : i + 1]) for i, s in enumerate(block_slices(self.block_sizes))]
 
     def design_kwargs(self) -> dict[str, Any]:
@@ -822,7 +855,7 @@ class Spec(BaseModel):
         return dict(
             A=self.A_array(),
             B=self.B_array(),
-            blocks=self.block_sizes,
+            blocks="auto" if self._transform is not None else self.block_sizes,
             mu=self.mu_values,
             rho=self.rho_values,
             overrides=overrides,

@@ -47,6 +47,13 @@ def design(
     with progress_bar(rep.progress, "design", "solving the linear matrix inequality"):
         run = run_design(s, out, allow_large=allow_large)
     rep.print(design_table(f"design: {s.name}", run.gains))
+    tf = run.gains.get("transform")
+    if tf is not None:
+        from ..tables import mat, vec
+
+        rep.echo(f"blocks: auto: designed in z = T⁻¹x with blocks {vec(tf['blocks'])}, input "
+                 f"order {vec(tf['input_order'])}, T = {mat(tf['T'])} (cond {tf['cond_T']:.3g}); "
+                 "every other stage runs in your coordinates x (T in gains.json)")
     rep.echo("wrote " + ", ".join(str(out / f) for f in run.files))
     rep.summary(run.gains)
     if run.exit_code:

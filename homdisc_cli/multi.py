@@ -26,11 +26,11 @@ Plants in other coordinates (x = T z with z in block form)
 :func:`find_block_form` (in :mod:`homdisc_cli.blockform`, re-exported here) detects a
 block form. The library uses it with ``design_blocks(A, B, blocks="auto")``: the blocks are
 designed in z-coordinates and the schemes, the continuous reference and the simulation act
-on the user's x (u = P u_z(T⁻¹x), P the input reordering). The YAML spec / CLI does **not**
-transform silently: a spec whose A, B are not in block form is refused, with a message
-that says what to provide (A, B in block form and ``blocks``, with x0 in the new
-coordinates) and, when :func:`find_block_form` finds one, the block sizes, the input order
-and T (see :func:`block_form_hint`).
+on the user's x (u = P u_z(T⁻¹x), P the input reordering). The YAML spec does the same
+with ``blocks: auto`` only: without it a spec whose A, B are not in block form is refused,
+with a message that says what to provide (A, B in block form and ``blocks``, with x0 in the
+new coordinates, or ``blocks: auto``) and, when :func:`find_block_form` finds one, the
+block sizes, the input order and T (see :func:`block_form_hint`).
 """
 
 from __future__ import annotations

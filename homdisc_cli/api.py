@@ -251,7 +251,7 @@ class CertifyResult:
     """
 
     #: figure names accepted by :meth:`plot` (the file stems of ``homdisc certify``)
-    PLOTS = ("lambda_min", "theta_worst")
+    PLOTS = ("lambda_min", "theta_worst", "kstar_ratio")
 
     def __init__(self, run: Any):
         self._run = run
@@ -300,7 +300,9 @@ class CertifyResult:
         ----------
         which : str
             ``lambda_min`` (the k* = 1 test, λ_min(Δ(δ))) or ``theta_worst`` (worst
-            ‖Θ_k(δ,v)v‖_d per k; ``theta`` is accepted too).
+            ‖Θ_k(δ,v)v‖_d per k; ``theta`` is accepted too); for a plant whose A is not
+            nilpotent ``kstar_ratio`` (worst ‖y_k‖_d/‖y_0‖_d per k against ‖y_0‖_d), the
+            only figure of that certificate.
         block : int
             The block of a multi-input spec.
 
@@ -314,6 +316,13 @@ class CertifyResult:
         which = "theta_worst" if which == "theta" else which
         check_name(which, self.PLOTS, "figure", field="which")
         cert = self.certs[block]
+        if self.certificate.get("plant") == "general" or which == "kstar_ratio":
+            if self.certificate.get("plant") != "general":
+                raise ValueError("which: kstar_ratio is the figure of a plant whose A is not "
+                                 "nilpotent; use lambda_min or theta_worst")
+            from .certify_plots import ratio_figure
+
+            return ratio_figure(cert, self.name)
         part = self.parts[block]
         at_h = part.get("at_h") or {}
         h, xd = at_h.get("h"), at_h.get("x0_delta")

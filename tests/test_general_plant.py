@@ -44,6 +44,9 @@ CASES = {
     "dc_ft": (DC_A, DC_B, -0.5, 1.0, [1, 0, 0]),
     "dc_fxt": (DC_A, DC_B, 0.2, 1.0, [1, 0, 0]),
     "pendulum_ft": (PEND_A, PEND_B, -0.2, 5.0, [0.3, 0]),
+    # cart-pole linearized at the top (M = 1, m = 0.1, l = 0.5): 4 states, unstable
+    "cartpole_ft": ([[0, 1, 0, 0], [0, 0, -0.981, 0], [0, 0, 0, 1], [0, 0, 21.582, 0]],
+                    [[0], [1], [0], [-2]], -0.2, 5.0, [0.1, 0, 0.1, 0]),
 }
 
 
@@ -91,48 +94,45 @@ def test_deadbeat_radius_is_the_settling_radius():
         assert settling_time(r0, mu, rho) == pytest.approx(n * h, rel=1e-12)
 
 
-def _step(Ah, Bh, sch, x):
-    u = sch.control(x)
-    return Ah @ x + Bh @ u, u
-
-
-def _rounding_bound(Ah, Bh, xs, us):
-    """A bound of the rounding of n steps x+ = A_h x + B_h u (with u from a formula whose
-    own error is relative eps times its terms): generous constant, small multiple of eps."""
-    scale = max(float(np.abs(Ah).sum(axis=1).max() * np.abs(x).max()
-                      + np.abs(Bh).max() * np.abs(u).max()) for x, u in zip(xs, us, strict=True))
-    return 1e3 * len(xs) * EPS * scale
-
-
 def test_deadbeat_claim_by_simulation(case):
-    """States with ‖x‖_d ≤ r1 reach 0 (to rounding) after exactly n samples of the real
-    sampled plant; a state with ‖x‖_d = 50 r0 does not."""
+    """States with ‖x‖_d ≤ r1 reach 0 after exactly n samples of the real sampled plant
+    (each step is x⁺ = F_h x and stays in the ball; x_n is F_hⁿx_0, zero up to the computed
+    ‖F_hⁿ‖ and rounding); a state with ‖x‖_d = 50 r0 does not."""
     _, spec, d = case
     if d.mu > 0:
         pytest.skip("no deadbeat ball for mu > 0")
-    h, n = spec.h, d.n
+    h, n, dil = spec.h, d.n, d.dil
     c = certify_general(d, h, x0=spec.x0_array(), radius_points=4, sphere_points=8, k_max=1,
                         refine=False)
     r1, r0 = c.deadbeat["r1"], c.deadbeat["r0"]
+    res = c.F_nilpotency_residual  # ‖F_hⁿ‖ (P-induced) of the computed F_h
     Ah, Bh = zoh(d.A, d.B, h)
-    sch = make_scheme("consistent", d, h)
+    S = Sampler(d, h)
+    sch = make_scheme("consistent", d, h, S)
     rng = np.random.default_rng(5)
     for _ in range(20):
         v = rng.normal(size=n)
-        x = d.dil.apply(math.log(0.999 * r1), v / d.dil.pnorm(v))
-        assert float(d.dil.norm(x)) <= r1
-        xs, us = [], []
-        for _k in range(n):
-            xs.append(x)
-            x, u = _step(Ah, Bh, sch, x)
-            us.append(u)
-            assert float(d.dil.norm(x)) <= r0 * (1 + 1e-9)  # stays in the deadbeat ball
-        assert np.abs(x).max() <= _rounding_bound(Ah, Bh, xs, us)
-    x = d.dil.apply(math.log(50 * r0), np.eye(n)[0] / d.dil.pnorm(np.eye(n)[0]))
-    x0n = np.abs(x).max()
+        x = dil.apply(math.log(0.999 * r1), v / dil.pnorm(v))
+        x0 = x
+        assert float(dil.norm(x)) <= r1
+        # rounding of a step: a small multiple of eps·‖F_h‖·‖x‖; introduced at step j it is
+        # carried by F_h^{n−1−j}
+        Fn = [float(dil.opnorm(np.linalg.matrix_power(S.Fh, j))) for j in range(n + 1)]
+        bound = 2.0 * res * dil.pnorm(x0)
+        for k in range(n):
+            xn = Ah @ x + Bh @ sch.control(x)
+            err = 1e3 * EPS * Fn[1] * dil.pnorm(x)
+            assert dil.pnorm(xn - S.Fh @ x) <= err  # the deadbeat step of the real plant
+            bound += Fn[n - 1 - k] * err
+            x = xn
+            assert float(dil.norm(x)) <= r0 * (1 + 1e-9)  # stays in the deadbeat ball
+        assert dil.pnorm(x) <= bound
+        assert dil.pnorm(x) <= 1e-6 * dil.pnorm(x0)
+    x = dil.apply(math.log(50 * r0), np.eye(n)[0] / dil.pnorm(np.eye(n)[0]))
+    x0n = dil.pnorm(x)
     for _k in range(n):
-        x, _u = _step(Ah, Bh, sch, x)
-    assert np.abs(x).max() > 1e-6 * x0n
+        x = Ah @ x + Bh @ sch.control(x)
+    assert dil.pnorm(x) > 1e-6 * x0n
 
 
 def test_full_scheme_matches_the_continuous_loop(case):

@@ -5,8 +5,9 @@
 # The sampled schemes act on the REAL plant (A_h, B_h of this A). The certificate then
 # holds at this h only, on certify.radius_range (default 1e-6..1e6 times ‖x0‖_d):
 # for mu > 0 there is no deadbeat ball: ‖x‖_d decreases over k* samples on the grid of
-# the range (nothing is claimed below it). Expected: certify exit 0 (k* = 1), the
-# consistent scheme converges fast, the explicit one chatters.
+# the range (nothing is claimed below it; the worst ratio is at the bottom of the range:
+# for mu > 0 small states are slow). Expected: certify exit 0 (k* = 1). Simulation: nearly
+# fixed-time, i.e. fast from large states and slow near 0 (all schemes at ‖x‖ ≈ 0.14 at t = 6).
 name: dc-motor-fxt
 A: [[0, 1, 0], [0, -0.1, 2], [0, -0.5, -8]]
 B: [[0], [0], [4]]

@@ -34,14 +34,7 @@ from .noise import PerturbationEffect, Signal
 from .registry import X0_SET_KINDS, check_name
 from .sampling import zoh
 from .scheme import Scheme
-from .simulate import (
-    IVP_SUBSTEPS,
-    n_samples,
-    norm_metrics,
-    rk4_interval,
-    sample_times,
-    simulate,
-)
+from .simulate import IVP_SUBSTEPS, norm_metrics, plant_setup, rk4_interval, simulate
 
 __all__ = ["RunsResult", "simulate_runs", "draw_x0", "PERCENTILES", "X0_SET_KINDS", "MAX_RUNS"]
 
@@ -274,19 +267,11 @@ def simulate_runs(
     -------
     RunsResult
     """
-    A = np.asarray(A, dtype=float)
+    A, B, h, K, t, perturbation, measurement, E = plant_setup(
+        A, B, h, t_final, perturbation, measurement, channel)
     n = A.shape[0]
-    B = np.asarray(B, dtype=float).reshape(n, -1)
     X = np.array(X0, dtype=float).reshape(-1, n)
     N = X.shape[0]
-    h = float(h)
-    K = n_samples(t_final, h)
-    t = sample_times(K, h)
-    if perturbation is not None and perturbation.is_zero:
-        perturbation = None
-    if measurement is not None and measurement.is_zero:
-        measurement = None
-    E = None if channel is None else np.asarray(channel, dtype=float).reshape(n, -1)
     scheme.reset()
     if scheme.exact_flow and not getattr(scheme, "vector_advance", False):
         return _per_run(A, B, h, scheme, X, t_final, perturbation, measurement, settle_tol,

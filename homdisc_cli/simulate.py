@@ -37,7 +37,7 @@ from .sampling import zoh
 from .scheme import Scheme
 
 __all__ = ["SimResult", "simulate", "compute_metrics", "norm_metrics", "n_samples", "sample_times",
-           "rk4_interval"]
+           "rk4_interval", "plant_setup"]
 
 RESIDUAL_FRACTION = 0.2  # residual amplitude: max ‖x_k‖₂ over the last 20% of the horizon
 IVP_SUBSTEPS = 20  # RK4 steps per sample for the sampling-free reference with noise
@@ -269,6 +269,41 @@ def compute_metrics(
     }
 
 
+def plant_setup(A, B, h, t_final, perturbation=None, measurement=None, channel=None):
+    """The common preamble of the simulators (one trajectory, or N in
+    :mod:`homdisc_cli.montecarlo`): float (A, B), h, the K samples and their times, the
+    signals with identically zero ones dropped, the perturbation channel E.
+
+    Parameters
+    ----------
+    A, B : array_like
+        (n, n) and (n, m) (a flat B is one column).
+    h, t_final : float
+        Sampling period and horizon.
+    perturbation, measurement : Signal, optional
+        The signals.
+    channel : array_like, optional
+        E (n×p).
+
+    Returns
+    -------
+    tuple
+        ``(A, B, h, K, t, perturbation, measurement, E)``.
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float).reshape(n, -1)
+    h = float(h)
+    K = n_samples(t_final, h)
+    t = sample_times(K, h)
+    if perturbation is not None and perturbation.is_zero:
+        perturbation = None
+    if measurement is not None and measurement.is_zero:
+        measurement = None
+    E = None if channel is None else np.asarray(channel, dtype=float).reshape(n, -1)
+    return A, B, h, K, t, perturbation, measurement, E
+
+
 def simulate(
     A,
     B,
@@ -325,20 +360,11 @@ def simulate(
     -------
     SimResult
     """
-    A = np.asarray(A, dtype=float)
-    n = A.shape[0]
-    B = np.asarray(B, dtype=float).reshape(n, -1)
-    m = B.shape[1]
-    h = float(h)
+    A, B, h, K, t, perturbation, measurement, E = plant_setup(
+        A, B, h, t_final, perturbation, measurement, channel)
+    n, m = B.shape
     x0 = np.asarray(x0, dtype=float).reshape(n)
     J = int(intersample)
-    K = n_samples(t_final, h)
-    t = sample_times(K, h)
-    if perturbation is not None and perturbation.is_zero:
-        perturbation = None
-    if measurement is not None and measurement.is_zero:
-        measurement = None
-    E = None if channel is None else np.asarray(channel, dtype=float).reshape(n, -1)
     qm = measurement.sequence(K + 1, n, h) if measurement is not None else None
     qp = None
     if perturbation is not None:

@@ -10,6 +10,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from .constants import EXP_MAX
+
 
 def continuous_control(design, x: npt.ArrayLike) -> np.ndarray:
     """u(x) of equation (11), batched.
@@ -62,7 +64,7 @@ def continuous_control1(design, x: npt.ArrayLike) -> np.ndarray:
     if not math.isfinite(s):
         return design.K0 @ x
     e = (1.0 + design.mu) * s
-    scale = math.exp(e) if e < 709.0 else math.inf
+    scale = math.exp(e) if e < EXP_MAX else math.inf
     with np.errstate(over="ignore", invalid="ignore"):
         return design.K0 @ x + scale * (design.K @ y)
 
@@ -90,7 +92,7 @@ def gain_matrix(design, x: npt.ArrayLike) -> np.ndarray:
             return design.K0.copy()
         e = (1.0 + design.mu) * s
         with np.errstate(over="ignore", invalid="ignore"):
-            return design.K0 + (math.exp(e) if e < 709.0 else math.inf) * (design.K @ dil.d(-s))
+            return design.K0 + (math.exp(e) if e < EXP_MAX else math.inf) * (design.K @ dil.d(-s))
     s = dil.lognorm(x)
     fin = np.isfinite(s)
     s_safe = np.where(fin, s, 0.0)

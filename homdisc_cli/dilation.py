@@ -21,25 +21,19 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 
+# re-exported names: tests and older callers read them from here
+from .constants import (  # noqa: F401
+    BALANCE_RATIO,
+    BRACKET_PAD,
+    EXP_MAX,
+    EXP_SUM_MAX,
+    NEWTON_ACCEPT,
+    NEWTON_MAXITER,
+    NEWTON_TOL,
+)
+from .constants import TINY as _TINY
 from .errors import DesignError
 from .linalg import spd_sqrt
-
-_TINY = np.finfo(float).tiny
-#: P with max P_ii / min P_ii above this is evaluated through its unit-diagonal scaling
-BALANCE_RATIO = 1e4
-
-#: the one set of constants of the Newton iteration for s = ln‖x‖_d (batched
-#: :meth:`Dilation.lognorm_coords` and single-state :meth:`Dilation.lognorm1_z`):
-#: stop when a step is below NEWTON_TOL·(1 + |s|) ...
-NEWTON_TOL = 4e-16
-#: ... or after NEWTON_MAXITER iterations (bisection steps guarantee progress) ...
-NEWTON_MAXITER = 80
-#: ... or when a Newton step (not a bisection) is below NEWTON_ACCEPT·(1 + |s|): it is the
-#: last one, since the error after it is O(step²) (quadratic convergence), below rounding
-#: (at 1e-8 the results equal those of a full convergence on the paper designs; 3e-8 not)
-NEWTON_ACCEPT = 1e-8
-#: the bracket [ln‖x‖/α, ln‖x‖/β] of Theorem 1 is widened by this (relative) for rounding
-BRACKET_PAD = 1e-9
 
 
 def _newton(evaluate, data, s, lo, hi):
@@ -92,7 +86,7 @@ def _newton(evaluate, data, s, lo, hi):
 def _exp_clip(a: float) -> float:
     """math.exp without OverflowError (saturates to inf; only used inside safeguarded
     iterations, where an inf value is handled like any other out-of-bracket step)."""
-    return math.exp(a) if a < 709.0 else math.inf
+    return math.exp(a) if a < EXP_MAX else math.inf
 
 
 class Dilation:
@@ -587,7 +581,7 @@ class Dilation:
             M = 0.0
             for a, ap, lcc, e in terms:
                 t = lcc - e * s
-                if t > 700.0:
+                if t > EXP_SUM_MAX:
                     break
                 w = exp(t)
                 f += a * w
@@ -653,7 +647,7 @@ class Dilation:
         x = np.asarray(x, dtype=float)
         if x.ndim == 1 and self.eigen_ok and self.real:
             s = self.lognorm1_z(x)[0]
-            return math.exp(s) if s < 709.0 else math.inf
+            return math.exp(s) if s < EXP_MAX else math.inf
         s = self.lognorm(x)
         with np.errstate(over="ignore"):
             return float(np.exp(s)) if np.ndim(s) == 0 else np.exp(s)

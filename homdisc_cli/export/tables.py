@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import constants
 from ..errors import DesignError
 
 __all__ = ["BlockTables", "block_tables", "plant_tables", "PlantTables", "SINGLE_QUAD_DELTA",
@@ -96,16 +97,13 @@ def newton_constants() -> dict:
     """The constants of the core's Newton iteration for ln‖x‖_d (``Dilation.lognorm1_z``):
     tol (stop when a step is below tol·(1 + |s|)), accept (a Newton step below
     accept·(1 + |s|) is the last), maxiter, pad (relative widening of the Theorem 1
-    bracket). Read from ``homdisc_cli.dilation`` (module constants ``NEWTON_*``,
-    ``BRACKET_PAD`` when it has them, else the values its single-state path uses)."""
-    from .. import dilation
+    bracket), read from :mod:`homdisc_cli.constants` (the values the Python core uses)."""
 
     return {
-        "tol": float(getattr(dilation, "NEWTON_TOL", 4e-16)),
-        "accept": float(getattr(dilation, "NEWTON_ACCEPT",
-                                getattr(dilation.Dilation, "_NEWTON_ACCEPT", 1e-9))),
-        "maxiter": int(getattr(dilation, "NEWTON_MAXITER", 80)),
-        "pad": float(getattr(dilation, "BRACKET_PAD", 1e-9)),
+        "tol": float(constants.NEWTON_TOL),
+        "accept": float(constants.NEWTON_ACCEPT),
+        "maxiter": int(constants.NEWTON_MAXITER),
+        "pad": float(constants.BRACKET_PAD),
     }
 
 

@@ -17,21 +17,31 @@ iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of
 from __future__ import annotations
 
 import cmath
+import copy
 import math
 
 import numpy as np
 
 from .linalg import spd_sqrt
 
-#: the quadrature form is used where the direct formula loses more than this (relative):
-#: eps·κ(δ_eff) > QUAD_TOL (see :class:`ClosedLoopQuadrature`)
-QUAD_TOL = 1e-12
-#: ... but never above this δ_eff (the quadrature's own range of accuracy)
-QUAD_DELTA_MAX = 0.2
-#: most Gauss–Legendre nodes (chosen per design for an error ≤ 1e-18 at the largest δ_eff)
-QUAD_NODES_MAX = 16
+#: the quadrature form is used at δ_eff where its error bound is below QUAD_PREFER times
+#: the direct formula's (see :class:`ClosedLoopQuadrature`; 0 = never, inf = wherever its
+#: truncation error is below QUAD_TRUNC_MAX)
+QUAD_PREFER = 1.0
+#: ... and only where its estimated truncation error is below this (relative)
+QUAD_TRUNC_MAX = 1e-12
+#: the δ_eff grid on which the switch and the node count are chosen (per design)
+QUAD_DELTA_GRID = (1e-8, 0.9, 97)
+#: node counts tried (the truncation error of q nodes is estimated against 2q)
+QUAD_NODE_CHOICES = (6, 8, 10, 12, 16, 20, 24, 32)
+#: most Gauss–Legendre nodes
+QUAD_NODES_MAX = QUAD_NODE_CHOICES[-1]
 #: single-precision evaluators (the C export) use the quadrature up to this δ_eff
 QUAD_DELTA_SINGLE = 0.5
+#: the rotation form of expm(Ãφ) (X-skew symmetrization) is used only when Ã is X-skew to
+#: this relative residual; otherwise the eigendecomposition of Ã itself (the symmetrized
+#: matrix differs from Ã by residual·‖Ã‖, an O(δ_eff) relative error of ũ_h)
+ROT_EXACT_TOL = 64 * 2.0 ** -52
 
 
 class Flow:
@@ -59,15 +69,19 @@ class Flow:
         Xh, Xmh = spd_sqrt(design.X)
         S = Xmh @ At @ Xh
         self.skew_residual = float(np.linalg.norm(S + S.T) / max(np.linalg.norm(S), 1e-300))
-        if self.skew_residual < 1e-8:
+        rot = self.skew_residual <= ROT_EXACT_TOL
+        if not rot:  # the eigendecomposition of Ã itself (distinct eigenvalues ±iω)
+            w, V = np.linalg.eig(At)
+            if not (np.all(np.isfinite(V)) and np.linalg.cond(V) < 1e12):
+                rot = self.skew_residual < 1e-8  # defective: the rotation form after all
+        if rot:
             Sk = 0.5 * (S - S.T)
             om, U = np.linalg.eigh(1j * Sk)
             self.om = om  # R(φ) = U diag(e^{-i om φ}) Uᴴ
             self.left = Xh @ U  # expm(Ãφ) = left diag(e^{-i om φ}) right
             self.right = U.conj().T @ Xmh
             self.exact_rotation = True
-        else:  # X, Y do not satisfy equation (10) exactly: general eigendecomposition of Ã
-            w, V = np.linalg.eig(At)
+        else:  # X, Y satisfy equation (10) only to rounding: eigendecomposition of Ã
             self.om = 1j * w  # e^{wφ} = e^{-i(iw)φ}
             self.left, self.right = V, np.linalg.inv(V)
             self.exact_rotation = False
@@ -416,8 +430,6 @@ class ClosedLoopQuadrature:
     """
 
     def __init__(self, flow: Flow, nodes: int | None = None):
-        from numpy.polynomial.legendre import leggauss
-
         d = flow.design
         self.flow, self.n, self.mu, self.rho = flow, d.n, d.mu, d.rho
         n = d.n
@@ -426,66 +438,162 @@ class ClosedLoopQuadrature:
         self.Kl = d.K[0] @ flow.left  # K·left: u = Re Σ_i Kl_i (right y)_i e^{−iω_i ŝ}
         omax = float(np.max(np.abs(flow.om))) if np.size(flow.om) else 0.0
         self.omega_max = omax
-        self.delta_max = QUAD_DELTA_MAX
-        if omax > 0:
-            self.delta_max = min(QUAD_DELTA_MAX, 2.0 * abs(d.mu) * d.rho / omax)
-        self.deltas = np.geomspace(self.delta_max, 1e-8, 81)
-        self.kappa_grid = flow.kappa(self.deltas)
-        # the control's own factor, from a provisional (generous) node set
-        x, w = leggauss(QUAD_NODES_MAX)
-        self.nodes, self.weights = 0.5 * (x + 1.0), 0.5 * w
-        self.lnc = np.log(self.nodes)
-        self.kappa_u_grid = self._control_kappa(self.deltas)
-        over = np.finfo(float).eps * np.maximum(self.kappa_grid, self.kappa_u_grid) > QUAD_TOL
-        self.delta_switch = float(self.deltas[np.argmax(over)]) if np.any(over) else 0.0
-        # nodes: error ~ max(ϱ^{−2q}, (φ/4)^{2q}/(2q)!), ϱ ≈ 4/δ the Bernstein ellipse
-        # through the singularity, φ the rotation phase over the window
-        self.delta_nodes = min(self.delta_max, 2.0 * self.delta_switch) or self.delta_max
-
-        q = self.nodes_for(self.delta_nodes, 1e-18)
-        x, w = leggauss(q if nodes is None else int(nodes))
-        self.nodes, self.weights = 0.5 * (x + 1.0), 0.5 * w
-        self.lnc = np.log(self.nodes)
-        # plain-Python copies for inputs1
+        lo, hi, num = QUAD_DELTA_GRID
+        self.deltas = np.geomspace(lo, hi, num)
+        self._set_rule(QUAD_NODE_CHOICES[0])
+        self._error_tables()
+        self._choose(nodes)
+        # plain-Python copies for inputs1: conjugate mode pairs (ω, −ω) give conjugate
+        # terms, so one of each pair counts twice (Re(c e^{kŝ}) + Re(c̄ e^{k̄ŝ}) = 2Re(·))
         self._lnc1 = self.lnc.tolist()
-        self._Kl1 = [complex(v) for v in np.asarray(self.Kl).tolist()]
-        self._k1 = [complex(-1j * o) for o in np.asarray(flow.om).tolist()]
+        om = np.asarray(flow.om)
+        tiny = 1e-9 * max(omax, 1e-300)
+        keep = [i for i in range(om.size) if np.real(om[i]) > tiny or abs(np.real(om[i])) <= tiny]
+        self.mode_index = keep
+        self._fac1 = [2.0 if np.real(om[i]) > tiny else 1.0 for i in keep]
+        Kl = np.asarray(self.Kl)
+        self._Kl1 = [complex(f * Kl[i]) for f, i in zip(self._fac1, keep, strict=True)]
+        self._k1 = [complex(-1j * om[i]) for i in keep]
 
-    def _control_kappa(self, deltas: np.ndarray) -> np.ndarray:
-        """κ_u(δ), the cancellation factor of the direct consistent control
-        ũ = e_nᵀW_h⁻¹Q_{nh}x − e_nᵀW_h⁻¹A_hⁿx (equation (22)) at δ_eff = δ:
-        Σ_v (|w Q v| + |w A_hⁿ v|) / Σ_v |ũ(v)| over the coordinate axes and their sum
-        scaled to ‖v‖_d^μ = δ (window nĥ; by homogeneity the factor of any step), with ũ
-        from the current nodes (accurate for δ ≤ delta_max). inf where the scaling leaves
-        the float range or ũ vanishes (the quadrature is used there)."""
+    def _set_rule(self, q: int) -> None:
+        from numpy.polynomial.legendre import leggauss
+
+        x, w = leggauss(int(q))
+        self.nodes, self.weights = 0.5 * (x + 1.0), 0.5 * w
+        self.lnc = np.log(self.nodes)
+
+    # ------------------------------------------------------ error bounds and the switch
+    def _grid_states(self):
+        """ln‖x‖_d of δ_eff = δ on the window nĥ for every grid δ whose dilations stay in
+        the float range (mask ``ok``): by homogeneity the errors at δ are those of any state
+        and step with that δ_eff."""
+        d = self.flow.design
+        lam = float(np.max(np.abs(np.real(d.dil.lam)))) if np.size(d.dil.lam) else 1.0
+        tau = self.n * d.hhat
+        s = np.log(self.deltas / (abs(self.mu) * self.rho * tau)) / self.mu
+        ok = np.abs(s) * max(lam, 1.0 + abs(self.mu), 1e-300) <= 600.0
+        return tau, s, ok
+
+    def _functional(self, q: int, tau: float, s: np.ndarray, cl):
+        """The quadrature form of ũ with q nodes as linear functionals of y at fixed s: rows
+        g (D, n) with ũ = g·y, and the rows bounding its rounding Σ_j |G_j||u_j(·)|."""
+        fl = self.flow
+        n = self.n
+        self._set_rule(q)
+        G = n * self.weights * np.linalg.solve(cl.W1, self.expA_B(n * (1.0 - self.nodes)).T)[-1]
+        D = s.size
+        Y = np.tile(np.eye(n), (D, 1))
+        ss = np.repeat(s, n)
+        with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+            g = self.integrate(tau, ss, Y, G).reshape(D, n)
+            a = self.mu * s + math.log(abs(self.mu) * self.rho * tau)
+            absK = np.abs(self.Kl)
+            absR = np.abs(fl.right)
+            rnd = np.zeros((D, n))
+            for j, lc in enumerate(self.lnc):
+                sh, _ = fl.shat_log(a + lc)
+                E = np.abs(np.exp(-1j * np.multiply.outer(sh, fl.om)))  # (D, n)
+                sc = np.exp((1.0 + self.mu) * (s - self.rho * sh))
+                rnd += (abs(G[j]) * sc)[:, None] * ((absK[None] * E) @ absR)
+        return g, rnd
+
+    def _error_tables(self) -> None:
+        """Relative error bounds on the δ grid (relative to ‖g_δ‖, the size of the linear
+        functional y ↦ ũ at that δ_eff, so they hold for every direction, not sampled ones):
+
+        - direct formula e_nᵀW⁻¹Q x − e_nᵀW⁻¹A_hⁿx: rounding of each term, n·eps·‖|e_nᵀW⁻¹|
+          |d(σ)||left||e^{−iωŝ}||right| + |e_nᵀW⁻¹A_hⁿ||d(s)|‖/‖g‖, and at least eps·κ(δ)
+          (the state update F y + L Q y of the schemes, :meth:`Flow.kappa`);
+        - quadrature with q nodes: rounding n·eps·‖Σ_j|G_j||u_j|‖/‖g‖ plus the truncation
+          error ‖g_q − g_{2q}‖/‖g‖ (two node counts: the integrand's smoothness, including
+          ‖Ã‖ and the rotation phase, enters through the difference itself).
+        """
         from .sampling import closed_loop_matrices
 
-        d = self.flow.design
-        n, dil = d.n, d.dil
+        fl, d = self.flow, self.flow.design
+        n, dil, eps = self.n, d.dil, np.finfo(float).eps
         cl = closed_loop_matrices(d, d.hhat)
-        tau = n * d.hhat
-        G = n * self.weights * np.linalg.solve(cl.W1, self.expA_B(n * (1.0 - self.nodes)).T)[-1]
-        V = np.vstack([np.eye(n), np.ones((1, n))])
-        _, Y = dil.lognorm(V, return_projection=True)
-        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            s = np.log(np.asarray(deltas, dtype=float)) / d.mu
-        lam = float(np.max(np.abs(np.real(dil.lam)))) if np.size(dil.lam) else 1.0
-        out = np.full(np.shape(s), np.inf)
-        for k, sk in enumerate(np.ravel(s)):
-            if not (np.isfinite(sk) and abs(sk) * max(lam, 1e-300) <= 600.0):
-                continue
-            X = Y @ dil.d(sk).T
-            u = self.integrate(tau, np.full(len(Y), sk), Y, G)
-            wa = X @ cl.wnAhn
-            den = float(np.sum(np.abs(u)))
-            if den > 0:
-                out.flat[k] = float(np.sum(np.abs(u + wa) + np.abs(wa))) / den
-        return out
+        tau, s, ok = self._grid_states()
+        self._cl, self._tau, self._s, self._ok = cl, tau, s, ok
+        Dn = s.size
+        self.err_direct = np.full(Dn, np.inf)
+        self._gref = {}
+        self._rnd = {}
+        if not np.any(ok):
+            return
+        so = s[ok]
+        sh, _ = fl.shat(tau, so)
+        sigma = so - self.rho * sh
+        with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+            Dsig = np.abs(dil.d(sigma))  # (D, n, n)
+            Ds = np.abs(dil.d(so))
+            E = np.abs(np.exp(-1j * np.multiply.outer(sh, fl.om)))
+            LR = np.einsum("ij,dj,jk->dik", np.abs(fl.left), E, np.abs(fl.right))
+            r = (np.einsum("j,djk,dkl->dl", np.abs(cl.wn), Dsig, LR)
+                 + np.einsum("j,djk->dk", np.abs(cl.wnAhn), Ds))
+            g = (np.einsum("j,djk,dkl->dl", cl.wn, dil.d(sigma), fl.expm_Atilde(sh))
+                 - np.einsum("j,djk->dk", cl.wnAhn, dil.d(so)))
+            gn = np.linalg.norm(g, axis=1)
+            ed = n * eps * np.linalg.norm(r, axis=1) / gn
+            ed = np.maximum(ed, eps * fl.kappa(self.deltas[ok]))
+        self.err_direct[ok] = np.where(np.isfinite(ed) & (gn > 0), ed, np.inf)
+        self._gnorm = np.full(Dn, np.nan)
+        self._gnorm[ok] = gn
+
+    def _quad_errors(self, q: int) -> tuple[np.ndarray, np.ndarray]:
+        """(truncation, total) relative error bounds of q nodes on the δ grid."""
+        tau, s, ok, cl = self._tau, self._s, self._ok, self._cl
+        eps = np.finfo(float).eps
+        trunc = np.full(s.size, np.inf)
+        tot = np.full(s.size, np.inf)
+        if not np.any(ok):
+            return trunc, tot
+        for qq in (q, 2 * q):
+            if qq not in self._gref:
+                self._gref[qq] = self._functional(qq, tau, s[ok], cl)
+        g, rnd = self._gref[q]
+        g2, _ = self._gref[2 * q]
+        with np.errstate(over="ignore", invalid="ignore"):
+            gn = np.linalg.norm(g2, axis=1)
+            tr = np.linalg.norm(g - g2, axis=1) / gn
+            rd = self.n * eps * np.linalg.norm(rnd, axis=1) / gn
+        trunc[ok] = np.where(np.isfinite(tr), tr, np.inf)
+        tot[ok] = np.where(np.isfinite(tr + rd), tr + rd, np.inf)
+        return trunc, tot
+
+    def _switch_for(self, q: int) -> tuple[float, float, np.ndarray]:
+        """(delta_switch, worst bound, err_quad) for q nodes: the quadrature on the
+        contiguous run of grid δ from below where its bound is ≤ QUAD_PREFER × the direct
+        one's and its truncation ≤ QUAD_TRUNC_MAX; the direct formula above."""
+        trunc, tot = self._quad_errors(q)
+        good = (tot <= QUAD_PREFER * self.err_direct) & (trunc <= QUAD_TRUNC_MAX)
+        # below the grid's float range the direct formula is unusable: the quadrature
+        good |= ~self._ok & (self.deltas < self.deltas[np.argmax(self._ok)] if np.any(self._ok)
+                             else True)
+        k = int(np.argmin(good)) if not np.all(good) else good.size
+        sw = float(self.deltas[k - 1]) if k > 0 else 0.0
+        prof = np.where(np.arange(good.size) < k, tot, self.err_direct)
+        fin = prof[np.isfinite(prof)]
+        return sw, float(fin.max()) if fin.size else math.inf, tot
+
+    def _choose(self, nodes: int | None) -> None:
+        """The node count and the switch: the fewest nodes whose worst error bound over the
+        grid is within 2× the best of :data:`QUAD_NODE_CHOICES` (or ``nodes``)."""
+        choices = QUAD_NODE_CHOICES if nodes is None else (int(nodes),)
+        res = {q: self._switch_for(q) for q in choices}
+        best = min(v[1] for v in res.values())
+        q = next(q for q in choices if res[q][1] <= 2.0 * best + 1e-300)
+        self.delta_switch, self.error_bound, self.err_quad = res[q]
+        trunc, _ = self._quad_errors(q)
+        okt = np.flatnonzero(trunc <= QUAD_TRUNC_MAX)
+        self.delta_max = float(self.deltas[okt[-1]]) if okt.size else 0.0
+        self.delta_max = max(self.delta_max, self.delta_switch)
+        self.delta_nodes = self.delta_switch
+        self._set_rule(q)
 
     def nodes_for(self, delta: float, tol: float) -> int:
-        """The fewest nodes (at most :data:`QUAD_NODES_MAX`) whose Gauss–Legendre error
-        estimate max(ϱ^{−2q}, (φ/4)^{2q}/(2q)!) at δ_eff = ``delta`` is below ``tol``
-        (ϱ ≈ 4/δ the Bernstein ellipse through the singularity, φ the rotation phase).
+        """The fewest nodes of :data:`QUAD_NODE_CHOICES` whose truncation error (q against
+        2q nodes) is below ``tol`` at every grid δ_eff ≤ ``delta`` (the most if none).
 
         Parameters
         ----------
@@ -498,19 +606,17 @@ class ClosedLoopQuadrature:
         -------
         int
         """
-        phase = self.omega_max * delta / (abs(self.mu) * self.rho)
-
-        def err(q: int) -> float:
-            try:
-                return max((4.0 / delta) ** (-2 * q),
-                           (phase / 4.0) ** (2 * q) / math.factorial(2 * q))
-            except OverflowError:  # a tiny |μ|: the phase estimate leaves the float range
-                return math.inf
-
-        q = max(4, (self.n + 1) // 2 + 2)
-        while q < QUAD_NODES_MAX and err(q) > tol:
-            q += 1
-        return q
+        keep = self.nodes
+        sel = self.deltas <= delta * (1 + 1e-12)
+        try:
+            for q in QUAD_NODE_CHOICES:
+                trunc, _ = self._quad_errors(q)
+                t = trunc[sel & self._ok]
+                if t.size == 0 or float(np.max(t)) <= tol:
+                    return q
+            return QUAD_NODES_MAX
+        finally:
+            self._set_rule(keep.size)
 
     def single_precision(self) -> ClosedLoopQuadrature:
         """The same quadrature with nodes also accurate (to 1e-8) up to δ_eff =
@@ -522,7 +628,12 @@ class ClosedLoopQuadrature:
         ClosedLoopQuadrature
         """
         q = max(self.nodes.size, self.nodes_for(QUAD_DELTA_SINGLE, 1e-8))
-        return self if q == self.nodes.size else ClosedLoopQuadrature(self.flow, nodes=q)
+        if q == self.nodes.size:
+            return self
+        other = copy.copy(self)
+        other._set_rule(q)
+        other._lnc1 = other.lnc.tolist()
+        return other
 
     @classmethod
     def build(cls, flow: Flow) -> ClosedLoopQuadrature | None:
@@ -659,7 +770,8 @@ class ClosedLoopQuadrature:
         s : float
             ln‖x‖_d.
         ry : sequence of complex
-            Rotation coordinates of y = d(−s)x (``flow.right @ y``).
+            Rotation coordinates of y = d(−s)x (``flow.right @ y``) of the modes
+            ``mode_index`` (one of each conjugate pair).
 
         Returns
         -------
@@ -704,7 +816,7 @@ class ClosedLoopQuadrature:
         -------
         ndarray
         """
-        u = self.inputs1(tau, s, (self.flow.right @ y).tolist())
+        u = self.inputs1(tau, s, (self.flow.right[self.mode_index] @ y).tolist())
         if u is None:
             return self.integrate(tau, np.array([s]), np.asarray(y)[None], G)[0]
         return np.asarray(u) @ G

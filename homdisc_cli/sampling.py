@@ -363,7 +363,8 @@ class Sampler:
         if z is None:
             return 0.0 - lin
         if self._quad_rows(s):
-            u = self.flow.quad.inputs1(self.tau, s, [sum(map(operator.mul, Rj, z)) for Rj in R])
+            u = self.flow.quad.inputs1(self.tau, s, [sum(map(operator.mul, R[j], z))
+                                                     for j in self.flow.quad.mode_index])
             if u is not None:  # R = right·V: the rotation coordinates of y = V z
                 return sum(map(operator.mul, u, self._quad_g1))
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)

@@ -434,9 +434,9 @@ def test_quadrature_and_direct_forms_agree(name, monkeypatch):
     d = _design(name)
     V = sphere_samples(d.P, 20, seed=2)
     deltas = np.array([0.003, 0.01, 0.03])
-    monkeypatch.setattr(fm, "QUAD_TOL", math.inf)  # never the quadrature form
+    monkeypatch.setattr(fm, "QUAD_PREFER", 0.0)  # never the quadrature form
     Td = theta_norms(d, deltas, V, 6)
-    monkeypatch.setattr(fm, "QUAD_TOL", -1.0)  # wherever it is accurate
+    monkeypatch.setattr(fm, "QUAD_PREFER", math.inf)  # wherever it is accurate
     Tq = theta_norms(d, deltas, V, 6)
     tol = 1e-9 if d.n == 3 else 1e-6
     np.testing.assert_allclose(Tq, Td, atol=tol, rtol=0)

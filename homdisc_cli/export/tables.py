@@ -20,15 +20,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import DesignError
+from ..flow import QUAD_DELTA_SINGLE
 
 __all__ = ["BlockTables", "block_tables", "plant_tables", "PlantTables", "SINGLE_QUAD_DELTA",
            "newton_constants"]
 
 #: single precision: the quadrature form is used up to δ_eff = SINGLE_QUAD_DELTA (instead of
 #: the Sampler's double-precision switch), because the direct formula loses κ·eps_float with
-#: κ ~ δ_eff^-(n-1); 12 Gauss–Legendre nodes are still exact to ~1e-18 there (the integrand's
-#: nearest singularity is at t = τ/δ_eff)
-SINGLE_QUAD_DELTA = 0.5
+#: κ ~ δ_eff^-(n-1); the nodes are chosen for a truncation error ≤ 1e-8 there
+#: (ClosedLoopQuadrature.single_precision). The one constant lives in flow.py.
+SINGLE_QUAD_DELTA = QUAD_DELTA_SINGLE
 
 
 @dataclass

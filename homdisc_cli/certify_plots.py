@@ -161,7 +161,7 @@ def theta_figure(cert, title: str | None = None, h: float | None = None,
     _hnorm_axis(ax, cert, h, x0_delta)
     ax.legend(fontsize=7, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     if ks is not None:
-        head = f"consistent: k* = {ks}, worst ‖Θ_k* v‖_d = {cert.margin:.4g} < 1"
+        head = f"consistent: k* = {ks}, worst ‖Θ_k* v‖_d = {cert.kstar_worst:.4g} < 1"
     else:
         head = f"no k* ≤ {cert.k_max} found (some ‖Θ_k v‖_d ≥ 1 for every k)"
     fig.suptitle(

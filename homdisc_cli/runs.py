@@ -160,7 +160,7 @@ class CertifyRun(StageRun):
 
     def report_fields(self) -> dict[str, Any]:
         """``verdict``, ``holds`` and, per block (one value for a single input), ``k_star``,
-        ``kstar_margin``, ``k1_holds``, ``r_star``."""
+        ``kstar_margin`` (normalized), ``kstar_worst``, ``k1_holds``, ``r_star``."""
         parts = self.parts
         kstar = [p.get("kstar") or {} for p in parts]
         return {
@@ -168,6 +168,7 @@ class CertifyRun(StageRun):
             "holds": self.holds,
             "k_star": _one_or_list([k.get("found") for k in kstar]),
             "kstar_margin": _one_or_list([k.get("margin") for k in kstar]),
+            "kstar_worst": _one_or_list([k.get("worst") for k in kstar]),
             "k1_holds": _one_or_list([(p.get("k1") or {}).get("holds") for p in parts]),
             "r_star": _one_or_list([p.get("r_star") for p in parts]),
         }

@@ -321,7 +321,11 @@ def certificate_table(cert: Mapping[str, Any], title: str | None = None) -> Any:
          f"{g(p['k1']['delta_at_min'], '.4g')}"),
         ("k* found", lambda p: g(p["kstar"]["found"]) if p["kstar"]["found"] is not None
          else f"none ≤ {p['kstar']['k_max']}"),
-        ("margin max‖Θ_k* v‖_d", lambda p: g(p["kstar"]["margin"])),
+        ("worst max‖Θ_k* v‖_d", lambda p: g(p["kstar"].get("worst"))),
+        ("refined off the grid", lambda p: "-" if not p["kstar"].get("refined") else
+         f"k = {p['kstar']['refined']['k']}: {g(p['kstar']['refined']['worst'], '.6g')} at "
+         f"δ = {g(p['kstar']['refined']['delta'], '.4g')}"),
+        ("margin (normalized)", lambda p: g(p["kstar"]["margin"])),
         ("worst ‖Θ_k v‖_d per k", lambda p: ", ".join(
             f"{e['k']}: " + ("inf" if e["worst"] is None else format(e["worst"], ".6g"))
             + ("" if e["all_below_one"] else " ✗") for e in p["kstar"]["per_k"])),

@@ -95,9 +95,15 @@ class TuneResult:
         return self.certificate.kstar
 
     @property
+    def worst(self) -> float | None:
+        """max ‖Θ_{k*}(δ, v)v‖_d of the final certificate (grid and refinement)."""
+        return self.certificate.kstar_worst
+
+    @property
     def margin(self) -> float | None:
-        m = self.certificate.margin
-        return None if m is None else 1.0 - m
+        """The final certificate's normalized margin (k* = 1: min λ_min(Δ(δ))/δ; k* > 1:
+        min (1 − ‖Θ_{k*} v‖_d)/δ), None without k*."""
+        return self.certificate.margin
 
     def summary(self) -> dict:
         c = self.certificate
@@ -107,7 +113,7 @@ class TuneResult:
             "rho": self.rho,
             "gamma": [float(g) for g in self.gamma],
             "kstar": c.kstar,
-            "worst": c.margin,
+            "worst": self.worst,
             "margin": self.margin,
             "start": self.start,
             "nearest_mu": self.nearest_mu,
@@ -140,6 +146,13 @@ def score_of(worst_per_k: np.ndarray, ok_per_k: np.ndarray) -> tuple[float, int 
             return float(k - 1 + worst_per_k[k - 1]), k
     w = np.where(np.isfinite(worst_per_k), worst_per_k, 1e300)
     return float(k_max + min(float(np.min(w)), 1e6)), None
+
+
+def _full_score(cert) -> tuple[float, int | None]:
+    """score_of a full certificate on its refined values (accepted only on those)."""
+    k_max = cert.k_max
+    return score_of([cert.worst_of(k) for k in range(1, k_max + 1)],
+                    [cert.k_ok(k) for k in range(1, k_max + 1)])
 
 
 def family_design(A, B, mu: float, rho: float, gamma) -> Design:
@@ -184,7 +197,8 @@ class _Search:
         o = self.o
         c = certify_design(design, delta_points=delta_points or o.coarse_delta_points,
                            sphere_points=sphere_points or o.coarse_sphere_points,
-                           k_max=o.k_max, seed=o.seed, delta_min_fraction=o.delta_min_fraction)
+                           k_max=o.k_max, seed=o.seed, delta_min_fraction=o.delta_min_fraction,
+                           refine=False)
         worst = c.per_k_worst.copy()
         ok = np.array([c.k_ok(k) for k in range(1, o.k_max + 1)])
         if self.hard:
@@ -227,8 +241,7 @@ class _Search:
             row["full_check"] = True
             row["certified"] = cert.holds
             if cert.holds:
-                fs, fk = score_of(cert.per_k_worst, [cert.k_ok(q) for q in
-                                                     range(1, self.o.k_max + 1)])
+                fs, fk = _full_score(cert)
                 self._offer_certified(d, cert, gamma, mu, rho, fs)
                 score = min(score, fs) if fk is not None else score
                 row["score"], row["kstar"] = score, fk
@@ -269,7 +282,7 @@ class _Search:
         if cert is None:
             cert = certify_design(design, delta_points=delta_points,
                                   sphere_points=sphere_points, k_max=o.k_max, seed=seed,
-                                  delta_min_fraction=o.delta_min_fraction)
+                                  delta_min_fraction=o.delta_min_fraction, refine=False)
         k = int(np.argmin(cert.per_k_worst)) + 1
         V = sphere_samples(design.P, sphere_points, seed)
         j = int(np.argmax(cert.worst[k - 1]))  # the worst δ at the best k
@@ -296,7 +309,7 @@ class _Search:
             "mu": row.get("mu"),
             "certified": b is not None,
             "kstar": b[2].kstar if b else None,
-            "margin": (1.0 - b[2].margin) if b else None,
+            "margin": b[2].margin if b else None,
             "best_mu": b[4] if b else None,
             "phase": self.phase,
         }
@@ -423,10 +436,8 @@ def tune_design(
     c_start = certify_design(d_start, delta_points=opts.delta_points,
                              sphere_points=opts.sphere_points, k_max=opts.k_max,
                              seed=opts.certify_seed, delta_min_fraction=opts.delta_min_fraction)
-    s_start, _ = score_of(c_start.per_k_worst, [c_start.k_ok(k)
-                                                 for k in range(1, opts.k_max + 1)])
-    start = {"kstar": c_start.kstar, "worst": c_start.margin,
-             "margin": None if c_start.margin is None else 1.0 - c_start.margin,
+    s_start, _ = _full_score(c_start)
+    start = {"kstar": c_start.kstar, "worst": c_start.kstar_worst, "margin": c_start.margin,
              "score": s_start, "objective": d_start.objective, "source": d_start.source,
              "mu": mu, "rho": rho}
 
@@ -473,7 +484,7 @@ def tune_design(
                                 sphere_points=opts.sphere_points, k_max=opts.k_max,
                                 seed=opts.certify_seed,
                                 delta_min_fraction=opts.delta_min_fraction)
-            s2, _ = score_of(c2.per_k_worst, [c2.k_ok(k) for k in range(1, opts.k_max + 1)])
+            s2, _ = _full_score(c2)
             if s2 < s_start:
                 d, cert, g, m_b, r_b = d2, c2, g2, m2, r2
     return TuneResult(

@@ -94,7 +94,10 @@ def test_remark_r_star_one_and_lambda_min_positive(mu):
     assert c.deltas[-1] == pytest.approx(1.0) and c.deltas[0] == pytest.approx(1e-3)
     assert np.all(c.lambda_min > 0)
     assert c.k1_holds and c.kstar == 1 and c.holds
-    assert c.margin < 1
+    assert c.kstar_worst < 1
+    # the normalized margin of k* = 1 is min λ_min(Δ(δ))/δ (a positive limit as δ → 0)
+    assert c.margin == pytest.approx(float(np.min(c.lambda_min / c.deltas)), rel=1e-12)
+    assert c.margin > 0
     # independent: Δ(δ) from a Sampler at h = δĥ, on a linear grid up to δ = 1
     for dl in np.linspace(0.02, 1.0, 15):
         M = direct_M1(d, dl)
@@ -211,7 +214,17 @@ def test_certificate_against_independent_computation(designs, name):
     expected = next((k + 1 for k in range(k_max) if ok[k]), None)
     assert expected is not None and expected > 1
     assert c.kstar == expected and c.holds
-    assert c.margin == pytest.approx(worst[expected - 1].max(), rel=1e-9)
+    # worst: grid maximum or above it (the refinement only climbs from grid points)
+    assert c.kstar_worst >= worst[expected - 1].max() * (1 - 1e-9)
+    r = c.refined[expected]
+    assert r["k"] == expected and c.deltas[0] <= r["delta"] <= c.deltas[-1]
+    # the refined point is a real trajectory: recompute it by brute force
+    v = np.array(r["v"])
+    assert float(np.sqrt(v @ d.P @ v)) == pytest.approx(1.0, rel=1e-12)
+    again = brute_theta(d, [r["delta"]], [v], expected)[expected - 1, 0, 0]
+    assert again == pytest.approx(r["worst"], rel=1e-7)
+    assert c.margin == pytest.approx(min(float(np.min((1 - worst[expected - 1]) / c.deltas)),
+                                         (1 - r["worst"]) / r["delta"]), rel=1e-6)
 
 
 @pytest.mark.slow
@@ -219,7 +232,7 @@ def test_certificate_against_independent_computation(designs, name):
 def test_paper_examples_full_grid(designs, name, kstar):
     c = certify_design(designs[name])
     assert not c.k1_holds
-    assert c.kstar == kstar and c.holds and c.margin < 1
+    assert c.kstar == kstar and c.holds and c.kstar_worst < 1 and c.margin > 0
 
 
 # ----------------------------------------------------------------------------- symmetry

@@ -29,7 +29,11 @@ controllable, μ ≠ 0), at the base step h₀ (ĥ = 1/(|μ|ρn), the paper's ba
    for each δ, the unit vector that maximizes ‖M_{δĥ}(1)v‖ (the worst k = 1 direction),
    for all samples and all δ at once; per k the worst ‖Θ_k v‖_d overall and per δ.
    The smallest k with every value < 1 is the k* found (k = 1 also needs the exact
-   λ_min test), its worst value is the margin.
+   λ_min test); ``worst`` is its largest value ‖Θ_k* v‖_d.
+5. Refinement off the grid (:mod:`.refine`): local maximization over (δ, v) from the
+   worst grid points of k* (``kstar.refined``); the verdict uses the refined value.
+   The normalized ``margin`` has a positive limit as δ → 0 when k* works: k* = 1:
+   min λ_min(Δ(δ))/δ, k* > 1: min (1 − ‖Θ_k* v‖_d)/δ.
 
 A verdict from a grid is evidence, not a proof: the wording is "holds on the grid".
 

@@ -198,6 +198,7 @@ def certify_design(
     seed: int = 0,
     delta_min_fraction: float = 1e-3,
     progress: Callable[[int, int], None] | None = None,
+    refine: bool = True,
 ) -> Certificate:
     """Numerical certificate of Theorem 5 for one Assumption-1 design.
 
@@ -224,6 +225,10 @@ def certify_design(
         Smallest δ as a fraction of r*.
     progress : callable, optional
         ``progress(done, total)`` after each chunk of δ rows.
+    refine : bool
+        After the grid, maximize ‖Θ_k(δ, v)v‖_d locally over (δ, v) from the worst grid
+        points of the grid's k* (and of the next k while the refined value fails):
+        ``Certificate.refined``; the verdict uses the refined values.
 
     Returns
     -------
@@ -299,16 +304,17 @@ def certify_design(
     cw = v_worst @ Vinvm.T  # (D, n)
     worst = np.zeros((k_max, delta_points))
     ndiv = np.zeros((k_max, delta_points), dtype=int)
+    arg = np.zeros((k_max, delta_points), dtype=int)
     rows = max(1, CHUNK_STATES // N)
     starts = list(range(0, delta_points, rows))
     for ci, a in enumerate(starts):
         sl = slice(a, min(a + rows, delta_points))
-        w, nd = _trajectories(ker.chunk(sl), c0, cw[sl], k_max)
-        worst[:, sl], ndiv[:, sl] = w, nd
+        w, nd, ag = _trajectories(ker.chunk(sl), c0, cw[sl], k_max, with_arg=True)
+        worst[:, sl], ndiv[:, sl], arg[:, sl] = w, nd, ag
         if progress is not None:
             progress(ci + 1, len(starts))
-    t_end = time.perf_counter()
-    return Certificate(
+    t_traj = time.perf_counter()
+    cert = Certificate(
         n=n,
         mu=mu,
         rho=rho,
@@ -331,7 +337,28 @@ def certify_design(
         timings={
             "radius_s": t_radius - t0,
             "k1_s": t_k1 - t_radius,
-            "trajectories_s": t_end - t_k1,
-            "total_s": t_end - t0,
+            "trajectories_s": t_traj - t_k1,
         },
     )
+    if refine:
+        _refine(cert, design, flow, base, deltas, V0, v_worst, arg)
+    t_end = time.perf_counter()
+    cert.timings["refine_s"] = t_end - t_traj
+    cert.timings["total_s"] = t_end - t0
+    return cert
+
+
+def _refine(cert: Certificate, design, flow, base, deltas, V0, v_worst, arg) -> None:
+    """Local maximization off the grid (:mod:`.refine`) for the grid's k*, then for each
+    next k whose grid values pass while the refined value of the previous one fails."""
+    from .refine import Refiner, starting_points
+
+    R = Refiner(design, flow, base, float(deltas[0]), float(deltas[-1]))
+    for k in range(1, cert.k_max + 1):
+        if not cert.k_ok_grid(k):
+            continue
+        starts = starting_points(cert.worst[k - 1], arg[k - 1], deltas, V0, v_worst)
+        cert.refined[k] = R.maximize(k, starts)
+        if cert.k_ok(k):
+            break
+    cert.refine_evaluations = R.evaluations

@@ -260,10 +260,11 @@ class _Kernel:
 
 
 def _trajectories(ker: _Kernel, c0: np.ndarray, cw: np.ndarray | None, k_max: int,
-                  keep_all: bool = False):
+                  keep_all: bool = False, with_arg: bool = False):
     """Iterate Θ_k for the δ rows of ``ker``: samples c0 (N, n) for every row plus one
     extra sample per row cw (D, n) (if given). Returns (worst (k_max, D), diverged
-    (k_max, D)), and with ``keep_all`` every value (k_max, D, N[+1]) as a third item."""
+    (k_max, D)), and with ``keep_all`` every value (k_max, D, N[+1]) as a third item; with
+    ``with_arg`` instead the sample index of each row's worst value (k_max, D)."""
     n = ker.n
     D = ker.Fc.shape[0]
     if cw is None:
@@ -278,6 +279,7 @@ def _trajectories(ker: _Kernel, c0: np.ndarray, cw: np.ndarray | None, k_max: in
     div = np.zeros((D, N), dtype=bool)  # diverged (left the float range / NaN)
     worst = np.zeros((k_max, D))
     ndiv = np.zeros((k_max, D), dtype=int)
+    arg = np.zeros((k_max, D), dtype=int)
     s, Z, zero, bad = ker.lognorm(C, np.zeros((D, N)), np.ones((D, N), dtype=bool))
     s_prev = s
     for k in range(1, k_max + 1):
@@ -298,10 +300,15 @@ def _trajectories(ker: _Kernel, c0: np.ndarray, cw: np.ndarray | None, k_max: in
         val = np.where(dead, 0.0, val)
         val = np.where(div | np.isnan(val), np.inf, val)
         worst[k - 1] = np.max(val, axis=1)
+        if with_arg:
+            arg[k - 1] = np.argmax(val, axis=1)
         ndiv[k - 1] = np.sum(div, axis=1)
         if keep_all:
             allv[k - 1] = val
-    return (worst, ndiv, allv) if keep_all else (worst, ndiv)
+    if keep_all:
+        return worst, ndiv, allv
+    return (worst, ndiv, arg) if with_arg else (worst, ndiv)
+
 
 def _real_rotation(design):
     """expm(Ãφ) = left · R(φ) · right with R(φ) real block-diagonal rotations

@@ -34,6 +34,13 @@ class Radius:
     is_bound: bool
     description: str
 
+    def _refined_text(self, k: int) -> str:
+        r = self.refined.get(k)
+        if r is None:
+            return ""
+        return (f", refined off the grid: {float(r['worst']):.6g} at δ = "
+                f"{float(r['delta']):.4g}")
+
     def to_dict(self) -> dict:
         """Return the JSON form.
 
@@ -103,6 +110,12 @@ class Certificate:
         Sample points added per δ (the worst k = 1 direction).
     timings : dict
         Seconds per stage.
+    refined : dict
+        k -> {k, worst, delta, v}: the largest ‖Θ_k(δ, v)v‖_d found by local maximization
+        off the grid from its worst points (:mod:`homdisc_cli.certify.refine`); the
+        verdict uses it for the k it contains.
+    refine_evaluations : int
+        Trajectories evaluated by the refinement.
     """
 
     n: int
@@ -127,6 +140,8 @@ class Certificate:
     radius_at_h: dict | None = None
     extra_points_per_delta: int = 1
     timings: dict = field(default_factory=dict)
+    refined: dict = field(default_factory=dict)
+    refine_evaluations: int = 0
 
     # ---- k* = 1 (exact over the sphere at each grid δ)
     @property
@@ -192,7 +207,7 @@ class Certificate:
         w = self.worst[k - 1]
         return (w < 1.0) & (w >= 1.0 - self.rounding(k))
 
-    def k_ok(self, k: int) -> bool:
+    def k_ok_grid(self, k: int) -> bool:
         """Every grid value ‖Θ_k v‖_d < 1 by more than its rounding estimate (k = 1 also
         needs λ_min(Δ) > 0).
 
@@ -208,6 +223,31 @@ class Certificate:
         ok = bool(np.all(self.worst[k - 1] < 1.0 - self.rounding(k)))
         return ok and (self.k1_holds if k == 1 else True)
 
+    def rounding_at(self, k: int, delta: float) -> float:
+        """The rounding estimate of ‖Θ_k v‖_d at an off-grid δ (κ interpolated in ln δ)."""
+        kap = float(np.interp(math.log(delta), np.log(self.deltas), self.kappa))
+        return ROUNDING_SAFETY * k * float(np.finfo(float).eps) * kap
+
+    def k_ok(self, k: int) -> bool:
+        """:meth:`k_ok_grid` and, when the refinement ran for k, its refined worst value
+        is < 1 by more than the rounding estimate at its δ.
+
+        Parameters
+        ----------
+        k : int
+            1 ≤ k ≤ k_max.
+
+        Returns
+        -------
+        bool
+        """
+        if not self.k_ok_grid(k):
+            return False
+        r = self.refined.get(k)
+        if r is None:
+            return True
+        return bool(r["worst"] < 1.0 - self.rounding_at(k, r["delta"]))
+
     @property
     def kstar(self) -> int | None:
         for k in range(1, self.k_max + 1):
@@ -215,10 +255,36 @@ class Certificate:
                 return k
         return None
 
+    def worst_of(self, k: int) -> float:
+        """max ‖Θ_k(δ, v)v‖_d over the grid and the refinement (k = 1..k_max)."""
+        w = float(self.per_k_worst[k - 1])
+        r = self.refined.get(k)
+        return max(w, float(r["worst"])) if r is not None else w
+
+    def margin_of(self, k: int) -> float:
+        """The normalized margin of k, with a positive limit as δ → 0 when k works:
+        k = 1: min over the grid of λ_min(Δ(δ))/δ; k > 1: min over the grid and the
+        refined point of (1 − ‖Θ_k(δ, v)v‖_d)/δ."""
+        if k == 1:
+            return float(np.min(self.lambda_min / self.deltas))
+        with np.errstate(invalid="ignore", over="ignore"):
+            m = float(np.min((1.0 - self.worst[k - 1]) / self.deltas))
+        r = self.refined.get(k)
+        if r is not None:
+            m = min(m, (1.0 - float(r["worst"])) / float(r["delta"]))
+        return m
+
+    @property
+    def kstar_worst(self) -> float | None:
+        """max ‖Θ_{k*}(δ, v)v‖_d (grid and refinement), None without k*."""
+        k = self.kstar
+        return None if k is None else self.worst_of(k)
+
     @property
     def margin(self) -> float | None:
+        """The normalized margin of k* (:meth:`margin_of`), None without k*."""
         k = self.kstar
-        return None if k is None else float(self.per_k_worst[k - 1])
+        return None if k is None else self.margin_of(k)
 
     @property
     def holds(self) -> bool:
@@ -293,9 +359,15 @@ class Certificate:
             )
         if k is not None:
             what = "finite-time" if self.mu < 0 else "nearly fixed-time"
+            if k > 1:
+                kt = (f"k* = {k} (max ‖Θ_{k}(δ,v)v‖_d = {self.kstar_worst:.6g} < 1"
+                      f"{self._refined_text(k)}; normalized margin min (1 − ‖Θ_{k} v‖_d)/δ = "
+                      f"{self.margin:.3g})")
+            else:
+                kt = f"k* = 1 (max ‖Θ_1(δ,v)v‖_d = {self.kstar_worst:.6g} < 1)"
             return (
                 f"The consistency condition of Theorem 5 holds on a grid of "
-                f"{self.grid_text} with k* = {k} (max ‖Θ_{k}(δ,v)v‖_d = {self.margin:.6g} < 1), "
+                f"{self.grid_text} with {kt}, "
                 f"{rng}; {k1}. The consistent discretization keeps {what} stability on this "
                 f"grid; this is numerical evidence on a grid, not a proof."
             )
@@ -309,12 +381,24 @@ class Certificate:
             "by less than the rounding estimate (raise certify.delta_min_fraction)"
             if unres else ""
         )
+        off = [f"k = {q}: {float(r['worst']):.6g} at δ = {float(r['delta']):.4g}"
+               for q, r in sorted(self.refined.items()) if not self.k_ok(q)]
+        rtext = ("; some k passes on the grid points but local maximization off the grid "
+                 "finds ‖Θ_k(δ,v)v‖_d ≥ 1 (" + ", ".join(off) + ")") if off else ""
         return (
             f"The consistency condition of Theorem 5 does not hold on a grid of "
-            f"{self.grid_text} for any k ≤ k_max = {self.k_max}, {rng}: for every k some grid "
-            f"point has ‖Θ_k(δ,v)v‖_d ≥ 1 (smallest worst value {self.per_k_worst[best - 1]:.6g} "
-            f"at k = {best}){dtext}{utext}; {k1}. No k* was found up to k_max."
+            f"{self.grid_text} for any k ≤ k_max = {self.k_max}, {rng}: for every k some "
+            f"point has ‖Θ_k(δ,v)v‖_d ≥ 1 (smallest worst grid value "
+            f"{self.per_k_worst[best - 1]:.6g} at k = {best}){dtext}{utext}{rtext}; {k1}. "
+            "No k* was found up to k_max."
         )
+
+    def _refined_text(self, k: int) -> str:
+        r = self.refined.get(k)
+        if r is None:
+            return ""
+        return (f", refined off the grid: {float(r['worst']):.6g} at δ = "
+                f"{float(r['delta']):.4g}")
 
     def to_dict(self) -> dict:
         """Return the JSON form.
@@ -331,7 +415,8 @@ class Certificate:
             per_k.append(
                 {
                     "k": k,
-                    "worst": _finite_or_none(self.per_k_worst[k - 1]),
+                    "worst": _finite_or_none(self.worst_of(k)),
+                    "worst_grid": _finite_or_none(self.per_k_worst[k - 1]),
                     "delta_at_worst": float(self.per_k_delta_at_worst[k - 1]),
                     "all_below_one": self.k_ok(k),
                     "unresolved_points": int(np.sum(self.unresolved(k))),
@@ -373,7 +458,12 @@ class Certificate:
             },
             "kstar": {
                 "found": self.kstar,
+                "worst": self.kstar_worst,
                 "margin": self.margin,
+                "refined": (self.refined.get(self.kstar) if self.kstar is not None
+                            else (self.refined[max(self.refined)] if self.refined else None)),
+                "refined_per_k": [self.refined[k] for k in sorted(self.refined)],
+                "refine_evaluations": self.refine_evaluations,
                 "delta_points": self.delta_points,
                 "sphere_points": self.sphere_points,
                 "extra_points_per_delta": self.extra_points_per_delta,

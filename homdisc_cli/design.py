@@ -171,6 +171,24 @@ def solve_G0_Y0(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, f
     return G0, Y0, float(res / max(1.0, np.linalg.norm(A)))
 
 
+def _snap_integer_G0(A, B, G0, Y0):
+    """G0 rounded to integers when that solves equation (8) exactly in floating point.
+
+    In chain coordinates (and after integer unimodular changes of them) the exact solution
+    of equation (8) is an integer matrix; the least-squares solve returns it with an error
+    of a few ulps, which the dilation d(s) = e^{sG_d} amplifies by |s| (‖x‖_d = e^s, up to
+    ~700): a relative error of ~1e-13 in the consistent control at large or tiny states.
+    Kept only when the residual of (8) is then exactly zero (no structure is invented)."""
+    if np.any(Y0):
+        return G0
+    R = np.round(G0)
+    if float(np.max(np.abs(G0 - R))) > 1e-9 * max(1.0, float(np.max(np.abs(G0)))):
+        return G0
+    if np.any(A @ R - R @ A - A) or np.any(R @ B):
+        return G0
+    return R
+
+
 def lmi_residual(A0, B, Gd, rho, X, Y) -> float:
     """Relative residual of the equality in equation (10) (X, Y scaled by their largest entry
     first: the equality is homogeneous in (X, Y), so huge or tiny entries do not
@@ -404,6 +422,7 @@ def design_controller(
     chop = 1e-12 * max(1.0, float(np.abs(G0).max()))
     G0 = np.where(np.abs(G0) < chop, 0.0, G0)
     Y0 = np.where(np.abs(Y0) < chop, 0.0, Y0)
+    G0 = _snap_integer_G0(A, B, G0, Y0)
     eye = np.eye(n)
     G0mI = G0 - eye
     if np.linalg.cond(G0mI) > 1e12:

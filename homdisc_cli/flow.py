@@ -16,7 +16,6 @@ iS = U Ω Uᴴ is computed once and R(φ) = U e^{−iΩφ} Uᴴ for any batch of
 
 from __future__ import annotations
 
-import cmath
 import copy
 import math
 
@@ -28,6 +27,11 @@ from .linalg import spd_sqrt
 #: the direct formula's (see :class:`ClosedLoopQuadrature`; 0 = never, inf = wherever its
 #: truncation error is below QUAD_TRUNC_MAX)
 QUAD_PREFER = 1.0
+#: the direct formula's rounding bound is multiplied by this before the comparison: its
+#: error also carries the sensitivity to ln‖x‖_d (the Newton solve's rounding enters
+#: d(σ), ŝ and d(−s), amplified by the same cancellation), measured ~10× the bound
+#: against the high-precision reference (tests/test_control_accuracy.py)
+QUAD_DIRECT_SAFETY = 10.0
 #: ... and only where its estimated truncation error is below this (relative)
 QUAD_TRUNC_MAX = 1e-12
 #: the δ_eff grid on which the switch and the node count are chosen (per design)
@@ -242,7 +246,9 @@ class Flow:
 
         d = self.design
         dil = d.dil
-        cl = closed_loop_matrices(d, d.hhat)
+        cl = getattr(self, "_cl_hhat", None)
+        if cl is None:
+            cl = self._cl_hhat = closed_loop_matrices(d, d.hhat)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             s = -np.log(np.asarray(deltas, dtype=float)) / d.mu
         # d(±s) leaves the float range for a small |μ| (s = −ln δ/μ): there the direct
@@ -435,7 +441,8 @@ class ClosedLoopQuadrature:
         n = d.n
         self.Ak = np.stack([np.linalg.matrix_power(d.A, k) / math.factorial(k) for k in range(n)])
         self.AkB = self.Ak @ d.B[:, 0]  # A^k B / k!
-        self.Kl = d.K[0] @ flow.left  # K·left: u = Re Σ_i Kl_i (right y)_i e^{−iω_i ŝ}
+        self.K = np.asarray(d.K, dtype=float)[0]
+        self.Kl = self.K @ flow.left  # K·left: u = Re Σ_i Kl_i (right y)_i e^{−iω_i ŝ}
         omax = float(np.max(np.abs(flow.om))) if np.size(flow.om) else 0.0
         self.omega_max = omax
         lo, hi, num = QUAD_DELTA_GRID
@@ -454,6 +461,7 @@ class ClosedLoopQuadrature:
         Kl = np.asarray(self.Kl)
         self._Kl1 = [complex(f * Kl[i]) for f, i in zip(self._fac1, keep, strict=True)]
         self._k1 = [complex(-1j * om[i]) for i in keep]
+        self._ab1 = [(k.real, 0.5 * k.imag) for k in self._k1]  # e^{(a+ib)ŝ}: a, b/2
 
     def _set_rule(self, q: int) -> None:
         from numpy.polynomial.legendre import leggauss
@@ -501,8 +509,9 @@ class ClosedLoopQuadrature:
         """Relative error bounds on the δ grid (relative to ‖g_δ‖, the size of the linear
         functional y ↦ ũ at that δ_eff, so they hold for every direction, not sampled ones):
 
-        - direct formula e_nᵀW⁻¹Q x − e_nᵀW⁻¹A_hⁿx: rounding of each term, n·eps·‖|e_nᵀW⁻¹|
-          |d(σ)||left||e^{−iωŝ}||right| + |e_nᵀW⁻¹A_hⁿ||d(s)|‖/‖g‖, and at least eps·κ(δ)
+        - direct formula e_nᵀW⁻¹Q x − e_nᵀW⁻¹A_hⁿx: rounding of each term, c·n·eps·‖|e_nᵀW⁻¹|
+          |d(σ)||left||e^{−iωŝ}||right| + |e_nᵀW⁻¹A_hⁿ||d(s)|‖/‖g‖ (c =
+          :data:`QUAD_DIRECT_SAFETY`), and at least eps·κ(δ)
           (the state update F y + L Q y of the schemes, :meth:`Flow.kappa`);
         - quadrature with q nodes: rounding n·eps·‖Σ_j|G_j||u_j|‖/‖g‖ plus the truncation
           error ‖g_q − g_{2q}‖/‖g‖ (two node counts: the integrand's smoothness, including
@@ -534,7 +543,7 @@ class ClosedLoopQuadrature:
             g = (np.einsum("j,djk,dkl->dl", cl.wn, dil.d(sigma), fl.expm_Atilde(sh))
                  - np.einsum("j,djk->dk", cl.wnAhn, dil.d(so)))
             gn = np.linalg.norm(g, axis=1)
-            ed = n * eps * np.linalg.norm(r, axis=1) / gn
+            ed = QUAD_DIRECT_SAFETY * n * eps * np.linalg.norm(r, axis=1) / gn
             ed = np.maximum(ed, eps * fl.kappa(self.deltas[ok]))
         self.err_direct[ok] = np.where(np.isfinite(ed) & (gn > 0), ed, np.inf)
         self._gnorm = np.full(Dn, np.nan)
@@ -722,9 +731,12 @@ class ClosedLoopQuadrature:
         fl = self.flow
         if kval is None:
             ry = np.asarray(y) @ fl.right.T
+            ky = np.asarray(y) @ self.K  # K e^{Ãŝ}y = Ky + K(e^{Ãŝ} − I)y, the first term
+            # in the original coordinates, the second O(ŝ) through the modes (expm1):
+            # no loss of cond(left) at small δ_eff
 
             def kval(sh):
-                return ((ry * np.exp(-1j * sh[..., None] * fl.om)) @ self.Kl).real
+                return ky + ((ry * np.expm1(-1j * sh[..., None] * fl.om)) @ self.Kl).real
 
         s = np.asarray(s, dtype=float)
         a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
@@ -759,7 +771,7 @@ class ClosedLoopQuadrature:
         U = self.inputs(tau, s, y, kval)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
 
-    def inputs1(self, tau: float, s: float, ry) -> list[float] | None:
+    def inputs1(self, tau: float, s: float, ry, ky: float) -> list[float] | None:
         """Single-state :meth:`inputs` in plain floats (no numpy call): the fast path of
         the schemes' per-sample control.
 
@@ -772,6 +784,8 @@ class ClosedLoopQuadrature:
         ry : sequence of complex
             Rotation coordinates of y = d(−s)x (``flow.right @ y``) of the modes
             ``mode_index`` (one of each conjugate pair).
+        ky : float
+            K y.
 
         Returns
         -------
@@ -784,17 +798,25 @@ class ClosedLoopQuadrature:
         e1 = 1.0 + mu
         if not (a < 0.0 and e1 * s < 700.0):
             return None
-        c = [k * r for k, r in zip(self._Kl1, ry, strict=True)]
-        cexp, exp, log, log1p, expm1 = cmath.exp, math.exp, math.log, math.log1p, math.expm1
+        c = [(v.real, v.imag) for v in (k * r for k, r in zip(self._Kl1, ry, strict=True))]
+        exp, log, log1p, expm1, sin, cos = (math.exp, math.log, math.log1p, math.expm1,
+                                            math.sin, math.cos)
         inv = 1.0 / (rho * mu)
         out = []
+        modes = list(zip(c, self._ab1, strict=True))
         for lc in self._lnc1:
             aj = a + lc
             lg = log1p(exp(aj)) if mu > 0 else log(-expm1(aj))  # ρμ·ŝ(τc_j); aj < 0
             sh = lg * inv
-            val = 0.0
-            for ci, ki in zip(c, self._k1, strict=True):
-                val += (ci * cexp(ki * sh)).real
+            # K e^{Ãŝ}y = Ky + Re Σ c_i (e^{(a_i+ib_i)ŝ} − 1), e^{ib} − 1 = 2i sin(b/2)e^{ib/2}
+            val = ky
+            for (cr, ci), (ar, hb) in modes:
+                sn = sin(hb * sh)
+                er, ei = -2.0 * sn * sn, 2.0 * sn * cos(hb * sh)
+                if ar != 0.0:
+                    ea = expm1(ar * sh)
+                    er, ei = ea * (1.0 + er) + er, ea * ei + ei
+                val += cr * er - ci * ei
             out.append(exp(e1 * (s - lg / mu)) * val)
         return out
 
@@ -816,7 +838,8 @@ class ClosedLoopQuadrature:
         -------
         ndarray
         """
-        u = self.inputs1(tau, s, (self.flow.right[self.mode_index] @ y).tolist())
+        u = self.inputs1(tau, s, (self.flow.right[self.mode_index] @ y).tolist(),
+                         float(self.K @ y))
         if u is None:
             return self.integrate(tau, np.array([s]), np.asarray(y)[None], G)[0]
         return np.asarray(u) @ G

@@ -225,6 +225,7 @@ class Sampler:
         # a = e_nᵀW_h⁻¹ V, Mc = V⁻¹ left, R = right V, k = −iω (Flow.expm_Atilde)
         dil, fl = design.dil, self.flow
         self._u1 = None
+        self._u1_KV = (np.asarray(design.K, dtype=float)[0] @ dil.V).tolist()  # Ky = KV·z
         if dil.eigen_ok and dil.real:
             self._u1 = (
                 (self.wn @ dil.V).tolist(),
@@ -364,7 +365,8 @@ class Sampler:
             return 0.0 - lin
         if self._quad_rows(s):
             u = self.flow.quad.inputs1(self.tau, s, [sum(map(operator.mul, R[j], z))
-                                                     for j in self.flow.quad.mode_index])
+                                                     for j in self.flow.quad.mode_index],
+                                       sum(map(operator.mul, self._u1_KV, z)))
             if u is not None:  # R = right·V: the rotation coordinates of y = V z
                 return sum(map(operator.mul, u, self._quad_g1))
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)

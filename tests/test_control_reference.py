@@ -1,4 +1,4 @@
-"""The consistent control ũ_h against an independent 50-digit reference over 1e-300..1e300.
+"""The consistent control ũ_h against independent high-precision references over 1e-300..1e300.
 
 For n = 1 (A = 0, B = 1) the closed loop is radial: ‖x(τ)‖_d^{−μ} = ‖x‖_d^{−μ} + μρτ
 (equation (17)) with ‖x‖_d = (|x|√P)^{1/g}, G_d = g, so ũ_h = (x(nh) − x)/B_h in closed
@@ -42,63 +42,22 @@ def test_n1_consistent_control_matches_closed_form(mu, rho, h):
     for x, u in zip(xs, ub, strict=True):
         ref = _n1_reference(d, h, x)
         u1 = S.consistent_u1(np.array([x]))
-        for v in (u, u1):  # 5e-12: eps·κ ≤ QUAD_TOL = 1e-12 at the switch, a few ulps more
+        for v in (u, u1):  # κ_x ≈ 1 + μ-ish for n = 1: 1e-13 (hp_reference.tolerance floor)
             # below the normal float range only absolute agreement is meaningful
-            assert abs(v - ref) <= 5e-12 * abs(ref) + 1e-300, (x, v, ref)
+            assert abs(v - ref) <= 1e-13 * abs(ref) + 1e-300, (x, v, ref)
             if abs(ref) > 1e-290:
                 worst = max(worst, abs(v - ref) / abs(ref))
-    assert 0 <= worst < 5e-12
+    assert 0 <= worst < 1e-13
 
 
 def _chain_reference(d, h, x):
-    """ũ_h(x) = e_nᵀW_h⁻¹∫_0^τ e^{A(τ−t)}B u(x(t)) dt (variation of constants, τ = nh) in
-    mpmath at 30 digits by adaptive quadrature: the exact closed loop u(x(t)) =
-    e^{(1+μ)(s−ρŝ)}K e^{Ãŝ}d(−s)x, ŝ(t) = ln(1 + μρt‖x‖_d^μ)/(ρμ) (Corollary 1), s by
-    root finding on yᵀPy = 1; W_h = [B_h, A_hB_h, …] exactly. Independent of the switch
-    and the Gauss nodes (and free of the direct formula's cancellation)."""
-    n = d.n
-    g = [float(d.Gd[i, i]) for i in range(n)]
-    assert np.allclose(d.Gd, np.diag(g), rtol=0, atol=0)  # chains: G_d diagonal
-    lnr = float(d.dil.lognorm(np.asarray(x, dtype=float)[None])[0])
-    with mpmath.workdps(30):
-        M = mpmath.matrix
+    """ũ_h(x) by the Arb reference of tests/hp_reference.py (the direct formula at a
+    precision raised until its ball is tight, exact G_d): independent of the switch, the
+    Gauss nodes and of any quadrature tolerance. (The former 30-digit mpmath integral
+    reference had an absolute tolerance in effect: off by 2.2e-10 at x ≈ 2e-200.)"""
+    from hp_reference import Reference
 
-        def mat(a):
-            return M([[mpmath.mpf(float(v)) for v in row] for row in np.atleast_2d(a)])
-
-        X = M([mpmath.mpf(float(v)) for v in x])
-        P, A, B, K = mat(d.P), mat(d.A), mat(d.B), mat(d.K)
-        mu, rho, tau, h_ = (mpmath.mpf(v) for v in (d.mu, d.rho, n * h, h))
-        Gd = mpmath.diag([mpmath.mpf(v) for v in g])
-        At = A + B * K + rho * Gd
-
-        def dil(s, v):
-            return M([mpmath.exp(s * g[i]) * v[i] for i in range(n)])
-
-        s = mpmath.findroot(lambda s: (dil(-s, X).T * P * dil(-s, X))[0] - 1, mpmath.mpf(lnr))
-        y = dil(-s, X)
-        rate = mu * rho * mpmath.exp(mu * s)
-        t_end = tau if (mu > 0 or rate * tau > -1) else -1 / rate  # μ < 0: origin reached
-
-        def integrand(t, i):
-            sh = mpmath.log1p(rate * t) / (rho * mu)
-            u = mpmath.exp((1 + mu) * (s - rho * sh)) * (K * (mpmath.expm(At * sh) * y))[0]
-            return (mpmath.expm(A * (tau - t)) * B)[i] * u
-
-        vi = M([mpmath.quad(lambda t, i=i: integrand(t, i), [0, t_end]) for i in range(n)])
-        Ah = mpmath.expm(A * h_)
-        Bh = M([0] * n)
-        Ak = mpmath.eye(n)
-        for k in range(n):  # A nilpotent: B_h = Σ A^k B h^{k+1}/(k+1)!
-            Bh += Ak * B * h_ ** (k + 1) / mpmath.factorial(k + 1)
-            Ak = Ak * A
-        W = M(n, n)
-        col = Bh
-        for j in range(n):
-            for i in range(n):
-                W[i, j] = col[i]
-            col = Ah * col
-        return float(mpmath.lu_solve(W, vi)[n - 1])
+    return Reference(d, h).u(np.asarray(x, dtype=float))
 
 
 @pytest.mark.slow
@@ -120,13 +79,14 @@ def test_chain_consistent_control_matches_high_precision(n, mu, rho, h):
     lnr = d.dil.lognorm(np.array(xs))
     lim = np.log(0.5) - np.log(abs(mu) * rho * n * h)
     xs = [x for x, r in zip(xs, lnr, strict=True) if mu * r <= lim]
+    pytest.importorskip("flint")
+    from hp_reference import Reference, tolerance
+
+    R = Reference(d, h)
     ub = S.consistent_u(np.array(xs))
-    worst = 0.0
     for x, u in zip(xs, ub, strict=True):
-        ref = _chain_reference(d, h, x)
+        ref = R.u(np.asarray(x))
+        tol = tolerance(d, R, x, R.kappa(np.asarray(x)))  # from κ_x (hp_reference)
         u1 = S.consistent_u1(np.asarray(x))
-        for v in (u, u1):  # 5e-12: eps·κ ≤ QUAD_TOL = 1e-12 at the switch, a few ulps more
-            assert abs(v - ref) <= 5e-12 * abs(ref) + 1e-300, (x, v, ref)
-            if abs(ref) > 1e-290:
-                worst = max(worst, abs(v - ref) / abs(ref))
-    assert 0 <= worst < 5e-12
+        for v in (u, u1):  # below the normal range only absolute agreement is meaningful
+            assert abs(v - ref) <= tol * abs(ref) + 1e-290, (x, v, ref, tol)

@@ -350,27 +350,38 @@ def _path_rtol(d, X):
 
 @pytest.mark.parametrize("name", QUAD_CASES)
 def test_quadrature_form_equals_direct_formula(name):
-    """Where the direct formula is accurate (2× the switching δ_eff) the quadrature form
-    of W_h⁻¹(Q_{nh} − A_hⁿ)x equals it; at small δ_eff the quadrature has converged (the
-    design's node count vs 40 Gauss–Legendre nodes) while the direct formula drifts (it
-    cancels large terms)."""
+    """Each form of ũ_h against the high-precision reference (tests/hp_reference.py, exact
+    G_d, Arb) where the switching rule uses it: the quadrature at the switching δ_eff and
+    at 1e-3 (and it has converged: the design's nodes vs 40), the direct formula above the
+    switch. Tolerances from the conditioning κ_x of x ↦ ũ_h (hp_reference.tolerance)."""
+    pytest.importorskip("flint")
+    from hp_reference import Reference, tolerance
+
     from homdisc_cli.flow import ClosedLoopQuadrature
 
     sp, d = _design(name)
     S = Sampler(d, sp.h)
-    X, _ = _at_deff(d, S, S.flow.quad.delta_nodes)
-    s, y = d.dil.lognorm(X, return_projection=True)
-    direct = (S.flow.advance_from(S.tau, s, y) - X @ S.Ahn.T) @ S.Wh_inv.T
-    np.testing.assert_allclose(S._block_quad(s, y), direct, rtol=1e-8,
-                               atol=1e-8 * np.abs(direct).max())
+    ref = Reference(d, sp.h)
+    q = S.flow.quad
+    assert 0 < q.delta_switch <= q.delta_max
     fl40 = Flow(d)
     fl40.quad = ClosedLoopQuadrature(fl40, nodes=40)
     S40 = Sampler(d, sp.h, flow=fl40)
-    X, _ = _at_deff(d, S, 1e-3)
-    s, y = d.dil.lognorm(X, return_projection=True)
-    q12, q40 = S._block_quad(s, y), S40._block_quad(s, y)
-    np.testing.assert_allclose(q12, q40, rtol=1e-12, atol=1e-12 * np.abs(q40).max())
-    assert 0 < S.flow.quad.delta_switch <= S.flow.quad.delta_nodes <= S.flow.quad.delta_max
+    for deff, form in ((q.delta_switch, "quad"), (1e-3, "quad"),
+                       (min(0.9, 1.3 * q.delta_switch), "direct")):
+        _, Y = d.dil.lognorm(_states(d, 4, 1), return_projection=True)  # ‖y‖_d = 1
+        X = d.dil.apply(np.full(4, np.log(deff / (abs(d.mu) * d.rho * S.tau)) / d.mu), Y)
+        s, y = d.dil.lognorm(X, return_projection=True)
+        if form == "quad":
+            vals = [S._block_quad(s, y)[:, -1], S40._block_quad(s, y)[:, -1]]
+        else:
+            assert not np.any(S._quad_rows(s))
+            vals = [(S.flow.advance_from(S.tau, s, y) - X @ S.Ahn.T) @ S.Wh_inv.T[:, -1]]
+        for i, x in enumerate(X):
+            r = ref.u(x)
+            tol = tolerance(d, ref, x, ref.kappa(x))
+            for v in vals:
+                assert abs(v[i] - r) <= tol * abs(r), (form, deff, v[i], r, tol)
 
 
 @pytest.mark.parametrize("name", QUAD_CASES)
@@ -403,10 +414,10 @@ def test_consistent_control_at_extreme_scales(name, deff):
 
 @pytest.mark.parametrize("name", QUAD_CASES)
 def test_flow_quadrature_form(name):
-    """The variation-of-constants quadrature of x(t+τ) equals the closed form of eq:Q where
-    both are accurate (δ_eff at the switch and at the top of the quadrature's range) and
-    gives the open-loop drift e^{Aτ}x to leading order far out (δ_eff = 1e-40), where the
-    closed form amplifies rounding; past the switch Flow.advance takes the quadrature."""
+    """Far out (δ_eff = 1e-40), where the closed form of equation (15) amplifies rounding,
+    the variation-of-constants quadrature of x(t+τ) gives the open-loop drift e^{Aτ}x to
+    leading order, and Flow.advance takes it below the switch. (Both forms against the
+    high-precision flow: tests/test_control_accuracy.py::test_flow_forms_match_reference.)"""
     import warnings
 
     sp, d = _design(name)
@@ -415,7 +426,7 @@ def test_flow_quadrature_form(name):
     coef = abs(d.mu) * d.rho * tau
     lam = np.linalg.eigvals(d.Gd).real
     q = F.quad
-    for deff in (q.delta_nodes, q.delta_switch, 1e-40):
+    for deff in (0.5 * q.delta_switch, 1e-40):
         s = float(np.clip(np.log(deff / coef) / d.mu, -650 / lam.max(), 650 / lam.max()))
         X = d.dil.apply(np.full(8, s), _states(d, 8, 3))
         sx, y = d.dil.lognorm(X, return_projection=True)
@@ -424,11 +435,7 @@ def test_flow_quadrature_form(name):
             quad = F._advance_quad(tau, sx, y, X)
             both = F.advance(tau, X)
         assert np.all(np.isfinite(quad))
-        if deff > 1e-30:
-            sh, _ = F.shat(tau, sx)
-            closed = d.dil.apply(sx - F.rho * sh, F.rotate(sh, y).real)
-            np.testing.assert_allclose(quad, closed, rtol=1e-11, atol=1e-11 * np.abs(closed).max())
-        else:
+        if deff < 1e-30:
             drift = X @ expm(tau * d.A).T
             np.testing.assert_allclose(quad, drift, rtol=1e-6, atol=1e-9 * np.abs(drift).max())
         if deff < q.delta_switch:

@@ -54,10 +54,10 @@ class Refiner:
     def values(self, deltas: np.ndarray, V: np.ndarray, k: int) -> np.ndarray:
         """‖Θ_k(δ_i, v_i)v_i‖_d for pairs (δ_i, v_i): one kernel row per δ_i, the diagonal."""
         ker = _Kernel(self.design, self.flow, self.base, np.asarray(deltas, dtype=float))
-        c0 = np.asarray(V, dtype=float) @ ker.Vinv.T
-        allv = _trajectories(ker, c0, None, k, keep_all=True)[2]  # (k, D, N)
+        cw = np.asarray(V, dtype=float) @ ker.Vinv.T  # one sample per δ row
+        worst, _ = _trajectories(ker, np.zeros((0, self.design.n)), cw, k)
         self.evaluations += len(deltas)
-        return np.diagonal(allv[k - 1]).copy()
+        return worst[k - 1].copy()
 
     def maximize(self, k: int, starts: list[tuple[float, np.ndarray]]) -> dict:
         """The largest ‖Θ_k v‖_d found from ``starts`` [(δ, v)]: {k, worst, delta, v}."""

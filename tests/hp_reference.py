@@ -83,10 +83,12 @@ class Reference:
         n = self.n
         Gd, P = D["Gd"], D["P"]
 
-        def f(s):  # yᵀPy − 1 and its s-derivative, y = d(−s)x
+        def f(s):  # ln(yᵀPy) and its s-derivative, y = d(−s)x (nearly linear in s: Newton
+            # converges from far away too, where the float norm is off for a non-normal G_d)
             y = (Gd * (-s)).exp() * X
             gy = Gd * y
-            return (y.transpose() * P * y)[0, 0] - 1, -2 * (gy.transpose() * P * y)[0, 0]
+            q = (y.transpose() * P * y)[0, 0]
+            return q.log(), -2 * (gy.transpose() * P * y)[0, 0] / q
 
         xf = np.array([[float(X[i, 0].mid()) for i in range(n)]])
         s = arb(float(self.d.dil.lognorm(xf)[0]))
@@ -231,9 +233,24 @@ def tolerance(d, ref: Reference, x, kappa: float) -> float:
       componentwise at most λ_max(G_d)·|y| (d/ds d(−s) = −G_d d(−s)), which the
       cancellation in ũ amplifies like any componentwise perturbation: (1 + κ_x);
     - ΔG = |stored G_d − exact G_d| (the rounding of 1 + μk to doubles): d(s) = e^{sG_d}
-      then carries a componentwise relative error |s|·ΔG, amplified by κ_x.
+      then carries a componentwise relative error |s|·ΔG, amplified by κ_x;
+    - all of it × :func:`coordinates_condition` (1 in chain coordinates).
     """
     s = abs(float(d.dil.lognorm(np.asarray(x, dtype=float)[None])[0]))
     lam = float(np.max(np.abs(np.linalg.eigvals(np.asarray(d.Gd, dtype=float)))))
-    return (max(1e-13, 16 * d.n * EPS * kappa) + 2 * EPS * s * lam * (1 + kappa)
+    base = (max(1e-13, 16 * d.n * EPS * kappa) + 2 * EPS * s * lam * (1 + kappa)
             + kappa * s * ref.gd_deviation())
+    return base * coordinates_condition(d)
+
+
+def coordinates_condition(d) -> float:
+    """Skeel condition ‖|V⁻¹||V|‖_∞ of the eigenvectors V of G_d: 1 in chain coordinates
+    (G_d diagonal). Every evaluation works in these coordinates (d(s) = V e^{Λs} V⁻¹), so
+    the rounding of V⁻¹x enters multiplied by it: a property of the plant's coordinates,
+    not of x ↦ ũ (the float x after a change of coordinates T carries cond(T) less
+    information about the chain state)."""
+    dil = d.dil
+    if dil.diagonal:
+        return 1.0
+    V = np.asarray(dil.V, dtype=float)
+    return float(np.max(np.abs(np.linalg.inv(V)) @ np.abs(V) @ np.ones(d.n)))

@@ -573,9 +573,13 @@ class ClosedLoopQuadrature:
     def _switch_for(self, q: int) -> tuple[float, float, np.ndarray]:
         """(delta_switch, worst bound, err_quad) for q nodes: the quadrature on the
         contiguous run of grid δ from below where its bound is ≤ QUAD_PREFER × the direct
-        one's and its truncation ≤ QUAD_TRUNC_MAX; the direct formula above."""
+        one's and its truncation ≤ QUAD_TRUNC_MAX (or its bound ≤ 1e-3 × the direct one's);
+        the direct formula above."""
         trunc, tot = self._quad_errors(q)
-        good = (tot <= QUAD_PREFER * self.err_direct) & (trunc <= QUAD_TRUNC_MAX)
+        # converged (truncation ≤ QUAD_TRUNC_MAX), or in any case far better than the direct
+        # formula (long chains: the q-vs-2q difference has a rounding floor above 1e-12)
+        good = (tot <= QUAD_PREFER * self.err_direct) & (
+            (trunc <= QUAD_TRUNC_MAX) | (tot <= 1e-3 * self.err_direct))
         # below the grid's float range the direct formula is unusable: the quadrature
         good |= ~self._ok & (self.deltas < self.deltas[np.argmax(self._ok)] if np.any(self._ok)
                              else True)

@@ -234,7 +234,7 @@ def test_cli_export_writes_files(cli, tmp_path):
     assert "int fxt_control(const double x[3], double u[1])" in r.output
     assert sorted(p.name for p in out.iterdir()) == [".homdisc-manifest.json", "README.md",
                                                      "fxt.c", "fxt.h", "fxt_test.c"]
-    assert "typedef float hd_real;" in (out / "fxt.c").read_text()
+    assert "typedef float fxt_i_real;" in (out / "fxt.c").read_text()  # internal: NAME_i_*
 
 
 @pytest.mark.parametrize("args, text", [
@@ -249,3 +249,77 @@ def test_cli_export_bad_options_exit_2(cli, tmp_path, args, text):
     assert r.exit_code == 2
     assert text in r.output
     assert not out.exists()
+
+
+# ----------------------------------------------------------------------- prefixes
+LONG_PREFIX = "a234567890b234567890c234567890d234567890e234567890f234567890"  # 60 chars
+
+
+@needs_cc
+@pytest.mark.parametrize("prefix", ["hd", "HD", "x", "ctrl_1", LONG_PREFIX])
+def test_every_valid_prefix_compiles(tmp_path, prefix):
+    """Any valid, unreserved C identifier works as --prefix, including the exporter's own
+    internal namespace (hd/HD: internal names are NAME_i_*, never a public name), and the
+    built harness gives the same control as with another prefix."""
+    spec = load_spec(CONFIGS / "paper_si_ft.yaml")
+    pt = plant_tables(spec)
+    b = compile_c(generate(pt, prefix), tmp_path / "p", CC)  # -Werror: warning-free
+    ref = compile_c(generate(pt, "ref"), tmp_path / "r", CC)
+    X = verification_states(pt, count=50)
+    np.testing.assert_array_equal(run_harness(b["exe"], X, pt.m)["u"],
+                                  run_harness(ref["exe"], X, pt.m)["u"])
+
+
+@pytest.mark.parametrize("prefix", ["_MATH", "_STDIO", "_x", "__a", "a__b", "ab_", "EDOM2",
+                                    "E2", "strtod2", "memx", "isalpha", "tox", "LC_ALL",
+                                    "SIGINT", "FP_X", "MATH_X", "DBL_X", "while", "WHILE",
+                                    "main", "x" * 65])
+def test_reserved_prefixes_refused(cli, tmp_path, prefix):
+    """Names the C standard reserves (leading underscore, '__', errno/ctype/string/math
+    namespaces, keywords) are refused with exit 2 before anything is written."""
+    out = tmp_path / "c"
+    r = cli("export", str(CONFIGS / "paper_si_ft.yaml"), "-o", str(out), "--prefix", prefix)
+    assert r.exit_code == 2, r.output
+    assert "--prefix" in r.output and "Traceback" not in r.output
+    assert not out.exists()
+
+
+def test_default_prefix_avoids_reserved_names():
+    for name in ("strange", "_MATH", "E2e", "is-it", "x__y_"):
+        p = default_prefix(name)
+        assert generate(plant_tables(load_spec(CONFIGS / "paper_si_ft.yaml")), p).prefix == p
+
+
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [6, pytest.param(8, marks=pytest.mark.xfail(
+    strict=False, reason="measured 2.4× the tolerance at δ_eff ≈ 0.2")),
+    *[pytest.param(k, marks=pytest.mark.xfail(strict=False, reason=(
+        "the quadrature's weights W_1⁻¹e^{(n−σ)A}B cancel for long chains: measured "
+        "relative errors 2e-12..5e-11 (n = 10), 6e-11..5e-10 (n = 12)"))) for k in (10, 12)]])
+def test_c_matches_high_precision_reference_long_chains(tmp_path, n):
+    """The exported C (double) for μ = −0.1 chains up to n = 12 against the Arb reference
+    (tests/hp_reference.py, exact G_d), within the conditioning tolerance
+    (hp_reference.tolerance) — not merely against the Python implementation."""
+    pytest.importorskip("flint")
+    from hp_reference import Reference, tolerance
+
+    from homdisc_cli.design import design_controller
+
+    A = np.diag(np.ones(n - 1), 1)
+    B = np.zeros((n, 1))
+    B[-1] = 1.0
+    d = design_controller(A=A, B=B, mu=-0.1, rho=1.0)
+    h = 0.05
+    pt = plant_tables(design=d, h=h)
+    b = compile_c(generate(pt, "ch"), tmp_path / "c", CC)
+    rng = np.random.default_rng(n)
+    _, Y = d.dil.lognorm(rng.normal(size=(3, n)), return_projection=True)
+    coef = abs(d.mu) * d.rho * n * h
+    X = np.concatenate([d.dil.apply(np.full(3, np.log(de / coef) / d.mu), Y)
+                        for de in (1e-4, 0.02, 0.2, 0.5, 0.8)])
+    U = run_harness(b["exe"], X, 1)["u"][:, 0]
+    R = Reference(d, h)
+    for x, u in zip(X, U, strict=True):
+        r = R.u(x)
+        assert abs(u - r) <= tolerance(d, R, x, R.kappa(x)) * abs(r), (n, list(x), u, r)

@@ -89,16 +89,57 @@ _C_KEYWORDS = {
     "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch",
     "typedef", "union", "unsigned", "void", "volatile", "while", "main",
 }
+#: longest prefix (the longest generated name, NAME_control_info, stays below 80 characters)
+PREFIX_MAX = 64
+#: names reserved by the C standard and its library for the implementation or future use
+#: (C99 7.1.3, 7.26): a generated name starting like this could clash with <math.h>,
+#: <stdio.h> (the harness) or their include guards
+_RESERVED = (
+    (r"_.*", "names starting with '_' are reserved (e.g. '_MATH', '_STDIO' are header guards)"),
+    (r".*__.*", "names containing '__' are reserved"),
+    (r".*_", "a trailing '_' would make '__' in the generated names"),
+    (r"E[0-9A-Z].*", "E followed by a digit or capital is reserved for <errno.h>"),
+    (r"(is|to|str|mem|wcs)[a-z].*", "is/to/str/mem/wcs followed by a lowercase letter are "
+     "reserved library names"),
+    (r"(LC_|SIG_?)[A-Z].*", "LC_ and SIG names are reserved for <locale.h>, <signal.h>"),
+    (r"(FP|MATH|INT|UINT|FLT|DBL|LDBL)_.*", "the math/limits macro namespaces (FP_, MATH_, "
+     "INT_, FLT_, DBL_, ...) belong to the standard headers"),
+)
 
 
 def check_prefix(prefix: str) -> str:
-    """A valid C identifier prefix (letters, digits, underscore; not a keyword)."""
-    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,40}", prefix or "") or prefix in _C_KEYWORDS:
+    """A C identifier usable as the prefix of every generated name: letters, digits and
+    '_', not starting with a digit, not a keyword, at most :data:`PREFIX_MAX` characters,
+    and none of the names the C standard reserves (:data:`_RESERVED`). SpecError (exit 2)
+    naming the rule otherwise."""
+    p = prefix or ""
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", p) or len(p) > PREFIX_MAX:
         raise SpecError(
             f"--prefix: {prefix!r} is not usable as a C identifier prefix "
-            "(letters, digits and '_', not starting with a digit, at most 41 characters)"
+            f"(letters, digits and '_', not starting with a digit, at most {PREFIX_MAX} "
+            "characters)"
         )
+    if p in _C_KEYWORDS or p.lower() in _C_KEYWORDS:
+        raise SpecError(f"--prefix: {prefix!r} is a C keyword; choose another name")
+    for pat, why in _RESERVED:
+        if re.fullmatch(pat, p):
+            raise SpecError(f"--prefix: {prefix!r} is reserved in C: {why}")
     return prefix
+
+
+#: placeholder prefix the C text is built with before the internal names are moved into
+#: the user's namespace (contains neither 'hd_' nor 'HD_')
+_P0 = "homdiscpubprefix"
+
+
+def _namespace(text: str, prefix: str) -> str:
+    """The generated C text with its internal names (hd_*, HD_*) moved to NAME_i_* /
+    NAME_I_*, and the placeholder public prefix replaced by NAME: no internal name can
+    equal a public one (NAME_control, NAME_info, NAME_PATH_ZERO, ...) for any prefix,
+    'hd' and 'HD' included."""
+    text = re.sub(r"\bhd_", f"{_P0}_i_", text)
+    text = re.sub(r"\bHD_", f"{_P0.upper()}_I_", text)
+    return text.replace(_P0.upper(), prefix.upper()).replace(_P0, prefix)
 
 
 def check_options(scheme: str, precision: str) -> None:
@@ -110,10 +151,13 @@ def check_options(scheme: str, precision: str) -> None:
 def default_prefix(name: str | None) -> str:
     """The spec name made a C identifier (``paper-si-ft`` -> ``paper_si_ft``)."""
     p = re.sub(r"[^A-Za-z0-9_]", "_", name or "")
-    p = re.sub(r"_+", "_", p).strip("_")
-    if not p or p[0].isdigit() or p in _C_KEYWORDS or keyword.iskeyword(p):
-        p = "homdisc_" + p if p else "homdisc"
-    return p[:41]
+    p = re.sub(r"_+", "_", p).strip("_")[:PREFIX_MAX].rstrip("_")
+    try:
+        if p and not keyword.iskeyword(p):
+            return check_prefix(p)
+    except SpecError:
+        pass
+    return ("homdisc_" + p)[:PREFIX_MAX].rstrip("_") if p else "homdisc"
 
 
 @dataclass
@@ -499,12 +543,14 @@ static hd_real hd_shat(const hd_block *b, hd_real a, int *alive)
 }
 
 /* cancellation-free quadrature form of the consistent control (states far from the time
- * scale of h): u = sum_j g_j exp((1+mu)(s - rho sh_j)) Re(K e^{At sh_j} y) */
+ * scale of h): u = sum_j g_j exp((1+mu)(s - rho sh_j)) Re(K e^{At sh_j} y), with
+ * K e^{At sh} y = K y + Re sum_k c_k (e^{z_k sh} - 1) (the O(sh) part through the modes,
+ * e^{ib} - 1 = 2i sin(b/2) e^{ib/2}: no loss of the modes' conditioning at small sh) */
 static double hd_quad(const hd_block *b, hd_real s, const hd_real *z)
 {
     const int n = b->n;
     int i, j, k;
-    hd_real y[HD_NMAX], cre[HD_NMAX], cim[HD_NMAX], E[HD_QMAX], Rj[HD_QMAX], Emax, ed;
+    hd_real y[HD_NMAX], cre[HD_NMAX], cim[HD_NMAX], E[HD_QMAX], Rj[HD_QMAX], Emax, ed, ky = 0;
     double acc = 0.0;
     if (b->v_identity) {
         for (i = 0; i < n; i++)
@@ -517,6 +563,8 @@ static double hd_quad(const hd_block *b, hd_real s, const hd_real *z)
             y[i] = v;
         }
     }
+    for (i = 0; i < n; i++)
+        ky += b->K[i] * y[i];
     for (k = 0; k < b->nmodes; k++) {
         hd_real vr = 0, vi = 0;
         for (j = 0; j < n; j++) {
@@ -537,14 +585,20 @@ static double hd_quad(const hd_block *b, hd_real s, const hd_real *z)
             continue;
         }
         sh = HD_LOG1P(b->mu < 0 ? -dj : dj) / b->rho_mu;
+        r = ky;
         for (k = 0; k < b->nmodes; k++) {
-            hd_real l = b->qkr[k] == 0 ? 1 : HD_EXP(b->qkr[k] * sh);
-            if (b->qki[k] == 0) {
-                r += l * cre[k];
-            } else {
-                hd_real ph = b->qki[k] * sh;
-                r += l * (HD_COS(ph) * cre[k] - HD_SIN(ph) * cim[k]);
+            hd_real er = 0, ei = 0;
+            if (b->qki[k] != 0) {
+                hd_real hb = (hd_real)0.5 * b->qki[k] * sh, sn = HD_SIN(hb);
+                er = -2 * sn * sn;
+                ei = 2 * sn * HD_COS(hb);
             }
+            if (b->qkr[k] != 0) {
+                hd_real ea = HD_EXPM1(b->qkr[k] * sh);
+                er = ea * (1 + er) + er;
+                ei = ea * ei + ei;
+            }
+            r += cre[k] * er - cim[k] * ei;
         }
         E[j] = (1 + b->mu) * (s - b->rho * sh);
         Rj[j] = r;
@@ -908,6 +962,8 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
 
     check_prefix(prefix)
     check_options(scheme, precision)
+    public = prefix
+    prefix = _P0  # built with the placeholder, then _namespace
     single = precision == "single"
     PREFIX = prefix.upper()
     law = ("the consistent control u_k = K~_h(||x_k||_d) x_k (reduced consistent scheme)"
@@ -965,10 +1021,10 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
                 + _ENTRY.substitute(common))
     harness = _HARNESS.substitute(common)
     files = {
-        f"{prefix}.h": header,
-        f"{prefix}.c": source_c,
-        f"{prefix}_test.c": harness,
+        f"{public}.h": _namespace(header, public),
+        f"{public}.c": _namespace(source_c, public),
+        f"{public}_test.c": _namespace(harness, public),
     }
-    files["README.md"] = readme_text(pt, prefix, scheme, precision, source)
-    return Generated(prefix=prefix, scheme=scheme, precision=precision, files=files,
+    files["README.md"] = readme_text(pt, public, scheme, precision, source)
+    return Generated(prefix=public, scheme=scheme, precision=precision, files=files,
                      n=pt.n, m=pt.m)

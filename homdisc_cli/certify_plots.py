@@ -49,9 +49,10 @@ def _hnorm_axis(ax, cert, h: float | None, x0_delta: float | None) -> None:
             return np.where(r > 0, delta_of_hnorm(np.where(r > 0, r, 1.0), mu, hhat, h),
                             np.inf if mu < 0 else 0.0)
 
+    # no set_xscale on the secondary axis: it follows the parent's (log) scale through the
+    # functions, and setting it again drops the reversal of a decreasing map (μ < 0:
+    # larger δ stands for a smaller ‖x‖_d, so ‖x‖_d decreases left to right)
     sec = ax.secondary_xaxis("top", functions=(fwd, inv))
-    if ax.get_xscale() == "log":
-        sec.set_xscale("log")
     sec.set_xlabel(f"‖x‖_d of the states this δ stands for at h = {h:g}", fontsize=8)
     sec.tick_params(labelsize=7)
     if x0_delta is not None and np.isfinite(x0_delta) and x0_delta > 0:

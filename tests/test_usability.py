@@ -398,6 +398,45 @@ def test_lambda_min_figure_counts_failures_symlog_and_h_axis():
     assert any("x0" in t.get_text() for t in ax.texts)
 
 
+def _top_ticks_on_screen(fig):
+    """(value, pixel x) of the visible tick labels of the top (‖x‖_d) axis."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    sec = fig.axes[0].child_axes[0]
+    out = []
+    for t in sec.xaxis.get_major_ticks():
+        if t.label2.get_visible() and t.label2.get_text():
+            bb = t.label2.get_window_extent(r)
+            out.append((float(t.get_loc()), 0.5 * (bb.x0 + bb.x1)))
+    return sorted(out, key=lambda p: p[1])
+
+
+@pytest.mark.parametrize("cfg, decreasing", [("paper_si_ft", True), ("paper_si_fxt", False)])
+def test_hnorm_top_axis_runs_the_right_way(cfg, decreasing):
+    """δĥ = h·‖x‖_d^μ: for μ < 0 a larger δ stands for a smaller ‖x‖_d, so the top axis of
+    both certificate figures decreases left to right (and increases for μ > 0); a label's
+    value matches the δ below it through the same relation."""
+    from homdisc_cli.certify_plots import lambda_min_figure, theta_figure
+
+    spec = hd.load_spec(CONFIGS / f"{cfg}.yaml")
+    c = hd.certify(spec, delta_points=30, sphere_points=20)
+    cert = c.certs[0]
+    for make in (lambda_min_figure, theta_figure):
+        fig = make(cert, "t", h=float(spec.h))
+        ticks = _top_ticks_on_screen(fig)
+        assert len(ticks) >= 3
+        vals = [v for v, _ in ticks]
+        assert vals == sorted(vals, reverse=decreasing)
+        ax = fig.axes[0]
+        (v, px) = ticks[len(ticks) // 2]
+        delta_below = ax.transData.inverted().transform((px, 0))[0]
+        assert hnorm_of_delta(delta_below, cert.mu, cert.hhat, float(spec.h)) == pytest.approx(
+            v, rel=0.05)
+
+
 @pytest.mark.parametrize("name", ["load_spec", "design", "certify", "simulate"])
 def test_api_functions_document_every_parameter(name):
     """numpydoc: a Parameters section naming every parameter, and a Returns section."""

@@ -129,6 +129,56 @@ def test_bookkeeping_tiles_without_gaps_under_a_tiny_budget(remark_half):
     assert cov.measure(OPEN) > 0
 
 
+def test_cover_check_is_a_real_check(remark_half):
+    """A gap, an overlap or an empty piece is an error (HomdiscError, not an assert that
+    python -O removes): a δ left out of the cover must never be called proven."""
+    import copy
+
+    from homdisc_cli.errors import HomdiscError
+
+    _d, m = remark_half
+    cov = prove_k1(m, 1.0, max_boxes=7, refine=0.0)
+    check_cover(cov)
+    for mutate in ("gap", "overlap", "short"):
+        bad = copy.deepcopy(cov)
+        if mutate == "gap":
+            bad.pieces[1].lo = 0.5 * (bad.pieces[1].lo + bad.pieces[1].hi)
+        elif mutate == "overlap":
+            bad.pieces[0].hi = bad.pieces[1].hi
+        else:
+            bad.R = 2.0
+        with pytest.raises(HomdiscError, match="cover"):
+            check_cover(bad)
+
+
+def test_inexactly_nilpotent_plant_refused():
+    """A = [[0, 1], [1e-9, 0]] is nilpotent only to rounding (A² = 1e-9 I): the proof's
+    finite-sum enclosure of e^{hA} would not enclose anything, so it refuses."""
+    from homdisc_cli.errors import HomdiscError
+
+    d = design_controller(A=[[0.0, 1.0], [1e-9, 0.0]], B=[[0.0], [1.0]], mu=-0.5, rho=2.0)
+    with pytest.raises(HomdiscError, match="A\\^n is not exactly 0"):
+        verify_design(d, 1.0, 1.0, time_budget=1, max_boxes=5)
+
+
+def test_statement_consistent_with_covered():
+    """What the statement says was disproven is in ``covered`` (an interval in
+    covered.failed, or a point in covered.failed_points)."""
+    d = _design("paper_si_ft")
+    cert = certify_design(d, delta_points=40, sphere_points=10, k_max=1)
+    rep = verify_design(d, cert.radius.value, cert.r_star, time_budget=5, max_boxes=100,
+                        refine=0.0)
+    s, cov = rep.statement, rep.covered
+    assert "disproven" in s
+    if "single point" in s:
+        assert cov["failed_points"]
+        assert f"{cov['failed_points'][0]:.6g}" in s
+    else:
+        lo, hi = rep.failure["delta_interval"]
+        assert [lo, hi] in [list(p) for p in cov["failed"]]
+        assert f"[{lo:.6g}, {hi:.6g}]" in s
+
+
 def test_failure_proof_paper_n3_k1():
     """Paper, n = 3, μ = −1/4: k* = 1 is false — proven by an interval on which one v has
     vᵀΔ(δ)v < 0, inside (0, r*] for every admissible radius; checked at a point by a

@@ -12,9 +12,13 @@ disproven by an interval on which one vector v has vᵀΔ(δ)v < 0. The k* > 1 c
 not attempted by the proof: where k* = 1 fails, the verdict says so and that the k* > 1
 statement rests on the sampled grid only.
 
-What is proven is about the design as stored: the doubles of K and P taken as exact
-numbers, A, B from the spec, and G_d = I + μG0 with G0 the exact rational solution of the
-design equations (the stored G_d differs from it by round-off, reported).
+What is proven is about one exactly defined object, not quite the design as stored: the
+doubles of K and P taken as exact numbers, A, B from the spec, and the *exact* G_d =
+I + μG0 with G0 the exact rational solution of the design equations (μ the exact binary
+value of the float). The program's float computations use the stored G_d, which differs
+from that exact one by the round-off of a float solve: ``Gd_deviation_from_stored``
+(max |stored − exact|), also quoted in the statement. The proof needs A^n = 0 exactly
+(e^{hA} as a finite sum); a plant nilpotent only to rounding is refused.
 """
 
 from __future__ import annotations
@@ -162,6 +166,12 @@ def verify_design(design, r_float: float, r_star_float: float,
     t0 = time.perf_counter()
     with ab.precision(int(precision)):
         model = ArbModel(design, series_order=series_order)
+        if not model.A_nilpotent:
+            raise HomdiscError(
+                "certify --verified: A^n is not exactly 0 for the spec's A (A is nilpotent "
+                "only to rounding); the proof encloses e^{hA} as the finite sum of a "
+                "nilpotent A and cannot cover this plant: give A with exact entries "
+                "(e.g. the chain form) or drop --verified")
         rad = verified_radius(model, r_float, r_star_float)
         if rad is None:
             wall = time.perf_counter() - t0
@@ -183,6 +193,9 @@ def verify_design(design, r_float: float, r_star_float: float,
         OPEN: cover.covered(OPEN),
         "measure": {s: cover.measure(s) for s in (PROVEN, FAILED, OPEN)},
         "delta_split": cover.delta_split,
+        # single δ where one v with vᵀΔ(δ)v < 0 was proven (point enclosures): a failure
+        # of k* = 1 as certain as a failed interval, but of measure 0
+        "failed_points": [float(p["delta"]) for p in (cover.failure_points or [])],
     }
     failure = None
     pts = cover.failure_points or []
@@ -219,8 +232,10 @@ def verify_design(design, r_float: float, r_star_float: float,
         statement = (f"for all δ ∈ (0, {rad.R:.17g}] and all v with ‖v‖ = 1: "
                      f"‖Θ_1(δ,v)v‖_d < 1 (Δ(δ) ≻ 0), with r* ≤ {rad.R:.17g} proven "
                      f"({rad.statement}); so the condition of Theorem 5 holds with k* = 1 "
-                     "(for the design's stored K, P and the exact G_d; that the closed-form "
-                     "flow is the closed loop rests on the LMI, solved to its residual)")
+                     "(for the design's stored K, P and the exact G_d of the design "
+                     f"equations, from which the stored G_d differs by at most "
+                     f"{model.Gd_deviation:.3g}; that the closed-form flow is the closed "
+                     "loop rests on the LMI, solved to its residual)")
     else:
         verdict = "not proven: k* = 1 disproven" if failure is not None else "not proven"
         fi = failure["delta_interval"] if failure else None
@@ -228,8 +243,10 @@ def verify_design(design, r_float: float, r_star_float: float,
         statement = ("Δ(δ) ≻ 0 (‖Θ_1(δ,v)v‖_d < 1 for all v with ‖v‖ = 1) proven for δ in "
                      + (" ∪ ".join(f"({a:.6g}, {b:.6g}]" if a == 0 else f"[{a:.6g}, {b:.6g}]"
                                    for a, b in pr) or "no interval")
-                     + ((f"; k* = 1 disproven at δ = {fi[0]:.6g}" if fi[0] == fi[1] else
-                         f"; k* = 1 disproven on [{fi[0]:.6g}, {fi[1]:.6g}]") if fi else "")
+                     + ((f"; k* = 1 disproven at the single point δ = {fi[0]:.6g} "
+                         "(covered.failed_points; no failed interval)" if fi[0] == fi[1] else
+                         f"; k* = 1 disproven on [{fi[0]:.6g}, {fi[1]:.6g}] (covered.failed)")
+                        if fi else "")
                      + "; nothing is proven for k* > 1")
     return VerifiedReport(
         METHOD, statement, verdict, covered, cover.boxes, int(precision), cover.margin,

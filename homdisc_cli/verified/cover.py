@@ -87,13 +87,22 @@ class Cover:
 
 
 def check_cover(cover: Cover) -> None:
-    """Raise AssertionError unless the pieces tile [0, R] without gaps or overlaps."""
+    """Raise HomdiscError unless the pieces tile [0, R] without gaps or overlaps (a real
+    check, also under ``python -O``: a gap would be an unproven δ called proven)."""
+    from ..errors import HomdiscError
+
     ps = cover.pieces
-    assert ps and ps[0].lo == 0.0 and ps[-1].hi == cover.R, "cover does not span [0, R]"
+    if not (ps and ps[0].lo == 0.0 and ps[-1].hi == cover.R):
+        raise HomdiscError("certify --verified: internal error: the cover does not span "
+                           f"[0, R = {cover.R}]")
     for a, b in zip(ps, ps[1:], strict=False):
-        assert a.hi == b.lo, f"gap or overlap at {a.hi} / {b.lo}"
+        if a.hi != b.lo:
+            raise HomdiscError("certify --verified: internal error: gap or overlap in the "
+                               f"cover at {a.hi} / {b.lo}")
     for p in ps:
-        assert p.lo < p.hi, f"empty piece [{p.lo}, {p.hi}]"
+        if not p.lo < p.hi:
+            raise HomdiscError(f"certify --verified: internal error: empty piece "
+                               f"[{p.lo}, {p.hi}]")
 
 
 def _evaluate(model, lo: float, hi: float, use_series: bool) -> Piece:

@@ -1,7 +1,8 @@
 """Rigorous enclosures of the matrices of the consistent discretization (no I/O).
 
-:class:`ArbModel` holds a design's data as exact balls (each stored double is taken as
-the exact number it represents: the proof is about the design *as stored*) and encloses,
+:class:`ArbModel` holds a design's data as exact balls (each stored double of K, P, A, B
+is taken as the exact number it represents; G_d is the exact solution of the design
+equations, not the stored float one, see ``Gd_deviation``) and encloses,
 for a δ-interval [δ] (units of ĥ, sampling step h = δĥ):
 
 - the direct form (the matrices L_h, F_h and M_h(1) of the closed loop):

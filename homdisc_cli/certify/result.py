@@ -224,7 +224,19 @@ class Certificate:
         return ok and (self.k1_holds if k == 1 else True)
 
     def rounding_at(self, k: int, delta: float) -> float:
-        """The rounding estimate of ‖Θ_k v‖_d at an off-grid δ (κ interpolated in ln δ)."""
+        """The rounding estimate of ‖Θ_k v‖_d at an off-grid δ (κ interpolated in ln δ).
+
+        Parameters
+        ----------
+        k : int
+            1 ≤ k ≤ k_max.
+        delta : float
+            δ (units of ĥ) inside the grid's range.
+
+        Returns
+        -------
+        float
+        """
         kap = float(np.interp(math.log(delta), np.log(self.deltas), self.kappa))
         return ROUNDING_SAFETY * k * float(np.finfo(float).eps) * kap
 
@@ -256,7 +268,17 @@ class Certificate:
         return None
 
     def worst_of(self, k: int) -> float:
-        """max ‖Θ_k(δ, v)v‖_d over the grid and the refinement (k = 1..k_max)."""
+        """max ‖Θ_k(δ, v)v‖_d over the grid and the refinement.
+
+        Parameters
+        ----------
+        k : int
+            1 ≤ k ≤ k_max.
+
+        Returns
+        -------
+        float
+        """
         w = float(self.per_k_worst[k - 1])
         r = self.refined.get(k)
         return max(w, float(r["worst"])) if r is not None else w
@@ -264,7 +286,17 @@ class Certificate:
     def margin_of(self, k: int) -> float:
         """The normalized margin of k, with a positive limit as δ → 0 when k works:
         k = 1: min over the grid of λ_min(Δ(δ))/δ; k > 1: min over the grid and the
-        refined point of (1 − ‖Θ_k(δ, v)v‖_d)/δ."""
+        refined point of (1 − ‖Θ_k(δ, v)v‖_d)/δ.
+
+        Parameters
+        ----------
+        k : int
+            1 ≤ k ≤ k_max.
+
+        Returns
+        -------
+        float
+        """
         if k == 1:
             return float(np.min(self.lambda_min / self.deltas))
         with np.errstate(invalid="ignore", over="ignore"):

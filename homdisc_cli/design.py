@@ -34,6 +34,7 @@ Corollary 1 is the true closed loop. Both residuals are reported.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -113,6 +114,40 @@ class Design:
         one test used wherever the closed loop is written without the linear part."""
         return float(np.abs(self.K0).max()) <= 1e-13 * (1.0 + float(np.abs(self.K).max()))
 
+    @property
+    def coordinates_condition(self) -> float | None:
+        """Skeel condition ‖|V⁻¹||V|‖_∞ of the eigenvectors V of G_d: 1 in chain coordinates
+        (G_d diagonal). The dilation d(s) = V e^{Λs} V⁻¹ is evaluated in these coordinates,
+        so the rounding of the state enters multiplied by it (a property of the plant's
+        coordinates: after a change of coordinates T it is about cond T). None without a
+        real eigendecomposition."""
+        dil = self.dil
+        if not (dil.eigen_ok and dil.real):
+            return None
+        if dil.diagonal:
+            return 1.0
+        V = np.asarray(dil.V, dtype=float)
+        return float(np.max(np.abs(np.linalg.inv(V)) @ np.abs(V) @ np.ones(self.n)))
+
+    def conditioned_hnorm_range(self, digits: float = 8.0) -> list[float] | None:
+        """[lo, hi]: the ‖x‖_d range where the float state determines ũ_h (and u) to at
+        least ``digits`` digits beyond its own conditioning: eps·cond·e^{(λmax−λmin)|ln r|}
+        ≤ 10^−digits for a non-normal G_d (components along fast eigen-directions are then
+        below the rounding of the slow ones). None = every scale (G_d diagonal: chain
+        coordinates)."""
+        c = self.coordinates_condition
+        if c is None or self.dil.diagonal:
+            return None
+        lam = np.real(np.asarray(self.dil.lam))
+        spread = float(lam.max() - lam.min())
+        budget = math.log(10.0 ** (-digits) / (np.finfo(float).eps * c))
+        if budget <= 0:
+            return [1.0, 1.0]
+        if spread <= 0:
+            return None
+        smax = budget / spread
+        return [math.exp(-smax), math.exp(smax)]
+
     def to_dict(self) -> dict:
         """JSON-ready dict with the keys of gains.json (docs/outputs.md) and diagnostics."""
         out = {
@@ -141,6 +176,9 @@ class Design:
             "cond_X": float(np.linalg.cond(self.X)),
             # the matrix the homogeneous norm works with (balanced for long chains)
             "cond_norm": getattr(self.dil, "cond_norm", None),
+            # how well the float state determines the control (docs/theory.md, section 14)
+            "cond_coordinates": self.coordinates_condition,
+            "hnorm_conditioned_range": self.conditioned_hnorm_range(),
         }
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in out.items()}
 

@@ -244,13 +244,7 @@ def tolerance(d, ref: Reference, x, kappa: float) -> float:
 
 
 def coordinates_condition(d) -> float:
-    """Skeel condition ‖|V⁻¹||V|‖_∞ of the eigenvectors V of G_d: 1 in chain coordinates
-    (G_d diagonal). Every evaluation works in these coordinates (d(s) = V e^{Λs} V⁻¹), so
-    the rounding of V⁻¹x enters multiplied by it: a property of the plant's coordinates,
-    not of x ↦ ũ (the float x after a change of coordinates T carries cond(T) less
-    information about the chain state)."""
-    dil = d.dil
-    if dil.diagonal:
-        return 1.0
-    V = np.asarray(dil.V, dtype=float)
-    return float(np.max(np.abs(np.linalg.inv(V)) @ np.abs(V) @ np.ones(d.n)))
+    """Design.coordinates_condition (1 in chain coordinates): every evaluation works in the
+    eigen-coordinates of G_d (d(s) = V e^{Λs} V⁻¹), so the rounding of V⁻¹x enters
+    multiplied by it — a property of the plant's coordinates, not of x ↦ ũ."""
+    return d.coordinates_condition

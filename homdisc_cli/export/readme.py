@@ -100,6 +100,24 @@ def readme_text(pt: PlantTables, prefix: str, scheme: str, precision: str, sourc
         "which formula computed it (`info.path`): "
         + ", ".join(f"{v} {nm.lower()}" for v, nm, _ in PATHS) + ".",
         "",
+        "## Accuracy and the plant's coordinates",
+        "",
+        "In double precision u agrees with the exact value (exact G_d, high-precision "
+        "reference) to a few multiples of eps·κ, κ the componentwise condition number of "
+        "x ↦ u at the state. The plant's coordinates add a factor: "
+        + "; ".join(
+            (f"block {i + 1}: " if len(pt.blocks) > 1 else "")
+            + ("chain coordinates (condition 1), every scale of ‖x‖_d" if b.hnorm_range is None
+               and b.cond_coordinates == 1.0 else
+               f"condition of the coordinates {b.cond_coordinates:.3g}"
+               + ("" if b.hnorm_range is None else
+                  f"; the float state determines u to 8 digits beyond κ only for ‖x‖_d in "
+                  f"[{b.hnorm_range[0]:.3g}, {b.hnorm_range[1]:.3g}] (farther out, "
+                  "components along fast directions of G_d fall below the rounding of "
+                  "the others)") if b.cond_coordinates is not None else
+               "no real eigendecomposition of G_d")
+            for i, b in enumerate(pt.blocks)) + ".",
+        "",
         "## Real-time bound",
         "",
         f"The norm's Newton iteration stops after at most `{P}_MAX_NEWTON` = {MAX_NEWTON} "

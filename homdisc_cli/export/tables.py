@@ -62,6 +62,8 @@ class BlockTables:
     k: list = field(default_factory=list)  # −iω (complex)
     wl: list = field(default_factory=list)  # e_nᵀW_h⁻¹A_hⁿ
     lam_max: float = 0.0
+    cond_coordinates: float | None = None  # Design.coordinates_condition
+    hnorm_range: list | None = None  # Design.conditioned_hnorm_range()
     log_coef: float = 0.0  # ln(|μ| ρ τ)
     rho_mu: float = 0.0  # ρ μ
     # ---- consistent scheme, quadrature form (Sampler._block_quad1)
@@ -211,6 +213,8 @@ def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0
     bt.k = [complex(-1j * o) for o in np.asarray(fl.om).tolist()]
     bt.wl = S.wnAhn.tolist()
     bt.lam_max = float(np.max(np.abs(dil.lam)))
+    bt.cond_coordinates = design.coordinates_condition
+    bt.hnorm_range = design.conditioned_hnorm_range()
     bt.log_coef = math.log(abs(design.mu) * design.rho * S.tau)
     bt.rho_mu = fl.rho * fl.mu
     q = _quadrature_tables(S)

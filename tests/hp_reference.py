@@ -187,9 +187,9 @@ class Reference:
         u0 = self.u(x)
         if u0 == 0:
             return math.inf
-        tot = 0.0
         with ab.precision(256):
             base = [arb(float(v)) for v in x]
+            tot = arb(0)
         for i in range(self.n):
             if x[i] == 0:
                 continue
@@ -200,9 +200,11 @@ class Reference:
                 xp[i] = base[i] + arb(e)
                 xm[i] = base[i] - arb(e)
             up, um = self._uhp(xp), self._uhp(xm)
-            with ab.precision(1024):
-                tot += abs(float(((up - um) / (2 * arb(e))).mid())) * abs(x[i])
-        return tot / abs(u0)
+            with ab.precision(1024):  # in Arb: the terms may exceed the double range
+                tot = tot + abs((up - um) / (2 * arb(e))) * abs(arb(float(x[i])))
+        with ab.precision(1024):
+            k = float((tot / abs(arb(u0))).mid())
+        return k if math.isfinite(k) else math.inf
 
     def _uhp(self, x) -> arb:
         prec = 256

@@ -86,6 +86,9 @@ def test_chain_consistent_control_matches_high_precision(n, mu, rho, h):
     ub = S.consistent_u(np.array(xs))
     for x, u in zip(xs, ub, strict=True):
         ref = R.u(np.asarray(x))
+        if ref == 0:  # ũ below the double range (|x| ≈ 1e-300): only absolute agreement
+            assert abs(S.consistent_u1(np.asarray(x))) <= 1e-290
+            continue
         tol = tolerance(d, R, x, R.kappa(np.asarray(x)))  # from κ_x (hp_reference)
         u1 = S.consistent_u1(np.asarray(x))
         for v in (u, u1):  # below the normal range only absolute agreement is meaningful

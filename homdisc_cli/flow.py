@@ -35,9 +35,9 @@ QUAD_DIRECT_SAFETY = 10.0
 #: ... and only where its estimated truncation error is below this (relative)
 QUAD_TRUNC_MAX = 1e-12
 #: the δ_eff grid on which the switch and the node count are chosen (per design)
-QUAD_DELTA_GRID = (1e-8, 0.9, 97)
+QUAD_DELTA_GRID = (1e-8, 0.9, 65)
 #: node counts tried (the truncation error of q nodes is estimated against 2q)
-QUAD_NODE_CHOICES = (6, 8, 10, 12, 16, 20, 24, 32)
+QUAD_NODE_CHOICES = (6, 8, 12, 16, 24, 32)
 #: most Gauss–Legendre nodes
 QUAD_NODES_MAX = QUAD_NODE_CHOICES[-1]
 #: single-precision evaluators (the C export) use the quadrature up to this δ_eff
@@ -488,7 +488,9 @@ class ClosedLoopQuadrature:
         fl = self.flow
         n = self.n
         self._set_rule(q)
-        G = n * self.weights * np.linalg.solve(cl.W1, self.expA_B(n * (1.0 - self.nodes)).T)[-1]
+        from .sampling import w1_solve_expB
+
+        G = n * self.weights * w1_solve_expB(fl.design, n * (1.0 - self.nodes))[:, -1]
         D = s.size
         Y = np.tile(np.eye(n), (D, 1))
         ss = np.repeat(s, n)
@@ -751,6 +753,54 @@ class ClosedLoopQuadrature:
                 out[j] = np.exp((1.0 + self.mu) * (s - self.rho * sh)) * kval(sh)
         return out
 
+    def integrate_unit(self, tau, s, y, G):
+        """:meth:`integrate` for weight rows that sum to 1, as those of the consistent
+        blocks do (∫₀ⁿ W_1⁻¹e^{(n−σ)A}B dσ = W_1⁻¹B_n = (1, …, 1), B_n = Σ_{j<n} A_1^j B_1,
+        integrated exactly by Gauss–Legendre with q ≥ n/2 nodes):
+
+            Σ_j G_j u_j = u_0 + Σ_j G_j (u_j − u_0),
+
+        u_0 = e^{(1+μ)s}Ky the control at the state itself and u_j − u_0 = e^{(1+μ)s}·
+        (expm1(−(1+μ)ρŝ_j)·Ky + e^{−(1+μ)ρŝ_j}·Re Σ_i c_i(e^{−iω_iŝ_j} − 1)), an O(δ_eff)
+        quantity formed without cancellation: the weights' own cancellation (Σ|G_j| ≫ 1
+        for long chains) then multiplies only the small part.
+
+        Parameters
+        ----------
+        tau : float or array_like
+            Window(s), broadcast with ``s``.
+        s : array_like
+            ln‖x‖_d of the states.
+        y : ndarray
+            (N, n) d(−s)x.
+        G : array_like
+            (q,) or (q, m) weights, every column summing to 1.
+
+        Returns
+        -------
+        ndarray
+        """
+        fl = self.flow
+        y = np.asarray(y)
+        ry = y @ fl.right.T
+        ky = y @ self.K
+        s = np.asarray(s, dtype=float)
+        a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
+        e1 = 1.0 + self.mu
+        D = np.empty((self.nodes.size,) + np.broadcast(s, a).shape)
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            for j, lc in enumerate(self.lnc):
+                sh, _ = fl.shat_log(a + lc)
+                e = -e1 * self.rho * sh
+                m = ((ry * np.expm1(-1j * sh[..., None] * fl.om)) @ self.Kl).real
+                D[j] = np.expm1(e) * ky + np.exp(e) * m
+            base = np.exp(e1 * s)
+        G = np.asarray(G)
+        acc = np.tensordot(np.moveaxis(D, 0, -1), G, axes=1)
+        if G.ndim == 2:
+            return base[..., None] * (ky[..., None] + acc)
+        return base * (ky + acc)
+
     def integrate(self, tau, s, y, G, kval=None):
         """Σ_j G_j u(x(τc_j)): ``G`` (q,) or (q, m) includes the weights and the interval
         length. Returns s.shape or (*s.shape, m).
@@ -774,6 +824,53 @@ class ClosedLoopQuadrature:
         """
         U = self.inputs(tau, s, y, kval)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
+
+    def inputs1_unit(self, tau: float, s: float, ry, ky: float):
+        """Single-state form of :meth:`integrate_unit` in plain floats: (e^{(1+μ)s},
+        [(u_j − u_0)/e^{(1+μ)s}]) so that Σ_j G_j u_j = e^{(1+μ)s}(Ky + Σ_j G_j d_j) for
+        weights summing to 1; None outside the quadrature's range (as :meth:`inputs1`).
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        s : float
+            ln‖x‖_d.
+        ry : sequence of complex
+            Rotation coordinates of y of the modes ``mode_index``.
+        ky : float
+            K y.
+
+        Returns
+        -------
+        tuple or None
+        """
+        mu, rho = self.mu, self.rho
+        a = mu * s + math.log(abs(mu) * rho * tau)  # ln δ_eff
+        e1 = 1.0 + mu
+        if not (a < 0.0 and e1 * s < 700.0):
+            return None
+        c = [(v.real, v.imag) for v in (k * r for k, r in zip(self._Kl1, ry, strict=True))]
+        exp, log, log1p, expm1, sin, cos = (math.exp, math.log, math.log1p, math.expm1,
+                                            math.sin, math.cos)
+        inv = 1.0 / (rho * mu)
+        modes = list(zip(c, self._ab1, strict=True))
+        out = []
+        for lc in self._lnc1:
+            aj = a + lc
+            lg = log1p(exp(aj)) if mu > 0 else log(-expm1(aj))  # ρμ·ŝ(τc_j); aj < 0
+            sh = lg * inv
+            m = 0.0
+            for (cr, ci), (ar, hb) in modes:
+                sn = sin(hb * sh)
+                er, ei = -2.0 * sn * sn, 2.0 * sn * cos(hb * sh)
+                if ar != 0.0:
+                    ea = expm1(ar * sh)
+                    er, ei = ea * (1.0 + er) + er, ea * ei + ei
+                m += cr * er - ci * ei
+            e = -e1 * lg / mu  # −(1+μ)ρŝ
+            out.append(expm1(e) * ky + exp(e) * m)
+        return exp(e1 * s), out
 
     def inputs1(self, tau: float, s: float, ry, ky: float) -> list[float] | None:
         """Single-state :meth:`inputs` in plain floats (no numpy call): the fast path of

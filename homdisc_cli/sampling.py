@@ -144,6 +144,127 @@ class ClosedLoopMatrices:
     Fh: np.ndarray
 
 
+def _rational_chain_data(A, B):
+    """(W_1, W_1⁻¹, [A^k B / 1]) in exact rationals (fractions.Fraction) for doubles A, B
+    taken as exact, or None unless Aⁿ = 0 exactly (then e^{tA} = Σ_{k<n} t^k A^k/k! is a
+    finite sum and every quantity below is rational)."""
+    from fractions import Fraction
+
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    b = np.asarray(B, dtype=float).reshape(n)
+    Aq = [[Fraction(float(v)) for v in row] for row in A]
+    bq = [Fraction(float(v)) for v in b]
+
+    def matvec(M, v):
+        return [sum((M[i][j] * v[j] for j in range(n)), Fraction(0)) for i in range(n)]
+
+    AkB = [bq]  # A^k B
+    for _ in range(n):
+        AkB.append(matvec(Aq, AkB[-1]))
+    if any(v != 0 for v in AkB[n]):  # Aⁿ B ≠ 0 (then Aⁿ ≠ 0)
+        return None
+    P = [[Fraction(int(i == j)) for j in range(n)] for i in range(n)]
+    for _ in range(n):
+        P = [[sum((P[i][k] * Aq[k][j] for k in range(n)), Fraction(0)) for j in range(n)]
+             for i in range(n)]
+    if any(v != 0 for row in P for v in row):
+        return None
+    fact = [1]
+    for k in range(1, n + 2):
+        fact.append(fact[-1] * k)
+    # e^{A} = Σ A^k/k!, B_1 = Σ A^k B/(k+1)!, columns A_1^j B_1 = Σ_k A^k B (j+1)^{k+1}−j^{k+1}
+    # /(k+1)! (the ZOH of step 1 applied j times: ∫_j^{j+1} e^{tA}dt B)
+    cols = []
+    for j in range(n):
+        c = [Fraction(0)] * n
+        for k in range(n):
+            f = Fraction((j + 1) ** (k + 1) - j ** (k + 1), fact[k + 1])
+            for i in range(n):
+                c[i] += f * AkB[k][i]
+        cols.append(c)
+    W = [[cols[j][i] for j in range(n)] for i in range(n)]
+    # Gauss–Jordan in exact arithmetic
+    M = [row[:] + [Fraction(int(i == j)) for j in range(n)] for i, row in enumerate(W)]
+    for c in range(n):
+        p = next((r for r in range(c, n) if M[r][c] != 0), None)
+        if p is None:
+            return None
+        M[c], M[p] = M[p], M[c]
+        piv = M[c][c]
+        M[c] = [v / piv for v in M[c]]
+        for r in range(n):
+            if r != c and M[r][c] != 0:
+                f = M[r][c]
+                M[r] = [a - f * b_ for a, b_ in zip(M[r], M[c], strict=True)]
+    Winv = [row[n:] for row in M]
+    # the integrand rows W_1⁻¹e^{tA}B = Σ_k t^k/k!·W_1⁻¹A^kB as integer coefficients over
+    # one common denominator (w1_solve_expB evaluates them exactly in integers)
+    import math as _m
+
+    WA = [[sum((Winv[i][j] * AkB[k][j] for j in range(n)), Fraction(0)) / fact[k]
+           for i in range(n)] for k in range(n)]
+    den = 1
+    for row in WA:
+        for v in row:
+            den = den * v.denominator // _m.gcd(den, v.denominator)
+    C = [[int(v * den) for v in row] for row in WA]
+    return W, Winv, AkB[:n], fact, (C, den)
+
+
+def w1_solve_expB(design, t) -> np.ndarray:
+    """W_1⁻¹e^{t_j A}B for the times t (q,) -> (q, n): the integrand rows of the
+    quadrature form (t = n − σ_j). Computed in exact rationals and rounded once when A is
+    exactly nilpotent (W_1 is ill-conditioned for long chains: a float solve loses
+    cond(W_1)·eps, 4e-8 for n = 12), else by a float solve."""
+    t = np.asarray(t, dtype=float).reshape(-1)
+    data = getattr(design, "_w1_rational", False)
+    if data is False:
+        data = _rational_chain_data(design.A, design.B)
+        try:
+            object.__setattr__(design, "_w1_rational", data)
+        except (AttributeError, TypeError):
+            pass
+    if data is None:  # A nilpotent only to rounding: the truncated series, a float solve
+        n = design.n
+        A = np.asarray(design.A, dtype=float)
+        AkB = np.stack([np.linalg.matrix_power(A, k) @ design.B[:, 0] / math.factorial(k)
+                        for k in range(n)])
+        W1 = controllability_Wh(*zoh(design.A, design.B, 1.0))
+        return np.linalg.solve(W1, (np.power.outer(t, np.arange(n)) @ AkB).T).T
+    from fractions import Fraction
+
+    n = design.n
+    C, den = data[4]  # integer coefficients: W_1⁻¹A^kB/k! = C[k][i]/den
+    out = np.empty((t.size, n))
+    for a, tj in enumerate(t):
+        p, q = float(tj).as_integer_ratio()  # t = p/q exactly (q a power of 2)
+        qp = [1]
+        for _ in range(n - 1):
+            qp.append(qp[-1] * q)
+        scale = qp[n - 1] * den
+        for i in range(n):  # Horner in integers: Σ_k C_k p^k q^{n−1−k}
+            acc = C[n - 1][i]
+            for k in range(n - 2, -1, -1):
+                acc = acc * p + C[k][i] * qp[n - 1 - k]
+            out[a, i] = float(Fraction(acc, scale))  # rounded once
+    return out
+
+
+def w1_inverse(design) -> np.ndarray | None:
+    """W_1⁻¹ rounded once from exact rationals when A is exactly nilpotent, else None."""
+    data = getattr(design, "_w1_rational", False)
+    if data is False:
+        data = _rational_chain_data(design.A, design.B)
+        try:
+            object.__setattr__(design, "_w1_rational", data)
+        except (AttributeError, TypeError):
+            pass
+    if data is None:
+        return None
+    return np.array([[float(v) for v in row] for row in data[1]])
+
+
 def closed_loop_matrices(design, h: float) -> ClosedLoopMatrices:
     """The :class:`ClosedLoopMatrices` of ``design`` at the step ``h``.
 
@@ -172,7 +293,9 @@ def closed_loop_matrices(design, h: float) -> ClosedLoopMatrices:
     W1 = None
     if design.assumption1:
         W1 = controllability_Wh(*zoh(design.A, design.B, 1.0))
-        Wh_inv = np.linalg.solve(W1, expm(-np.log(h) * (np.eye(n) - design.G0)))
+        W1i = w1_inverse(design)  # exact-rational W_1⁻¹ rounded once (A exactly nilpotent)
+        Dh = expm(-np.log(h) * (np.eye(n) - design.G0))
+        Wh_inv = W1i @ Dh if W1i is not None else np.linalg.solve(W1, Dh)
     else:
         if np.linalg.cond(Wh) > 1e14:
             raise DesignError("W_h is singular to working precision (uncontrollable sampled pair)")
@@ -243,14 +366,17 @@ class Sampler:
         self.quad_G = None
         self.quad_delta = 0.0 if q is None else q.delta_switch  # the switching δ_eff
         if q is not None:
-            self.quad_G = self._quad_weights(q)  # (q, n)
+            self.quad_G = self._quad_weights(q)  # (q, n); every column sums to 1
+            if not np.allclose(self.quad_G.sum(axis=0), 1.0, rtol=0, atol=1e-8):
+                raise DesignError("internal: the quadrature weights of W_h⁻¹(Q − A_hⁿ)x do "
+                                  "not integrate 1 (too few nodes for n)")
             self._quad_g1 = self.quad_G[:, -1].tolist()
             self._mus_switch = q.mus_limit(self.tau)
 
     def _quad_weights(self, q):
         """n·w_j·W_1⁻¹e^{(n−σ_j)A}B at the nodes σ_j = n·c_j of the quadrature ``q``."""
         n = self.n
-        return n * q.weights[:, None] * np.linalg.solve(self.W1, q.expA_B(n * (1.0 - q.nodes)).T).T
+        return n * q.weights[:, None] * w1_solve_expB(self.design, n * (1.0 - q.nodes))
 
     @property
     def _quad(self):
@@ -272,12 +398,14 @@ class Sampler:
         return np.isfinite(s) & (self.design.mu * s <= self._mus_switch)
 
     def _block_quad(self, s, y):
-        """W_h⁻¹(Q_{nh}(e^s) − A_hⁿ)x by quadrature, for s (N,), y = d(−s)x (N, n) -> (N, n)."""
-        return self.flow.quad.integrate(self.tau, s, y, self.quad_G)
+        """W_h⁻¹(Q_{nh}(e^s) − A_hⁿ)x by quadrature, for s (N,), y = d(−s)x (N, n) -> (N, n)
+        (the weight rows sum to 1: ClosedLoopQuadrature.integrate_unit)."""
+        return self.flow.quad.integrate_unit(self.tau, s, y, self.quad_G)
 
     def _block_quad1(self, s: float, y):
         """Single-state :meth:`_block_quad`: (n,)."""
-        return self.flow.quad.integrate1(self.tau, s, y, self.quad_G)
+        return self.flow.quad.integrate_unit(self.tau, np.array([s]), np.asarray(y)[None],
+                                             self.quad_G)[0]
 
     # -------------------------------------------------------------- pieces
     def Qx(self, x):
@@ -364,11 +492,12 @@ class Sampler:
         if z is None:
             return 0.0 - lin
         if self._quad_rows(s):
-            u = self.flow.quad.inputs1(self.tau, s, [sum(map(operator.mul, R[j], z))
-                                                     for j in self.flow.quad.mode_index],
-                                       sum(map(operator.mul, self._u1_KV, z)))
-            if u is not None:  # R = right·V: the rotation coordinates of y = V z
-                return sum(map(operator.mul, u, self._quad_g1))
+            ky = sum(map(operator.mul, self._u1_KV, z))
+            r = self.flow.quad.inputs1_unit(self.tau, s, [sum(map(operator.mul, R[j], z))
+                                                          for j in self.flow.quad.mode_index],
+                                            ky)
+            if r is not None:  # R = right·V: the rotation coordinates of y = V z
+                return r[0] * (ky + sum(map(operator.mul, r[1], self._quad_g1)))
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)
             return float(self._block_quad1(s, y)[-1])
         fl = self.flow

@@ -120,13 +120,12 @@ def test_shipped_configs_broad(name):
 
 
 _KNOWN = pytest.mark.xfail(strict=False, reason=(
-    "n = 7, 8: at δ_eff near the top of the quadrature's range (μ < 0) neither form reaches "
-    "the target yet (measured 16× the tolerance for n = 8, 1.1× for n = 7)"))
+    "n = 8 (random μ < 0 design): one state misses the tolerance by 15× (5.1e-12 against "
+    "3.5e-13, κ_x = 10), not yet analysed"))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, pytest.param(7, marks=_KNOWN),
-                               pytest.param(8, marks=_KNOWN)])
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 7, pytest.param(8, marks=_KNOWN)])
 def test_random_chains_and_coordinate_changes(n):
     """Random chains n = 2..8 (random μ, ρ, h) in chain coordinates (μ < 0) and after a
     random unimodular integer change of coordinates (A = T J T⁻¹ exactly, μ > 0). (A

@@ -292,11 +292,11 @@ def test_default_prefix_avoids_reserved_names():
 
 @needs_cc
 @pytest.mark.slow
-@pytest.mark.parametrize("n", [6, pytest.param(8, marks=pytest.mark.xfail(
-    strict=False, reason="measured 2.4× the tolerance at δ_eff ≈ 0.2")),
-    *[pytest.param(k, marks=pytest.mark.xfail(strict=False, reason=(
-        "the quadrature's weights W_1⁻¹e^{(n−σ)A}B cancel for long chains: measured "
-        "relative errors 2e-12..5e-11 (n = 10), 6e-11..5e-10 (n = 12)"))) for k in (10, 12)]])
+@pytest.mark.parametrize("n", [6, 8, *[pytest.param(k, marks=pytest.mark.xfail(
+    strict=False, reason=(
+        "long chains: the direct formula above the switch still loses digits; measured "
+        "5× the tolerance (relative errors up to 9e-13 for n = 10, 2e-11 for n = 12)")))
+    for k in (10, 12)]])
 def test_c_matches_high_precision_reference_long_chains(tmp_path, n):
     """The exported C (double) for μ = −0.1 chains up to n = 12 against the Arb reference
     (tests/hp_reference.py, exact G_d), within the conditioning tolerance

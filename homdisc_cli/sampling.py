@@ -216,7 +216,20 @@ def w1_solve_expB(design, t) -> np.ndarray:
     """W_1⁻¹e^{t_j A}B for the times t (q,) -> (q, n): the integrand rows of the
     quadrature form (t = n − σ_j). Computed in exact rationals and rounded once when A is
     exactly nilpotent (W_1 is ill-conditioned for long chains: a float solve loses
-    cond(W_1)·eps, 4e-8 for n = 12), else by a float solve."""
+    cond(W_1)·eps, 4e-8 for n = 12), else by a float solve.
+
+    Parameters
+    ----------
+    design : Design
+        A single-input design under Assumption 1.
+    t : array_like
+        (q,) times.
+
+    Returns
+    -------
+    ndarray
+        (q, n).
+    """
     t = np.asarray(t, dtype=float).reshape(-1)
     data = getattr(design, "_w1_rational", False)
     if data is False:
@@ -252,7 +265,18 @@ def w1_solve_expB(design, t) -> np.ndarray:
 
 
 def w1_inverse(design) -> np.ndarray | None:
-    """W_1⁻¹ rounded once from exact rationals when A is exactly nilpotent, else None."""
+    """W_1⁻¹ rounded once from exact rationals when A is exactly nilpotent, else None.
+
+    Parameters
+    ----------
+    design : Design
+        A single-input design.
+
+    Returns
+    -------
+    ndarray or None
+        (n, n).
+    """
     data = getattr(design, "_w1_rational", False)
     if data is False:
         data = _rational_chain_data(design.A, design.B)

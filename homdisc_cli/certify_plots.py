@@ -49,9 +49,10 @@ def _hnorm_axis(ax, cert, h: float | None, x0_delta: float | None) -> None:
             return np.where(r > 0, delta_of_hnorm(np.where(r > 0, r, 1.0), mu, hhat, h),
                             np.inf if mu < 0 else 0.0)
 
+    # no set_xscale on the secondary axis: it follows the parent's (log) scale through the
+    # functions, and setting it again drops the reversal of a decreasing map (μ < 0:
+    # larger δ stands for a smaller ‖x‖_d, so ‖x‖_d decreases left to right)
     sec = ax.secondary_xaxis("top", functions=(fwd, inv))
-    if ax.get_xscale() == "log":
-        sec.set_xscale("log")
     sec.set_xlabel(f"‖x‖_d of the states this δ stands for at h = {h:g}", fontsize=8)
     sec.tick_params(labelsize=7)
     if x0_delta is not None and np.isfinite(x0_delta) and x0_delta > 0:
@@ -161,7 +162,7 @@ def theta_figure(cert, title: str | None = None, h: float | None = None,
     _hnorm_axis(ax, cert, h, x0_delta)
     ax.legend(fontsize=7, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     if ks is not None:
-        head = f"consistent: k* = {ks}, worst ‖Θ_k* v‖_d = {cert.margin:.4g} < 1"
+        head = f"consistent: k* = {ks}, worst ‖Θ_k* v‖_d = {cert.kstar_worst:.4g} < 1"
     else:
         head = f"no k* ≤ {cert.k_max} found (some ‖Θ_k v‖_d ≥ 1 for every k)"
     fig.suptitle(

@@ -34,6 +34,7 @@ Corollary 1 is the true closed loop. Both residuals are reported.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -113,6 +114,40 @@ class Design:
         one test used wherever the closed loop is written without the linear part."""
         return float(np.abs(self.K0).max()) <= 1e-13 * (1.0 + float(np.abs(self.K).max()))
 
+    @property
+    def coordinates_condition(self) -> float | None:
+        """Skeel condition ‖|V⁻¹||V|‖_∞ of the eigenvectors V of G_d: 1 in chain coordinates
+        (G_d diagonal). The dilation d(s) = V e^{Λs} V⁻¹ is evaluated in these coordinates,
+        so the rounding of the state enters multiplied by it (a property of the plant's
+        coordinates: after a change of coordinates T it is about cond T). None without a
+        real eigendecomposition."""
+        dil = self.dil
+        if not (dil.eigen_ok and dil.real):
+            return None
+        if dil.diagonal:
+            return 1.0
+        V = np.asarray(dil.V, dtype=float)
+        return float(np.max(np.abs(np.linalg.inv(V)) @ np.abs(V) @ np.ones(self.n)))
+
+    def conditioned_hnorm_range(self, digits: float = 8.0) -> list[float] | None:
+        """[lo, hi]: the ‖x‖_d range where the float state determines ũ_h (and u) to at
+        least ``digits`` digits beyond its own conditioning: eps·cond·e^{(λmax−λmin)|ln r|}
+        ≤ 10^−digits for a non-normal G_d (components along fast eigen-directions are then
+        below the rounding of the slow ones). None = every scale (G_d diagonal: chain
+        coordinates)."""
+        c = self.coordinates_condition
+        if c is None or self.dil.diagonal:
+            return None
+        lam = np.real(np.asarray(self.dil.lam))
+        spread = float(lam.max() - lam.min())
+        budget = math.log(10.0 ** (-digits) / (np.finfo(float).eps * c))
+        if budget <= 0:
+            return [1.0, 1.0]
+        if spread <= 0:
+            return None
+        smax = budget / spread
+        return [math.exp(-smax), math.exp(smax)]
+
     def to_dict(self) -> dict:
         """JSON-ready dict with the keys of gains.json (docs/outputs.md) and diagnostics."""
         out = {
@@ -141,6 +176,9 @@ class Design:
             "cond_X": float(np.linalg.cond(self.X)),
             # the matrix the homogeneous norm works with (balanced for long chains)
             "cond_norm": getattr(self.dil, "cond_norm", None),
+            # how well the float state determines the control (docs/theory.md, section 14)
+            "cond_coordinates": self.coordinates_condition,
+            "hnorm_conditioned_range": self.conditioned_hnorm_range(),
         }
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in out.items()}
 
@@ -169,6 +207,24 @@ def solve_G0_Y0(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, f
     Y0 = sol[n * n :].reshape((m, n), order="F")
     res = np.linalg.norm(A @ G0 - G0 @ A + B @ Y0 - A) + np.linalg.norm(G0 @ B)
     return G0, Y0, float(res / max(1.0, np.linalg.norm(A)))
+
+
+def _snap_integer_G0(A, B, G0, Y0):
+    """G0 rounded to integers when that solves equation (8) exactly in floating point.
+
+    In chain coordinates (and after integer unimodular changes of them) the exact solution
+    of equation (8) is an integer matrix; the least-squares solve returns it with an error
+    of a few ulps, which the dilation d(s) = e^{sG_d} amplifies by |s| (‖x‖_d = e^s, up to
+    ~700): a relative error of ~1e-13 in the consistent control at large or tiny states.
+    Kept only when the residual of (8) is then exactly zero (no structure is invented)."""
+    if np.any(Y0):
+        return G0
+    R = np.round(G0)
+    if float(np.max(np.abs(G0 - R))) > 1e-9 * max(1.0, float(np.max(np.abs(G0)))):
+        return G0
+    if np.any(A @ R - R @ A - A) or np.any(R @ B):
+        return G0
+    return R
 
 
 def lmi_residual(A0, B, Gd, rho, X, Y) -> float:
@@ -413,6 +469,7 @@ def design_controller(
     Y0 = np.where(np.abs(Y0) < chop, 0.0, Y0)
     if c_B != 1.0:
         Y0 = Y0 / c_B
+    G0 = _snap_integer_G0(A, B, G0, Y0)
     eye = np.eye(n)
     G0mI = G0 - eye
     if np.linalg.cond(G0mI) > 1e12:

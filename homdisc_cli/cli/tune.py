@@ -66,12 +66,15 @@ def tune(
         st = b["start"]
         rep.print(
             (f"block {i}: " if len(t["blocks"]) > 1 else "")
-            + f"start (the spec's design): k* = {st['kstar'] or 'none'}, margin {_m(st['margin'])}"
+            + f"start (the spec's design): k* = {st['kstar'] or 'none'}, worst "
+            f"{_m(st.get('worst'))}, margin {_m(st['margin'])}"
             + f"; tuned: mu = {b['mu']:.4g}, rho = {b['rho']:.4g}, k* = {b['kstar'] or 'none'}, "
-            f"margin {_m(b['margin'])}; {b['evaluations']} evaluations, "
-            f"{b['full_checks']} full-grid checks"
+            f"worst {_m(b.get('worst'))}, margin {_m(b['margin'])}; {b['evaluations']} "
+            f"evaluations, {b['full_checks']} full-grid checks"
             + (" (stopped by the budget)" if b["stopped_by_budget"] else "")
         )
+    rep.print("(worst: max ‖Θ_k* v‖_d, below 1 wanted; margin: the normalized margin, "
+              "min (1 − ‖Θ_k* v‖_d)/δ, above 0 wanted)")
     rep.print(f"tune: {t['wall_s']:.1f} s")
     rep.print(cert["verdict"])
     rep.echo(f"wrote {out}/ ({cert['wall_time_s']:.2f} s)")

@@ -113,6 +113,9 @@ def compute_design(spec: Any, allow_large: bool = False, out_dir: str | Path | N
     t0 = time.perf_counter()
     design = design_of(spec)
     gains = {"name": spec.name, **design.to_dict()}
+    tf = gains.get("transform")
+    if isinstance(tf, dict) and tf.get("T") is not None:
+        gains["T"] = tf["T"]  # the contract's name (x = T z); details under `transform`
     # the plant (per block for multi-input, so --gains can check it) and the run metadata
     if spec.is_multi:
         for b, (Ai, Bi) in zip(gains["blocks"], spec.block_arrays(), strict=True):

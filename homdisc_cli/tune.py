@@ -185,13 +185,16 @@ class _Search:
         self.coarse_s = 0.0  # longest coarse + medium evaluation so far
 
     # ---------------------------------------------------------------- evaluation
-    def _check_time(self, ahead: float = 0.0):
+    def _check_time(self, ahead: float = 0.0, global_only: bool = False):
         """Stop when the next piece of work (``ahead`` seconds, measured on the previous
-        ones) would end past the deadline: the budget is a deadline, not a start time."""
+        ones) would end past the deadline: the budget is a deadline, not a start time.
+        ``global_only``: only the whole search's deadline counts (a candidate that passed
+        the coarse and medium grids gets its full check even when the share of the
+        current μ is spent)."""
         now = time.perf_counter() + ahead
         if now > self.deadline:
             raise _Budget
-        if now > self.mu_deadline:
+        if not global_only and now > self.mu_deadline:
             raise _MuBudget
 
     def coarse(self, design: Design, delta_points=None, sphere_points=None):
@@ -243,7 +246,7 @@ class _Search:
                 k = None
         self.coarse_s = max(self.coarse_s, time.perf_counter() - t_eval)
         if d is not None and k is not None:
-            self._check_time(self.full_s)
+            self._check_time(self.full_s, global_only=True)
             cert = self.full(d)
             row["full_check"] = True
             row["certified"] = cert.holds

@@ -77,10 +77,16 @@ class VerifiedReport:
     decided_s: float | None = None  # time until every piece was decided (the proof)
     k_gt1: str = ("not attempted by the proof: the k* > 1 statement rests on the sampled "
                   "grid only")
+    kstar: dict | None = None  # the k > 1 proof (kstar.KstarResult.to_dict()), if run
+
+    @property
+    def kstar_proven(self) -> bool:
+        return bool(self.kstar) and self.kstar.get("verdict") == "proven"
 
     @property
     def proven(self) -> bool:
-        return self.verdict == "proven"
+        """The condition of Theorem 5 is proven: with k* = 1, or with the k of ``kstar``."""
+        return self.verdict == "proven" or self.kstar_proven
 
     def summary(self) -> str:
         """One sentence: what the proof covers (used in the top-level verdict)."""
@@ -96,6 +102,13 @@ class VerifiedReport:
                               for a, b in lst[:4]) + (
                 f" ∪ … ({len(lst)} ranges)" if len(lst) > 4 else "")
 
+        if self.verdict != "proven" and self.kstar_proven:
+            ks = self.kstar
+            b = ks["covered"]["small_delta"]
+            return (f"k* = {ks['k']} proven for every δ ∈ (0, {R:.6g}] and every v on the unit "
+                    f"sphere (‖Θ_{ks['k']}(δ,v)v‖_d < 1: on (0, {b['range'][1]:.4g}] from k = 1 "
+                    f"proven on (0, {b['k1_proven_up_to']:.4g}], on the rest by "
+                    f"{ks['boxes']} boxes; {self.precision} bits, {self.wall_s:.3g} s)")
         if self.proven:
             refined = (self.decided_s is not None
                        and self.wall_s - self.decided_s > 0.05 * max(self.wall_s, 1e-9))
@@ -108,8 +121,18 @@ class VerifiedReport:
             parts.append(f"k* = 1 disproven on {rng(fl)}")
         if op:
             parts.append(f"open on {rng(op)}")
-        return (f"proof covers (0, {R:.6g}]: " + "; ".join(parts)
-                + f"; k* > 1 {self.k_gt1.split(':')[0]}")
+        if self.kstar:
+            ks = self.kstar
+            fr = ks["covered"]["branch_and_bound"].get("measure_fraction") or {}
+            sd = ks["covered"].get("small_delta")
+            tail = (f"; k* = {ks['k']}: {ks['verdict']}"
+                    + (f" (proven on (0, {sd['range'][1]:.4g}] and on {fr.get('proven', 0):.1%}"
+                       f" of [{sd['range'][1]:.4g}, {R:.4g}] × sphere; stopped by "
+                       f"{ks['stopped_by']})" if ks["verdict"] == "open" and sd else "")
+                    + (" with a witness" if ks.get("witness") else ""))
+        else:
+            tail = f"; k* > 1 {self.k_gt1.split(':')[0]}"
+        return (f"proof covers (0, {R:.6g}]: " + "; ".join(parts) + tail)
 
     def to_dict(self) -> dict:
         return {
@@ -131,6 +154,7 @@ class VerifiedReport:
             "budget_exhausted": self.exhausted,
             "decided_s": self.decided_s,
             "k_gt1": self.k_gt1,
+            "kstar": self.kstar,
             "summary": self.summary(),
         }
 
@@ -149,13 +173,19 @@ def verify_design(design, r_float: float, r_star_float: float,
                   time_budget: float = DEFAULTS["time_budget"],
                   max_boxes: int = DEFAULTS["max_boxes"],
                   series_order: int | None = None, refine: float = 0.0,
-                  progress: Callable[[float, float], None] | None = None) -> VerifiedReport:
+                  progress: Callable[[float, float], None] | None = None,
+                  k_max: int = 1, k_grid: int | None = None) -> VerifiedReport:
     """Prove (or disprove) the k* = 1 condition of Theorem 5 on (0, R] for one
     Assumption-1 design (see the package docstring). ``r_float``, ``r_star_float``: the
     float certificate's radius and r* (the proven radius starts from them). The search
     stops as soon as every piece of (0, R] is decided, unless ``refine`` > 0 (then proven
     pieces with a margin below ``refine`` × the float estimate are bisected again while the
-    budget lasts, for a sharper reported margin)."""
+    budget lasts, for a sharper reported margin).
+
+    ``k_max`` > 1: where k = 1 is not proven on all of (0, R], the condition
+    ‖Θ_k(δ,v)v‖_d < 1 is tried for k = 2..k_max (:func:`.kstar.prove_kstar`) with the
+    rest of the time and box budgets; ``k_grid`` (the float certificate's k*) gets the
+    full remaining budget, smaller k only a small share (to find a failure proof)."""
     require_flint()
     from . import arb as ab
     from .cover import FAILED, OPEN, PROVEN, check_cover, prove_k1
@@ -189,6 +219,15 @@ def verify_design(design, r_float: float, r_star_float: float,
         cover = prove_k1(model, rad.R, time_budget=budget, max_boxes=int(max_boxes),
                          refine=refine, progress=progress)
         check_cover(cover)
+        kres = None
+        if not cover.proven and int(k_max) > 1 and model.n >= 2:
+            from .kstar import prove_kstar
+
+            left = max(0, int(max_boxes) - cover.boxes)
+            kres = prove_kstar(model, rad.R, cover, int(k_max), left,
+                               deadline=time.time() + max(0.0, time_budget
+                                                          - (time.perf_counter() - t0)),
+                               k_grid=k_grid)
     wall = time.perf_counter() - t0
     covered = {
         "R": rad.R,
@@ -253,10 +292,14 @@ def verify_design(design, r_float: float, r_star_float: float,
                          f"; k* = 1 disproven on [{fi[0]:.6g}, {fi[1]:.6g}] (covered.failed)")
                         if fi else "")
                      + "; nothing is proven for k* > 1")
+        if kres is not None:
+            statement = statement.replace("; nothing is proven for k* > 1", "")
+            statement += "; " + kres.statement()
     return VerifiedReport(
         METHOD, statement, verdict, covered, cover.boxes, int(precision), cover.margin,
         wall, rad.to_dict(), model.identities, model.Gd_source, model.Gd_deviation,
         failure, cover.proven, cover.exhausted,
         pieces=[(p.lo, p.hi, p.status) for p in cover.pieces],
         decided_s=None if cover.decided_s is None else cover.decided_s + (wall - cover.wall_s),
+        kstar=None if kres is None else kres.to_dict(),
     )

@@ -46,7 +46,8 @@ def attach_verified(run, designs: list, options: dict[str, Any], progress=None) 
                             time_budget=float(options["time_budget"]) / nb,
                             max_boxes=int(options["max_boxes"]),
                             refine=REFINE_FACTOR if options.get("refine_margin") else 0.0,
-                            progress=cb)
+                            progress=cb, k_max=int(getattr(cert, "k_max", 1) or 1),
+                            k_grid=getattr(cert, "kstar", None))
         reports.append(rep)
     c = run.certificate
     if nb == 1:
@@ -79,4 +80,5 @@ def combined(reports: list[VerifiedReport]) -> dict:
         "margin": min((r.margin for r in reports if r.margin is not None), default=None),
         "wall_s": sum(r.wall_s for r in reports),
         "verdict": "proven" if all(r.proven for r in reports) else "not proven",
+        "kstar": [r.kstar for r in reports],
     }

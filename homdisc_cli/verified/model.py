@@ -116,6 +116,7 @@ class ArbModel:
     def _setup_bounds(self):
         n = self.n
         """β: G_dᵀP + PG_d ⪰ 2βP (so ‖d(s)‖_P ≤ e^{βs} for s ≤ 0, the monotone dilation);
+        β̄: G_dᵀP + PG_d ⪯ 2β̄P;
         a ≥ ‖Ã‖_P; ε: ÃᵀP + PÃ ⪯ 2εP (‖e^{Ãt}‖_P ≤ e^{εt}, t ≥ 0). All proven."""
         P, Gd, At = self.P, self.Gd, self.At
         Pm = ab.mid(P)
@@ -133,6 +134,15 @@ class ArbModel:
             b = arb(b_est * f)
             if b_est > 0 and ab.is_pd(Sg - P * (2 * b)):
                 self.beta = b
+                break
+        # β̄: PG_d + G_dᵀP ⪯ 2β̄P (with β: d/dt ln‖d(t)z‖_P ∈ [β, β̄], the homogeneous
+        # norm of a ball vector, kstar.log_dnorm)
+        b_up = 0.5 * float(rel_eigs(Sg)[-1])
+        self.beta_up = None
+        for add in (1e-12, 1e-9, 1e-6, 1e-3):
+            b = arb(b_up * (1 + add) + add)
+            if ab.is_pd(P * (2 * b) - Sg):
+                self.beta_up = b
                 break
         Sa = At.transpose() * P + P * At
         e_est = 0.5 * float(rel_eigs(Sa)[-1])

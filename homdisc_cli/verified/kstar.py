@@ -1,0 +1,879 @@
+"""The condition of Theorem 5 with k* ≥ 1 proven by ball arithmetic (no I/O).
+
+    ‖Θ_k(δ, v)v‖_d < 1 for all δ ∈ (0, R] and all v with ‖v‖_d = ‖v‖_P = 1,
+
+where Θ_k v is the k-step consistent closed loop y_{i+1} = M_{δĥ}(‖y_i‖_d) y_i, y_0 = v.
+
+**One step on the unit sphere.** By homogeneity M_h(r) = d(ln r) M_{h r^μ}(1) d(−ln r),
+so a step from y with ‖y‖_d = r is the step of the unit vector u = d(−ln r)y with the
+effective δ' = δ r^μ: ‖y_{i+1}‖_d = r_i ‖M_{δ_iĥ}(1)u_i‖_d, δ_i = δ r_i^μ. The k-step
+map is k applications of the one-step map u ↦ M_{δ'ĥ}(1)u with a changing δ'
+(:func:`theta_log`), each enclosed with :class:`~homdisc_cli.verified.model.ArbModel`
+(the scaled series form E = hG(h) for δ' ≤ δ_s, the direct form above).
+
+**The homogeneous norm of a ball vector** (:func:`log_dnorm`). With
+βP ⪯ (PG_d + G_dᵀP)/2 ⪯ β̄P (both proven, β > 0), φ(t) = ln‖d(t)z‖_P has
+φ'(t) ∈ [β, β̄], so ln‖z‖_d = ln‖z‖_P/θ for some θ ∈ [β, β̄]. With a float estimate
+s_m of ln‖y‖_d and z = d(−s_m)y (‖z‖_P ≈ 1):
+ln‖y‖_d ∈ s_m + ln‖z‖_P · hull(1/β̄, 1/β) — tight, no iteration.
+
+**The small-δ end** (:func:`small_delta_end`). Where k = 1 is proven on (0, δ₀] (from
+:func:`~homdisc_cli.verified.cover.prove_k1`), every step from the unit sphere with
+δ' ≤ δ₀ strictly decreases the norm. μ > 0: δ' = δ r^μ only shrinks as r < 1 shrinks,
+so every k holds on (0, δ₀]. μ < 0: δ' grows as r shrinks; with a proven lower bound
+c ∈ (0, 1) of the one-step ratio ‖M_{δ'ĥ}(1)u‖_d over δ' ∈ (0, δ₀] and the unit sphere,
+by induction r_i ≥ c^i and δ_i ≤ δ c^{−|μ| i} ≤ δ₀ for i ≤ k − 1 when
+δ ≤ δ₁ = δ₀ c^{|μ|(k−1)}: all k steps decrease, so ‖Θ_k v‖_d < 1 on (0, δ₁].
+
+**Branch and bound** (:func:`prove_kstar`) over [δ₁, R] × (the unit sphere as the image
+of the 2n faces of the cube [−1, 1]ⁿ under x ↦ Tx/‖Tx‖_P, T a fixed invertible matrix of
+exact doubles): boxes are evaluated widest first and bisected while undecided. A box is
+*proven* (upper bound of ln‖Θ_k v‖_d < 0), *disproven* (lower bound ≥ 0: every (δ, v)
+of the box has ‖Θ_k v‖_d ≥ 1, a failure proof for this k) or *open*. Every split is
+recorded and :func:`check_boxes` replays them: the final boxes tile the domain exactly.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+from flint import arb, arb_mat
+
+from . import arb as ab
+
+PROVEN, DISPROVEN, OPEN = "proven", "disproven", "open"
+
+
+# ------------------------------------------------------------------ enclosures
+class Frame:
+    """The coordinates ŷ = T⁻¹y in which the enclosures are computed: T (exact doubles,
+    :func:`sphere_T`) ≈ P^{−1/2}, so P̂ = TᵀPT ≈ I and the ball vectors of the recursion
+    are not inflated by the conditioning of P. Every object is the exact one transformed
+    (T⁻¹ enclosed), so the enclosures are of the same exact quantities."""
+
+    def __init__(self, model):
+        self.model = model
+        self.n = model.n
+        self.T = sphere_T(model)
+        self.Tinv = self.T.inv()
+        self.P = ab.sym(self.T.transpose() * model.P * self.T)
+        Sg = model.Gd.transpose() * model.P + model.P * model.Gd
+        self.Sg = ab.sym(self.T.transpose() * Sg * self.T)  # T̂ᵀ(PG_d + G_dᵀP)T
+        self.I = model.I
+
+    def dil(self, s: arb) -> arb_mat:
+        """T⁻¹ d(s) T."""
+        return self.Tinv * self.model.dil(s) * self.T
+
+    def E(self, dlo: float, dhi: float) -> arb_mat | None:
+        E = E_enclosure(self.model, dlo, dhi)
+        if E is None or not ab.finite(E):
+            return None
+        return self.Tinv * E * self.T
+
+
+def _mid_vec(y: arb_mat) -> arb_mat:
+    return arb_mat([[arb(y[i, 0].mid())] for i in range(y.nrows())])
+
+
+def log_dnorm(frame: Frame, y: arb_mat) -> arb | None:
+    """A ball containing ln‖Ty‖_d for every vector y in the ball vector ``y`` (n × 1, frame
+    coordinates), or None (the ball contains 0, or β, β̄ are not proven)."""
+    model = frame.model
+    beta, beta_up = model.beta, getattr(model, "beta_up", None)
+    if beta is None or beta_up is None or not beta > 0:
+        return None
+    P, Sg = frame.P, frame.Sg
+    # estimate s_m of ln‖mid y‖_d: Newton on φ(s) = ½ ln(zᵀP̂z), z = T⁻¹d(−s)T·y,
+    # φ'(s) = −zᵀŜ_gz/(2zᵀP̂z), on midpoints in Arb (deterministic, full precision);
+    # then the rigorous enclosure around it
+    ym = _mid_vec(y)
+    q0 = (ym.transpose() * P * ym)[0, 0]
+    if not q0 > 0:
+        return None
+    g = ((beta + beta_up) / 2)
+    s = arb(((q0.log() * arb(0.5)) / g).mid())
+    for _ in range(40):
+        z = _mid_vec(frame.dil(-s) * ym)
+        zt = z.transpose()
+        qz = (zt * P * z)[0, 0]
+        dz = (zt * Sg * z)[0, 0]
+        if not (qz > 0 and dz > 0 and qz.is_finite() and dz.is_finite()):
+            break
+        step = arb(((qz.log() * qz) / dz).mid())
+        s = s + step
+        st = abs(float(step))
+        if st == 0 or st < 2.0 ** (-100) * max(1.0, abs(float(s))):
+            break
+    if not s.is_finite():
+        return None
+    z = frame.dil(-s) * y
+    q = (z.transpose() * P * z)[0, 0]
+    if not q > 0:
+        return None
+    lnp = q.log() * arb(0.5)
+    inv = (arb(1) / beta_up).union(arb(1) / beta)
+    return s + lnp * inv
+
+
+def E_enclosure(model, dlo: float, dhi: float) -> arb_mat | None:
+    """E(δ') = M_{δ'ĥ}(1) − I for every δ' ∈ [dlo, dhi] (dlo > 0): the scaled series form
+    below δ_s, the direct form above (ArbModel)."""
+    if not (dlo > 0 and dhi >= dlo and math.isfinite(dhi)):
+        return None
+    if model.series is not None and dhi <= model.series_delta:
+        return model.E_series(dlo, dhi)
+    if model.series is not None and dlo < model.series_delta:
+        a = model.E_series(dlo, model.series_delta)
+        b = model.E_direct(model.series_delta, dhi)
+        if a is None or b is None:
+            return None
+        return _hull_mat(a, b)
+    return model.E_direct(dlo, dhi)
+
+
+def _hull_mat(a: arb_mat, b: arb_mat) -> arb_mat:
+    out = arb_mat(a.nrows(), a.ncols())
+    for i in range(a.nrows()):
+        for j in range(a.ncols()):
+            out[i, j] = a[i, j].union(b[i, j])
+    return out
+
+
+def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[arb] | None:
+    """Balls containing ln‖Θ_i(δ, v)v‖_d, i = 1..k, for every δ ∈ [dlo, dhi] and every
+    unit vector v = Tû with û in the ball ``u`` (frame coordinates; the unit-sphere
+    recursion of the module docstring), or None where an enclosure fails (undecided)."""
+    model = frame.model
+    delta = ab.interval(dlo, dhi)
+    logr = arb(0)
+    out = []
+    for _ in range(k):
+        dl = delta * (model.mu * logr).exp()  # δ_i = δ r_i^μ
+        lo, hi = ab.lower(dl), ab.upper(dl)
+        if not lo > 0:
+            return None
+        E = frame.E(lo, hi)
+        if E is None:
+            return None
+        w = u + E * u
+        ls = log_dnorm(frame, w)
+        if ls is None or not ls.is_finite():
+            return None
+        logr = logr + ls
+        out.append(logr)
+        u = frame.dil(-ls) * w
+    return out
+
+
+# ------------------------------------------------------------------ mean-value form
+def E_dE_direct(model, lo: float, hi: float) -> tuple[arb_mat, arb_mat] | None:
+    """Enclosures of E(δ) and of its derivative E'(δ) = dE/dδ for every δ ∈ [lo, hi]
+    (lo > 0), direct form E = (A_h − I) + B_h e_nᵀW_h⁻¹(Q_{nh}(1) − A_hⁿ), h = δĥ:
+    dA_h/dδ = ĥAA_h, dB_h/dδ = ĥA_hB, dW_h⁻¹ = −W_h⁻¹ dW_h W_h⁻¹,
+    dQ/dδ = ŝ'(δ)(QÃ − ρG_dQ) with ŝ' = sgn/(ρμ(1 + sgn·δ)) (Q = d(−ρŝ)e^{Ãŝ} of
+    Corollary 1; μ < 0 and δ ≥ 1: Q = 0, dQ = 0). None where Q is not smooth on the
+    interval (μ < 0 and 1 ∈ [lo, hi]) or an enclosure fails."""
+    n = model.n
+    if not lo > 0:
+        return None
+    if model.sgn < 0 and lo < 1.0 <= hi:
+        return None
+    delta = ab.interval(lo, hi)
+    hh = model.hhat
+    h = delta * hh
+    Ah_m_I, Ah, Bh, _ = model.zoh(h)
+    dAh = model.A * Ah * hh
+    dBh = Ah * model.B * hh
+    cols, dcols = [Bh], [dBh]
+    for _ in range(n - 1):
+        c, dc = cols[-1], dcols[-1]
+        cols.append(Ah * c)
+        dcols.append(dAh * c + Ah * dc)
+    Wh = arb_mat([[cols[j][i, 0] for j in range(n)] for i in range(n)])
+    dWh = arb_mat([[dcols[j][i, 0] for j in range(n)] for i in range(n)])
+    try:
+        Winv = Wh.inv()
+    except (ZeroDivisionError, ValueError):
+        return None
+    dWinv = -(Winv * dWh * Winv)
+    wn = arb_mat([[Winv[n - 1, j] for j in range(n)]])
+    dwn = arb_mat([[dWinv[n - 1, j] for j in range(n)]])
+    Ahn = model.Apow_h(Ah)
+    dAhn = model.A * Ahn * (hh * n)
+    if model.sgn < 0 and lo >= 1.0:
+        Q = ab.zeros(n, n)
+        dQ = ab.zeros(n, n)
+    else:
+        sg = arb(model.sgn)
+        base = arb(1) + sg * delta
+        sh = base.log() / (model.rho * model.mu)
+        Q = model.dil(-model.rho * sh) * (model.At * sh).exp()
+        dsh = sg / (model.rho * model.mu * base)
+        dQ = (Q * model.At - model.Gd * Q * model.rho) * dsh
+    R = Q - Ahn
+    E = Ah_m_I + Bh * (wn * R)
+    dE = dAh + dBh * (wn * R) + Bh * (dwn * R) + Bh * (wn * (dQ - dAhn))
+    if not (ab.finite(E) and ab.finite(dE)):
+        return None
+    return E, dE
+
+
+def _cauchy(a: list, b: list, N: int) -> list:
+    """Product of truncated matrix power series (coefficient lists of arb_mat)."""
+    out = []
+    for j in range(N + 1):
+        acc = None
+        for i in range(j + 1):
+            if i < len(a) and j - i < len(b):
+                t = a[i] * b[j - i]
+                acc = t if acc is None else acc + t
+        out.append(acc)
+    return out
+
+
+def _scal(sc: list, M: arb_mat) -> list:
+    return [M * c for c in sc]
+
+
+def _sseries(x, N: int) -> list:
+    """Coefficients 0..N of an arb_series (zeros past its length)."""
+    cs = list(x.coeffs())
+    return [cs[j] if j < len(cs) else arb(0) for j in range(N + 1)]
+
+
+def taylor_E(model, base: arb, N: int) -> list | None:
+    """Taylor coefficients C_0..C_N (arb_mat) of E(base + t) = M_{(base+t)ĥ}(1) − I in t,
+    direct form, for every point of the ball ``base`` (so C_N over an interval gives the
+    Lagrange remainder). None where Q is not smooth on the ball (μ < 0, 1 in it) or G_d is
+    not diagonal."""
+    from flint import arb_series, ctx
+
+    n = model.n
+    if not model.gd_diag or not base > 0:
+        return None
+    if model.sgn < 0 and not (base < 1 or base > 1):
+        return None
+    old = ctx.cap
+    ctx.cap = N + 1
+    try:
+        hh = model.hhat
+        hs = arb_series([base * hh, hh])  # h(t)
+        # A_h, B_h (finite sums: A^n = 0)
+        hp = [arb_series([arb(1)])]
+        for _ in range(n):
+            hp.append(hp[-1] * hs)
+        fact = [math.factorial(j) for j in range(n + 2)]
+        Ah = [model.I * arb(0) for _ in range(N + 1)]
+        Bh = [arb_mat(n, 1) for _ in range(N + 1)]
+        for j in range(n):
+            cA = _sseries(hp[j], N)
+            cB = _sseries(hp[j + 1], N)
+            AjB = model.Apow[j] * model.B
+            for m in range(N + 1):
+                Ah[m] = Ah[m] + model.Apow[j] * (cA[m] / fact[j])
+                Bh[m] = Bh[m] + AjB * (cB[m] / fact[j + 1])
+        AhmI = [Ah[0] - model.I] + Ah[1:]
+        cols = [Bh]
+        for _ in range(n - 1):
+            cols.append(_cauchy(Ah, cols[-1], N))
+        W = [arb_mat([[cols[j][m][i, 0] for j in range(n)] for i in range(n)])
+             for m in range(N + 1)]
+        try:
+            V0 = W[0].inv()
+        except (ZeroDivisionError, ValueError):
+            return None
+        V = [V0]
+        for m in range(1, N + 1):
+            acc = W[1] * V[m - 1]
+            for i in range(2, m + 1):
+                acc = acc + W[i] * V[m - i]
+            V.append(-(V0 * acc))
+        wn = [arb_mat([[Vm[n - 1, j] for j in range(n)]]) for Vm in V]
+        Ahn = [model.I] + [model.I * arb(0) for _ in range(N)]
+        for _ in range(n):
+            Ahn = _cauchy(Ahn, Ah, N)
+        if model.sgn < 0 and base > 1:
+            Q = [model.I * arb(0) for _ in range(N + 1)]
+        else:
+            sg = arb(model.sgn)
+            sh = (arb_series([arb(1) + sg * base, sg])).log() / (model.rho * model.mu)
+            s0 = sh.coeffs()[0]
+            sig = sh - arb_series([s0])
+            # d(−ρŝ): diagonal exp of scalar series
+            Dm = [arb_mat(n, n) for _ in range(N + 1)]
+            for i in range(n):
+                e = _sseries((sh * (-model.rho * model.gd_eigs[i])).exp(), N)
+                for m in range(N + 1):
+                    Dm[m][i, i] = e[m]
+            # e^{Ãŝ} = e^{Ãŝ0} Σ_j Ã^j σ^j / j!  (σ = ŝ − ŝ0 = O(t))
+            s0m = arb(s0.mid())  # e^{Ãs0} = e^{Ãs0m} e^{Ã(s0 − s0m)}: no wrapping of a wide exp
+            X0 = (model.At * s0m).exp() * (model.At * (s0 - s0m)).exp()
+            Ex = [model.I * arb(0) for _ in range(N + 1)]
+            Aj = model.I
+            sp = arb_series([arb(1)])
+            for j in range(N + 1):
+                cs = _sseries(sp, N)
+                for m in range(N + 1):
+                    Ex[m] = Ex[m] + Aj * (cs[m] / math.factorial(j))
+                Aj = Aj * model.At
+                sp = sp * sig
+            Ex = [X0 * c for c in Ex]
+            Q = _cauchy(Dm, Ex, N)
+        Rm = [Q[m] - Ahn[m] for m in range(N + 1)]
+        E = _cauchy(Bh, _cauchy(wn, Rm, N), N)
+        E = [AhmI[m] + E[m] for m in range(N + 1)]
+    finally:
+        ctx.cap = old
+    if not all(ab.finite(c) for c in E):
+        return None
+    return E
+
+
+def E_dE_taylor(model, dl: arb, N: int = 4):
+    """Enclosures of E(δ) and E'(δ) for every δ in the ball ``dl`` from Taylor's theorem
+    with the Lagrange remainder: E(c + t) = Σ_{j<N} C_j(c)t^j + C_N(ξ)t^N,
+    E'(c + t) = Σ_{1≤j<N} jC_j(c)t^{j−1} + NC_N(ξ)t^{N−1} (c the midpoint, C_N(ξ)
+    enclosed by the coefficients over the whole ball). None if an enclosure fails."""
+    c = arb(dl.mid())
+    Cc = taylor_E(model, c, N)
+    if Cc is None:
+        return None
+    if dl.rad() > 0:
+        Ci = taylor_E(model, dl, N)
+        if Ci is None:
+            return None
+        t = dl - c
+    else:
+        Ci, t = Cc, arb(0)
+    E = Ci[N]
+    for j in range(N - 1, -1, -1):
+        E = E * t + Cc[j]
+    dE = Ci[N] * N
+    for j in range(N - 1, 0, -1):
+        dE = dE * t + Cc[j] * j
+    return E, dE
+
+
+def _isect(a: arb_mat, b: arb_mat) -> arb_mat:
+    out = arb_mat(a.nrows(), a.ncols())
+    for i in range(a.nrows()):
+        for j in range(a.ncols()):
+            out[i, j] = a[i, j].intersection(b[i, j])
+    return out
+
+
+def _trajectory(frame: Frame, delta: arb, x: arb_mat, Dx: arb_mat | None, k: int,
+                center=None, spread: arb_mat | None = None):
+    """The k-step recursion in frame coordinates from û = x/‖x‖_P̂ and δ, with forward
+    derivatives with respect to the p box parameters when ``Dx`` (n × p, dx/dparam; δ is
+    parameter 0) is given. With ``center`` (the thin trajectory at the box centre, a list
+    of (δ_i, û_i, ln r_i) from a call without derivatives) and ``spread`` (p × 1, the
+    balls [−r_j, r_j] of the box half-widths), every value is intersected with its
+    mean-value form value(centre) + D·spread (both enclose the same exact value).
+    Returns the list of (δ_i, û_i, ln r_{i+1}) per step, or None."""
+    model = frame.model
+    q = (x.transpose() * frame.P * x)[0, 0]
+    if not q > 0:
+        return None
+    rq = arb(1) / q.sqrt()
+    u = x * rq
+    jets = Dx is not None
+    if jets:
+        p = Dx.ncols()
+        Dq = (x.transpose() * frame.P * Dx) * arb(2)  # 1 × p
+        Du = Dx * rq - x * (Dq * (rq * rq * rq * arb(0.5)))
+        Dd = arb_mat(1, p)
+        Dd[0, 0] = arb(1)
+        Dl = arb_mat(1, p)
+        Ghat = frame.Tinv * model.Gd * frame.T
+    logr = arb(0)
+    out = []
+    for i in range(k):
+        dl = delta * (model.mu * logr).exp()
+        if jets:
+            Ddl = Dd * (model.mu * logr).exp() + Dl * (dl * model.mu)
+            if center is not None:
+                dl = dl.intersection(center[i][0] + (Ddl * spread)[0, 0])
+        lo, hi = ab.lower(dl), ab.upper(dl)
+        if not lo > 0:
+            return None
+        ed = E_dE_taylor(model, dl)
+        if ed is None:
+            if jets:
+                return None
+            E = frame.E(lo, hi)
+            if E is None:
+                return None
+        else:
+            E = frame.Tinv * ed[0] * frame.T
+            dE = frame.Tinv * ed[1] * frame.T
+        w = u + E * u
+        if jets:
+            Dw = Du + E * Du + (dE * u) * Ddl
+            if center is not None:
+                w = _isect(w, center[i][3] + Dw * spread)
+        ls = log_dnorm(frame, w)
+        if ls is None or not ls.is_finite():
+            return None
+        dmin = frame.dil(-ls)
+        un = dmin * w
+        if jets:
+            z = un
+            den = (z.transpose() * frame.Sg * z)[0, 0]
+            if not den > 0:
+                return None
+            Dls = (z.transpose() * frame.P * dmin * Dw) * (arb(2) / den)
+            if center is not None:
+                ls = ls.intersection(center[i][4] + (Dls * spread)[0, 0])
+            Du = dmin * Dw - Ghat * un * Dls
+            if center is not None:
+                un = _isect(un, center[i][1] + Du * spread)
+            Dl = Dl + Dls
+        logr = logr + ls
+        if jets and center is not None:
+            logr = logr.intersection(center[i][2] + (Dl * spread)[0, 0])
+        out.append((dl, un, logr, w, ls))
+        u = un
+    return out
+
+
+# ------------------------------------------------------------------ sphere faces
+def sphere_T(model) -> arb_mat:
+    """The fixed matrix T of the sphere parameterization x ↦ Tx/‖Tx‖_P: model.T ≈ P^{−1/2}
+    rounded to multiples of 2⁻²⁰ of its largest entry (so that the boxes, hence the
+    verdict, do not depend on the last bits of a machine's eigensolver)."""
+    Tm = ab.mid(model.T)
+    s = 2.0 ** (math.floor(math.log2(float(np.abs(Tm).max()))) - 20)
+    Tq = np.round(Tm / s) * s
+    if abs(np.linalg.det(Tq)) < 1e-8 * float(np.abs(Tq).max()) ** model.n:
+        raise ValueError("sphere parameterization: T is singular")
+    return ab.mat(Tq)
+
+
+def face_vector(frame: Frame, face: int, box: list[tuple[float, float]]) -> arb_mat | None:
+    """The ball (frame coordinates) of the unit vectors v = Tx/‖Tx‖_P, i.e.
+    x/‖x‖_P̂, for x on the face ``face`` (coordinate face // 2 fixed at ±1) with the other
+    coordinates in ``box``."""
+    n = frame.n
+    j, sgn = face // 2, (1.0 if face % 2 == 0 else -1.0)
+    xs = []
+    it = iter(box)
+    for i in range(n):
+        xs.append(arb(sgn) if i == j else ab.interval(*next(it)))
+    x = arb_mat([[c] for c in xs])
+    q = (x.transpose() * frame.P * x)[0, 0]
+    if not q > 0:
+        return None
+    return x * (arb(1) / q.sqrt())
+
+
+# ------------------------------------------------------------------ small-δ end
+def one_step_ratio_lower(model, d0: float, pieces: int = 64) -> float | None:
+    """A proven c ∈ (0, 1] with ‖M_{δ'ĥ}(1)u‖_d ≥ c for every δ' ∈ (0, d0] and every u
+    with ‖u‖_P = 1. On a piece [a, b] of [0, d0]: MᵀPM = P − δ'ĥD(δ') (scaled form,
+    ArbModel.D_series) and ΛP − D ⪰ 0 proven give MᵀPM ⪰ (1 − bĥΛ)P, so
+    ‖Mu‖_P ≥ c_P = √(1 − bĥΛ); above the series range MᵀPM − c_P²P ⪰ 0 is proven from the
+    direct form of Δ. Then ln‖w‖_d ≥ ln‖w‖_P / β for ‖w‖_P ≤ 1 (module docstring)."""
+    if model.beta is None or not model.beta > 0 or model.beta_up is None:
+        return None
+    worst = 1.0
+    edges = [float(x) for x in np.linspace(0.0, float(d0), pieces + 1)]
+    edges[-1] = float(d0)
+    # in the congruence coordinates T ≈ P^{−1/2} of ArbModel (TᵀDT, P̂ = TᵀPT ≈ I):
+    # ΛP̂ − TᵀDT ⪰ 0 ⟺ ΛP − D ⪰ 0, and likewise for MᵀPM − c²P
+    pre = bool(model.precond)
+    P = model.Phat if pre else model.P
+    Pm = ab.mid(P)
+    hh = model.hhat
+    for a, b in zip(edges, edges[1:], strict=False):
+        if model.series is not None and b <= model.series_delta:
+            D = model.D_series(a, b, precond=pre)
+            if D is None or not ab.finite(D):
+                return None
+            m = ab.mid(D)
+            lam = float(np.max(np.linalg.eigvals(np.linalg.solve(Pm, 0.5 * (m + m.T))).real))
+            Lam = None
+            for f in (1.001, 1.01, 1.1, 1.5, 3.0):
+                if ab.is_pd(P * arb(max(lam, 0.0) * f + 1e-12) - D):
+                    Lam = arb(max(lam, 0.0) * f + 1e-12)
+                    break
+            if Lam is None:
+                return None
+            c2 = arb(1) - arb(b) * hh * Lam
+            if not c2 > 0:
+                return None
+            worst = min(worst, ab.lower(c2))
+        else:
+            S0 = model.Delta_direct(a, b, precond=pre) if a > 0 else None
+            if S0 is None or not ab.finite(S0):
+                return None
+            S = P - S0  # TᵀMᵀPMT
+            m = ab.mid(S)
+            lam = float(np.min(np.linalg.eigvals(np.linalg.solve(Pm, 0.5 * (m + m.T))).real))
+            ok = None
+            for f in (0.999, 0.99, 0.9, 0.5, 0.1):
+                c2 = min(lam * f, 1.0)
+                if c2 > 0 and ab.is_pd(S - P * arb(c2)):
+                    ok = c2
+                    break
+            if ok is None:
+                return None
+            worst = min(worst, ok)
+    # ‖w‖_P ≥ √worst; ln‖w‖_d ≥ min(ln‖w‖_P/β, ln‖w‖_P/β̄) (≤ 0 when ‖w‖_P ≤ 1)
+    lnp = arb(worst).log() * arb(0.5)
+    lower = min(ab.lower(lnp / model.beta), ab.lower(lnp / model.beta_up), 0.0)
+    return ab.lower(arb(lower).exp())
+
+
+def small_delta_end(model, d0: float, k: int, c: float | None) -> float | None:
+    """δ₁ with ‖Θ_k v‖_d < 1 proven on (0, δ₁] from k = 1 proven on (0, d0] (module
+    docstring); None if nothing follows (μ < 0 and no proven c)."""
+    if d0 <= 0:
+        return None
+    if model.mu_f > 0 or k == 1:
+        return float(d0)
+    if c is None or not c > 0:
+        return None
+    d1 = arb(d0) * (arb(c).log() * abs(model.mu) * (k - 1)).exp()
+    return ab.lower(d1)
+
+
+# ------------------------------------------------------------------ branch and bound
+@dataclass
+class Box:
+    face: int
+    d: tuple[float, float]
+    x: tuple[tuple[float, float], ...]
+
+    def key(self):
+        return (self.face, self.d, self.x)
+
+    def widths(self, dspan: float) -> list[float]:
+        # δ measured relative to the δ-range, the face coordinates relative to [−1, 1]
+        return [(self.d[1] - self.d[0]) / dspan * 2.0] + [b - a for a, b in self.x]
+
+    def halves(self, dim: int) -> tuple[Box, Box]:
+        if dim == 0:
+            a, b = self.d
+            m = 0.5 * (a + b)
+            return Box(self.face, (a, m), self.x), Box(self.face, (m, b), self.x)
+        a, b = self.x[dim - 1]
+        m = 0.5 * (a + b)
+        xl, xr = list(self.x), list(self.x)
+        xl[dim - 1], xr[dim - 1] = (a, m), (m, b)
+        return Box(self.face, self.d, tuple(xl)), Box(self.face, self.d, tuple(xr))
+
+    def volume(self) -> Fraction:
+        v = Fraction(self.d[1]) - Fraction(self.d[0])
+        for a, b in self.x:
+            v *= Fraction(b) - Fraction(a)
+        return v
+
+
+@dataclass
+class KstarResult:
+    k: int
+    verdict: str  # proven | disproven | open
+    delta0: float | None  # k = 1 proven on (0, delta0]
+    delta1: float | None  # small-δ lemma gives k on (0, delta1]
+    c: float | None  # proven lower bound of the one-step ratio (μ < 0)
+    R: float
+    boxes: int
+    counts: dict
+    measure: dict  # fraction of [δ1, R] × faces: proven / disproven / open
+    margin: float | None  # proven min (1 − ‖Θ_k v‖_d)/δ over the proven boxes
+    worst_upper: float | None  # proven max ‖Θ_k v‖_d over the proven boxes
+    stopped_by: str | None  # None (decided) | "boxes" | "time"
+    witness: dict | None
+    wall_s: float
+    tried: list = field(default_factory=list)  # per k: (k, verdict, boxes)
+
+    def statement(self) -> str:
+        """What this k > 1 proof establishes, in one sentence."""
+        k = self.k
+        if self.verdict == PROVEN:
+            head = (f"for all δ ∈ (0, {self.R:.17g}] and all v with ‖v‖_P = 1: "
+                    f"‖Θ_{k}(δ,v)v‖_d < 1 proven, so the condition of Theorem 5 holds with "
+                    f"k* = {k} (on (0, {self.delta1:.6g}] from k = 1 proven on "
+                    f"(0, {self.delta0:.6g}]")
+            if self.c is not None:
+                head += f" and the proven one-step ratio ≥ {self.c:.6g}"
+            head += f"; on [{self.delta1:.6g}, {self.R:.6g}] by {self.counts.get(PROVEN, 0)} "
+            head += "proven boxes of δ × sphere"
+            if self.worst_upper is not None:
+                head += f", max ‖Θ_{k} v‖_d ≤ {self.worst_upper:.6g} there"
+            return head + ")"
+        done = "; ".join(f"k = {t['k']} {t['verdict']}" for t in self.tried)
+        if self.verdict == DISPROVEN:
+            return (f"k > 1 tried: {done}; ‖Θ_{k}(δ,v)v‖_d ≥ 1 proven on a box (witness), so "
+                    f"k = {k} is not a valid k*; no k ≤ the largest tried is proven")
+        part = ""
+        if self.delta1 is not None:
+            part = (f"; for k = {k}: proven on (0, {self.delta1:.6g}] (small-δ argument) "
+                    f"and on {self.measure.get(PROVEN, 0):.1%} of [{self.delta1:.6g}, "
+                    f"{self.R:.6g}] × sphere; the rest open (stopped by {self.stopped_by})")
+        return f"k > 1 tried: {done}{part}; nothing is proven for all of (0, R] with k > 1"
+
+    def to_dict(self) -> dict:
+        cov = {
+            "R": self.R,
+            "small_delta": None if self.delta1 is None else {
+                "range": [0.0, self.delta1],
+                "k1_proven_up_to": self.delta0,
+                "one_step_ratio_lower": self.c,
+                "argument": ("k = 1 proven on (0, δ₀]; μ > 0: δ' = δr^μ shrinks with the "
+                             "norm; μ < 0: all k steps stay in (0, δ₀] for "
+                             "δ ≤ δ₀ c^{|μ|(k−1)}"),
+            },
+            "branch_and_bound": {
+                "delta_range": [self.delta1, self.R] if self.delta1 is not None else None,
+                "sphere": "image of the 2n faces of [−1, 1]^n under x ↦ Tx/‖Tx‖_P",
+                "boxes_final": self.counts,
+                "measure_fraction": self.measure,
+            },
+        }
+        return {"k": self.k, "verdict": self.verdict, "covered": cov, "margin": self.margin,
+                "margin_meaning": ("proven lower bound of (1 − ‖Θ_k(δ,v)v‖_d)/δ over "
+                                   "δ ∈ [δ₁, R] and every v (the branch-and-bound part)"),
+                "worst_upper": self.worst_upper, "boxes": self.boxes,
+                "stopped_by": self.stopped_by, "witness": self.witness,
+                "wall_s": self.wall_s, "tried": self.tried,
+                "statement": self.statement()}
+
+
+def _initial_boxes(n: int, d1: float, R: float, nd: int) -> list[Box]:
+    dedges = [float(x) for x in np.geomspace(d1, R, nd + 1)]
+    dedges[0], dedges[-1] = d1, R
+    out = []
+    for face in range(2 * n):
+        for a, b in zip(dedges, dedges[1:], strict=False):
+            out.append(Box(face, (a, b), tuple((-1.0, 1.0) for _ in range(n - 1))))
+    return out
+
+
+def check_boxes(roots: list[Box], splits: list[tuple], final: list[Box], n: int,
+                d1: float, R: float) -> None:
+    """Raise HomdiscError unless the final boxes tile [d1, R] × (every face) exactly:
+    the roots tile it (per face, consecutive δ-pieces from d1 to R, full faces), and
+    every split replaced one current box by its two exact halves."""
+    from ..errors import HomdiscError
+
+    def fail(msg):
+        raise HomdiscError(f"certify --verified (k*): internal error: {msg}")
+
+    full = tuple((-1.0, 1.0) for _ in range(n - 1))
+    for face in range(2 * n):
+        rs = sorted((b for b in roots if b.face == face), key=lambda b: b.d)
+        if not rs or rs[0].d[0] != d1 or rs[-1].d[1] != R:
+            fail(f"face {face}: the δ-pieces do not span [{d1}, {R}]")
+        for a, b in zip(rs, rs[1:], strict=False):
+            if a.d[1] != b.d[0]:
+                fail(f"face {face}: gap or overlap at δ = {a.d[1]}")
+        if any(b.x != full or not b.d[0] < b.d[1] for b in rs):
+            fail(f"face {face}: a root box is not the full face")
+    if len(roots) != sum(1 for face in range(2 * n) for b in roots if b.face == face):
+        fail("a root box on no face")
+    cur = {b.key() for b in roots}
+    if len(cur) != len(roots):
+        fail("duplicate root boxes")
+    for parent, dim, left, right in splits:
+        if parent.key() not in cur:
+            fail("a split of a box that is not in the cover")
+        el, er = parent.halves(dim)
+        if el.key() != left.key() or er.key() != right.key():
+            fail("a split whose children are not the two halves")
+        cur.remove(parent.key())
+        cur.add(left.key())
+        cur.add(right.key())
+    fin = {b.key() for b in final}
+    if fin != cur or len(fin) != len(final):
+        fail("the final boxes are not the leaves of the recorded splits")
+
+
+def _box_inputs(frame: Frame, box: Box, center: bool):
+    """(δ ball, x ball vector, dx/dparam) of a box (thin balls at its centre)."""
+    n = frame.n
+    j, sgn = box.face // 2, (1.0 if box.face % 2 == 0 else -1.0)
+    rng = [box.d] + list(box.x)
+    if center:
+        rng = [(0.5 * (a + b), 0.5 * (a + b)) for a, b in rng]
+    delta = ab.interval(*rng[0])
+    xs, it = [], iter(rng[1:])
+    Dx = arb_mat(n, n)
+    col = 1
+    for i in range(n):
+        if i == j:
+            xs.append(arb(sgn))
+        else:
+            xs.append(ab.interval(*next(it)))
+            Dx[i, col] = arb(1)
+            col += 1
+    return delta, arb_mat([[c] for c in xs]), Dx
+
+
+def enclose_box(frame: Frame, box: Box, k: int) -> arb | None:
+    """A ball containing ln‖Θ_k(δ, v)v‖_d for every (δ, v) of the box: the naive ball
+    enclosure intersected with the mean-value form f(centre) + J(box)·(box − centre)
+    (J: forward derivatives over the box, see :func:`_trajectory`)."""
+    d, x, _ = _box_inputs(frame, box, center=False)
+    naive = _trajectory(frame, d, x, None, k)
+    dc, xc, _ = _box_inputs(frame, box, center=True)
+    cen = _trajectory(frame, dc, xc, None, k)
+    best = naive[-1][2] if naive else None
+    if cen is not None:
+        _, _, Dx = _box_inputs(frame, box, center=False)
+        rng = [box.d] + list(box.x)
+        spread = arb_mat([[ab.interval(-0.5 * (b - a), 0.5 * (b - a))] for a, b in rng])
+        jet = _trajectory(frame, d, x, Dx, k, center=cen, spread=spread)
+        if jet is not None:
+            mv = jet[-1][2]
+            best = mv if best is None else best.intersection(mv)
+    return best
+
+
+def _evaluate(frame, box: Box, k: int):
+    L = enclose_box(frame, box, k)
+    if L is None:
+        return OPEN, None
+    if L < 0:
+        return PROVEN, L
+    if L >= 0:
+        return DISPROVEN, L
+    return OPEN, L
+
+
+def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadline: float,
+                     initial_delta_pieces: int = 16, min_width: float = 1e-9,
+                     progress: Callable[[int, int, int], None] | None = None,
+                     stop_on_disproof: bool = True):
+    """Boxes of [d1, R] × faces classified for this k (widest first, bisected along the
+    widest normalized dimension while open). Returns (final boxes with status and
+    bounds, splits, roots, boxes evaluated, stopped_by, first disproven box)."""
+    n = model.n
+    frame = Frame(model)
+    roots = _initial_boxes(n, d1, R, initial_delta_pieces)
+    dspan = R - d1
+    heap = []
+    for i, b in enumerate(roots):
+        heapq.heappush(heap, (-max(b.widths(dspan)), i, b))
+    seq = len(roots)
+    done: list[tuple[Box, str, arb | None]] = []
+    splits = []
+    evaluated = 0
+    stopped = None
+    disproof = None
+    last = 0.0
+    while heap:
+        if evaluated >= max_boxes:
+            stopped = "boxes"
+            break
+        if time.time() > deadline:
+            stopped = "time"
+            break
+        _, _, box = heapq.heappop(heap)
+        st, L = _evaluate(frame, box, k)
+        evaluated += 1
+        if st == DISPROVEN:
+            done.append((box, st, L))
+            if disproof is None:
+                disproof = (box, L)
+            if stop_on_disproof:
+                stopped = None
+                break
+            continue
+        if st == PROVEN:
+            done.append((box, st, L))
+        else:
+            w = box.widths(dspan)
+            dim = int(np.argmax(w))
+            if w[dim] * (dspan if dim == 0 else 1.0) < min_width:
+                done.append((box, OPEN, L))
+                continue
+            left, right = box.halves(dim)
+            splits.append((box, dim, left, right))
+            for c in (left, right):
+                heapq.heappush(heap, (-max(c.widths(dspan)), seq, c))
+                seq += 1
+        if progress is not None and time.time() - last > 0.5:
+            progress(evaluated, len(done), len(heap))
+            last = time.time()
+    for _, _, b in heap:
+        done.append((b, OPEN, None))
+    return done, splits, roots, evaluated, stopped, disproof
+
+
+def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline: float,
+                k_min: int = 2, k_grid: int | None = None, probe_boxes: int = 2000,
+                progress=None) -> KstarResult:
+    """The smallest k in [k_min, k_max] proven for all of (0, R] and every v, trying k in
+    increasing order; a k with a disproven box is abandoned (its witness kept), a k left
+    open by the budget ends the search (verdict open). ``k1_cover``: the k = 1 cover
+    (its proven range starting at 0 is δ₀). ``k_grid``: the float certificate's k*; a
+    k below it gets at most ``probe_boxes`` boxes (enough to find a failure proof where
+    the grid fails) and, left open, the search goes on with k + 1."""
+    t0 = time.time()
+    pr = k1_cover.covered("proven")
+    d0 = pr[0][1] if pr and pr[0][0] == 0.0 else 0.0
+    c = one_step_ratio_lower(model, d0) if (d0 > 0 and model.mu_f < 0) else None
+    tried = []
+    boxes_total = 0
+    last = None
+    for k in range(max(1, k_min), int(k_max) + 1):
+        d1 = small_delta_end(model, d0, k, c)
+        if d1 is None or d1 <= 0:
+            last = KstarResult(k, OPEN, d0 or None, None, c, R, boxes_total, {}, {}, None,
+                               None, "small-delta end not proven", None, time.time() - t0,
+                               tried)
+            break
+        d1 = min(d1, R)
+        budget = max_boxes - boxes_total
+        probe = k_grid is not None and k < k_grid
+        if probe:
+            budget = min(budget, probe_boxes)
+        if d1 >= R:
+            done, splits, roots, ev, stopped, disp = [], [], [], 0, None, None
+        else:
+            def cb(ev, nd, no, k=k, before=boxes_total):
+                if progress is not None:
+                    progress(k, before + ev, nd, no)
+            done, splits, roots, ev, stopped, disp = branch_and_bound(
+                model, k, d1, R, budget, deadline, progress=cb)
+            if disp is None:  # bookkeeping only matters when it is used for a proof
+                check_boxes(roots, splits, [b for b, _, _ in done], model.n, d1, R)
+        boxes_total += ev
+        counts = {s: sum(1 for _, st, _ in done if st == s) for s in (PROVEN, DISPROVEN, OPEN)}
+        total = sum((b.volume() for b in roots), Fraction(0)) or Fraction(1)
+        meas = {s: float(sum((b.volume() for b, st, _ in done if st == s), Fraction(0)) / total)
+                for s in (PROVEN, DISPROVEN, OPEN)}
+        margin, worst = None, None
+        pv = [(b, L) for b, st, L in done if st == PROVEN]
+        if pv:
+            margin = min(ab.lower((arb(1) - L.exp()) / arb(b.d[1])) for b, L in pv)
+            worst = max(ab.upper(L.exp()) for _, L in pv)
+        witness = None
+        if disp is not None:
+            b, L = disp
+            witness = {"delta": list(b.d), "face": b.face, "face_box": [list(x) for x in b.x],
+                       "norm_lower": ab.lower(L.exp()),
+                       "meaning": (f"every δ in the interval and every v of the face box "
+                                   f"have ‖Θ_{k}(δ,v)v‖_d ≥ {ab.lower(L.exp()):.6g} ≥ 1")}
+            verdict = DISPROVEN
+        elif counts[OPEN] == 0 and stopped is None:
+            verdict = PROVEN
+        else:
+            verdict = OPEN
+        tried.append({"k": k, "verdict": verdict, "boxes": ev})
+        last = KstarResult(k, verdict, d0, d1, c, R, boxes_total, counts, meas, margin, worst,
+                           stopped, witness, time.time() - t0, tried)
+        if verdict == PROVEN or (verdict == OPEN and not probe):
+            break
+        if boxes_total >= max_boxes or time.time() > deadline:
+            break
+    return last

@@ -227,7 +227,7 @@ def verify_design(design, r_float: float, r_star_float: float,
             kres = prove_kstar(model, rad.R, cover, int(k_max), left,
                                deadline=time.time() + max(0.0, time_budget
                                                           - (time.perf_counter() - t0)),
-                               k_grid=k_grid)
+                               k_grid=k_grid, r_star_min=rad.r_star_min)
     wall = time.perf_counter() - t0
     covered = {
         "R": rad.R,

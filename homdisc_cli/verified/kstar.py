@@ -64,7 +64,8 @@ class Frame:
         self.Tinv = self.T.inv()
         self.P = ab.sym(self.T.transpose() * model.P * self.T)
         Sg = model.Gd.transpose() * model.P + model.P * model.Gd
-        self.Sg = ab.sym(self.T.transpose() * Sg * self.T)  # T̂ᵀ(PG_d + G_dᵀP)T
+        self.Sg0 = Sg
+        self.Sg = ab.sym(self.T.transpose() * Sg * self.T)  # Tᵀ(PG_d + G_dᵀP)T
         self.I = model.I
 
     def dil(self, s: arb) -> arb_mat:
@@ -83,15 +84,17 @@ def _mid_vec(y: arb_mat) -> arb_mat:
 
 
 def log_dnorm(frame: Frame, y: arb_mat) -> arb | None:
-    """A ball containing ln‖Ty‖_d for every vector y in the ball vector ``y`` (n × 1, frame
-    coordinates), or None (the ball contains 0, or β, β̄ are not proven)."""
+    """A ball containing ln‖y‖_d for every vector y in the ball vector ``y`` (n × 1,
+    original coordinates), or None (the ball contains 0, or β, β̄ are not proven).
+    The dilation is applied in the original coordinates (diagonal: no wrapping), the
+    P-norm in the frame coordinates (P̂ ≈ I)."""
     model = frame.model
     beta, beta_up = model.beta, getattr(model, "beta_up", None)
     if beta is None or beta_up is None or not beta > 0:
         return None
-    P, Sg = frame.P, frame.Sg
-    # estimate s_m of ln‖mid y‖_d: Newton on φ(s) = ½ ln(zᵀP̂z), z = T⁻¹d(−s)T·y,
-    # φ'(s) = −zᵀŜ_gz/(2zᵀP̂z), on midpoints in Arb (deterministic, full precision);
+    P, Sg = model.P, frame.Sg0
+    # estimate s_m of ln‖mid y‖_d: Newton on φ(s) = ½ ln(zᵀPz), z = d(−s)·y,
+    # φ'(s) = −zᵀS_gz/(2zᵀPz), on midpoints in Arb (deterministic, full precision);
     # then the rigorous enclosure around it
     ym = _mid_vec(y)
     q0 = (ym.transpose() * P * ym)[0, 0]
@@ -100,7 +103,7 @@ def log_dnorm(frame: Frame, y: arb_mat) -> arb | None:
     g = ((beta + beta_up) / 2)
     s = arb(((q0.log() * arb(0.5)) / g).mid())
     for _ in range(40):
-        z = _mid_vec(frame.dil(-s) * ym)
+        z = _mid_vec(model.dil(-s) * ym)
         zt = z.transpose()
         qz = (zt * P * z)[0, 0]
         dz = (zt * Sg * z)[0, 0]
@@ -113,8 +116,8 @@ def log_dnorm(frame: Frame, y: arb_mat) -> arb | None:
             break
     if not s.is_finite():
         return None
-    z = frame.dil(-s) * y
-    q = (z.transpose() * P * z)[0, 0]
+    zh = frame.Tinv * (model.dil(-s) * y)
+    q = (zh.transpose() * frame.P * zh)[0, 0]
     if not q > 0:
         return None
     lnp = q.log() * arb(0.5)
@@ -148,7 +151,7 @@ def _hull_mat(a: arb_mat, b: arb_mat) -> arb_mat:
 
 def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[arb] | None:
     """Balls containing ln‖Θ_i(δ, v)v‖_d, i = 1..k, for every δ ∈ [dlo, dhi] and every
-    unit vector v = Tû with û in the ball ``u`` (frame coordinates; the unit-sphere
+    unit vector v in the ball ``u`` (original coordinates; the unit-sphere
     recursion of the module docstring), or None where an enclosure fails (undecided)."""
     model = frame.model
     delta = ab.interval(dlo, dhi)
@@ -159,8 +162,8 @@ def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[
         lo, hi = ab.lower(dl), ab.upper(dl)
         if not lo > 0:
             return None
-        E = frame.E(lo, hi)
-        if E is None:
+        E = E_enclosure(model, lo, hi)
+        if E is None or not ab.finite(E):
             return None
         w = u + E * u
         ls = log_dnorm(frame, w)
@@ -168,7 +171,7 @@ def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[
             return None
         logr = logr + ls
         out.append(logr)
-        u = frame.dil(-ls) * w
+        u = model.dil(-ls) * w
     return out
 
 
@@ -248,6 +251,23 @@ def _sseries(x, N: int) -> list:
     return [cs[j] if j < len(cs) else arb(0) for j in range(N + 1)]
 
 
+def W1_of(model):
+    """W_1⁻¹ (W_1 = [B_1, A_1B_1, …, A_1^{n−1}B_1], h = 1), cached on the model."""
+    c = getattr(model, "_W1inv", None)
+    if c is None:
+        n = model.n
+        _, A1, B1, _ = model.zoh(arb(1))
+        cols = [B1]
+        for _ in range(n - 1):
+            cols.append(A1 * cols[-1])
+        W1 = arb_mat([[cols[j][i, 0] for j in range(n)] for i in range(n)])
+        try:
+            c = model._W1inv = W1.inv()
+        except (ZeroDivisionError, ValueError):
+            return None
+    return c
+
+
 def taylor_E(model, base: arb, N: int) -> list | None:
     """Taylor coefficients C_0..C_N (arb_mat) of E(base + t) = M_{(base+t)ĥ}(1) − I in t,
     direct form, for every point of the ball ``base`` (so C_N over an interval gives the
@@ -280,21 +300,21 @@ def taylor_E(model, base: arb, N: int) -> list | None:
                 Ah[m] = Ah[m] + model.Apow[j] * (cA[m] / fact[j])
                 Bh[m] = Bh[m] + AjB * (cB[m] / fact[j + 1])
         AhmI = [Ah[0] - model.I] + Ah[1:]
-        cols = [Bh]
-        for _ in range(n - 1):
-            cols.append(_cauchy(Ah, cols[-1], N))
-        W = [arb_mat([[cols[j][m][i, 0] for j in range(n)] for i in range(n)])
-             for m in range(N + 1)]
-        try:
-            V0 = W[0].inv()
-        except (ZeroDivisionError, ValueError):
+        # W_h⁻¹ = W_1⁻¹ d_*(−ln h), d_*(s) = e^{s(I − G0)} (the appendix lemma; G0 =
+        # (G_d − I)/μ diagonal, exact): no inverse of a ball matrix series (its wrapping
+        # grows like cond(W_h)^order)
+        W1 = W1_of(model)
+        if W1 is None:
             return None
-        V = [V0]
-        for m in range(1, N + 1):
-            acc = W[1] * V[m - 1]
-            for i in range(2, m + 1):
-                acc = acc + W[i] * V[m - i]
-            V.append(-(V0 * acc))
+        W1inv = W1
+        lh = hs.log()
+        dstar = [arb_mat(n, n) for _ in range(N + 1)]
+        for i in range(n):
+            g0 = (model.gd_eigs[i] - 1) / model.mu
+            e = _sseries((lh * (g0 - 1)).exp(), N)  # h^{−(1 − g0_i)}
+            for m in range(N + 1):
+                dstar[m][i, i] = e[m]
+        V = [W1inv * c for c in dstar]
         wn = [arb_mat([[Vm[n - 1, j] for j in range(n)]]) for Vm in V]
         Ahn = [model.I] + [model.I * arb(0) for _ in range(N)]
         for _ in range(n):
@@ -383,16 +403,15 @@ def _trajectory(frame: Frame, delta: arb, x: arb_mat, Dx: arb_mat | None, k: int
     if not q > 0:
         return None
     rq = arb(1) / q.sqrt()
-    u = x * rq
+    u = frame.T * (x * rq)  # original coordinates from here on (d(s) diagonal)
     jets = Dx is not None
     if jets:
         p = Dx.ncols()
         Dq = (x.transpose() * frame.P * Dx) * arb(2)  # 1 × p
-        Du = Dx * rq - x * (Dq * (rq * rq * rq * arb(0.5)))
+        Du = frame.T * (Dx * rq - x * (Dq * (rq * rq * rq * arb(0.5))))
         Dd = arb_mat(1, p)
         Dd[0, 0] = arb(1)
         Dl = arb_mat(1, p)
-        Ghat = frame.Tinv * model.Gd * frame.T
     logr = arb(0)
     out = []
     for i in range(k):
@@ -408,12 +427,11 @@ def _trajectory(frame: Frame, delta: arb, x: arb_mat, Dx: arb_mat | None, k: int
         if ed is None:
             if jets:
                 return None
-            E = frame.E(lo, hi)
-            if E is None:
+            E = E_enclosure(model, lo, hi)
+            if E is None or not ab.finite(E):
                 return None
         else:
-            E = frame.Tinv * ed[0] * frame.T
-            dE = frame.Tinv * ed[1] * frame.T
+            E, dE = ed
         w = u + E * u
         if jets:
             Dw = Du + E * Du + (dE * u) * Ddl
@@ -422,17 +440,19 @@ def _trajectory(frame: Frame, delta: arb, x: arb_mat, Dx: arb_mat | None, k: int
         ls = log_dnorm(frame, w)
         if ls is None or not ls.is_finite():
             return None
-        dmin = frame.dil(-ls)
+        dmin = model.dil(-ls)
         un = dmin * w
         if jets:
-            z = un
-            den = (z.transpose() * frame.Sg * z)[0, 0]
+            # dls = 2 zᵀP d(−s) dw / (zᵀ(PG_d + G_dᵀP)z), z = d(−s)w, evaluated in the
+            # frame coordinates (ẑ = T⁻¹z)
+            zh = frame.Tinv * un
+            den = (zh.transpose() * frame.Sg * zh)[0, 0]
             if not den > 0:
                 return None
-            Dls = (z.transpose() * frame.P * dmin * Dw) * (arb(2) / den)
+            Dls = (zh.transpose() * frame.P * (frame.Tinv * (dmin * Dw))) * (arb(2) / den)
             if center is not None:
                 ls = ls.intersection(center[i][4] + (Dls * spread)[0, 0])
-            Du = dmin * Dw - Ghat * un * Dls
+            Du = dmin * Dw - model.Gd * un * Dls
             if center is not None:
                 un = _isect(un, center[i][1] + Du * spread)
             Dl = Dl + Dls
@@ -458,8 +478,8 @@ def sphere_T(model) -> arb_mat:
 
 
 def face_vector(frame: Frame, face: int, box: list[tuple[float, float]]) -> arb_mat | None:
-    """The ball (frame coordinates) of the unit vectors v = Tx/‖Tx‖_P, i.e.
-    x/‖x‖_P̂, for x on the face ``face`` (coordinate face // 2 fixed at ±1) with the other
+    """The ball (original coordinates) of the unit vectors v = Tx/‖Tx‖_P
+    (= T·x/‖x‖_P̂) for x on the face ``face`` (coordinate face // 2 fixed at ±1) with the other
     coordinates in ``box``."""
     n = frame.n
     j, sgn = face // 2, (1.0 if face % 2 == 0 else -1.0)
@@ -471,7 +491,7 @@ def face_vector(frame: Frame, face: int, box: list[tuple[float, float]]) -> arb_
     q = (x.transpose() * frame.P * x)[0, 0]
     if not q > 0:
         return None
-    return x * (arb(1) / q.sqrt())
+    return frame.T * (x * (arb(1) / q.sqrt()))
 
 
 # ------------------------------------------------------------------ small-δ end
@@ -649,7 +669,8 @@ class KstarResult:
 
 
 def _initial_boxes(n: int, d1: float, R: float, nd: int) -> list[Box]:
-    dedges = [float(x) for x in np.geomspace(d1, R, nd + 1)]
+    # plain IEEE arithmetic (no libm): the same edges on every machine
+    dedges = [d1 + (R - d1) * i / nd for i in range(nd + 1)]
     dedges[0], dedges[-1] = d1, R
     out = []
     for face in range(2 * n):
@@ -749,6 +770,37 @@ def _evaluate(frame, box: Box, k: int):
     return OPEN, L
 
 
+def probe_points(model, k: int, d1: float, R: float, nd: int = 12, nx: int = 5,
+                 deadline: float | None = None):
+    """A failure proof at a point: thin enclosures of ln‖Θ_k(δ, v)v‖_d on a deterministic
+    grid (δ = d1 + (R − d1)i/nd, the face coordinates on an nx-point grid of [−1, 1]),
+    largest δ first; the first point whose enclosure is certainly ≥ 0 is returned as
+    (Box of zero width, ball), else None. Points evaluated are counted as boxes."""
+    frame = Frame(model)
+    n = model.n
+    ds = [d1 + (R - d1) * i / nd for i in range(nd, -1, -1)]
+    ds[0] = R
+    xs = [-1.0 + 2.0 * j / (nx - 1) for j in range(nx)] if nx > 1 else [0.0]
+    count = 0
+    for d in ds:
+        if not d > 0:
+            continue
+        for face in range(2 * n):
+            for idx in np.ndindex(*([len(xs)] * (n - 1))):
+                if deadline is not None and time.time() > deadline:
+                    return None, count
+                x = tuple((xs[i], xs[i]) for i in idx)
+                b = Box(face, (d, d), x)
+                u = face_vector(frame, face, list(x))
+                count += 1
+                if u is None:
+                    continue
+                logs = theta_log(frame, d, d, u, k)
+                if logs is not None and logs[-1] >= 0:
+                    return (b, logs[-1]), count
+    return None, count
+
+
 def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadline: float,
                      initial_delta_pieces: int = 16, min_width: float = 1e-9,
                      progress: Callable[[int, int, int], None] | None = None,
@@ -811,7 +863,7 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
 
 def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline: float,
                 k_min: int = 2, k_grid: int | None = None, probe_boxes: int = 2000,
-                progress=None) -> KstarResult:
+                r_star_min: float | None = None, progress=None) -> KstarResult:
     """The smallest k in [k_min, k_max] proven for all of (0, R] and every v, trying k in
     increasing order; a k with a disproven box is abandoned (its witness kept), a k left
     open by the budget ends the search (verdict open). ``k1_cover``: the k = 1 cover
@@ -837,7 +889,13 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
         probe = k_grid is not None and k < k_grid
         if probe:
             budget = min(budget, probe_boxes)
-        if d1 >= R:
+        pt, npts = (probe_points(model, k, d1, R, deadline=deadline) if d1 < R
+                    else (None, 0))
+        boxes_total += npts
+        budget = max(0, budget - npts)
+        if pt is not None:
+            done, splits, roots, ev, stopped, disp = [], [], [], 0, None, pt
+        elif d1 >= R:
             done, splits, roots, ev, stopped, disp = [], [], [], 0, None, None
         else:
             def cb(ev, nd, no, k=k, before=boxes_total):
@@ -860,16 +918,25 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
         witness = None
         if disp is not None:
             b, L = disp
+            fr = Frame(model)
+            vb = face_vector(fr, b.face, [tuple(x) for x in b.x])
+            inside = r_star_min is not None and b.d[1] <= r_star_min
             witness = {"delta": list(b.d), "face": b.face, "face_box": [list(x) for x in b.x],
+                       "v_mid": None if vb is None else [float(vb[i, 0].mid())
+                                                         for i in range(model.n)],
                        "norm_lower": ab.lower(L.exp()),
+                       "for_every_admissible_radius": bool(inside),
                        "meaning": (f"every δ in the interval and every v of the face box "
-                                   f"have ‖Θ_{k}(δ,v)v‖_d ≥ {ab.lower(L.exp()):.6g} ≥ 1")}
+                                   f"have ‖Θ_{k}(δ,v)v‖_d ≥ {ab.lower(L.exp()):.6g} ≥ 1"
+                                   + (" (δ ≤ the smallest admissible r*)" if inside
+                                      else " (δ inside (0, R])"))}
             verdict = DISPROVEN
         elif counts[OPEN] == 0 and stopped is None:
             verdict = PROVEN
         else:
             verdict = OPEN
-        tried.append({"k": k, "verdict": verdict, "boxes": ev})
+        tried.append({"k": k, "verdict": verdict, "boxes": ev + npts,
+                      **({"witness": witness} if witness else {})})
         last = KstarResult(k, verdict, d0, d1, c, R, boxes_total, counts, meas, margin, worst,
                            stopped, witness, time.time() - t0, tried)
         if verdict == PROVEN or (verdict == OPEN and not probe):

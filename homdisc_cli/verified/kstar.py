@@ -125,6 +125,21 @@ def log_dnorm(frame: Frame, y: arb_mat) -> arb | None:
     return s + lnp * inv
 
 
+def log_dnorm_upper(frame: Frame, y: arb_mat) -> arb | None:
+    """Where the ball ``y`` may contain 0 (the state may reach the origin, e.g. μ < 0
+    with δ' ≥ 1): the ball [−1e300, U] with U ≥ ln‖y‖_d for every y in it, from
+    ‖y‖_P² ≤ q < 1 and ln‖y‖_d ≤ ln‖y‖_P / β̄ (module docstring); −1e300 stands for −∞
+    (‖y‖_d may be 0), so only the upper end may be used (a proof of < 1, never ≥ 1).
+    None if q ≥ 1."""
+    yh = frame.Tinv * y
+    q = (yh.transpose() * frame.P * yh)[0, 0]
+    qu = ab.upper(q)
+    if not (0 < qu < 1):
+        return None
+    up = ab.upper(arb(qu).log() * arb(0.5) / frame.model.beta_up)
+    return ab.interval(-1e300, up)
+
+
 def E_enclosure(model, dlo: float, dhi: float) -> arb_mat | None:
     """E(δ') = M_{δ'ĥ}(1) − I for every δ' ∈ [dlo, dhi] (dlo > 0): the scaled series form
     below δ_s, the direct form above (ArbModel)."""
@@ -152,12 +167,14 @@ def _hull_mat(a: arb_mat, b: arb_mat) -> arb_mat:
 def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[arb] | None:
     """Balls containing ln‖Θ_i(δ, v)v‖_d, i = 1..k, for every δ ∈ [dlo, dhi] and every
     unit vector v in the ball ``u`` (original coordinates; the unit-sphere
-    recursion of the module docstring), or None where an enclosure fails (undecided)."""
+    recursion of the module docstring), or None where an enclosure fails (undecided).
+    Where the last step may reach the origin its ball is [−1e300, U] (only U is used,
+    see :func:`log_dnorm_upper`)."""
     model = frame.model
     delta = ab.interval(dlo, dhi)
     logr = arb(0)
     out = []
-    for _ in range(k):
+    for i in range(k):
         dl = delta * (model.mu * logr).exp()  # δ_i = δ r_i^μ
         lo, hi = ab.lower(dl), ab.upper(dl)
         if not lo > 0:
@@ -167,6 +184,11 @@ def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[
             return None
         w = u + E * u
         ls = log_dnorm(frame, w)
+        if ls is None and i == k - 1:  # the last step may reach the origin
+            ls = log_dnorm_upper(frame, w)
+            if ls is not None:
+                out.append(ab.interval(-1e300, ab.upper(logr + arb(ab.upper(ls)))))
+                return out
         if ls is None or not ls.is_finite():
             return None
         logr = logr + ls
@@ -438,6 +460,12 @@ def _trajectory(frame: Frame, delta: arb, x: arb_mat, Dx: arb_mat | None, k: int
             if center is not None:
                 w = _isect(w, center[i][3] + Dw * spread)
         ls = log_dnorm(frame, w)
+        if ls is None and i == k - 1 and not jets:  # the last step may reach the origin
+            up = log_dnorm_upper(frame, w)
+            if up is not None:
+                out.append((dl, None, ab.interval(-1e300, ab.upper(logr + arb(ab.upper(up)))),
+                            w, up))
+                return out
         if ls is None or not ls.is_finite():
             return None
         dmin = model.dil(-ls)
@@ -771,11 +799,12 @@ def _evaluate(frame, box: Box, k: int):
 
 
 def probe_points(model, k: int, d1: float, R: float, nd: int = 12, nx: int = 5,
-                 deadline: float | None = None):
+                 deadline: float | None = None, max_points: int | None = None):
     """A failure proof at a point: thin enclosures of ln‖Θ_k(δ, v)v‖_d on a deterministic
     grid (δ = d1 + (R − d1)i/nd, the face coordinates on an nx-point grid of [−1, 1]),
     largest δ first; the first point whose enclosure is certainly ≥ 0 is returned as
-    (Box of zero width, ball), else None. Points evaluated are counted as boxes."""
+    (Box of zero width, ball), else None. Points evaluated are counted as boxes (at most
+    ``max_points``)."""
     frame = Frame(model)
     n = model.n
     ds = [d1 + (R - d1) * i / nd for i in range(nd, -1, -1)]
@@ -788,6 +817,8 @@ def probe_points(model, k: int, d1: float, R: float, nd: int = 12, nx: int = 5,
         for face in range(2 * n):
             for idx in np.ndindex(*([len(xs)] * (n - 1))):
                 if deadline is not None and time.time() > deadline:
+                    return None, count
+                if max_points is not None and count >= max_points:
                     return None, count
                 x = tuple((xs[i], xs[i]) for i in idx)
                 b = Box(face, (d, d), x)
@@ -889,8 +920,8 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
         probe = k_grid is not None and k < k_grid
         if probe:
             budget = min(budget, probe_boxes)
-        pt, npts = (probe_points(model, k, d1, R, deadline=deadline) if d1 < R
-                    else (None, 0))
+        pt, npts = (probe_points(model, k, d1, R, deadline=deadline,
+                                 max_points=max(0, budget // 4)) if d1 < R else (None, 0))
         boxes_total += npts
         budget = max(0, budget - npts)
         if pt is not None:

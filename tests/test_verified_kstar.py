@@ -1,0 +1,212 @@
+"""certify --verified for k > 1 (homdisc_cli.verified.kstar): every enclosure is compared
+with an independent float computation (the certificate's kernel, dilation.hnorm, the
+direct form of E), the small-δ argument with float trajectories, the bookkeeping with a
+replay that is tampered with, and a k the grid rejects must never be proven."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import CONFIGS
+
+pytest.importorskip("flint")
+
+from flint import arb, arb_mat  # noqa: E402
+
+from homdisc_cli.certify.driver import theta_norms  # noqa: E402
+from homdisc_cli.config import load_spec  # noqa: E402
+from homdisc_cli.design import design_controller  # noqa: E402
+from homdisc_cli.dilation import hnorm  # noqa: E402
+from homdisc_cli.errors import HomdiscError  # noqa: E402
+from homdisc_cli.verified import arb as ab  # noqa: E402
+from homdisc_cli.verified import kstar as ks  # noqa: E402
+from homdisc_cli.verified.cover import prove_k1  # noqa: E402
+from homdisc_cli.verified.model import ArbModel  # noqa: E402
+
+# float Θ_k and ‖·‖_d are accurate to a small multiple of eps·κ; these designs have
+# κ ≲ 1e4 (P's condition number), so 1e-9 relative is a wide but meaningful margin
+FLOAT_TOL = 1e-9
+
+
+def _design(name):
+    return design_controller(**load_spec(CONFIGS / f"{name}.yaml").design_kwargs())
+
+
+@pytest.fixture(scope="module", params=["paper_si_ft", "paper_si_fxt"])
+def model(request):
+    d = _design(request.param)
+    with ab.precision(128):
+        yield d, ArbModel(d)
+
+
+def _unit_samples(d, N, seed):
+    rng = np.random.default_rng(seed)
+    X = rng.standard_normal((N, d.n))
+    return X / np.sqrt(np.einsum("ij,jk,ik->i", X, d.P, X))[:, None]
+
+
+def test_log_dnorm_encloses_the_float_norm(model):
+    d, m = model
+    fr = ks.Frame(m)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        y = rng.standard_normal(d.n) * 10.0 ** rng.uniform(-3, 3)
+        with ab.precision(128):
+            L = ks.log_dnorm(fr, ab.mat(y[:, None]))
+        ref = math.log(float(hnorm(y, d.Gd, d.P)))
+        assert L.rad() < 1e-12
+        # the float norm is of the stored G_d (≤ 2e-16 from the exact one)
+        assert abs(float(L.mid()) - ref) <= FLOAT_TOL * max(1.0, abs(ref)) + float(L.rad())
+
+
+def test_log_dnorm_of_a_ball_contains_its_points(model):
+    d, m = model
+    fr = ks.Frame(m)
+    rng = np.random.default_rng(2)
+    y = rng.standard_normal(d.n)
+    r = 1e-3
+    with ab.precision(128):
+        yb = arb_mat([[ab.interval(v - r, v + r)] for v in y])
+        L = ks.log_dnorm(fr, yb)
+    for _ in range(20):
+        p = y + rng.uniform(-r, r, d.n)
+        assert L.contains(arb(math.log(float(hnorm(p, d.Gd, d.P)))))
+
+
+def test_theta_enclosure_contains_the_certificate_kernel(model):
+    """The unit-sphere recursion (homogeneity) against the float certificate's own
+    trajectories ‖Θ_k(δ, v)v‖_d at random (δ, v)."""
+    d, m = model
+    fr = ks.Frame(m)
+    V = _unit_samples(d, 6, 3)
+    deltas = np.array([0.07, 0.35, 0.9, 1.3])
+    ref = theta_norms(d, deltas, V, 3)  # (k, δ, v)
+    for j, delta in enumerate(deltas):
+        for i, v in enumerate(V):
+            with ab.precision(128):
+                logs = ks.theta_log(fr, float(delta), float(delta), ab.mat(v[:, None]), 3)
+            assert logs is not None
+            for k in range(len(logs)):
+                if ref[k, j, i] == 0.0:  # reached the origin: only an upper end is claimed
+                    assert float(logs[k].rad()) > 1e299 and k == len(logs) - 1
+                    continue
+                lr = math.log(ref[k, j, i])
+                assert abs(float(logs[k].mid()) - lr) <= FLOAT_TOL * 10 + float(logs[k].rad())
+
+
+def test_taylor_model_agrees_with_the_direct_form(model):
+    """E(δ) from the Taylor model and from the direct form (different formulas) overlap
+    at points; E'(δ) contains a central difference of the direct form up to its O(h²)."""
+    d, m = model
+    with ab.precision(128):
+        for x in (0.2, 0.6, 0.95, 1.4):
+            E, dE = ks.E_dE_taylor(m, arb(x))
+            Ed = m.E_direct(x, x)
+            assert np.all(np.abs(ab.mid(E) - ab.mid(Ed)) <= ab.rad(E) + ab.rad(Ed) + 1e-25)
+            h = 1e-6
+            fd = (ab.mid(m.E_direct(x + h, x + h)) - ab.mid(m.E_direct(x - h, x - h))) / (2 * h)
+            assert np.allclose(ab.mid(dE), fd, rtol=1e-6, atol=1e-6)
+            # the enclosure over an interval contains the point values inside it
+            Ei, dEi = ks.E_dE_taylor(m, ab.interval(x, x + 1e-3))
+            for t in (x, x + 4e-4, x + 1e-3):
+                Et = ab.mid(m.E_direct(t, t))
+                assert np.all(np.abs(Et - ab.mid(Ei)) <= ab.rad(Ei) + 1e-25)
+
+
+def test_box_enclosure_contains_sampled_trajectories(model):
+    """The mean-value enclosure of a (δ, face) box contains ln‖Θ_k v‖_d at points of it."""
+    d, m = model
+    fr = ks.Frame(m)
+    box = ks.Box(5, (0.3, 0.3001), ((0.1, 0.1005), (0.2, 0.2005)))
+    with ab.precision(128):
+        L = ks.enclose_box(fr, box, 2)
+        assert L is not None
+        rng = np.random.default_rng(4)
+        for _ in range(8):
+            dd = rng.uniform(*box.d)
+            x = [rng.uniform(a, b) for a, b in box.x]
+            u = ks.face_vector(fr, 5, [(t, t) for t in x])
+            v = np.array([float(u[i, 0].mid()) for i in range(d.n)])
+            ref = theta_norms(d, [dd], v[None, :], 2)[1, 0, 0]
+            assert L.contains(arb(math.log(ref))) or abs(
+                float(L.mid()) - math.log(ref)) <= float(L.rad()) + 1e-8
+
+
+def test_small_delta_lemma_on_the_shipped_configs(model):
+    """k = 1 proven on (0, δ₀] gives k on (0, δ₁]; the proven one-step ratio c (μ < 0)
+    must bound sampled ratios from below and sampled ‖Θ_k v‖_d below δ₁ must be < 1."""
+    d, m = model
+    with ab.precision(128):
+        cov = prove_k1(m, 0.12, time_budget=30, max_boxes=5000)
+        pr = cov.covered("proven")
+        assert pr and pr[0][0] == 0.0
+        d0 = pr[0][1]
+        c = ks.one_step_ratio_lower(m, d0) if m.mu_f < 0 else None
+        d1 = ks.small_delta_end(m, d0, 3, c)
+    assert d1 is not None and 0 < d1 <= d0
+    V = _unit_samples(d, 200, 5)
+    deltas = np.linspace(d1 / 50, d1, 12)
+    th = theta_norms(d, deltas, V, 3)
+    assert np.all(th < 1.0)
+    if m.mu_f < 0:
+        assert 0 < c < 1
+        ratio = theta_norms(d, np.linspace(d0 / 50, d0, 12), V, 1)[0]
+        assert ratio.min() >= c
+        assert d1 < d0
+    else:
+        assert d1 == d0
+
+
+def test_bookkeeping_replay_catches_gaps(model):
+    d, m = model
+    with ab.precision(128):
+        done, splits, roots, ev, stopped, disp = ks.branch_and_bound(
+            m, 2, 0.2, 0.4, 60, deadline=float("inf"), initial_delta_pieces=2)
+    final = [b for b, _, _ in done]
+    assert ev == 60 and stopped == "boxes" and splits
+    ks.check_boxes(roots, splits, final, d.n, 0.2, 0.4)
+    # exact volume: the leaves tile the domain
+    assert sum(b.volume() for b in final) == sum(b.volume() for b in roots)
+    with pytest.raises(HomdiscError):
+        ks.check_boxes(roots, splits, final[1:], d.n, 0.2, 0.4)  # a box dropped
+    p, dim, left, right = splits[0]
+    bad = ks.Box(left.face, left.d, tuple((a, 0.5 * (a + b)) for a, b in left.x))
+    with pytest.raises(HomdiscError):
+        ks.check_boxes(roots, [(p, dim, bad, right)] + splits[1:], final, d.n, 0.2, 0.4)
+    with pytest.raises(HomdiscError):
+        ks.check_boxes(roots[1:], splits, final, d.n, 0.2, 0.4)  # a root missing
+
+
+def test_a_k_the_grid_rejects_is_disproven_never_proven():
+    """paper_si_ft: the grid's k* is 3 and k = 2 fails (max ‖Θ_2 v‖_d ≈ 1.22 at δ = R);
+    the prover must end k = 2 with a failure proof whose point the float kernel confirms."""
+    d = _design("paper_si_ft")
+    with ab.precision(128):
+        m = ArbModel(d)
+        cov = prove_k1(m, 0.12, time_budget=30, max_boxes=5000)
+        res = ks.prove_kstar(m, 1.4417, cov, k_max=2, max_boxes=3000,
+                             deadline=float("inf"), k_grid=3)
+    assert res.k == 2 and res.verdict == ks.DISPROVEN
+    w = res.witness
+    assert w["norm_lower"] >= 1.0
+    v = np.array(w["v_mid"])
+    ref = theta_norms(d, [w["delta"][0]], v[None, :], 2)[1, 0, 0]
+    assert ref >= 1.0
+
+
+def test_the_proof_says_open_when_the_budget_ends():
+    """With a tiny box budget nothing beyond the small-δ end is proven: verdict open,
+    stopped by the boxes, never proven."""
+    d = _design("paper_si_fxt")
+    with ab.precision(128):
+        m = ArbModel(d)
+        cov = prove_k1(m, 0.5, time_budget=30, max_boxes=5000)
+        res = ks.prove_kstar(m, 2.0217, cov, k_max=3, max_boxes=300,
+                             deadline=float("inf"), k_min=3)
+    assert res.verdict == ks.OPEN and res.stopped_by == "boxes"
+    assert res.boxes <= 300
+    out = res.to_dict()
+    for key in ("k", "verdict", "covered", "margin", "boxes", "stopped_by"):
+        assert key in out

@@ -56,7 +56,8 @@ def certify(
     ),
     max_boxes: int | None = typer.Option(
         None, "--max-boxes", min=1, metavar="N", show_default=False,
-        help=f"--verified: most δ-intervals evaluated (default {VDEFAULTS['max_boxes']}).",
+        help=f"--verified: most boxes evaluated, δ-intervals for k = 1 and δ × sphere "
+        f"boxes for k > 1 together (default {VDEFAULTS['max_boxes']}).",
     ),
     refine_margin: bool = typer.Option(
         False, "--refine-margin",
@@ -80,9 +81,11 @@ def certify(
     Assumptions 1-2.
 
     With --verified the k* = 1 condition (Remark 3) is also proven or disproven for every
-    δ in (0, r*] by ball arithmetic (r* itself proven); certificate.json gains a
+    δ in (0, r*] by ball arithmetic (r* itself proven), and where it fails
+    ‖Θ_k(δ,v)v‖_d < 1 is tried for k = 2..k_max (verified.kstar); certificate.json gains a
     "verified" section, verified_cover.png shows the covering, and the verdict says
-    "proven" only when everything is proven. Exit 0 then means proven, 1 not proven.
+    "proven" only when everything is proven. Exit 0 then means proven (with k = 1 or
+    some k <= k_max), 1 not proven.
     """
     from ..app_certify import failure_hint, run_certify
     from ..tables import certificate_table

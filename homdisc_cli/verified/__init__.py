@@ -8,9 +8,10 @@
 
 is proven on a cover of (0, R] (R ≥ r* proven, see :mod:`.radius`) by rigorous
 enclosures (:mod:`.model`) and LDLᵀ positive-definiteness proofs (:mod:`.cover`), or
-disproven by an interval on which one vector v has vᵀΔ(δ)v < 0. The k* > 1 condition is
-not attempted by the proof: where k* = 1 fails, the verdict says so and that the k* > 1
-statement rests on the sampled grid only.
+disproven by an interval on which one vector v has vᵀΔ(δ)v < 0. Where k* = 1 is not
+proven on all of (0, R], ‖Θ_k(δ, v)v‖_d < 1 is tried for k = 2..k_max
+(:mod:`.kstar`: the small-δ end from the k = 1 cover, a branch and bound over δ × sphere
+for the rest); the report's ``kstar`` says what was proven, disproven or left open.
 
 What is proven is about one exactly defined object, not quite the design as stored: the
 doubles of K and P taken as exact numbers, A, B from the spec, and the *exact* G_d =

@@ -294,11 +294,12 @@ def taylor_E(model, base: arb, N: int) -> list | None:
     """Taylor coefficients C_0..C_N (arb_mat) of E(base + t) = M_{(base+t)ĥ}(1) − I in t,
     direct form, for every point of the ball ``base`` (so C_N over an interval gives the
     Lagrange remainder). None where Q is not smooth on the ball (μ < 0, 1 in it) or G_d is
-    not diagonal."""
+    not diagonal or the homogeneity identities are not exact."""
     from flint import arb_series, ctx
 
     n = model.n
-    if not model.gd_diag or not base > 0:
+    # W_h = d_*(ln h)W_1 needs the homogeneity identities exactly (ArbModel.identities)
+    if not model.gd_diag or not model.exact_homogeneity or not base > 0:
         return None
     if model.sgn < 0 and not (base < 1 or base > 1):
         return None
@@ -436,6 +437,8 @@ def _trajectory(frame: Frame, delta: arb, x: arb_mat, Dx: arb_mat | None, k: int
         Dl = arb_mat(1, p)
     logr = arb(0)
     out = []
+    if center is not None and (len(center) < k or any(c[1] is None for c in center[:k - 1])):
+        return None
     for i in range(k):
         dl = delta * (model.mu * logr).exp()
         if jets:
@@ -481,7 +484,7 @@ def _trajectory(frame: Frame, delta: arb, x: arb_mat, Dx: arb_mat | None, k: int
             if center is not None:
                 ls = ls.intersection(center[i][4] + (Dls * spread)[0, 0])
             Du = dmin * Dw - model.Gd * un * Dls
-            if center is not None:
+            if center is not None and center[i][1] is not None:
                 un = _isect(un, center[i][1] + Du * spread)
             Dl = Dl + Dls
         logr = logr + ls

@@ -210,3 +210,23 @@ def test_the_proof_says_open_when_the_budget_ends():
     out = res.to_dict()
     for key in ("k", "verdict", "covered", "margin", "boxes", "stopped_by"):
         assert key in out
+
+
+@pytest.mark.slow
+def test_cli_paper_si_ft_kstar_section(cli, tmp_path):
+    """The CLI on the paper's n = 3 example: verified.kstar is written with the fixed keys;
+    k = 2 is disproven with a witness; k = 3 is not called proven unless every box is."""
+    out = tmp_path / "o"
+    r = cli("certify", CONFIGS / "paper_si_ft.yaml", "--verified", "-o", out, "--no-progress",
+            "--time-budget", 40)
+    c = __import__("json").loads((out / "certificate.json").read_text())
+    ksec = c["verified"]["kstar"]
+    for key in ("k", "verdict", "covered", "margin", "boxes", "stopped_by"):
+        assert key in ksec
+    assert ksec["tried"][0]["k"] == 2 and ksec["tried"][0]["verdict"] == "disproven"
+    assert ksec["tried"][0]["witness"]["norm_lower"] >= 1.0
+    if ksec["verdict"] == "proven":
+        assert ksec["covered"]["branch_and_bound"]["boxes_final"]["open"] == 0
+        assert r.exit_code == 0
+    else:
+        assert r.exit_code == 1 and c["proven"] is False

@@ -467,9 +467,9 @@ def design_controller(
     chop = 1e-12 * max(1.0, float(np.abs(G0).max()))
     G0 = np.where(np.abs(G0) < chop, 0.0, G0)
     Y0 = np.where(np.abs(Y0) < chop, 0.0, Y0)
-    G0 = _snap_integer_G0(A, B, G0, Y0)
     if c_B != 1.0:
         Y0 = Y0 / c_B
+    G0 = _snap_integer_G0(A, B, G0, Y0)
     eye = np.eye(n)
     G0mI = G0 - eye
     if np.linalg.cond(G0mI) > 1e12:

@@ -26,10 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import constants
 from ..errors import CompileError, HomdiscError
 
 __all__ = [
     "CFLAGS",
+    "STRICT_CFLAGS",
+    "flush_subnormal",
     "TOL_DOUBLE",
     "TOL_SINGLE",
     "find_compiler",
@@ -48,7 +51,12 @@ CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2")
 #: required element-wise relative agreement with the Python reference
 TOL_DOUBLE = 1e-12
 TOL_SINGLE = 1e-3
-DBL_MIN = float(np.finfo(float).tiny)
+#: the smallest positive normal double (the C flushes |u_i| below it to 0)
+DBL_MIN = constants.TINY
+#: the flag set the generated C is clean under for every shipped config and both
+#: precisions (checked by the tests; ``--verify`` compiles with :data:`CFLAGS`)
+STRICT_CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Wconversion", "-Wshadow",
+                 "-Wfloat-equal", "-Wdouble-promotion", "-Werror")
 
 
 def find_compiler() -> str | None:
@@ -184,6 +192,15 @@ def run_harness(exe: Path, X: np.ndarray, m: int) -> dict:
             "iters": A[:, 1 + m:1 + 2 * m].astype(int), "path": A[:, 1 + 2 * m:].astype(int)}
 
 
+def flush_subnormal(U: np.ndarray) -> np.ndarray:
+    """U with every entry of magnitude below the smallest normal double set to 0 (what the
+    generated C returns there; NaN and ±inf stay)."""
+    U = np.array(U, dtype=float)
+    with np.errstate(invalid="ignore"):
+        U[np.abs(U) < DBL_MIN] = 0.0
+    return U
+
+
 def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | None = None,
             tol: float = TOL_DOUBLE) -> dict:
     """Element-wise relative error |u_C − u_py| / max(|u_py|, DBL_MIN) over the states where
@@ -191,8 +208,11 @@ def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | Non
     2.2e-308, a result has fewer significant bits: there the error counts relative to
     DBL_MIN). With ``kappa`` (:func:`cancellation_factors`), states whose u is not
     determined to ``tol`` in double precision (ε·κ > tol/10) are not compared; they
-    are counted as ``ill_conditioned`` (with the smallest ‖x‖ among them)."""
+    are counted as ``ill_conditioned`` (with the smallest ‖x‖ among them). The C code
+    returns a component below the smallest normal double as exactly 0 (flush to zero), so
+    the reference is flushed the same way before the comparison."""
     st, U = out["status"], out["u"]
+    U_ref = flush_subnormal(U_ref)
     fin_ref = np.all(np.isfinite(U_ref), axis=1)
     ok = (st == 0) & fin_ref
     ill = np.zeros(X.shape[0], dtype=bool)

@@ -229,7 +229,7 @@ def template(name: str) -> Template:
     return Template(_template_text(name))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _template_text(name: str) -> str:
     return (resources.files(__package__) / "templates" / name).read_text(encoding="ascii")
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .. import constants
 from .tables import PlantTables
 
 
@@ -82,10 +83,16 @@ def readme_text(pt: PlantTables, prefix: str, scheme: str, precision: str, sourc
     lines += [
         "",
         f"Precision: {precision}."
-        + (" Tables and arithmetic in `float`; the input scaling (max|x_i|, its logarithm), "
-           "the linear term e_nᵀW_h⁻¹A_hⁿx and the final exponential scale of u are in "
-           "`double`, as x and u may lie outside the float range." if precision == "single"
+        + (" Tables, literals, math functions and arithmetic in `float`; `double` only by "
+           "explicit conversion for the input scaling (max|x_i|, its logarithm), "
+           "the linear term e_nᵀW_h⁻¹A_hⁿx and the final exponential scale of u, as x and "
+           "u may lie outside the float range." if precision == "single"
            else ""),
+        "",
+        "Flush to zero: a component of u whose magnitude is below the smallest normal double "
+        f"({constants.TINY!r}, `DBL_MIN`) is returned as exactly 0, also in single "
+        "precision (u is `double` at the interface), so that a converged loop sends 0 to "
+        "the actuator and never a subnormal number.",
         "",
         "## Status codes",
         "",

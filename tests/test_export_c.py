@@ -77,14 +77,14 @@ def test_built_wheel_contains_the_templates(tmp_path):
 def test_generated_files_are_ascii_with_designated_initializers(scheme, precision):
     spec = load_spec(CONFIGS / "multi_three_block_fxt.yaml")
     gen = generate(plant_tables(spec, scheme=scheme), "ctl", scheme, precision,
-                   source="dir/caf\u00e9 */ x.yaml")
+                   source="dir/caf\u00e9 */ x /*.yaml")
     for name, text in gen.files.items():
         if name.endswith((".c", ".h")):
             assert text.isascii(), name
     c = gen.files["ctl.c"]
     # one designated initializer per block, no positional one
     assert c.count("        .n = ") == 3 and c.count(".offset = ") == 3
-    assert "*/ x.yaml" not in c  # the source name cannot close a comment
+    assert "*/ x" not in c and "/*.yaml" not in c  # the name cannot close/open a comment
     if precision == "single":
         body = c[c.index("/* block 1:"):c.index("#define CTL_I_IS_ZERO")]
         body = re.sub(r"/\*.*?\*/", "", body, flags=re.S)  # comments name mu, rho

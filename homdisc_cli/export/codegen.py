@@ -33,6 +33,7 @@ from __future__ import annotations
 import functools
 import keyword
 import re
+import textwrap
 from dataclasses import dataclass
 from importlib import resources
 from string import Template
@@ -236,8 +237,15 @@ def _template_text(name: str) -> str:
 
 def _c_text(text: str) -> str:
     """Text placed in a generated C comment: ASCII only (a non-ASCII character becomes its
-    backslash escape) and unable to close the comment."""
-    return text.encode("ascii", "backslashreplace").decode("ascii").replace("*/", "* /")
+    backslash escape), unable to close the comment or to open a nested one."""
+    text = text.encode("ascii", "backslashreplace").decode("ascii")
+    return text.replace("*/", "* /").replace("/*", "/ *")
+
+
+def _comment(text: str, width: int = 88) -> str:
+    """``text`` as a C block comment wrapped to ``width`` columns (ASCII, see _c_text)."""
+    lines = textwrap.wrap(_c_text(text), width - 3) or [""]
+    return "/* " + "\n * ".join(lines) + " */"
 
 
 #: the constants of the generated code per working precision. Double: the values of the
@@ -361,10 +369,10 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
            "the explicit scheme u_k = u(x_k) (homogeneous feedback held over the sample)")
     what = f"{scheme} sampled-time homogeneous controller, {pt.n} states, {pt.m} input(s)"
     status_defs = "\n".join(
-        f"#define {PREFIX}_{nm} {v} /* {_c_text(desc)}; u: {_c_text(uu)} */"
+        _comment(f"{desc}; u: {uu}") + f"\n#define {PREFIX}_{nm} {v}"
         for v, nm, desc, uu in STATUS
     )
-    path_defs = "\n".join(f"#define {PREFIX}_PATH_{nm} {v} /* {_c_text(desc)} */"
+    path_defs = "\n".join(_comment(desc) + f"\n#define {PREFIX}_PATH_{nm} {v}"
                           for v, nm, desc in PATHS)
     common = dict(prefix=prefix, PREFIX=PREFIX, version=__version__, source=_c_text(source),
                   n=pt.n, m=pt.m, h=_fmt_num(pt.h), maxit=MAX_NEWTON, what=what, law=law)

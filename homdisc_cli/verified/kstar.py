@@ -670,6 +670,9 @@ class KstarResult:
             part = (f"; for k = {k}: proven on (0, {self.delta1:.6g}] (small-δ argument) "
                     f"and on {self.measure.get(PROVEN, 0):.1%} of [{self.delta1:.6g}, "
                     f"{self.R:.6g}] × sphere; the rest open (stopped by {self.stopped_by})")
+        if not done and not part:
+            return (f"k > 1 not tried (stopped by {self.stopped_by} before the first box); "
+                    "nothing is proven for all of (0, R] with k > 1")
         return f"k > 1 tried: {done}{part}; nothing is proven for all of (0, R] with k > 1"
 
     def to_dict(self) -> dict:

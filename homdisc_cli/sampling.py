@@ -286,7 +286,10 @@ def w1_inverse(design) -> np.ndarray | None:
             pass
     if data is None:
         return None
-    return np.array([[float(v) for v in row] for row in data[1]])
+    try:
+        return np.array([[float(v) for v in row] for row in data[1]])
+    except OverflowError:  # an entry beyond the double range: the float solve decides
+        return None
 
 
 def closed_loop_matrices(design, h: float) -> ClosedLoopMatrices:
@@ -319,6 +322,9 @@ def closed_loop_matrices(design, h: float) -> ClosedLoopMatrices:
         W1 = controllability_Wh(*zoh(design.A, design.B, 1.0))
         W1i = w1_inverse(design)  # exact-rational W_1⁻¹ rounded once (A exactly nilpotent)
         Dh = expm(-np.log(h) * (np.eye(n) - design.G0))
+        if W1i is None and not np.linalg.cond(W1) < 1e14:
+            raise DesignError("W_1 is singular to working precision (the pair (A, B) is "
+                              "not controllable in double precision: rescale A or B)")
         Wh_inv = W1i @ Dh if W1i is not None else np.linalg.solve(W1, Dh)
     else:
         if np.linalg.cond(Wh) > 1e14:
@@ -360,13 +366,21 @@ class Sampler:
             raise DesignError("the full/consistent schemes are single-input; use homdisc_cli.multi")
         self.design, self.h, self.n = design, float(h), design.n
         n = self.n
-        cl = closed_loop_matrices(design, self.h)
+        with np.errstate(all="ignore"):  # a non-finite result is refused just below
+            cl = closed_loop_matrices(design, self.h)
         for f in dataclass_fields(cl):
             setattr(self, f.name, getattr(cl, f.name))
         self.flow = flow if flow is not None else Flow(design)
         self.tau = n * self.h
         self.hhat = design.hhat
-        self.F_nilpotency_residual = design.dil.opnorm(np.linalg.matrix_power(self.Fh, n))
+        if not all(np.all(np.isfinite(getattr(self, f))) for f in ("Fh", "Lh", "wn", "wnAhn")
+                   if hasattr(self, f)):
+            raise DesignError(
+                f"h: the sampled plant at h = {self.h:g} is not representable in double "
+                "precision (W_h⁻¹ overflows: h is far too small, or too large, for the "
+                "plant's time scale); choose h nearer the plant's time constants")
+        with np.errstate(all="ignore"):
+            self.F_nilpotency_residual = design.dil.opnorm(np.linalg.matrix_power(self.Fh, n))
         # plain-Python tables of consistent_u1: with y = V z (Dilation.lognorm1_z),
         # e_nᵀW_h⁻¹ Q_τ(e^s) x = Re Σ_i a_i e^{λ_i σ} Σ_j Mc_ij e^{k_j ŝ} Σ_l R_jl z_l,
         # a = e_nᵀW_h⁻¹ V, Mc = V⁻¹ left, R = right V, k = −iω (Flow.expm_Atilde)

@@ -516,10 +516,14 @@ def test_shipped_configs_all_stages(tmp_path: Path):
     out = tmp_path / "out"
     r = CliRunner().invoke(app, ["batch", str(ROOT / "configs"), "-o", str(out),
                                  "--no-progress"])
-    assert r.exit_code == 0, r.output
     cases = _testcases(_junit(out))
     assert len(cases) == len(list((ROOT / "configs").glob("*.y*ml")))
-    assert not any(c.find("failure") is not None or c.find("error") is not None for c in cases)
+    assert not any(c.find("error") is not None for c in cases), r.output
+    # configs/tune_chain6.yaml is the showcase of `homdisc tune`: its default design does
+    # not certify (its comment says so); every other shipped config does
+    failed = sorted(c.get("name") for c in cases if c.find("failure") is not None)
+    assert failed == ["tune-chain6"], r.output
+    assert r.exit_code == 1
 
 
 @pytest.mark.parametrize("fname, count", [("guide_mu_rho.yaml", 12),

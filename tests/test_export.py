@@ -15,7 +15,7 @@ import pytest
 from conftest import CONFIGS
 
 from homdisc_cli.config import load_spec
-from homdisc_cli.errors import SpecError
+from homdisc_cli.errors import DesignError, SpecError
 from homdisc_cli.export import generate, plant_tables, run_export
 from homdisc_cli.export.codegen import default_prefix
 from homdisc_cli.export.verify import (
@@ -220,6 +220,11 @@ def test_run_export_bad_prefix_writes_nothing(tmp_path):
 @pytest.mark.parametrize("cfg", sorted(p.stem for p in CONFIGS.glob("*.yaml")))
 def test_verify_every_shipped_config(cfg):
     spec = load_spec(CONFIGS / f"{cfg}.yaml")
+    if spec.is_multi and spec.auto_blocks:
+        # blocks: auto (a plant not in block form) is refused by export, with a reason
+        with pytest.raises(DesignError, match="block form"):
+            plant_tables(spec)
+        return
     pt = plant_tables(spec)
     rep = verify_export(generate(pt, "ctl"), pt, spec, timing=False)
     assert rep.passed, rep.to_dict()

@@ -236,3 +236,23 @@ def test_controllability_index_agrees_with_the_rank_definition():
                 break
             blk = A @ blk
         assert controllability_index(A, Bm)[0] == k_ref
+
+
+@pytest.mark.parametrize("text", [
+    # the two inputs the long fuzz profile found: h at the smallest subnormal, and an entry
+    # of A at the smallest subnormal (W_1 singular in double precision)
+    '{"A": [[0, 1], [0, 0]], "B": [[0], [1]], "mu": -0.5, "rho": 1.0, "h": 5e-324, '
+    '"simulation": {"x0": [1, 0], "t_final": 5e-324, "schemes": ["explicit", "consistent"]}}',
+    '{"A": [[0, 5e-324], [0, 0]], "B": [[0], [1]], "mu": -0.5, "rho": 1.0, "h": 0.1, '
+    '"simulation": {"x0": [0, 0], "t_final": 0.5, "schemes": ["explicit", "consistent"]}}',
+])
+def test_subnormal_h_or_entry_is_a_reasoned_refusal(text):
+    import json
+
+    from homdisc_cli.app_simulate import compute_simulate
+    from homdisc_cli.config import parse_spec
+    from homdisc_cli.errors import HomdiscError
+
+    spec = parse_spec(json.loads(text), "fuzz.yaml")
+    with pytest.raises(HomdiscError, match="double precision"):
+        compute_simulate(spec, t_final=spec.simulation.t_final)

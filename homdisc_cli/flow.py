@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from .constants import EXP_SUM_MAX
 from .linalg import spd_sqrt
 
 #: the quadrature form is used at δ_eff where its error bound is below QUAD_PREFER times
@@ -845,10 +846,25 @@ class ClosedLoopQuadrature:
         -------
         tuple or None
         """
+        terms = self._node_terms1(tau, s, ry)
+        if terms is None:
+            return None
+        mu, e1 = self.mu, 1.0 + self.mu
+        exp, expm1 = math.exp, math.expm1
+        out = []
+        for lg, m in terms:
+            e = -e1 * lg / mu  # −(1+μ)ρŝ
+            out.append(expm1(e) * ky + exp(e) * m)
+        return exp(e1 * s), out
+
+    def _node_terms1(self, tau: float, s: float, ry):
+        """[(ρμ·ŝ(τc_j), Re Σ_i c_i (e^{(a_i+ib_i)ŝ} − 1))] over the nodes, in plain floats
+        (the one loop behind :meth:`inputs1_unit` and :meth:`inputs1`); None outside the
+        quadrature's range (δ_eff ≥ 1, or e^{(1+μ)s} beyond the double range).
+        K e^{Ãŝ}y = Ky + that sum, with e^{ib} − 1 = 2i sin(b/2)e^{ib/2}."""
         mu, rho = self.mu, self.rho
         a = mu * s + math.log(abs(mu) * rho * tau)  # ln δ_eff
-        e1 = 1.0 + mu
-        if not (a < 0.0 and e1 * s < 700.0):
+        if not (a < 0.0 and (1.0 + mu) * s < EXP_SUM_MAX):
             return None
         c = [(v.real, v.imag) for v in (k * r for k, r in zip(self._Kl1, ry, strict=True))]
         exp, log, log1p, expm1, sin, cos = (math.exp, math.log, math.log1p, math.expm1,
@@ -868,9 +884,8 @@ class ClosedLoopQuadrature:
                     ea = expm1(ar * sh)
                     er, ei = ea * (1.0 + er) + er, ea * ei + ei
                 m += cr * er - ci * ei
-            e = -e1 * lg / mu  # −(1+μ)ρŝ
-            out.append(expm1(e) * ky + exp(e) * m)
-        return exp(e1 * s), out
+            out.append((lg, m))
+        return out
 
     def inputs1(self, tau: float, s: float, ry, ky: float) -> list[float] | None:
         """Single-state :meth:`inputs` in plain floats (no numpy call): the fast path of
@@ -894,32 +909,11 @@ class ClosedLoopQuadrature:
             u(x(τc_j)) for the nodes; None outside the quadrature's range (δ_eff ≥ 1 or
             an overflowing factor: use :meth:`inputs`).
         """
-        mu, rho = self.mu, self.rho
-        a = mu * s + math.log(abs(mu) * rho * tau)  # ln δ_eff
-        e1 = 1.0 + mu
-        if not (a < 0.0 and e1 * s < 700.0):
+        terms = self._node_terms1(tau, s, ry)
+        if terms is None:
             return None
-        c = [(v.real, v.imag) for v in (k * r for k, r in zip(self._Kl1, ry, strict=True))]
-        exp, log, log1p, expm1, sin, cos = (math.exp, math.log, math.log1p, math.expm1,
-                                            math.sin, math.cos)
-        inv = 1.0 / (rho * mu)
-        out = []
-        modes = list(zip(c, self._ab1, strict=True))
-        for lc in self._lnc1:
-            aj = a + lc
-            lg = log1p(exp(aj)) if mu > 0 else log(-expm1(aj))  # ρμ·ŝ(τc_j); aj < 0
-            sh = lg * inv
-            # K e^{Ãŝ}y = Ky + Re Σ c_i (e^{(a_i+ib_i)ŝ} − 1), e^{ib} − 1 = 2i sin(b/2)e^{ib/2}
-            val = ky
-            for (cr, ci), (ar, hb) in modes:
-                sn = sin(hb * sh)
-                er, ei = -2.0 * sn * sn, 2.0 * sn * cos(hb * sh)
-                if ar != 0.0:
-                    ea = expm1(ar * sh)
-                    er, ei = ea * (1.0 + er) + er, ea * ei + ei
-                val += cr * er - ci * ei
-            out.append(exp(e1 * (s - lg / mu)) * val)
-        return out
+        mu, e1, exp = self.mu, 1.0 + self.mu, math.exp
+        return [exp(e1 * (s - lg / mu)) * (ky + m) for lg, m in terms]
 
     def integrate1(self, tau: float, s: float, y, G):
         """Single-state :meth:`integrate` (plain floats over the nodes, see :meth:`inputs1`).

@@ -47,6 +47,24 @@ MULTI: dict[str, Any] = {
 }
 
 
+#: the paper's Remark (n = 2, given X, Y) on a small certify grid: a spec that every stage
+#: runs in well under a second (no name: callers prepend one)
+REMARK_SMALL = """\
+A: [[0, 1], [0, 0]]
+B: [[0], [1]]
+mu: -1.0
+rho: 2.0
+h: 0.05
+design:
+  X: [[1.0, -4.0], [-4.0, 63.0]]
+  Y: [[-39.0, -126.0]]
+simulation:
+  x0: [1, 0]
+  t_final: 1.0
+certify: {delta_points: 8, sphere_points: 40, k_max: 3}
+"""
+
+
 def chain3(**changes: Any) -> dict[str, Any]:
     """A valid single-input spec dict with top-level keys replaced."""
     d = copy.deepcopy(CHAIN3)

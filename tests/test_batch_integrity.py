@@ -13,25 +13,13 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from conftest import REMARK_SMALL
 
 from homdisc_cli import batch as B
 from homdisc_cli.batch.executors import _probe_scheduler, job_count
 from homdisc_cli.errors import HomdiscError, SpecError
 
-GOOD = """\
-A: [[0, 1], [0, 0]]
-B: [[0], [1]]
-mu: -1.0
-rho: 2.0
-h: 0.05
-design:
-  X: [[1.0, -4.0], [-4.0, 63.0]]
-  Y: [[-39.0, -126.0]]
-simulation:
-  x0: [1, 0]
-  t_final: 1.0
-certify: {delta_points: 8, sphere_points: 40, k_max: 3}
-"""
+GOOD = REMARK_SMALL
 
 
 def _specs(d: Path, names) -> Path:

@@ -12,6 +12,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from conftest import REMARK_SMALL
 from typer.testing import CliRunner
 
 from homdisc_cli import batch as B
@@ -19,20 +20,7 @@ from homdisc_cli.cli import app
 from homdisc_cli.errors import SpecError
 from homdisc_cli.output import MANIFEST, OutputDir, OutputError, read_manifest
 
-SPEC = """\
-A: [[0, 1], [0, 0]]
-B: [[0], [1]]
-mu: -1.0
-rho: 2.0
-h: 0.05
-design:
-  X: [[1.0, -4.0], [-4.0, 63.0]]
-  Y: [[-39.0, -126.0]]
-simulation:
-  x0: [1, 0]
-  t_final: 1.0
-certify: {delta_points: 8, sphere_points: 40, k_max: 3}
-"""
+SPEC = REMARK_SMALL
 
 
 def _tree(d: Path) -> list[str]:

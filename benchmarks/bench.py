@@ -50,9 +50,9 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing
 import numpy as np  # noqa: E402
 from scipy.linalg import expm  # noqa: E402
 
-from homdisc_cli.config import load_spec  # noqa: E402
-from homdisc_cli.design import design_controller  # noqa: E402
-from homdisc_cli.sampling import Sampler, make_scheme  # noqa: E402
+from homdisc_cli.schemes.sampling import Sampler, make_scheme  # noqa: E402
+from homdisc_cli.spec.config import load_spec  # noqa: E402
+from homdisc_cli.synthesis.design import design_controller  # noqa: E402
 
 TARGETS = {
     "norm_rate_n3": 4e6,  # states/s, batch 1e5
@@ -214,7 +214,7 @@ def timeit_each(fn, items, repeats: int = 3) -> dict:
 
 def bench_norm_one(design, repeats: int) -> dict:
     """One 3-vector through the public Dilation.norm and hnorm."""
-    from homdisc_cli.dilation import hnorm
+    from homdisc_cli.core.dilation import hnorm
 
     dil = design.dil
     x = np.array([0.3, -0.7, 0.2])
@@ -284,14 +284,14 @@ def bench_simulate(design, spec, steps: int, naive_steps: int, repeats: int) -> 
     x0 = spec.x0_array()
     t_final = steps * h
     try:
-        from homdisc_cli.simulate import simulate
+        from homdisc_cli.simulation.simulate import simulate
 
         sch = make_scheme("consistent", design, h)
 
         def run():
             return simulate(design.A, design.B, h, sch, x0, t_final)
 
-        how = "homdisc_cli.simulate.simulate"
+        how = "homdisc_cli.simulation.simulate.simulate"
     except ImportError:  # simulator not there: the same ZOH loop by hand
         S = Sampler(design, h)
         sch = make_scheme("consistent", design, h, sampler=S)
@@ -305,7 +305,7 @@ def bench_simulate(design, spec, steps: int, naive_steps: int, repeats: int) -> 
         how = "ZOH loop over Scheme.control"
     t = timeit(run, repeats=repeats, warmup=1)
     # naive: the same loop with the naive controller, extrapolated per step
-    from homdisc_cli.sampling import zoh
+    from homdisc_cli.schemes.sampling import zoh
 
     Ah, Bh = zoh(design.A, design.B, h)
 
@@ -327,9 +327,9 @@ def bench_simulate(design, spec, steps: int, naive_steps: int, repeats: int) -> 
 
 def bench_certify(design, h, delta_points, sphere_points, k_max, repeats, naive_step_s) -> dict:
     try:
-        from homdisc_cli.certify import certify_design
+        from homdisc_cli.certificate import certify_design
     except ImportError as e:
-        return {"skipped": f"homdisc_cli.certify not available ({e})"}
+        return {"skipped": f"homdisc_cli.certificate not available ({e})"}
 
     def run():
         return certify_design(design, h=h, delta_points=delta_points,
@@ -374,7 +374,7 @@ def bench_verified(repeats: int) -> dict:
         from homdisc_cli.verified import verify_design
     except ImportError as e:  # pragma: no cover - the extra is in dev
         return {"skipped": str(e)}
-    from homdisc_cli.certify import certify_design
+    from homdisc_cli.certificate import certify_design
 
     d, _ = paper_design("paper_remark_n2")
     c = certify_design(d, delta_points=20, sphere_points=10, k_max=1)
@@ -391,7 +391,7 @@ def bench_verified(repeats: int) -> dict:
 def bench_tune(budget: float | None = None) -> dict:
     """One ``tune`` of configs/tune_chain6.yaml (wall time; evaluations are deterministic
     for the seed)."""
-    from homdisc_cli.app_tune import compute_tune
+    from homdisc_cli.app.tune import compute_tune
 
     spec = load_spec(ROOT / "configs" / "tune_chain6.yaml")
     t0 = time.perf_counter()
@@ -430,7 +430,7 @@ def target_line(name: str, value: float, target: float, higher_is_better: bool) 
 
 def bench_montecarlo(design, spec, N: int, t_final: float, repeats: int) -> dict:
     """N runs of the consistent scheme from a ball of initial states, per state-step."""
-    from homdisc_cli.montecarlo import draw_x0, simulate_runs
+    from homdisc_cli.simulation.montecarlo import draw_x0, simulate_runs
 
     h = spec.h
     sch = make_scheme("consistent", design, h)

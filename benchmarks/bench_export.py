@@ -35,8 +35,6 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from homdisc_cli.config import load_spec  # noqa: E402
-from homdisc_cli.design import design_controller  # noqa: E402
 from homdisc_cli.export import generate, plant_tables  # noqa: E402
 from homdisc_cli.export.verify import (  # noqa: E402
     bench_harness,
@@ -46,6 +44,8 @@ from homdisc_cli.export.verify import (  # noqa: E402
     typical_states,
     verification_states,
 )
+from homdisc_cli.spec.config import load_spec  # noqa: E402
+from homdisc_cli.synthesis.design import design_controller  # noqa: E402
 
 TARGETS_NS = {3: 500.0, 6: 2000.0}  # issue 12: n = 3 <= 0.5 µs, n = 6 <= 2 µs per call
 

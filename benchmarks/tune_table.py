@@ -19,7 +19,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from homdisc_cli.tune import tune_design  # noqa: E402
+from homdisc_cli.tune.search import tune_design  # noqa: E402
 
 
 def chain(n):

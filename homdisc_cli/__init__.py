@@ -10,17 +10,16 @@ stay fast and do not pull in cvxpy::
     r = hd.simulate(spec, "explicit,consistent")      # scheme -> SimulationResult(t, x, u)
     r.plot(overlay=True)
 
-``design``, ``certify`` and ``simulate`` at the package top are always these functions:
-the modules of the same name (``homdisc_cli.design``, ...) are reached with
-``from homdisc_cli.design import design_controller`` or ``importlib.import_module``,
-never through the package attribute (see :class:`_Package`).
+The layers are subpackages, each importing only the ones below it (ARCHITECTURE.md):
+``core`` (dilation, flow, control, sampled matrices), ``synthesis`` (the design),
+``schemes``, ``certificate``, ``verified``, ``simulation``, ``tune``, ``spec`` (the YAML
+spec), ``output``, ``app`` (the stages behind the commands and this API), ``export``,
+``batch`` and ``cli``. The names below are the stable import paths.
 """
 
 from __future__ import annotations
 
 import importlib
-import sys
-import types
 from typing import Any
 
 __version__ = "0.1.0"
@@ -30,36 +29,36 @@ _EXPORTS: dict[str, str] = {
     "HomdiscError": "errors",
     "SpecError": "errors",
     "DesignError": "errors",
-    "load_spec": "api",
-    "design": "api",
-    "certify": "api",
-    "simulate": "api",
-    "SimulationResult": "api",
-    "Simulations": "api",
-    "CertifyResult": "api",
-    "parse_spec": "config",
-    "spec_json_schema": "config",
-    "Spec": "config",
-    "Dilation": "dilation",
-    "hnorm": "dilation",
-    "design_controller": "design",
-    "Design": "design",
-    "continuous_control": "control",
-    "Flow": "flow",
-    "Sampler": "sampling",
-    "make_scheme": "sampling",
-    "SCHEMES": "sampling",
-    "zoh": "sampling",
-    "certify_design": "certify",
-    "design_blocks": "multi",
-    "make_multi_scheme": "multi",
-    "run_design": "app_design",
-    "run_simulate": "app_simulate",
-    "run_certify": "app_certify",
-    "tune_design": "tune",
-    "TuneResult": "tune",
-    "run_tune": "app_tune",
-    "to_control": "interop",
+    "load_spec": "app.api",
+    "design": "app.api",
+    "certify": "app.api",
+    "simulate": "app.api",
+    "SimulationResult": "app.api",
+    "Simulations": "app.api",
+    "CertifyResult": "app.api",
+    "parse_spec": "spec.config",
+    "spec_json_schema": "spec.config",
+    "Spec": "spec.config",
+    "Dilation": "core.dilation",
+    "hnorm": "core.dilation",
+    "design_controller": "synthesis.design",
+    "Design": "synthesis.design",
+    "continuous_control": "core.control",
+    "Flow": "core.flow",
+    "Sampler": "schemes.sampling",
+    "make_scheme": "schemes.sampling",
+    "SCHEMES": "schemes.sampling",
+    "zoh": "core.sampled",
+    "certify_design": "certificate",
+    "design_blocks": "synthesis.multi",
+    "make_multi_scheme": "schemes.multi",
+    "run_design": "app.design",
+    "run_simulate": "app.simulate",
+    "run_certify": "app.certify",
+    "tune_design": "tune.search",
+    "TuneResult": "tune.search",
+    "run_tune": "app.tune",
+    "to_control": "app.interop",
     "MissingExtraError": "errors",
 }
 
@@ -78,20 +77,3 @@ def __getattr__(name: str) -> Any:
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_EXPORTS))
 
-
-#: public functions that share their name with a submodule
-_SHADOWED = frozenset(k for k, v in _EXPORTS.items() if v == "api")
-
-
-class _Package(types.ModuleType):
-    """The package module: importing the submodule ``homdisc_cli.simulate`` must not
-    replace the function ``homdisc_cli.simulate`` (Python's import system sets the
-    package attribute to the submodule; that assignment is ignored for the API names)."""
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        if name in _SHADOWED and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

@@ -1,5 +1,5 @@
 """``python -m homdisc_cli``: the ``homdisc`` command line."""
 
-from homdisc_cli.cli import main
+from .cli import main
 
 main()

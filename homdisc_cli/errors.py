@@ -66,7 +66,7 @@ class MissingExtraError(HomdiscError):
 
 class FieldError(ValueError):
     """Raised inside the spec models' validators: ``reason`` about ``field`` (a dotted path
-    relative to the model). Never reaches the user: :func:`homdisc_cli.config.parse_spec`
+    relative to the model). Never reaches the user: :func:`homdisc_cli.spec.config.parse_spec`
     turns it into a :class:`SpecError` naming the full field path."""
 
     def __init__(self, field: str, reason: str):

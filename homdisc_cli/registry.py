@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 #: sampled-time schemes, in report order; the value is the plot title / description.
-#: Implemented by ``sampling.make_scheme`` (single input) and ``multi.make_multi_scheme``.
+#: Implemented by ``sampling.make_scheme`` (single input) and ``schemes.multi.make_multi_scheme``.
 SCHEME_TITLES: dict[str, str] = {
     "explicit": "explicit: u(x_k) held over each sample",
     "full": "full consistent scheme: n inputs per block of n samples",

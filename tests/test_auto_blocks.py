@@ -14,15 +14,15 @@ import pytest
 import yaml
 from conftest import CONFIGS
 
-from homdisc_cli.blockform import block_form_violation
-from homdisc_cli.config import parse_spec
+from homdisc_cli.core.blockform import block_form_violation
 from homdisc_cli.errors import SpecError
+from homdisc_cli.spec.config import parse_spec
 
 AUTO = yaml.safe_load((CONFIGS / "two_input_auto.yaml").read_text())
 
 
 def test_auto_spec_designs_in_block_coordinates():
-    from homdisc_cli.app_design import run_design
+    from homdisc_cli.app.design import run_design
 
     A, B = np.array(AUTO["A"], float), np.array(AUTO["B"], float)
     assert block_form_violation(A, B, [2, 3]) is not None
@@ -49,8 +49,8 @@ def _z_spec(spec):
 
 
 def test_auto_certify_and_simulate_in_user_coordinates():
-    from homdisc_cli.app_certify import run_certify
-    from homdisc_cli.app_simulate import compute_simulate
+    from homdisc_cli.app.certify import run_certify
+    from homdisc_cli.app.simulate import compute_simulate
 
     spec = parse_spec(copy.deepcopy(AUTO))
     run = run_certify(spec, None, progress=False)

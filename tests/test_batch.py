@@ -311,7 +311,7 @@ def test_malformed_sweep_in_file_is_an_error_case(tmp_path: Path):
 
 
 def _fake_stages(monkeypatch, certify_code=0, simulate_diverged=False, raise_in=None):
-    from homdisc_cli.runs import CertifyRun, DesignRun, SimulateRun
+    from homdisc_cli.app.runs import CertifyRun, DesignRun, SimulateRun
 
     def fake(stage):
         def fn(spec, out_dir, options):
@@ -530,7 +530,7 @@ def test_shipped_configs_all_stages(tmp_path: Path):
                                           ("guide_h_noise.yaml", 9)])
 def test_guide_sweeps_expand(fname, count):
     """The sweeps behind docs/guide.md expand to valid specs."""
-    from homdisc_cli.config import parse_spec
+    from homdisc_cli.spec.config import parse_spec
 
     cases = B.make_cases([ROOT / "configs" / "sweeps" / fname])
     assert len(cases) == count and all(c["error"] is None for c in cases)
@@ -545,7 +545,7 @@ def test_shipped_sweep_config_expands():
     assert names[0] == "chain3-sweep[mu=-0.5,h=0.05]"
     assert names[-1] == "chain3-sweep[mu=0.2,h=0.1]"
     assert cases[0]["dir"] == "chain3-sweep_mu=-0.5_h=0.05"
-    from homdisc_cli.config import parse_spec
+    from homdisc_cli.spec.config import parse_spec
 
     for c in cases:  # every expanded case is a valid spec
         parse_spec(c["data"], source=c["source"])

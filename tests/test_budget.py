@@ -9,11 +9,11 @@ import tracemalloc
 
 import pytest
 
-from homdisc_cli import budget
-from homdisc_cli.app_certify import compute_certify
-from homdisc_cli.app_design import design_gains
-from homdisc_cli.app_simulate import compute_simulate
-from homdisc_cli.config import parse_spec
+from homdisc_cli.app.certify import compute_certify
+from homdisc_cli.app.design import design_gains
+from homdisc_cli.app.simulate import compute_simulate
+from homdisc_cli.spec import budget
+from homdisc_cli.spec.config import parse_spec
 
 CHAIN3 = {
     "A": [[0, 1, 0], [0, 0, 1], [0, 0, 0]], "B": [[0], [0], [1]], "mu": -0.25, "rho": 1.0,

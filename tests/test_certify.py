@@ -1,4 +1,4 @@
-"""Certificate of Theorem thm:consistency (homdisc_cli.certify, app_certify, CLI certify).
+"""Certificate of Theorem thm:consistency (homdisc_cli.certificate, app_certify, CLI certify).
 
 The independent references used here are deliberately naive: the trajectories Θ_k(δ,v)v
 are re-simulated one by one with ``Sampler(design, δĥ).z`` (its own ZOH, W_h, flow) and
@@ -16,7 +16,7 @@ import pytest
 import yaml
 from conftest import CONFIGS, chain3
 
-from homdisc_cli.certify import (
+from homdisc_cli.certificate import (
     AssumptionError,
     certify_design,
     delta_grid,
@@ -25,12 +25,12 @@ from homdisc_cli.certify import (
     theta_norms,
     upper_plus_radius,
 )
-from homdisc_cli.certify.kernel import _Kernel
-from homdisc_cli.config import load_spec
-from homdisc_cli.design import design_controller, remark_XY
-from homdisc_cli.flow import Flow
-from homdisc_cli.linalg import p_opnorm
-from homdisc_cli.sampling import Sampler
+from homdisc_cli.certificate.kernel import _Kernel
+from homdisc_cli.core.flow import Flow
+from homdisc_cli.core.linalg import p_opnorm
+from homdisc_cli.schemes.sampling import Sampler
+from homdisc_cli.spec.config import load_spec
+from homdisc_cli.synthesis.design import design_controller, remark_XY
 
 SMALL = dict(delta_points=10, sphere_points=25, k_max=5)
 
@@ -412,7 +412,7 @@ def test_cli_certify_spec_section_and_overrides(cli, write_spec, tmp_path):
 
 
 def test_run_certify_multi_input(tmp_path):
-    from homdisc_cli.app_certify import run_certify
+    from homdisc_cli.app.certify import run_certify
 
     s = load_spec(CONFIGS / "paper_cascade.yaml")
     cert, code = run_certify(s, tmp_path, delta_points=6, sphere_points=8, k_max=4,
@@ -451,7 +451,7 @@ def test_small_delta_no_cancellation(name):
 @pytest.mark.parametrize("name", ["paper_si_ft", "paper_si_fxt", "sdp_chain4_ft"])
 def test_quadrature_and_direct_forms_agree(name, monkeypatch):
     """Where both are accurate (moderate δ) the two forms of ũ_h give the same Θ_k."""
-    import homdisc_cli.flow as fm
+    import homdisc_cli.core.flow as fm
 
     d = _design(name)
     V = sphere_samples(d.P, 20, seed=2)

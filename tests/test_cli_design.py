@@ -14,7 +14,7 @@ import yaml
 from conftest import BAD_SPECS, CONFIGS, ROOT, chain3
 
 from homdisc_cli import __version__
-from homdisc_cli.config import load_spec
+from homdisc_cli.spec.config import load_spec
 
 GAINS_KEYS = {
     "mu", "rho", "G0", "Gd", "K0", "K", "P", "X", "Y", "alpha", "beta", "lmi_residual", "n_tilde",

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from homdisc_cli.control import continuous_control, gain_matrix
-from homdisc_cli.design import design_controller
+from homdisc_cli.core.control import continuous_control, gain_matrix
+from homdisc_cli.synthesis.design import design_controller
 
 A3 = np.diag([1.0, 1.0], 1)
 B3 = np.array([[0.0], [0.0], [1.0]])

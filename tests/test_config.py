@@ -11,7 +11,8 @@ import pytest
 import yaml
 from conftest import BAD_SPECS, CHAIN3, CONFIGS, chain3, multi
 
-from homdisc_cli.config import (
+from homdisc_cli.errors import HomdiscError, SpecError
+from homdisc_cli.spec.config import (
     NORMALIZATIONS,
     OBJECTIVES,
     SCHEMES,
@@ -21,7 +22,6 @@ from homdisc_cli.config import (
     parse_spec,
     spec_json_schema,
 )
-from homdisc_cli.errors import HomdiscError, SpecError
 
 # ---------------------------------------------------------------------------
 # valid specs
@@ -226,9 +226,9 @@ def test_json_schema():
 def test_names_agree_with_numeric_core():
     import importlib
 
-    from homdisc_cli import sampling
+    from homdisc_cli.schemes import sampling
 
-    design = importlib.import_module("homdisc_cli.design")
+    design = importlib.import_module("homdisc_cli.synthesis.design")
 
     assert set(OBJECTIVES) == set(design.OBJECTIVES)
     assert set(NORMALIZATIONS) == set(design.NORMALIZATIONS)
@@ -293,7 +293,7 @@ def test_unknown_key_did_you_mean(write_spec):
 
 
 def test_error_list_is_capped(write_spec):
-    from homdisc_cli.config import MAX_LISTED_ERRORS
+    from homdisc_cli.spec.config import MAX_LISTED_ERRORS
 
     extra = {f"zz{i}": 1 for i in range(MAX_LISTED_ERRORS + 3)}
     with pytest.raises(SpecError, match=r"\(and 3 more error\(s\)\)") as ei:
@@ -316,7 +316,7 @@ def test_load_accepts_str_path():
 
 def test_exponent_floats_without_dot_are_numbers(tmp_path):
     """YAML 1.1 reads `1e-9` as a string; the spec loader reads it as YAML 1.2 does."""
-    from homdisc_cli.config import load_spec
+    from homdisc_cli.spec.config import load_spec
 
     p = tmp_path / "s.yaml"
     p.write_text(

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from homdisc_cli.config import load_spec
-from homdisc_cli.design import design_controller
-from homdisc_cli.flow import ClosedLoopQuadrature, Flow
-from homdisc_cli.sampling import Sampler
+from homdisc_cli.core.flow import ClosedLoopQuadrature, Flow
+from homdisc_cli.schemes.sampling import Sampler
+from homdisc_cli.spec.config import load_spec
+from homdisc_cli.synthesis.design import design_controller
 
 pytest.importorskip("flint")
 from hp_reference import Reference, tolerance  # noqa: E402  (tests/hp_reference.py)

@@ -11,8 +11,8 @@ import mpmath
 import numpy as np
 import pytest
 
-from homdisc_cli.design import design_controller
-from homdisc_cli.sampling import Sampler
+from homdisc_cli.schemes.sampling import Sampler
+from homdisc_cli.synthesis.design import design_controller
 
 
 def _n1_reference(d, h, x):

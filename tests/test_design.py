@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from homdisc_cli.design import (
+from homdisc_cli.errors import DesignError
+from homdisc_cli.schemes.sampling import Sampler, controllability_Wh, zoh
+from homdisc_cli.synthesis.design import (
     OBJECTIVES,
     design_controller,
     lmi_residual,
     remark_XY,
     solve_G0_Y0,
 )
-from homdisc_cli.errors import DesignError
-from homdisc_cli.sampling import Sampler, controllability_Wh, zoh
 
 
 def chain(n):

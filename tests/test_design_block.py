@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from conftest import CONFIGS
 
-from homdisc_cli.config import load_spec
-from homdisc_cli.design import METHODS, design_controller
-from homdisc_cli.design_block import chain_gamma, chain_X
+from homdisc_cli.spec.config import load_spec
+from homdisc_cli.synthesis.design import METHODS, design_controller
+from homdisc_cli.synthesis.design_block import chain_gamma, chain_X
 
 
 def chain(n):
@@ -30,7 +30,7 @@ def _balanced_min_eigs(d):
 
 
 def test_methods_agree_with_config():
-    from homdisc_cli import config
+    from homdisc_cli.spec import config
 
     assert set(config.METHODS) == set(METHODS)
 

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.linalg import expm
 
-from homdisc_cli.design import design_controller
-from homdisc_cli.dilation import Dilation, hnorm
+from homdisc_cli.core.dilation import Dilation, hnorm
+from homdisc_cli.synthesis.design import design_controller
 
 A3 = np.diag([1.0, 1.0], 1)
 B3 = np.array([[0.0], [0.0], [1.0]])
@@ -221,7 +221,7 @@ def test_newton_warm_start_and_zero(ft, rotated, scale):
 def test_newton_four_iterations_for_typical_states(ft, monkeypatch):
     """From the Rayleigh-quotient start, 4 iterations reach rounding level for states with
     ‖x‖ in [1e-3, 1e3]."""
-    import homdisc_cli.dilation as dm
+    import homdisc_cli.core.dilation as dm
 
     rng = np.random.default_rng(2)
     X = rng.standard_normal((2000, 3))

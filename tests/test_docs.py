@@ -54,7 +54,7 @@ def _nested_models(tp):
 
 
 def test_every_spec_field_is_in_spec_md():
-    from homdisc_cli.config import Spec
+    from homdisc_cli.spec.config import Spec
 
     names = _backtick_names("spec.md")
     fields = list(_model_fields(Spec))
@@ -104,7 +104,7 @@ def general_spec():
 
 
 def test_gains_keys_are_in_outputs_md(single_spec, multi_spec, general_spec):
-    from homdisc_cli.app_design import run_design
+    from homdisc_cli.app.design import run_design
 
     names = _backtick_names("outputs.md")
     for spec in (single_spec, multi_spec, general_spec):
@@ -115,7 +115,7 @@ def test_gains_keys_are_in_outputs_md(single_spec, multi_spec, general_spec):
 
 
 def test_certificate_keys_are_in_outputs_md(single_spec, multi_spec, general_spec):
-    from homdisc_cli.app_certify import run_certify
+    from homdisc_cli.app.certify import run_certify
 
     names = _backtick_names("outputs.md")
     for spec in (single_spec, multi_spec, general_spec):
@@ -127,7 +127,7 @@ def test_certificate_keys_are_in_outputs_md(single_spec, multi_spec, general_spe
 
 
 def test_summary_keys_are_in_outputs_md(single_spec, multi_spec):
-    from homdisc_cli.app_simulate import run_simulate
+    from homdisc_cli.app.simulate import run_simulate
 
     names = _backtick_names("outputs.md")
     for spec in (single_spec, multi_spec):

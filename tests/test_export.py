@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 from conftest import CONFIGS
 
-from homdisc_cli.config import load_spec
 from homdisc_cli.errors import DesignError, SpecError
 from homdisc_cli.export import generate, plant_tables, run_export
 from homdisc_cli.export.codegen import default_prefix
@@ -31,6 +30,7 @@ from homdisc_cli.export.verify import (
     verification_states,
     verify_export,
 )
+from homdisc_cli.spec.config import load_spec
 
 CC = find_compiler()
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
@@ -309,7 +309,7 @@ def test_c_matches_high_precision_reference_long_chains(tmp_path, n):
     pytest.importorskip("flint")
     from hp_reference import Reference, tolerance
 
-    from homdisc_cli.design import design_controller
+    from homdisc_cli.synthesis.design import design_controller
 
     A = np.diag(np.ones(n - 1), 1)
     B = np.zeros((n, 1))

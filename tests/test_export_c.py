@@ -17,8 +17,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, ROOT
 
-from homdisc_cli import constants
-from homdisc_cli.config import load_spec
+from homdisc_cli.core import constants
 from homdisc_cli.errors import DesignError
 from homdisc_cli.export import generate, plant_tables
 from homdisc_cli.export.codegen import TEMPLATES
@@ -30,7 +29,8 @@ from homdisc_cli.export.verify import (
     reference_scheme,
     run_harness,
 )
-from homdisc_cli.simulate import simulate
+from homdisc_cli.simulation.simulate import simulate
+from homdisc_cli.spec.config import load_spec
 
 CC = find_compiler()
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler found (set CC or install cc)")
@@ -46,7 +46,7 @@ def test_templates_are_package_data_and_ascii():
         raw = (tdir / name).read_bytes()
         bad = [i for i, c in enumerate(raw) if c > 127]
         assert not bad, f"{name}: non-ASCII byte at offset {bad[0]}"
-        # no numeric guard typed into a template: they are filled from homdisc_cli.constants
+        # no numeric guard typed into a template: they are filled from homdisc_cli.core.constants
         text = raw.decode("ascii")
         for guard in ("709", "700.0", "600.0", "2.2250738585072014e-308", "4e-16", "1e-08"):
             assert guard not in text, f"{name}: literal {guard}"

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from homdisc_cli.config import load_spec
-from homdisc_cli.design import design_controller
-from homdisc_cli.sampling import Sampler
+from homdisc_cli.schemes.sampling import Sampler
+from homdisc_cli.spec.config import load_spec
+from homdisc_cli.synthesis.design import design_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -5,10 +5,10 @@ import pytest
 from conftest import CONFIGS
 from scipy.integrate import solve_ivp
 
-from homdisc_cli.config import load_spec
-from homdisc_cli.control import continuous_control
-from homdisc_cli.design import design_controller
-from homdisc_cli.flow import Flow
+from homdisc_cli.core.control import continuous_control
+from homdisc_cli.core.flow import Flow
+from homdisc_cli.spec.config import load_spec
+from homdisc_cli.synthesis.design import design_controller
 
 
 def _design(name: str):

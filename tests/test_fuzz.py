@@ -15,11 +15,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from homdisc_cli.app_certify import compute_certify
-from homdisc_cli.app_simulate import compute_simulate
-from homdisc_cli.config import parse_spec
+from homdisc_cli.app.certify import compute_certify
+from homdisc_cli.app.simulate import compute_simulate
 from homdisc_cli.errors import HomdiscError
-from homdisc_cli.yamlfile import parse_yaml
+from homdisc_cli.spec.config import parse_spec
+from homdisc_cli.spec.yamlfile import parse_yaml
 
 EDGE = [0, 0.0, 5e-324, -5e-324, 1e-300, -1e-300, 1e308, -1e308, 1.7e308, 10**30, -(10**30),
         1, -1, 0.5, -0.25, 2, 1e-12, 1e12]

@@ -15,13 +15,13 @@ from conftest import CONFIGS
 from scipy.integrate import solve_ivp
 
 from homdisc_cli import load_spec
-from homdisc_cli.certify.general import certify_general, deadbeat_radius
-from homdisc_cli.control import continuous_control1
-from homdisc_cli.design import design_controller
+from homdisc_cli.certificate.general import certify_general, deadbeat_radius
+from homdisc_cli.core.control import continuous_control1
+from homdisc_cli.core.homogeneity import settling_time
 from homdisc_cli.errors import HomdiscError, SpecError
-from homdisc_cli.homogeneity import settling_time
-from homdisc_cli.sampling import Sampler, make_scheme, zoh
-from homdisc_cli.simulate import simulate
+from homdisc_cli.schemes.sampling import Sampler, make_scheme, zoh
+from homdisc_cli.simulation.simulate import simulate
+from homdisc_cli.synthesis.design import design_controller
 
 EPS = np.finfo(float).eps
 
@@ -32,7 +32,7 @@ PEND_B = [[0], [1]]
 
 
 def _spec(name, A, B, mu, rho, x0, **certify):
-    from homdisc_cli.config import parse_spec
+    from homdisc_cli.spec.config import parse_spec
 
     data = {"name": name, "A": A, "B": B, "mu": mu, "rho": rho, "h": 0.02,
             "simulation": {"x0": x0, "t_final": 4.0},
@@ -67,7 +67,7 @@ def test_design_is_not_nilpotent_but_A0_is(case):
 
 
 def test_certify_holds_at_h_on_the_default_range(case):
-    from homdisc_cli.app_certify import run_certify
+    from homdisc_cli.app.certify import run_certify
 
     name, spec, d = case
     run = run_certify(spec, None, progress=False)
@@ -172,7 +172,7 @@ def test_unstable_plant_fails_where_it_should():
     """Pendulum with mu = -0.5, rho = 1: large states are slow (mu < 0), the plant is not;
     the decrease fails above ‖x‖_d ≈ 1e3, so the default range does not hold, a range
     up to 100 does."""
-    from homdisc_cli.app_certify import run_certify
+    from homdisc_cli.app.certify import run_certify
 
     spec = _spec("p", PEND_A, PEND_B, -0.5, 1.0, [0.3, 0], k_max=6)
     run = run_certify(spec, None, progress=False)
@@ -188,7 +188,7 @@ def test_ratio_after_agrees_with_the_sampler():
     spec = _spec("dc", A, B, mu, rho, x0)
     d = design_controller(**spec.design_kwargs())
     S = Sampler(d, spec.h)
-    from homdisc_cli.certify.general import ratio_after
+    from homdisc_cli.certificate.general import ratio_after
 
     x = np.array([0.3, -1.0, 2.0])
     y = x
@@ -211,7 +211,7 @@ def test_radius_range_validation(bad, text):
 
 
 def test_tune_refuses_a_non_nilpotent_plant(tmp_path):
-    from homdisc_cli.app_tune import compute_tune
+    from homdisc_cli.app.tune import compute_tune
 
     spec = _spec("x", DC_A, DC_B, -0.5, 1.0, [1, 0, 0])
     with pytest.raises(HomdiscError, match="nilpotent"):

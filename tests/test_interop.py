@@ -20,9 +20,9 @@ from conftest import CONFIGS, multi  # noqa: E402
 
 import homdisc_cli as hd  # noqa: E402
 from homdisc_cli.errors import DesignError, SpecError  # noqa: E402
-from homdisc_cli.montecarlo import simulate_runs  # noqa: E402
-from homdisc_cli.sampling import make_scheme  # noqa: E402
-from homdisc_cli.simulate import simulate as simulate_plant  # noqa: E402
+from homdisc_cli.schemes.sampling import make_scheme  # noqa: E402
+from homdisc_cli.simulation.montecarlo import simulate_runs  # noqa: E402
+from homdisc_cli.simulation.simulate import simulate as simulate_plant  # noqa: E402
 
 FT = CONFIGS / "paper_si_ft.yaml"
 

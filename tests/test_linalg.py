@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from homdisc_cli.errors import DesignError
-from homdisc_cli.linalg import (
+from homdisc_cli.core.linalg import (
     controllability_index,
     ctrb_index,
     is_nilpotent,
@@ -15,6 +14,7 @@ from homdisc_cli.linalg import (
     p_opnorm,
     spd_sqrt,
 )
+from homdisc_cli.errors import DesignError
 
 CHAIN = np.diag([1.0, 1.0, 1.0], 1)
 B4 = np.array([[0.0], [0.0], [0.0], [1.0]])

@@ -1,4 +1,4 @@
-"""Monte Carlo studies (homdisc_cli.montecarlo, simulate --runs).
+"""Monte Carlo studies (homdisc_cli.simulation.montecarlo, simulate --runs).
 
 The vectorized runs are checked against the single-trajectory simulator, which is an
 independent code path (per-state control evaluation, its own noise draw), and against the
@@ -22,14 +22,15 @@ import pytest
 import yaml
 from conftest import CONFIGS, chain3, multi
 
-from homdisc_cli.config import load_spec, parse_spec
-from homdisc_cli.design import design_controller
 from homdisc_cli.errors import SpecError
-from homdisc_cli.montecarlo import NOISE_CHUNK, _Noise, draw_x0, simulate_runs
-from homdisc_cli.multi import design_blocks, make_multi_scheme
-from homdisc_cli.noise import ROLE_MEASUREMENT, Signal
-from homdisc_cli.sampling import make_scheme
-from homdisc_cli.simulate import simulate
+from homdisc_cli.schemes.multi import make_multi_scheme
+from homdisc_cli.schemes.sampling import make_scheme
+from homdisc_cli.simulation.montecarlo import NOISE_CHUNK, _Noise, draw_x0, simulate_runs
+from homdisc_cli.simulation.noise import ROLE_MEASUREMENT, Signal
+from homdisc_cli.simulation.simulate import simulate
+from homdisc_cli.spec.config import load_spec, parse_spec
+from homdisc_cli.synthesis.design import design_controller
+from homdisc_cli.synthesis.multi import design_blocks
 
 PERT = Signal(kind="uniform", amplitude=0.01, seed=1)
 MEAS = Signal(kind="gaussian", std=0.001, seed=2, role=ROLE_MEASUREMENT)

@@ -16,25 +16,23 @@ import yaml
 from conftest import CONFIGS
 from scipy.integrate import solve_ivp
 
-from homdisc_cli.config import load_spec, parse_spec
-from homdisc_cli.control import continuous_control
-from homdisc_cli.design import remark_XY
+from homdisc_cli.certificate.multi import certify_blocks, mimo_certificate
+from homdisc_cli.core.control import continuous_control
+from homdisc_cli.core.flow import Flow
 from homdisc_cli.errors import DesignError, HomdiscError, SpecError
-from homdisc_cli.flow import Flow
-from homdisc_cli.multi import (
+from homdisc_cli.schemes.multi import make_multi_scheme
+from homdisc_cli.schemes.sampling import Sampler
+from homdisc_cli.simulation.simulate import block_metrics, simulate
+from homdisc_cli.spec.config import load_spec, parse_spec
+from homdisc_cli.synthesis.design import remark_XY
+from homdisc_cli.synthesis.multi import (
     MULTI_SCHEMES,
     block_form_hint,
-    block_metrics,
-    certify_blocks,
     check_assumption2,
     design_blocks,
     find_block_form,
-    make_multi_scheme,
-    mimo_certificate,
     same_sign,
 )
-from homdisc_cli.sampling import Sampler
-from homdisc_cli.simulate import simulate
 
 TOL = 1e-9
 X1 = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]

@@ -6,7 +6,7 @@ from scipy.integrate import quad_vec
 from scipy.linalg import expm
 
 from homdisc_cli.errors import SpecError
-from homdisc_cli.noise import (
+from homdisc_cli.simulation.noise import (
     ROLE_MEASUREMENT,
     ROLE_PERTURBATION,
     PerturbationEffect,

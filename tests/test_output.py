@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from homdisc_cli.errors import HomdiscError
-from homdisc_cli.output import (
+from homdisc_cli.output.outdir import (
     OutputDir,
     OutputError,
     atomic_path,
@@ -149,7 +149,7 @@ def test_written_files_are_world_readable_per_umask(tmp_path):
     import os
     import stat
 
-    from homdisc_cli.output import write_json
+    from homdisc_cli.output.outdir import write_json
 
     mask = os.umask(0o022)
     os.umask(mask)

@@ -9,7 +9,7 @@ import signal
 
 import pytest
 
-from homdisc_cli.output import MANIFEST, OutputDir, OutputError, read_manifest
+from homdisc_cli.output.outdir import MANIFEST, OutputDir, OutputError, read_manifest
 
 
 def _tree(d):
@@ -102,7 +102,7 @@ def test_second_run_into_locked_directory_fails_clearly(tmp_path):
     import subprocess
     import sys
 
-    code = ("from homdisc_cli.output import OutputDir, OutputError\n"
+    code = ("from homdisc_cli.output.outdir import OutputDir, OutputError\n"
             f"try:\n    OutputDir({str(out)!r})\nexcept OutputError as e:\n"
             "    print(e); raise SystemExit(2)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

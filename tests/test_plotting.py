@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from conftest import CONFIGS
 
-from homdisc_cli.config import load_spec
-from homdisc_cli.design import design_controller
-from homdisc_cli.plotting import comparison_figure
+from homdisc_cli.output.plotting import comparison_figure
 from homdisc_cli.registry import SCHEME_TITLES
-from homdisc_cli.sampling import make_scheme
-from homdisc_cli.simulate import simulate
+from homdisc_cli.schemes.sampling import make_scheme
+from homdisc_cli.simulation.simulate import simulate
+from homdisc_cli.spec.config import load_spec
+from homdisc_cli.synthesis.design import design_controller
 
 
 @pytest.fixture(scope="module")

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from homdisc_cli import errors, registry
-from homdisc_cli.blockform import TOL, block_form_violation
-from homdisc_cli.config import parse_spec
+from homdisc_cli.core.blockform import TOL, block_form_violation
 from homdisc_cli.errors import DesignError, HomdiscError, SpecError
-from homdisc_cli.multi import check_assumption2, design_blocks
+from homdisc_cli.spec.config import parse_spec
+from homdisc_cli.synthesis.multi import check_assumption2, design_blocks
 
 
 def test_every_registered_scheme_is_implemented():
-    from homdisc_cli import sampling
+    from homdisc_cli.schemes import sampling
 
     assert set(sampling._CLASSES) == set(registry.SCHEMES)
     assert set(registry.SCHEME_TITLES) == set(registry.SCHEMES)
@@ -21,9 +21,9 @@ def test_every_registered_scheme_is_implemented():
 
 
 def test_unknown_names_list_the_valid_ones():
-    from homdisc_cli.design import design_controller
-    from homdisc_cli.noise import Signal
-    from homdisc_cli.sampling import make_scheme
+    from homdisc_cli.schemes.sampling import make_scheme
+    from homdisc_cli.simulation.noise import Signal
+    from homdisc_cli.synthesis.design import design_controller
 
     A, B = np.diag([1.0], 1), np.array([[0.0], [1.0]])
     with pytest.raises(DesignError) as ei:
@@ -45,10 +45,11 @@ def test_unknown_names_list_the_valid_ones():
 def test_exceptions_live_in_errors_and_are_value_errors():
     import importlib
 
-    from homdisc_cli import config, output
+    from homdisc_cli.output import outdir as output
+    from homdisc_cli.spec import config
 
-    # `homdisc_cli.certify` is the API function; the module is reached by its full name
-    certify = importlib.import_module("homdisc_cli.certify")
+    # `homdisc_cli.certificate` is the API function; the module is reached by its full name
+    certify = importlib.import_module("homdisc_cli.certificate")
     assert issubclass(SpecError, ValueError) and issubclass(DesignError, ValueError)
     assert issubclass(SpecError, HomdiscError) and issubclass(DesignError, HomdiscError)
     assert certify.AssumptionError is errors.AssumptionError
@@ -116,11 +117,11 @@ def test_export_names_are_implemented():
 def test_every_scheme_implements_the_protocol():
     from conftest import CONFIGS
 
-    from homdisc_cli.config import load_spec
-    from homdisc_cli.design import design_controller
-    from homdisc_cli.multi import make_multi_scheme
-    from homdisc_cli.sampling import make_scheme
-    from homdisc_cli.scheme import ExactFlowScheme, Scheme
+    from homdisc_cli.schemes.multi import make_multi_scheme
+    from homdisc_cli.schemes.protocol import ExactFlowScheme, Scheme
+    from homdisc_cli.schemes.sampling import make_scheme
+    from homdisc_cli.spec.config import load_spec
+    from homdisc_cli.synthesis.design import design_controller
 
     d = design_controller(np.diag([1.0, 1.0], 1), np.array([[0.0], [0.0], [1.0]]), -0.5, 1.0)
     md = design_blocks(**load_spec(CONFIGS / "paper_cascade.yaml").multi_design_kwargs())

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from homdisc_cli import batch as B
 from homdisc_cli.cli import app
 from homdisc_cli.errors import SpecError
-from homdisc_cli.output import MANIFEST, OutputDir, OutputError, read_manifest
+from homdisc_cli.output.outdir import MANIFEST, OutputDir, OutputError, read_manifest
 
 SPEC = REMARK_SMALL
 
@@ -142,7 +142,7 @@ def test_unwritable_stage_leaves_everything_as_it_was(tmp_path, monkeypatch):
     _commit(out, {"gains.json": "old"})
     (out / "notes.txt").write_text("mine")
     before = {p: (out / p).read_bytes() for p in _tree(out)}
-    import homdisc_cli.output as O
+    import homdisc_cli.output.outdir as O
 
     real_mkdir = os.mkdir
 
@@ -186,7 +186,7 @@ def wrap(f):
             os.kill(os.getpid(), signal.SIGKILL)
         return f(*a, **k)
     return g
-from homdisc_cli.output import OutputDir
+from homdisc_cli.output.outdir import OutputDir
 for name in ("replace", "rename", "unlink", "rmdir", "mkdir", "fsync", "chmod"):
     setattr(os, name, wrap(getattr(os, name)))
 od = OutputDir(sys.argv[1], command="simulate")
@@ -262,7 +262,7 @@ def test_lock_stable_when_out_does_not_exist(tmp_path):
     out = tmp_path / "nx" / "a" / "b"
     first = OutputDir(out, command="batch")
     first.write_now("case/x.txt", "1")  # creates nx/a/b while the run works
-    code = ("from homdisc_cli.output import OutputDir, OutputError\n"
+    code = ("from homdisc_cli.output.outdir import OutputDir, OutputError\n"
             f"try:\n    OutputDir({str(out)!r})\nexcept OutputError as e:\n"
             "    print(e); raise SystemExit(2)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -334,7 +334,7 @@ def test_batch_wide_case_limit(tmp_path):
 def test_control_characters_and_huge_names_refused(tmp_path):
     import yaml
 
-    from homdisc_cli.config import parse_spec
+    from homdisc_cli.spec.config import parse_spec
 
     base = yaml.safe_load(SPEC)
     for bad, why in (("a\x1b[31mb", "control character"), ("x" * 100_000, "at most")):
@@ -507,7 +507,7 @@ def test_design_is_invariant_under_input_scaling(b):
     the LMI (10) is solved to its accuracy (the SDP's optimum itself need not scale)."""
     import numpy as np
 
-    from homdisc_cli.design import design_controller
+    from homdisc_cli.synthesis.design import design_controller
 
     A = np.diag([1.0, 1.0], 1)
     c = float(b)
@@ -521,7 +521,7 @@ def test_design_is_invariant_under_input_scaling(b):
 def test_mu_message_shows_the_value_given():
     import yaml
 
-    from homdisc_cli.config import parse_spec
+    from homdisc_cli.spec.config import parse_spec
 
     base = yaml.safe_load(SPEC)
     with pytest.raises(SpecError, match=r"got -1\.0000000000000002"):
@@ -626,7 +626,7 @@ def test_leftovers_of_the_old_directory_swap_are_recovered(tmp_path):
 
 
 def test_failure_after_the_commit_point_is_finished_by_the_next_run(tmp_path, monkeypatch):
-    import homdisc_cli.output as O
+    import homdisc_cli.output.outdir as O
 
     out = tmp_path / "o"
     _commit(out, {"a.csv": "old a", "b.csv": "old b"})

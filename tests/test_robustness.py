@@ -16,13 +16,13 @@ import pytest
 from typer.testing import CliRunner
 
 from homdisc_cli import batch as B
-from homdisc_cli.app_certify import compute_certify
-from homdisc_cli.app_simulate import compute_simulate, run_simulate
+from homdisc_cli.app.certify import compute_certify
+from homdisc_cli.app.simulate import compute_simulate, run_simulate
 from homdisc_cli.cli import EXIT_INTERNAL, app
-from homdisc_cli.config import parse_spec
-from homdisc_cli.design import design_controller
+from homdisc_cli.core.linalg import controllability_index
 from homdisc_cli.errors import DesignError, HomdiscError
-from homdisc_cli.linalg import controllability_index
+from homdisc_cli.spec.config import parse_spec
+from homdisc_cli.synthesis.design import design_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 X_FT = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]
@@ -145,7 +145,7 @@ def test_alias_bomb_in_batch_writes_no_expanded_copy(tmp_path):
 
 
 def test_internal_error_is_one_line_exit_3(tmp_path, monkeypatch):
-    import homdisc_cli.app_design as ad
+    import homdisc_cli.app.design as ad
 
     def boom(*a, **k):
         raise RuntimeError("boom")
@@ -163,7 +163,7 @@ def test_internal_error_is_one_line_exit_3(tmp_path, monkeypatch):
 
 
 def test_warnings_are_collected_not_printed(tmp_path, monkeypatch):
-    import homdisc_cli.app_design as ad
+    import homdisc_cli.app.design as ad
 
     real = ad.compute_design
 
@@ -249,9 +249,9 @@ def test_controllability_index_agrees_with_the_rank_definition():
 def test_subnormal_h_or_entry_is_a_reasoned_refusal(text):
     import json
 
-    from homdisc_cli.app_simulate import compute_simulate
-    from homdisc_cli.config import parse_spec
+    from homdisc_cli.app.simulate import compute_simulate
     from homdisc_cli.errors import HomdiscError
+    from homdisc_cli.spec.config import parse_spec
 
     spec = parse_spec(json.loads(text), "fuzz.yaml")
     with pytest.raises(HomdiscError, match="double precision"):

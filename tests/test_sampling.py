@@ -17,11 +17,9 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from homdisc_cli.config import load_spec
-from homdisc_cli.control import continuous_control, continuous_control1
-from homdisc_cli.design import design_controller, remark_XY
-from homdisc_cli.flow import Flow
-from homdisc_cli.sampling import (
+from homdisc_cli.core.control import continuous_control, continuous_control1
+from homdisc_cli.core.flow import Flow
+from homdisc_cli.schemes.sampling import (
     SCHEMES,
     Sampler,
     controllability_Wh,
@@ -29,6 +27,8 @@ from homdisc_cli.sampling import (
     zoh,
     zoh_integral,
 )
+from homdisc_cli.spec.config import load_spec
+from homdisc_cli.synthesis.design import design_controller, remark_XY
 
 PAPER = ("paper_si_ft", "paper_si_fxt", "paper_remark_n2")
 
@@ -357,7 +357,7 @@ def test_quadrature_form_equals_direct_formula(name):
     pytest.importorskip("flint")
     from hp_reference import Reference, tolerance
 
-    from homdisc_cli.flow import ClosedLoopQuadrature
+    from homdisc_cli.core.flow import ClosedLoopQuadrature
 
     sp, d = _design(name)
     S = Sampler(d, sp.h)

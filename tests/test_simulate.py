@@ -19,14 +19,14 @@ import yaml
 from conftest import CONFIGS, chain3
 from scipy.integrate import solve_ivp
 
-from homdisc_cli.app_simulate import NOT_NILPOTENT_WARNING, compute_simulate, run_simulate
-from homdisc_cli.config import load_spec, parse_spec
-from homdisc_cli.control import continuous_control
-from homdisc_cli.design import design_controller
+from homdisc_cli.app.simulate import NOT_NILPOTENT_WARNING, compute_simulate, run_simulate
+from homdisc_cli.core.control import continuous_control
 from homdisc_cli.errors import SpecError
-from homdisc_cli.noise import PerturbationEffect, Signal
-from homdisc_cli.sampling import SCHEMES, Sampler, make_scheme, zoh
-from homdisc_cli.simulate import compute_metrics, n_samples, sample_times, simulate
+from homdisc_cli.schemes.sampling import SCHEMES, Sampler, make_scheme, zoh
+from homdisc_cli.simulation.noise import PerturbationEffect, Signal
+from homdisc_cli.simulation.simulate import compute_metrics, n_samples, sample_times, simulate
+from homdisc_cli.spec.config import load_spec, parse_spec
+from homdisc_cli.synthesis.design import design_controller
 
 
 @functools.cache

@@ -11,9 +11,9 @@ import pytest
 import yaml
 from conftest import chain3
 
-from homdisc_cli.certify import certify_design
-from homdisc_cli.design import design_controller, lmi_residual
-from homdisc_cli.tune import score_of, tune_design
+from homdisc_cli.certificate import certify_design
+from homdisc_cli.synthesis.design import design_controller, lmi_residual
+from homdisc_cli.tune.search import score_of, tune_design
 
 GRID = dict(delta_points=60, sphere_points=300)
 

@@ -18,14 +18,14 @@ from conftest import CONFIGS, ROOT, chain3
 from scipy.integrate import solve_ivp
 
 import homdisc_cli as hd
-from homdisc_cli.errors import SpecError
-from homdisc_cli.homogeneity import (
+from homdisc_cli.core.homogeneity import (
     delta_of_hnorm,
     fixed_time_bound,
     hnorm_of_delta,
     settling_time,
     time_to_level,
 )
+from homdisc_cli.errors import SpecError
 
 FT = CONFIGS / "paper_si_ft.yaml"
 FXT = CONFIGS / "paper_si_fxt.yaml"
@@ -50,16 +50,16 @@ def test_top_level_functions_are_not_shadowed_by_submodules():
         importlib.import_module(f"homdisc_cli.{name}")  # the submodule, imported first
     import homdisc_cli
 
-    api = importlib.import_module("homdisc_cli.api")
-    assert homdisc_cli.simulate is api.simulate
-    assert homdisc_cli.certify is api.certify
-    assert homdisc_cli.design is api.design
+    api = importlib.import_module("homdisc_cli.app.api")
+    assert homdisc_cli.simulation.simulate is api.simulate
+    assert homdisc_cli.certificate is api.certify
+    assert homdisc_cli.synthesis.design is api.design
     from homdisc_cli import simulate
 
-    assert callable(simulate) and simulate.__module__ == "homdisc_cli.api"
+    assert callable(simulate) and simulate.__module__ == "homdisc_cli.app.api"
     # the modules are still reachable by their names
-    assert hasattr(importlib.import_module("homdisc_cli.simulate"), "SimResult")
-    from homdisc_cli.simulate import simulate as low_level
+    assert hasattr(importlib.import_module("homdisc_cli.simulation.simulate"), "SimResult")
+    from homdisc_cli.simulation.simulate import simulate as low_level
 
     assert low_level is not api.simulate
 
@@ -79,7 +79,7 @@ class _StateSpace:  # duck-typed python-control StateSpace
 
 
 def test_state_space_object_where_a_pair_is_expected():
-    from homdisc_cli.design import remark_XY
+    from homdisc_cli.synthesis.design import remark_XY
 
     A = np.array([[0.0, 1.0], [0.0, 0.0]])
     B = np.array([[0.0], [1.0]])
@@ -93,7 +93,7 @@ def test_state_space_object_where_a_pair_is_expected():
     A4 = np.zeros((4, 4))
     A4[0, 1] = A4[2, 3] = 1.0
     B4 = np.array([[0, 0], [1, 0], [0, 0], [0, 1]], float)
-    md = importlib.import_module("homdisc_cli.multi").design_blocks(
+    md = importlib.import_module("homdisc_cli.synthesis.multi").design_blocks(
         _StateSpace(A4, B4), None, [2, 2], [-1.0, -1.0], [2.0, 2.0],
         overrides=[(X, Y), (X, Y)])
     np.testing.assert_allclose(md.designs[1].K, d2.K, rtol=1e-12)
@@ -124,7 +124,7 @@ def test_simulate_returns_trajectories_mapping_and_plots():
 
 
 def test_time_to_level_matches_the_closed_form_flow(d_ft, d_fxt):
-    from homdisc_cli.flow import Flow
+    from homdisc_cli.core.flow import Flow
 
     for d, x0 in ((d_ft, np.array([1.0, -1.0, 0.0])), (d_fxt, np.array([110.0, -110.0, 0]))):
         fl = Flow(d)
@@ -149,7 +149,7 @@ def test_time_to_level_matches_the_closed_form_flow(d_ft, d_fxt):
 def test_delta_stands_for_the_state_norm_at_h(which, d_ft, d_fxt):
     """A state of norm r sampled with h moves like a unit state sampled with δĥ,
     δĥ = h·r^μ (homogeneity of the discretization)."""
-    from homdisc_cli.sampling import Sampler
+    from homdisc_cli.schemes.sampling import Sampler
 
     d, h = (d_ft, 0.05) if which == "ft" else (d_fxt, 0.2)
     base = Sampler(d, h)
@@ -240,9 +240,9 @@ class _Shifted:
 
 
 def test_input_channel_perturbation_is_matched(d_ft):
-    from homdisc_cli.noise import ROLE_PERTURBATION, Signal
-    from homdisc_cli.sampling import make_scheme
-    from homdisc_cli.simulate import simulate
+    from homdisc_cli.schemes.sampling import make_scheme
+    from homdisc_cli.simulation.noise import ROLE_PERTURBATION, Signal
+    from homdisc_cli.simulation.simulate import simulate
 
     A, B, h = d_ft.A, d_ft.B, 0.05
     sig = Signal(kind="uniform", amplitude=0.3, seed=4, role=ROLE_PERTURBATION)
@@ -257,9 +257,9 @@ def test_input_channel_perturbation_is_matched(d_ft):
 
 
 def test_matrix_channel_sinusoid_is_integrated_exactly(d_ft):
-    from homdisc_cli.noise import Signal
-    from homdisc_cli.sampling import make_scheme
-    from homdisc_cli.simulate import simulate
+    from homdisc_cli.schemes.sampling import make_scheme
+    from homdisc_cli.simulation.noise import Signal
+    from homdisc_cli.simulation.simulate import simulate
 
     A, B, h = d_ft.A, d_ft.B, 0.05
     E = np.array([[0.0, 1.0], [1.0, 0.0], [0.5, -2.0]])
@@ -323,9 +323,9 @@ def test_multi_input_theory_per_block():
 
 
 def test_frozen_design_chain_and_metadata(tmp_path):
-    from homdisc_cli.app_certify import run_certify
-    from homdisc_cli.app_design import run_design
-    from homdisc_cli.app_simulate import run_simulate
+    from homdisc_cli.app.certify import run_certify
+    from homdisc_cli.app.design import run_design
+    from homdisc_cli.app.simulate import run_simulate
 
     spec = hd.load_spec(CONFIGS / "sdp_chain3_fxt.yaml")
     out = tmp_path / "d"
@@ -350,8 +350,8 @@ def test_frozen_design_chain_and_metadata(tmp_path):
 
 
 def test_gains_are_checked_against_the_spec(tmp_path, write_spec):
-    from homdisc_cli.app_design import run_design
-    from homdisc_cli.frozen import apply_gains
+    from homdisc_cli.app.design import run_design
+    from homdisc_cli.spec.frozen import apply_gains
 
     base = chain3(mu=-0.5)
     p = write_spec(base)
@@ -379,7 +379,7 @@ def test_gains_are_checked_against_the_spec(tmp_path, write_spec):
 
 
 def test_lambda_min_figure_counts_failures_symlog_and_h_axis():
-    from homdisc_cli.certify_plots import lambda_min_figure
+    from homdisc_cli.output.certify_plots import lambda_min_figure
 
     c = hd.certify(FXT, delta_points=60, sphere_points=30)
     cert = c.certs[0]
@@ -419,7 +419,7 @@ def test_hnorm_top_axis_runs_the_right_way(cfg, decreasing):
     """δĥ = h·‖x‖_d^μ: for μ < 0 a larger δ stands for a smaller ‖x‖_d, so the top axis of
     both certificate figures decreases left to right (and increases for μ > 0); a label's
     value matches the δ below it through the same relation."""
-    from homdisc_cli.certify_plots import lambda_min_figure, theta_figure
+    from homdisc_cli.output.certify_plots import lambda_min_figure, theta_figure
 
     spec = hd.load_spec(CONFIGS / f"{cfg}.yaml")
     c = hd.certify(spec, delta_points=30, sphere_points=20)

@@ -14,10 +14,10 @@ from conftest import CONFIGS
 
 pytest.importorskip("flint")
 
-from homdisc_cli.certify import certify_design  # noqa: E402
-from homdisc_cli.config import load_spec  # noqa: E402
-from homdisc_cli.design import design_controller  # noqa: E402
-from homdisc_cli.sampling import Sampler  # noqa: E402
+from homdisc_cli.certificate import certify_design  # noqa: E402
+from homdisc_cli.schemes.sampling import Sampler  # noqa: E402
+from homdisc_cli.spec.config import load_spec  # noqa: E402
+from homdisc_cli.synthesis.design import design_controller  # noqa: E402
 from homdisc_cli.verified import arb as ab  # noqa: E402
 from homdisc_cli.verified import verify_design  # noqa: E402
 from homdisc_cli.verified.cover import FAILED, OPEN, PROVEN, check_cover, prove_k1  # noqa: E402

@@ -15,11 +15,11 @@ pytest.importorskip("flint")
 
 from flint import arb, arb_mat  # noqa: E402
 
-from homdisc_cli.certify.driver import theta_norms  # noqa: E402
-from homdisc_cli.config import load_spec  # noqa: E402
-from homdisc_cli.design import design_controller  # noqa: E402
-from homdisc_cli.dilation import hnorm  # noqa: E402
+from homdisc_cli.certificate.driver import theta_norms  # noqa: E402
+from homdisc_cli.core.dilation import hnorm  # noqa: E402
 from homdisc_cli.errors import HomdiscError  # noqa: E402
+from homdisc_cli.spec.config import load_spec  # noqa: E402
+from homdisc_cli.synthesis.design import design_controller  # noqa: E402
 from homdisc_cli.verified import arb as ab  # noqa: E402
 from homdisc_cli.verified import kstar as ks  # noqa: E402
 from homdisc_cli.verified.cover import prove_k1  # noqa: E402

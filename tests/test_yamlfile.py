@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from homdisc_cli.config import load_spec
 from homdisc_cli.errors import SpecError
-from homdisc_cli.yamlfile import MAX_DEPTH, parse_yaml, read_yaml
+from homdisc_cli.spec.config import load_spec
+from homdisc_cli.spec.yamlfile import MAX_DEPTH, parse_yaml, read_yaml
 
 
 def bomb(levels: int, width: int = 9) -> str:

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SpecError
-from ..yamlfile import read_yaml
+from ..spec.yamlfile import read_yaml
 from .discovery import discover
 from .sweeps import MAX_CASES, _is_marker, dir_name, expand_sweeps
 
@@ -24,7 +24,7 @@ DEFAULT_STAGES: tuple[str, ...] = ("design", "certify", "simulate")
 def _usable_name(name: Any) -> bool:
     """A spec's ``name`` can label its case (else the file stem does; the spec's own
     validation then reports the bad name): a plain, not too long string."""
-    from ..config import MAX_NAME_CHARS
+    from ..spec.config import MAX_NAME_CHARS
 
     return (isinstance(name, str) and bool(name) and not _is_marker(name)
             and len(name) <= MAX_NAME_CHARS

@@ -7,7 +7,7 @@ import re
 from collections.abc import Iterable
 from pathlib import Path
 
-from ..config import FROZEN_SPEC
+from ..spec.config import FROZEN_SPEC
 
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _YAML_SUFFIXES = (".yaml", ".yml")

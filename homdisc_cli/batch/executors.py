@@ -6,8 +6,8 @@ import contextlib
 from collections.abc import Sequence
 from typing import Any
 
+from ..core.text import one_line
 from ..errors import HomdiscError
-from ..tables import one_line
 from .worker import EXIT_ERROR, _run_task, _worker_init
 
 
@@ -35,7 +35,7 @@ def job_count(requested: int | None, cases: int) -> int:
     cases."""
     import os
 
-    from ..budget import _physical_memory
+    from ..spec.budget import _physical_memory
 
     cores = os.cpu_count() or 1
     by_memory = max(1, int(0.5 * _physical_memory() // WORKER_MEMORY_BYTES))

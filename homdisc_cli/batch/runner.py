@@ -8,8 +8,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..core.text import one_line
 from ..errors import HomdiscError, SpecError
-from ..tables import one_line
 from .cases import make_cases, parse_stages
 from .executors import _dask_client, _run_dask, _run_local, job_count
 from .reports import junit_xml, summary_csv, summary_md
@@ -40,7 +40,7 @@ class BatchInterrupted(KeyboardInterrupt):
 def _write_case(od: Any, row: dict[str, Any], files: dict[str, bytes]) -> None:
     """Write one finished case into the batch's staging folder (``OUT/<case>/`` once the
     batch commits)."""
-    from ..output import json_text
+    from ..output.outdir import json_text
 
     d = row["dir"]
     for name, data in files.items():
@@ -121,7 +121,7 @@ def run_batch(
     """
     import signal
 
-    from ..output import OutputDir, OutputError
+    from ..output.outdir import OutputDir, OutputError
 
     t0 = time.perf_counter()
     st = parse_stages(stages)
@@ -158,7 +158,7 @@ def run_batch(
         _remove_tmp_root(tmp_root)
         raise
     if overrides:  # --set: applied to every case (after the sweep expansion)
-        from ..overrides import apply_overrides
+        from ..spec.overrides import apply_overrides
 
         for c in cases:
             if c.get("error") is None and c.get("data") is not None:
@@ -306,7 +306,7 @@ def _defer_signals(handlers: dict[Any, Any]) -> list[int]:
 def _finish(od, rows, st, jobs, requested, scheduler, fail_on_divergence, timeout, t0,
             interrupted) -> BatchResult:
     """Totals and the four reports, then commit the batch's folder."""
-    from ..output import json_text
+    from ..output.outdir import json_text
 
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "failed", "error")}
     if not rows or counts["error"]:

@@ -10,8 +10,8 @@ import re
 from collections.abc import Sequence
 from typing import Any
 
+from ..core.text import field_path
 from ..errors import SpecError
-from ..tables import field_path
 
 #: largest number of cases one file may expand to
 MAX_CASES = 10_000

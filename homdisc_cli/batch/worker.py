@@ -13,13 +13,13 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
+from ..app.runs import EXIT_ERROR, EXIT_FAILED, EXIT_OK, StageRun
+from ..core.text import one_line
 from ..errors import HomdiscError
-from ..runs import EXIT_ERROR, EXIT_FAILED, EXIT_OK, StageRun
-from ..tables import one_line
 from .sweeps import dir_name
 
 if TYPE_CHECKING:
-    from ..config import Spec
+    from ..spec.config import Spec
 
 
 
@@ -34,7 +34,7 @@ class CaseOptions:
     timeout : float or None
         Seconds per case (``--timeout``); the case becomes an error mentioning it.
     allow_large : bool
-        ``--allow-large``: skip the resource estimates of :mod:`homdisc_cli.budget`.
+        ``--allow-large``: skip the resource estimates of :mod:`homdisc_cli.spec.budget`.
     tmp_root : str or None
         The batch's private temporary folder (removed by the batch when it ends, also
         when workers are killed); cases make their scratch folders inside it.
@@ -47,26 +47,26 @@ class CaseOptions:
 
 
 def _design(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
-    from ..app_design import run_design
+    from ..app.design import run_design
 
     return run_design(spec, out, allow_large=options.allow_large)
 
 
 def _certify(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
-    from ..app_certify import run_certify
+    from ..app.certify import run_certify
 
     return run_certify(spec, out, progress=False, allow_large=options.allow_large)
 
 
 def _simulate(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
-    from ..app_simulate import run_simulate
+    from ..app.simulate import run_simulate
 
     return run_simulate(spec, out, fail_on_divergence=options.fail_on_divergence,
                         allow_large=options.allow_large)
 
 
 def _tune(spec: Spec, out: Path, options: CaseOptions) -> StageRun:
-    from ..app_tune import run_tune
+    from ..app.tune import run_tune
 
     # its own subfolder: tune writes a certificate.json of the tuned design
     return run_tune(spec, out / "tune", allow_large=options.allow_large)
@@ -160,8 +160,8 @@ def run_case(case: dict[str, Any], stages: Sequence[str],
 
     expected = _expected_errors()
     try:
-        from ..config import parse_spec
-        from ..output import yaml_text
+        from ..output.outdir import yaml_text
+        from ..spec.config import parse_spec
 
         files["spec.yaml"] = yaml_text(case["data"]).encode("utf-8")
         spec = parse_spec(case["data"], source=case.get("source") or case["name"],
@@ -261,8 +261,9 @@ def run_case_timed(case: dict[str, Any], stages: Sequence[str],
 
     # the modules a case uses, imported before the timer (an import cut short would
     # leave a module half-initialised for the next case)
-    for mod in ("homdisc_cli.app_design", "homdisc_cli.app_certify", "homdisc_cli.app_simulate",
-                "homdisc_cli.plotting", "homdisc_cli.certify_plots", "matplotlib.pyplot"):
+    for mod in ("homdisc_cli.app.design", "homdisc_cli.app.certify", "homdisc_cli.app.simulate",
+                "homdisc_cli.output.plotting", "homdisc_cli.output.certify_plots",
+                "matplotlib.pyplot"):
         with contextlib.suppress(ImportError):
             importlib.import_module(mod)
     old = signal.signal(signal.SIGALRM, _alarm)

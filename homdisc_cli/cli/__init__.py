@@ -4,8 +4,8 @@ Layout: this module holds the typer ``app``, the error guard, the exit codes and
 ``--version``; each command is one module that registers itself on ``app``
 (``design``, ``certify``, ``simulate``, ``batch``, ``schema``); options shared by
 several commands are in :mod:`homdisc_cli.cli.options`; the tables and number formatting
-the commands print are in :mod:`homdisc_cli.tables`; the work is done by the app layer
-(``homdisc_cli.app_design`` / ``app_certify`` / ``app_simulate``, ``homdisc_cli.batch``).
+the commands print are in :mod:`homdisc_cli.output.tables`; the work is done by the app layer
+(``homdisc_cli.app.design`` / ``app_certify`` / ``app_simulate``, ``homdisc_cli.batch``).
 
 Adding a command (``export``, ``tune``, ...): create ``cli/<name>.py``::
 
@@ -48,10 +48,10 @@ import yaml
 from pydantic import ValidationError
 
 from .. import __version__
+from ..app.runs import EXIT_ERROR, EXIT_FAILED, EXIT_OK
+from ..app.runs import EXIT_INTERNAL as _EXIT_INTERNAL
+from ..core.text import one_line
 from ..errors import HomdiscError
-from ..runs import EXIT_ERROR, EXIT_FAILED, EXIT_OK
-from ..runs import EXIT_INTERNAL as _EXIT_INTERNAL
-from ..tables import one_line
 
 __all__ = ["app", "main", "guarded", "fail", "error_message", "console",
            "EXIT_OK", "EXIT_CHECK_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERNAL"]

@@ -87,8 +87,8 @@ def certify(
     "proven" only when everything is proven. Exit 0 then means proven (with k = 1 or
     some k <= k_max), 1 not proven.
     """
-    from ..app_certify import failure_hint, run_certify
-    from ..tables import certificate_table
+    from ..app.certify import failure_hint, run_certify
+    from ..output.tables import certificate_table
 
     vopts = None
     if verified:

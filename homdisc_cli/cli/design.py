@@ -38,9 +38,9 @@ def design(
     frozen.yaml (the spec with the designed X, Y filled in). Give OUT to certify,
     simulate, ... in place of the spec to reuse this design without solving again.
     """
-    from ..app_design import run_design
-    from ..progress import progress_bar
-    from ..tables import design_table
+    from ..app.design import run_design
+    from ..output.progress import progress_bar
+    from ..output.tables import design_table
 
     rep = Report(quiet, as_json, no_progress)
     s = load(spec, sets, allow_large=allow_large)
@@ -49,7 +49,7 @@ def design(
     rep.print(design_table(f"design: {s.name}", run.gains))
     tf = run.gains.get("transform")
     if tf is not None:
-        from ..tables import mat, vec
+        from ..core.text import mat, vec
 
         rep.echo(f"blocks: auto: designed in z = T⁻¹x with blocks {vec(tf['blocks'])}, input "
                  f"order {vec(tf['input_order'])}, T = {mat(tf['T'])} (cond {tf['cond_T']:.3g}); "

@@ -65,11 +65,11 @@ def load(spec: Path, sets: list[str] | None = None, gains: Path | None = None,
          allow_large: bool = False):
     """The spec of a command: the file (or a design directory's frozen.yaml), with the
     ``--set`` overrides, and with the design of ``--gains`` when given."""
-    from ..config import load_spec
+    from ..spec.config import load_spec
 
     s = load_spec(spec, overrides=sets or None, allow_large=allow_large)
     if gains is not None:
-        from ..frozen import apply_gains
+        from ..spec.frozen import apply_gains
 
         s = apply_gains(s, gains)
     return s
@@ -107,7 +107,7 @@ class Report:
         if self.as_json:
             import sys
 
-            from ..output import json_text
+            from ..output.outdir import json_text
 
             sys.stdout.write(json_text(obj))
 
@@ -119,7 +119,7 @@ class Report:
 def check_failed(message: str, code: int = 1):
     """Exit 1 (the command ran, the checked property does not hold): one line on stderr
     that names the file and is not called an error."""
-    from ..tables import one_line
+    from ..core.text import one_line
 
     typer.echo(one_line(message), err=True)
     raise typer.Exit(code)

@@ -26,9 +26,9 @@ def schema(
     no_progress: bool = NO_PROGRESS_OPT,
 ) -> None:
     """Print the JSON Schema of the YAML spec (with --json or without -o: on stdout)."""
-    from ..config import spec_json_schema
     from ..errors import HomdiscError
-    from ..output import json_text, write_json
+    from ..output.outdir import json_text, write_json
+    from ..spec.config import spec_json_schema
 
     sch = spec_json_schema()
     if out is None or as_json:

@@ -76,8 +76,8 @@ def simulate(
     column per scheme, or shared axes with --overlay). A divergence is reported, not
     raised; with --fail-on-divergence it makes the exit code 1.
     """
-    from ..app_simulate import run_simulate
-    from ..tables import num, runs_table, simulate_table, theory_lines
+    from ..app.simulate import run_simulate
+    from ..output.tables import num, runs_table, simulate_table, theory_lines
 
     rep = Report(quiet, as_json, no_progress)
     s = load(spec, sets, gains, allow_large=allow_large)

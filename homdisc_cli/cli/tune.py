@@ -46,8 +46,8 @@ def tune(
     check, tune_trace.csv and tune_search.png. Exit 0: certified; 1: not (the files hold
     the best design reached); 2: bad input.
     """
-    from ..app_tune import run_tune
-    from ..tables import certificate_table
+    from ..app.tune import run_tune
+    from ..output.tables import certificate_table
 
     rep = Report(quiet, as_json, no_progress)
     s = load(spec, sets, allow_large=allow_large)

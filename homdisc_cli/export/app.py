@@ -4,7 +4,7 @@
 ``NAME.c``, ``NAME_test.c`` and ``README.md`` (:mod:`.codegen`), optionally verifies them
 (:mod:`.verify`: compiled with the system C compiler in a temporary directory, compared with
 the Python reference, closed loop, ns per call; the result also goes to ``verify.json`` and
-the README), and writes the files through :class:`~homdisc_cli.output.OutputDir` only after
+the README), and writes the files through :class:`~homdisc_cli.output.outdir.OutputDir` only after
 everything succeeded.
 
 Exit code: 1 when ``verify`` ran and a check failed, else 0 (also when verification was
@@ -16,8 +16,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..output import OutputDir, spec_inputs
-from ..runs import ExportRun
+from ..app.runs import ExportRun
+from ..output.outdir import OutputDir, spec_inputs
 from .codegen import check_options, check_prefix, default_prefix, generate
 from .readme import readme_text
 from .tables import plant_tables
@@ -31,10 +31,10 @@ def compute_export(spec: Any, scheme: str = "consistent", precision: str = "doub
                    allow_large: bool = False) -> ExportRun:
     """Generate (and with ``verify`` check) the C code of ``spec``'s controller; no I/O
     outside a temporary directory. With ``verify``, the closed-loop run (two simulations
-    of the spec's run) is checked against the limits of :mod:`homdisc_cli.budget` before
+    of the spec's run) is checked against the limits of :mod:`homdisc_cli.spec.budget` before
     any work (BudgetError), unless ``allow_large``."""
     if verify and getattr(spec, "simulation", None) is not None:
-        from .. import budget
+        from ..spec import budget
 
         est = budget.simulate_estimate(spec, ["python", "c"], float(spec.simulation.t_final), 0)
         est.output_bytes = 0.0  # the trajectories are compared, not written
@@ -95,7 +95,7 @@ def run_export(spec: Any, out_dir: str | Path | None, scheme: str = "consistent"
                source: str | None = None, states: int = 10000,
                timing: bool = True, allow_large: bool = False) -> ExportRun:
     """Export ``spec``'s controller as C to ``out_dir`` (nothing is written when it is None
-    or when anything fails). Returns the :class:`~homdisc_cli.runs.ExportRun` (it unpacks
+    or when anything fails). Returns the :class:`~homdisc_cli.app.runs.ExportRun` (it unpacks
     as ``summary, exit_code``)."""
     od = (OutputDir(out_dir, command="export", inputs=spec_inputs(spec))
           if out_dir is not None else None)

@@ -40,7 +40,8 @@ from string import Template
 
 import numpy as np
 
-from .. import constants, registry
+from .. import registry
+from ..core import constants
 from ..errors import SpecError
 from .tables import BlockTables, PlantTables, newton_constants
 
@@ -249,7 +250,7 @@ def _comment(text: str, width: int = 88) -> str:
 
 
 #: the constants of the generated code per working precision. Double: the values of the
-#: Python core (homdisc_cli.constants; Newton constants via tables.newton_constants).
+#: Python core (homdisc_cli.core.constants; Newton constants via tables.newton_constants).
 #: Single: the float counterparts (float eps 1.19e-7, exp overflow above ln(FLT_MAX) = 88.7);
 #: TMAX below -FLT_MAX means every exponential sum is evaluated scaled by its largest term.
 #: margin: relative margin of the switch tests made on the bracket; tiny_angle: |a| below

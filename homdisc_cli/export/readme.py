@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .. import constants
+from ..core import constants
 from .tables import PlantTables
 
 

@@ -1,8 +1,9 @@
 """The numbers the generated C code bakes in, read from the Python reference objects.
 
 Nothing here re-derives the math: every table is read from (or is the same one-line
-product of) attributes of :class:`~homdisc_cli.dilation.Dilation`,
-:class:`~homdisc_cli.flow.Flow` and :class:`~homdisc_cli.sampling.Sampler`, in the form in
+product of) attributes of :class:`~homdisc_cli.core.dilation.Dilation`,
+:class:`~homdisc_cli.core.flow.Flow` and :class:`~homdisc_cli.schemes.sampling.Sampler`,
+in the form in
 which their single-state fast paths (``Dilation.lognorm1_z``, ``Sampler.consistent_u1``,
 ``Sampler._block_quad1``) use them, so that the C code can repeat the same floating-point
 operations in the same order (see :mod:`homdisc_cli.export.codegen`).
@@ -19,9 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import constants
+from ..core import constants
+from ..core.flow import QUAD_DELTA_SINGLE
 from ..errors import DesignError
-from ..flow import QUAD_DELTA_SINGLE
 
 __all__ = ["BlockTables", "block_tables", "plant_tables", "PlantTables", "SINGLE_QUAD_DELTA",
            "newton_constants"]
@@ -100,7 +101,7 @@ def newton_constants() -> dict:
     """The constants of the core's Newton iteration for ln‖x‖_d (``Dilation.lognorm1_z``):
     tol (stop when a step is below tol·(1 + |s|)), accept (a Newton step below
     accept·(1 + |s|) is the last), maxiter, pad (relative widening of the Theorem 1
-    bracket), read from :mod:`homdisc_cli.constants` (the values the Python core uses)."""
+    bracket), read from :mod:`homdisc_cli.core.constants` (the values the Python core uses)."""
 
     return {
         "tol": float(constants.NEWTON_TOL),
@@ -200,7 +201,7 @@ def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0
     )
     if not need_consistent:
         return bt
-    from ..sampling import Sampler
+    from ..schemes.sampling import Sampler
 
     S = sampler if sampler is not None else Sampler(design, h)
     fl = S.flow
@@ -235,12 +236,12 @@ def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0
 def plant_tables(spec=None, *, design=None, multi_design=None, h=None, scheme="consistent",
                  name="homdisc") -> PlantTables:
     """Tables of the whole plant: from a loaded spec, or from a single-input ``design`` or
-    a ``multi_design`` (:class:`~homdisc_cli.multi.MultiDesign`) with ``h``."""
+    a ``multi_design`` (:class:`~homdisc_cli.synthesis.multi.MultiDesign`) with ``h``."""
     need = scheme == "consistent"
     if spec is not None:
         h = float(spec.h)
         name = str(spec.name or name)
-        from ..app_design import design_of
+        from ..app.design import design_of
 
         if spec.is_multi:
             multi_design = design_of(spec)

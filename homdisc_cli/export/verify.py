@@ -8,7 +8,7 @@
 - :func:`compare`: the harness's u against the reference scheme's ``control`` (the
   Python single-state path), element by element;
 - :func:`closed_loop`: the compiled controller (ctypes) inside
-  :func:`homdisc_cli.simulate.simulate` against the reference scheme on the spec's run;
+  :func:`homdisc_cli.simulation.simulate.simulate` against the reference scheme on the spec's run;
 - :func:`verify_export`: all of it, with the timing of the harness (ns per call).
 
 This module runs subprocesses and writes only to a temporary directory.
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import constants
+from ..core import constants
 from ..errors import CompileError, HomdiscError
 
 __all__ = [
@@ -123,10 +123,10 @@ def verification_states(pt, count: int = 10000, seed: int = 20261214,
 
 def reference_scheme(pt, scheme: str):
     """The Python reference of the exported controller (same design objects)."""
-    from ..sampling import make_scheme
+    from ..schemes.sampling import make_scheme
 
     if pt.multi:
-        from ..multi import make_multi_scheme
+        from ..schemes.multi import make_multi_scheme
 
         return make_multi_scheme(scheme, pt.reference, pt.h)
     return make_scheme(scheme, pt.reference, pt.h)
@@ -152,7 +152,7 @@ def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
     d = pt.reference
     if pt.multi or scheme != "consistent" or getattr(d, "nilpotent", True):
         return None
-    from ..sampling import Sampler
+    from ..schemes.sampling import Sampler
 
     S = Sampler(d, pt.h)
     kap = np.full(X.shape[0], np.inf)
@@ -281,8 +281,8 @@ class CController:
 def closed_loop(spec, pt, lib_path: Path, prefix: str, scheme: str) -> dict:
     """Simulate the spec's run (x0, t_final, noise) with the C controller and with the
     Python scheme; compare the trajectories and the settling times."""
-    from ..noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
-    from ..simulate import simulate
+    from ..simulation.noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
+    from ..simulation.simulate import simulate
 
     sim = spec.simulation
     noise = spec.noise

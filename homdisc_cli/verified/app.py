@@ -1,5 +1,5 @@
 """``certify --verified``: attach the proof to a computed certify run (no typer; the files
-are staged by :func:`homdisc_cli.app_certify.stage_files`).
+are staged by :func:`homdisc_cli.app.certify.stage_files`).
 
 The ``verified`` section of certificate.json (one per block under ``blocks`` for a
 multi-input spec, and a combined one at the top) has the keys ``method, statement,

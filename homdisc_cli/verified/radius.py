@@ -172,7 +172,7 @@ def _plus_lower(model, terms) -> float | None:
 
 def model_lognorm(model, x) -> float:
     """Float ln‖x‖_d (a starting value for a proof; not itself proven)."""
-    from ..dilation import Dilation
+    from ..core.dilation import Dilation
 
     Gd = ab.mid(model.Gd)
     return float(Dilation(Gd, ab.mid(model.P)).lognorm(x))

@@ -1,1 +1,3 @@
-"""TODO"""
+"""Files and presentation: the output directory with its atomic commit and manifest,
+terminal tables, plots (matplotlib, Agg), progress bars and provenance.
+"""

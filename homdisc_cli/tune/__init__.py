@@ -1,1 +1,2 @@
-"""TODO"""
+"""The search over designs (and μ, ρ) for one whose consistent discretization is certified.
+"""

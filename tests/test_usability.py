@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+import types
 
 import numpy as np
 import pytest
@@ -46,19 +47,23 @@ def d_fxt():
 
 
 def test_top_level_functions_are_not_shadowed_by_submodules():
-    for name in ("simulate", "certify", "design"):
-        importlib.import_module(f"homdisc_cli.{name}")  # the submodule, imported first
+    """No subpackage shares a name with an API function, so importing every module of the
+    package (as a user's import of a submodule would) leaves ``hd.design`` and the others
+    the API's functions (no module-class trick needed)."""
+    import pkgutil
+
     import homdisc_cli
 
+    for info in pkgutil.walk_packages(homdisc_cli.__path__, "homdisc_cli."):
+        if not info.name.endswith("__main__"):
+            importlib.import_module(info.name)
     api = importlib.import_module("homdisc_cli.app.api")
-    assert homdisc_cli.simulation.simulate is api.simulate
-    assert homdisc_cli.certificate is api.certify
-    assert homdisc_cli.synthesis.design is api.design
+    for name in ("simulate", "certify", "design", "load_spec"):
+        assert getattr(homdisc_cli, name) is getattr(api, name), name
     from homdisc_cli import simulate
 
     assert callable(simulate) and simulate.__module__ == "homdisc_cli.app.api"
-    # the modules are still reachable by their names
-    assert hasattr(importlib.import_module("homdisc_cli.simulation.simulate"), "SimResult")
+    assert type(homdisc_cli) is types.ModuleType  # a plain module
     from homdisc_cli.simulation.simulate import simulate as low_level
 
     assert low_level is not api.simulate

@@ -8,6 +8,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..core import constants as _C
 from ..core.flow import Flow
 from ..errors import AssumptionError, HomdiscError
 from ..schemes.sampling import Sampler
@@ -90,8 +91,7 @@ def sphere_samples(P: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
 
 
 #: largest |exponent| of the dilations d(s_δ) = e^{G_d s_δ} the δ grid may need
-#: (e^±600 stays well inside the double range, with room for the state's own scale)
-MAX_DILATION_EXPONENT = 600.0
+MAX_DILATION_EXPONENT = _C.DILATION_EXP_MAX
 
 
 def _check_dilation_range(dil, mu: float, ratios: np.ndarray, r_star: float,

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core import constants as _C
 from ..errors import AssumptionError, HomdiscError
 from ..schemes.sampling import Sampler
 from .driver import sphere_samples
@@ -290,7 +291,7 @@ def _refine(sampler: Sampler, k: int, starts: list[tuple[float, np.ndarray]],
     def neg(p):
         lnr, x = state(p)
         val = ratio_after(sampler, x, k)
-        return -val if math.isfinite(val) else -1e300
+        return -val if math.isfinite(val) else -_C.HUGE
 
     best, best_r, evals = -math.inf, None, 0
     for lnr, v in starts:

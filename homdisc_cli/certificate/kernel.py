@@ -16,13 +16,13 @@ import math
 
 import numpy as np
 
+from ..core import constants as _C
 from ..core.flow import Flow
 from ..schemes.sampling import Sampler
 
-#: states with max |coordinate| below e^{_LOG_ZERO} are treated as the origin
-_LOG_ZERO = -650.0
-#: states with max |coordinate| above e^{_LOG_HUGE} are treated as diverged
-_LOG_HUGE = 650.0
+#: states with max |coordinate| below e^{_LOG_ZERO} are treated as the origin, above
+#: e^{_LOG_HUGE} as diverged
+_LOG_ZERO, _LOG_HUGE = _C.LOG_ZERO, _C.LOG_HUGE
 #: number of states (δ rows × samples) iterated together (keeps arrays cache-sized)
 CHUNK_STATES = 1 << 15
 
@@ -296,7 +296,7 @@ def _trajectories(ker: _Kernel, c0: np.ndarray, cw: np.ndarray | None, k_max: in
         dead |= zero
         div |= bad
         with np.errstate(over="ignore"):
-            val = np.exp(np.minimum(s, 700.0))
+            val = np.exp(np.minimum(s, _C.EXP_SUM_MAX))
         val = np.where(dead, 0.0, val)
         val = np.where(div | np.isnan(val), np.inf, val)
         worst[k - 1] = np.max(val, axis=1)
@@ -323,7 +323,7 @@ def _real_rotation(design):
     Sk = 0.5 * (S - S.T)
     T, U = schur(Sk, output="real")
     n = T.shape[0]
-    scale = max(np.abs(T).max(), 1e-300)
+    scale = max(np.abs(T).max(), _C.SCALE_FLOOR)
     blocks = []
     i = 0
     while i < n:

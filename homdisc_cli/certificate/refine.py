@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from ..core import constants as _C
 from .kernel import _Kernel, _trajectories
 
 #: starting points per k (the worst grid δ rows with distinct sample directions)
@@ -70,7 +71,7 @@ class Refiner:
             def f(x):
                 val = float(self.values(np.array([self.delta_of(x[0])]),
                                         self.v_of(x[1:])[None], k)[0])
-                return -val if math.isfinite(val) else -1e300
+                return -val if math.isfinite(val) else -_C.HUGE
 
             f0 = f(x0)
             # initial simplex: 0.1 in ln δ and 0.1 (relative) in each direction of g

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import HomdiscError, SpecError
+from . import constants as _C
 from .linalg import is_nilpotent, nilpotency_residual
 from .text import num, vec
 
@@ -81,7 +82,7 @@ def _rank(M, rtol=1e-9) -> int:
     if M.size == 0:
         return 0
     s = np.linalg.svd(M, compute_uv=False)
-    return int(np.sum(s > rtol * max(s[0], 1e-300))) if s[0] > 0 else 0
+    return int(np.sum(s > rtol * max(s[0], _C.SCALE_FLOOR))) if s[0] > 0 else 0
 
 
 
@@ -221,7 +222,8 @@ def _block_form_for_order(A, B, order, rtol):
         # grow the chain while A^j b adds a direction to V_{k−1} + span(chain)
         while True:
             r = _orth_resid(Q, v)
-            if float(np.linalg.norm(r)) <= rtol * scale**j * max(nb, 1e-300) or len(chain) >= n:
+            small = float(np.linalg.norm(r)) <= rtol * scale**j * max(nb, _C.SCALE_FLOOR)
+            if small or len(chain) >= n:
                 break
             chain.append(v)
             Q = np.column_stack([Q, r / np.linalg.norm(r)])
@@ -230,7 +232,8 @@ def _block_form_for_order(A, B, order, rtol):
         if nk < 1:
             return None
         # nilpotent quotient: A^{n_k} b_k must lie in V_{k−1} itself
-        if float(np.linalg.norm(_orth_resid(Qprev, v))) > rtol * scale**nk * max(nb, 1e-300):
+        floor = rtol * scale**nk * max(nb, _C.SCALE_FLOOR)
+        if float(np.linalg.norm(_orth_resid(Qprev, v))) > floor:
             return None
         cols.append(np.column_stack(chain[::-1]))  # [A^{n_k-1} b, ..., A b, b]
         sizes.append(nk)

@@ -19,6 +19,16 @@ __all__ = [
     "NEWTON_ACCEPT",
     "BRACKET_PAD",
     "BALANCE_RATIO",
+    "LOG_ZERO",
+    "LOG_HUGE",
+    "SCALE_FLOOR",
+    "HUGE",
+    "MU_MIN",
+    "RHO_RANGE",
+    "B_RANGE",
+    "DIVERGENCE_BOUND",
+    "COND_MAX",
+    "COND_MAX_W",
 ]
 
 #: exp(x) is evaluated only below this (above: +inf, by definition, without a warning)
@@ -31,6 +41,25 @@ EXP_SUM_MAX = 700.0
 DILATION_EXP_MAX = 600.0
 #: the smallest positive normal double (a floor for divisions and logarithms)
 TINY = float(np.finfo(float).tiny)
+#: a positive floor under a norm or a scale used as a divisor (relative residuals, rank
+#: thresholds): far below any state homdisc represents, far above the subnormals
+SCALE_FLOOR = 1e-300
+#: a finite stand-in for +inf where a finite number is needed (an objective's worst value,
+#: a count's cap; −HUGE stands for −inf)
+HUGE = 1e300
+#: log-space limits of a state: max |coordinate| below e^LOG_ZERO is the origin, above
+#: e^LOG_HUGE the state has diverged (both inside the double range with room for products)
+LOG_ZERO = -650.0
+LOG_HUGE = 650.0
+
+#: limits of the spec's numbers (outside them the matrices of the design, the dilation
+#: exponents ln δ/μ or ĥ = 1/(|μ|ρn) overflow or underflow double precision):
+#: smallest |μ| accepted
+MU_MIN = 1e-100
+#: accepted convergence rates ρ (far beyond any time scale)
+RHO_RANGE = (1e-50, 1e50)
+#: magnitudes accepted for the nonzero entries of B
+B_RANGE = (1e-100, 1e100)
 
 #: the one set of constants of the Newton iteration for s = ln‖x‖_d (batched
 #: ``Dilation.lognorm_coords``, single-state ``Dilation.lognorm1_z`` and the exported C):
@@ -46,3 +75,12 @@ NEWTON_ACCEPT = 1e-8
 BRACKET_PAD = 1e-9
 #: P with max P_ii / min P_ii above this is evaluated through its unit-diagonal scaling
 BALANCE_RATIO = 1e4
+
+#: default of ``simulation.divergence_bound``: ‖x‖₂ above this counts as diverged
+DIVERGENCE_BOUND = 1e12
+#: a matrix that is inverted (eigenvector matrices, the block and dilation transforms)
+#: must have a 2-norm condition number below this
+COND_MAX = 1e12
+#: the same for W_1 and W_h (their columns scale as h^k/k!, so they are worse conditioned
+#: by construction; the exact-rational inverse is used for integrator chains)
+COND_MAX_W = 1e14

@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from . import constants as _C
 from .constants import EXP_SUM_MAX
 from .linalg import spd_sqrt
 
@@ -73,11 +74,11 @@ class Flow:
         self.Atilde = At
         Xh, Xmh = spd_sqrt(design.X)
         S = Xmh @ At @ Xh
-        self.skew_residual = float(np.linalg.norm(S + S.T) / max(np.linalg.norm(S), 1e-300))
+        self.skew_residual = float(np.linalg.norm(S + S.T) / max(np.linalg.norm(S), _C.SCALE_FLOOR))
         rot = self.skew_residual <= ROT_EXACT_TOL
         if not rot:  # the eigendecomposition of Ã itself (distinct eigenvalues ±iω)
             w, V = np.linalg.eig(At)
-            if not (np.all(np.isfinite(V)) and np.linalg.cond(V) < 1e12):
+            if not (np.all(np.isfinite(V)) and np.linalg.cond(V) < _C.COND_MAX):
                 rot = self.skew_residual < 1e-8  # defective: the rotation form after all
         if rot:
             Sk = 0.5 * (S - S.T)
@@ -121,7 +122,7 @@ class Flow:
                 lg = np.logaddexp(0.0, a)  # ln(1 + e^a)
             else:
                 alive = (a < 0) & np.isfinite(a)
-                lg = np.log(-np.expm1(np.minimum(a, -1e-300)))
+                lg = np.log(-np.expm1(np.minimum(a, -_C.SCALE_FLOOR)))
         return np.where(alive, lg / (rho * mu), 0.0), alive
 
     def shat(self, tau, s):
@@ -255,7 +256,7 @@ class Flow:
         # d(±s) leaves the float range for a small |μ| (s = −ln δ/μ): there the direct
         # formula is hopeless anyway, κ = inf (the quadrature is used)
         lam = float(np.max(np.abs(np.real(dil.lam)))) if np.size(dil.lam) else 1.0
-        ok = np.isfinite(s) & (np.abs(s) * max(lam, 1e-300) <= 600.0)
+        ok = np.isfinite(s) & (np.abs(s) * max(lam, _C.SCALE_FLOOR) <= _C.DILATION_EXP_MAX)
         out = np.full(np.shape(s), np.inf)
         if np.any(ok):
             D, Dm = dil.d(s[ok]), dil.d(-s[ok])
@@ -370,7 +371,7 @@ class Flow:
             return self._advance_quad(float(tau), np.array([s]), y[None], x[None])[0]
         w = ((self.right @ y) * np.exp(-1j * self.om * sh)) @ self.left.T
         sigma = s - self.rho * sh
-        if dil.eigen_ok and dil.real and abs(sigma) * self._lam_max < 600.0:
+        if dil.eigen_ok and dil.real and abs(sigma) * self._lam_max < _C.DILATION_EXP_MAX:
             return dil.V @ (np.exp(dil.lam * sigma) * (dil.Vinv @ w.real))
         return dil.apply(sigma, w.real)
 
@@ -455,7 +456,7 @@ class ClosedLoopQuadrature:
         # terms, so one of each pair counts twice (Re(c e^{kŝ}) + Re(c̄ e^{k̄ŝ}) = 2Re(·))
         self._lnc1 = self.lnc.tolist()
         om = np.asarray(flow.om)
-        tiny = 1e-9 * max(omax, 1e-300)
+        tiny = 1e-9 * max(omax, _C.SCALE_FLOOR)
         keep = [i for i in range(om.size) if np.real(om[i]) > tiny or abs(np.real(om[i])) <= tiny]
         self.mode_index = keep
         self._fac1 = [2.0 if np.real(om[i]) > tiny else 1.0 for i in keep]
@@ -480,7 +481,7 @@ class ClosedLoopQuadrature:
         lam = float(np.max(np.abs(np.real(d.dil.lam)))) if np.size(d.dil.lam) else 1.0
         tau = self.n * d.hhat
         s = np.log(self.deltas / (abs(self.mu) * self.rho * tau)) / self.mu
-        ok = np.abs(s) * max(lam, 1.0 + abs(self.mu), 1e-300) <= 600.0
+        ok = np.abs(s) * max(lam, 1.0 + abs(self.mu), _C.SCALE_FLOOR) <= _C.DILATION_EXP_MAX
         return tau, s, ok
 
     def _functional(self, q: int, tau: float, s: np.ndarray, cl):
@@ -598,7 +599,7 @@ class ClosedLoopQuadrature:
         choices = QUAD_NODE_CHOICES if nodes is None else (int(nodes),)
         res = {q: self._switch_for(q) for q in choices}
         best = min(v[1] for v in res.values())
-        q = next(q for q in choices if res[q][1] <= 2.0 * best + 1e-300)
+        q = next(q for q in choices if res[q][1] <= 2.0 * best + _C.SCALE_FLOOR)
         self.delta_switch, self.error_bound, self.err_quad = res[q]
         trunc, _ = self._quad_errors(q)
         okt = np.flatnonzero(trunc <= QUAD_TRUNC_MAX)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DesignError
+from . import constants as _C
 
 __all__ = [
     "time_to_level",
@@ -104,5 +105,5 @@ def continuous_reference(mu: float, n: int, k: int, deltas) -> np.ndarray:
     deltas = np.asarray(deltas, dtype=float)
     base = 1.0 + np.sign(mu) * k * deltas / n
     with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(base > 0, np.power(np.maximum(base, 1e-300), -1.0 / mu), 0.0)
+        out = np.where(base > 0, np.power(np.maximum(base, _C.SCALE_FLOOR), -1.0 / mu), 0.0)
     return out

@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..errors import DesignError, SpecError
+from . import constants as _C
 
 #: rank test of the controllability matrix: singular values below RANK_RTOL·σ_max (after
 #: scaling every column to unit norm) count as zero
@@ -63,7 +64,7 @@ def controllability_index(A: npt.ArrayLike, B: npt.ArrayLike) -> tuple[int | Non
         norms = np.linalg.norm(C, axis=0)
         norms[~(norms > 0)] = 1.0
         s = np.linalg.svd(C / norms, compute_uv=False)
-        return int(np.sum(s > RANK_RTOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
+        return int(np.sum(s > RANK_RTOL * max(s[0], _C.SCALE_FLOOR))) if s.size and s[0] > 0 else 0
 
     full = rank_of(n)
     if full < n:

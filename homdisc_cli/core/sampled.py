@@ -19,6 +19,7 @@ import numpy.typing as npt
 from scipy.linalg import expm
 
 from ..errors import DesignError
+from . import constants as _C
 
 
 def zoh(A: npt.ArrayLike, B: npt.ArrayLike, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -314,12 +315,12 @@ def closed_loop_matrices(design, h: float) -> ClosedLoopMatrices:
         W1 = controllability_Wh(*zoh(design.A, design.B, 1.0))
         W1i = w1_inverse(design)  # exact-rational W_1⁻¹ rounded once (A exactly nilpotent)
         Dh = expm(-np.log(h) * (np.eye(n) - design.G0))
-        if W1i is None and not np.linalg.cond(W1) < 1e14:
+        if W1i is None and not np.linalg.cond(W1) < _C.COND_MAX_W:
             raise DesignError("W_1 is singular to working precision (the pair (A, B) is "
                               "not controllable in double precision: rescale A or B)")
         Wh_inv = W1i @ Dh if W1i is not None else np.linalg.solve(W1, Dh)
     else:
-        if np.linalg.cond(Wh) > 1e14:
+        if np.linalg.cond(Wh) > _C.COND_MAX_W:
             raise DesignError("W_h is singular to working precision (uncontrollable sampled pair)")
         Wh_inv = np.linalg.inv(Wh)
     Ahn = np.linalg.matrix_power(Ah, n)

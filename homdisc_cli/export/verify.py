@@ -297,7 +297,7 @@ def closed_loop(spec, pt, lib_path: Path, prefix: str, scheme: str) -> dict:
     cc = CController(lib_path, prefix, pt.n, pt.m, scheme)
     res = simulate(A, B, pt.h, cc, x0, T, **kw)
     K = min(len(ref.t), len(res.t))
-    scale = max(float(np.abs(ref.x[:K]).max()), 1e-300)
+    scale = max(float(np.abs(ref.x[:K]).max()), constants.SCALE_FLOOR)
     dev = float(np.abs(res.x[:K] - ref.x[:K]).max() / scale)
     return {
         "steps": int(len(res.t) - 1),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure  # a bare Figure renders with Agg; pyplot is not used
 
+from ..core import constants as _C
 from ..core.homogeneity import continuous_reference, delta_of_hnorm, hnorm_of_delta
 
 __all__ = ["lambda_min_figure", "theta_figure", "ratio_figure"]
@@ -63,7 +64,7 @@ def _symlog_threshold(lam: np.ndarray) -> float:
     a = np.abs(lam[np.isfinite(lam) & (lam != 0)])
     if a.size == 0:
         return 1e-12
-    return float(max(np.min(a), 1e-12 * np.max(a), 1e-300))
+    return float(max(np.min(a), 1e-12 * np.max(a), _C.SCALE_FLOOR))
 
 
 def lambda_min_figure(cert, title: str | None = None, h: float | None = None,

@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure  # a bare Figure renders with Agg; pyplot is not used
 
+from ..core import constants as _C
 from ..core.linalg import norm2
 from ..core.text import num
 from ..registry import SCHEME_TITLES
@@ -186,8 +187,8 @@ def _norm_limits(a, values, tol: float, settled: bool) -> bool:
         fmin = float(finite.min())
         show_tol = show_tol or fmin < 100.0 * tol
         lo = min(fmin, tol) / 10.0 if show_tol else fmin / 10.0
-        lo = max(lo, tol * 1e-6, 1e-300)
-        big = 1e280  # matplotlib's log-axis margins overflow near the float maximum
+        lo = max(lo, tol * 1e-6, _C.SCALE_FLOOR)
+        big = PLOT_MAX  # matplotlib's log-axis margins overflow near the float maximum
         hi = min(float(finite.max()), big / 10.0) * 10.0
         with np.errstate(over="ignore"):
             a.set_ylim(lo, min(max(hi, lo * 100), big))

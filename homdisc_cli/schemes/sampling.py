@@ -19,6 +19,7 @@ from dataclasses import fields as dataclass_fields
 
 import numpy as np
 
+from ..core import constants as _C
 from ..core.control import continuous_control, continuous_control1, gain_matrix
 from ..core.flow import Flow
 from ..core.sampled import (  # noqa: F401  (re-exported: the scheme module's public names)
@@ -242,7 +243,7 @@ class Sampler:
         if not alive:
             return 0.0 - lin
         sigma = s - fl.rho * sh
-        if abs(sigma) * lam_max >= 600.0:
+        if abs(sigma) * lam_max >= _C.DILATION_EXP_MAX:
             return float(self.wn @ fl.advance1(self.tau, x)) - lin
         w = [cmath.exp(kj * sh) * sum(map(operator.mul, Rj, z))
              for kj, Rj in zip(k, R, strict=True)]

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import constants as _C
 from ..core.sampled import zoh
 from ..errors import SpecError
 from ..registry import X0_SET_KINDS, check_name
@@ -227,7 +228,7 @@ def simulate_runs(
     perturbation: Signal | None = None,
     measurement: Signal | None = None,
     settle_tol: float = 1e-9,
-    divergence_bound: float = 1e12,
+    divergence_bound: float = _C.DIVERGENCE_BOUND,
     channel=None,
     P=None,
     progress=None,

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import constants as _C
 from ..core.blockform import block_slices
 from ..core.linalg import norm2
 from ..core.sampled import zoh
@@ -315,7 +316,7 @@ def simulate(
     perturbation: Signal | None = None,
     measurement: Signal | None = None,
     settle_tol: float = 1e-9,
-    divergence_bound: float = 1e12,
+    divergence_bound: float = _C.DIVERGENCE_BOUND,
     intersample: int = 0,
     channel=None,
     progress=None,

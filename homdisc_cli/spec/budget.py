@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..core import constants as _C
 from ..errors import BudgetError
 
 __all__ = [
@@ -194,7 +195,7 @@ def simulate_estimate(spec: Any, schemes: list[str], t_final: float, intersample
     A Monte Carlo study of ``runs`` > 1 adds one (K+1) × runs norm history per scheme and
     ``runs`` array steps per sample (one row per run in runs_<scheme>.csv)."""
     n, m = int(spec.n), int(spec.m)
-    steps = math.ceil(min(float(t_final) / float(spec.h), 1e300))
+    steps = math.ceil(min(float(t_final) / float(spec.h), _C.HUGE))
     k = max(len(schemes), 1)
     if runs > 1:
         from ..simulation.montecarlo import NOISE_CHUNK

@@ -30,7 +30,9 @@ from pydantic import (
     model_validator,
 )
 
+from ..core import constants as _C
 from ..core.blockform import block_form_hint, block_form_violation, block_slices
+from ..core.constants import B_RANGE, MU_MIN, RHO_RANGE  # noqa: F401  (re-exported)
 from ..core.linalg import controllability_index as _controllability_index
 from ..core.text import field_path, num, one_line
 from ..errors import FieldError, SpecError
@@ -63,8 +65,6 @@ __all__ = [
 
 #: relative tolerance of the symmetry test of a user-given X
 SYM_RTOL = 1e-8
-#: smallest |μ| accepted: below it ĥ = 1/(|μ|ρn) and the dilation exponents ln δ/μ overflow
-MU_MIN = 1e-100
 
 Matrix = list[list[float]]
 
@@ -163,7 +163,7 @@ def _check_xy_pair(X: Matrix | None, Y: Matrix | None) -> None:
             raise FieldError("X", f"must be square, got {_shape_str((r, c))}")
         _shape_of(Y, "Y")
         Xa = np.asarray(X, dtype=float)
-        scale = max(float(np.max(np.abs(Xa))), 1e-300)
+        scale = max(float(np.max(np.abs(Xa))), _C.SCALE_FLOOR)
         if float(np.max(np.abs(Xa - Xa.T))) > SYM_RTOL * scale:
             raise FieldError("X", "must be symmetric")
         w = np.linalg.eigvalsh(0.5 * (Xa + Xa.T))
@@ -250,7 +250,8 @@ class SimulationSpec(BaseModel):
         list(SCHEMES), description=f"schemes to simulate, among {', '.join(SCHEMES)}"
     )
     settle_tol: float = Field(1e-9, gt=0, description="settling threshold on ‖x_k‖₂")
-    divergence_bound: float = Field(1e12, gt=0, description="‖x‖₂ above this = diverged")
+    divergence_bound: float = Field(_C.DIVERGENCE_BOUND, gt=0,
+                                    description="‖x‖₂ above this = diverged")
     intersample: int = Field(
         0, ge=0, description="extra points recorded inside each sample (0 = samples only)"
     )
@@ -412,13 +413,6 @@ class TuneSpec(BaseModel):
             raise ValueError(f"must have lo <= hi, got [{num(v[0])}, {num(v[1])}]")
         return [float(v[0]), float(v[1])]
 
-
-#: magnitudes accepted for the nonzero entries of B
-B_RANGE = (1e-100, 1e100)
-
-#: accepted convergence rates ρ (far beyond any time scale; outside it the matrices of
-#: the design and of the flow overflow or underflow double precision)
-RHO_RANGE = (1e-50, 1e50)
 
 #: longest accepted ``name`` (it becomes a folder name and a report label)
 MAX_NAME_CHARS = 200

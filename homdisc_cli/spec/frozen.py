@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core import constants as _C
 from ..errors import HomdiscError, SpecError
 from .config import FROZEN_SPEC
 
@@ -69,7 +70,7 @@ def _same(a: Any, b: Any) -> bool:
     if a.shape != b.shape:
         return False
     scale = max(float(np.max(np.abs(a), initial=0.0)), float(np.max(np.abs(b), initial=0.0)),
-                1e-300)
+                _C.SCALE_FLOOR)
     return bool(np.max(np.abs(a - b), initial=0.0) <= _REL * scale)
 
 

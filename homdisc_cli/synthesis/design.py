@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import constants as _C
 from ..core.dilation import Dilation
 from ..core.linalg import ctrb_index, is_nilpotent, nilpotency_residual, state_space, sym
 from ..core.text import one_line
@@ -235,7 +236,7 @@ def lmi_residual(A0, B, Gd, rho, X, Y) -> float:
             return float("nan")
         Xs, Ys = X / s, Y / s
         R = A0 @ Xs + Xs @ A0.T + B @ Ys + Ys.T @ B.T + rho * (Gd @ Xs + Xs @ Gd.T)
-        return float(np.linalg.norm(R) / max(np.linalg.norm(Xs), 1e-300))
+        return float(np.linalg.norm(R) / max(np.linalg.norm(Xs), _C.SCALE_FLOOR))
 
 
 def _lmi_operator(A0, B, Gd, rho):
@@ -468,9 +469,9 @@ def design_controller(
     G0 = _snap_integer_G0(A, B, G0, Y0)
     eye = np.eye(n)
     G0mI = G0 - eye
-    if np.linalg.cond(G0mI) > 1e12:
+    if np.linalg.cond(G0mI) > _C.COND_MAX:
         raise DesignError("A, B: G0 - I of the linear equations (8) is singular (condition "
-                          "number > 1e12): no dilation G_d = I + mu G0 for this pair")
+                          f"number > {_C.COND_MAX:.0e}): no dilation G_d = I + mu G0 for this pair")
     G0mI_inv = np.linalg.inv(G0mI)
     Gd = eye + mu * G0
     if np.max(np.linalg.eigvals(-Gd).real) >= 0:

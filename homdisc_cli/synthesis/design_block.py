@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core import constants as _C
 from ..errors import DesignError
 
 #: default γ_k (each diagonal entry twice its threshold)
@@ -45,7 +46,7 @@ def chain_coordinates(A0: np.ndarray, B: np.ndarray) -> np.ndarray:
     for _ in range(n - 1):
         cols.append(A0 @ cols[-1])
     T = np.column_stack(cols[::-1])
-    if np.linalg.cond(T) > 1e12:
+    if np.linalg.cond(T) > _C.COND_MAX:
         raise DesignError("design.method block: (A0, B) is not controllable (T is singular)")
     return T
 

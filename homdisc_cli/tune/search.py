@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import constants as _C
 from ..errors import DesignError, HomdiscError
 from ..synthesis.design import OBJECTIVES, Design, design_controller
 from ..synthesis.design_block import chain_coordinates, chain_gamma
@@ -144,7 +145,7 @@ def score_of(worst_per_k: np.ndarray, ok_per_k: np.ndarray) -> tuple[float, int 
     for k in range(1, k_max + 1):
         if ok_per_k[k - 1]:
             return float(k - 1 + worst_per_k[k - 1]), k
-    w = np.where(np.isfinite(worst_per_k), worst_per_k, 1e300)
+    w = np.where(np.isfinite(worst_per_k), worst_per_k, _C.HUGE)
     return float(k_max + min(float(np.min(w)), 1e6)), None
 
 

@@ -29,6 +29,7 @@ __all__ = [
     "DIVERGENCE_BOUND",
     "COND_MAX",
     "COND_MAX_W",
+    "PLOT_MAX",
 ]
 
 #: exp(x) is evaluated only below this (above: +inf, by definition, without a warning)
@@ -84,3 +85,6 @@ COND_MAX = 1e12
 #: the same for W_1 and W_h (their columns scale as h^k/k!, so they are worse conditioned
 #: by construction; the exact-rational inverse is used for integrator chains)
 COND_MAX_W = 1e14
+#: plots draw values up to this magnitude (matplotlib's log-axis margins overflow near the
+#: largest double); beyond it a value is not drawn and the panel says so
+PLOT_MAX = 1e280

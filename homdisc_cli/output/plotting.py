@@ -76,7 +76,7 @@ def comparison_figure(
 
 #: |values| above this are not drawn on the linear state / control axes (matplotlib's axis
 #: limits, margins and transforms overflow near the float maximum)
-PLOT_MAX = 1e280
+PLOT_MAX = _C.PLOT_MAX
 
 
 def _drawable(v):

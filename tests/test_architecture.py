@@ -1,0 +1,107 @@
+"""The rules ARCHITECTURE.md states, checked on the code (not on a list kept by hand)."""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+
+import pytest
+
+PKG = pathlib.Path(__file__).resolve().parents[1] / "homdisc_cli"
+
+#: the layers, lowest first; a module may import only its own layer and the ones below
+RANK = {"errors": 0, "registry": 0, "core": 1, "synthesis": 2, "schemes": 3, "certificate": 4,
+        "verified": 5, "simulation": 6, "tune": 7, "spec": 8, "output": 9, "app": 10,
+        "export": 11, "batch": 12, "cli": 13}
+#: what may sit at the top of the package
+TOP = {"__init__.py", "__main__.py", "errors.py", "registry.py"}
+
+
+def _modules():
+    for p in sorted(PKG.rglob("*.py")):
+        rel = p.relative_to(PKG.parent).with_suffix("")
+        parts = list(rel.parts)
+        is_pkg = parts[-1] == "__init__"
+        yield p, ".".join(parts[:-1] if is_pkg else parts), is_pkg
+
+
+def _imports(path, mod, is_pkg):
+    """(line, absolute target) of every homdisc_cli import, top-level or inside functions."""
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+                base = base[: len(base) - node.level + 1]
+                tgt = ".".join(base + ([node.module] if node.module else []))
+            else:
+                tgt = node.module or ""
+            if tgt.startswith("homdisc_cli"):
+                yield node.lineno, tgt, [a.name for a in node.names]
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("homdisc_cli"):
+                    yield node.lineno, a.name, []
+
+
+def test_top_level_holds_only_the_package_entry_points():
+    top = {p.name for p in PKG.iterdir() if p.suffix == ".py"}
+    assert top == TOP
+    dirs = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    assert dirs == {k for k in RANK if k not in ("errors", "registry")}
+
+
+def test_imports_point_down_only():
+    bad = []
+    for path, mod, is_pkg in _modules():
+        parts = mod.split(".")
+        if len(parts) < 2 or parts[1] == "__main__":
+            continue
+        src = parts[1]
+        for line, tgt, names in _imports(path, mod, is_pkg):
+            t = tgt.split(".")
+            if len(t) == 1:  # the package root: its version, errors and registry
+                if set(names) - {"__version__", "errors", "registry"}:
+                    bad.append(f"{path.name}:{line} imports {names} from the package root")
+                continue
+            if RANK[t[1]] > RANK[src]:
+                bad.append(f"{mod}:{line} ({src}) imports {tgt}")
+    assert not bad, "\n".join(bad)
+
+
+def test_the_numeric_core_imports_no_io_and_no_presentation():
+    forbidden = ("matplotlib", "rich", "typer", "yaml", "pydantic")
+    bad = []
+    for path, mod, _ in _modules():
+        if mod.split(".")[1:2] not in (["core"], ["synthesis"], ["schemes"], ["certificate"]):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level
+                     else [])
+            bad += [f"{mod}: {n}" for n in names if n.split(".")[0] in forbidden]
+    assert not bad, bad
+
+
+#: numbers that are overflow guards or floors wherever they appear
+GUARDS = {600.0, 650.0, 700.0, 708.0, 709.0}
+
+
+def _is_guard(v) -> bool:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    v = abs(float(v))
+    return v in GUARDS or (v != 0.0 and (v >= 1e100 or v <= 1e-100))
+
+
+@pytest.mark.parametrize("layer", sorted(k for k in RANK if k not in ("errors", "registry")))
+def test_no_overflow_guard_literal_outside_the_constants_module(layer):
+    bad = []
+    for path, mod, _ in _modules():
+        if mod.split(".")[1:2] != [layer] or path.name == "constants.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Constant) and _is_guard(node.value):
+                bad.append(f"{mod}:{node.lineno}: {node.value!r}")
+    if layer == "verified":  # ball-arithmetic stand-ins for ±inf; see the module docstrings
+        pytest.xfail("verified/ still spells its ±1e300 stand-ins and 1e-300 floors as literals")
+    assert not bad, "\n".join(bad)

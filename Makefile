@@ -4,7 +4,7 @@ HOMDISC ?= homdisc
 PAPER_CONFIGS ?= $(basename $(notdir $(wildcard configs/paper_*.yaml)))
 PAPER_OUT ?= out/paper
 
-.PHONY: install test test-all lint bench paper clean
+.PHONY: install test test-all lint bench paper docs-outputs clean
 
 install:
 	$(PYTHON) -m pip install -e ".[dev]"
@@ -17,7 +17,7 @@ test-all:
 	$(PYTHON) -m pytest -m ""
 
 lint:
-	ruff check homdisc_cli tests
+	ruff check homdisc_cli tests benchmarks docs/regenerate.py
 
 bench:
 	$(PYTHON) benchmarks/bench.py
@@ -33,6 +33,12 @@ paper:
 	  $(HOMDISC) certify configs/$$c.yaml -o $(PAPER_OUT)/$$c --no-progress; \
 	  $(HOMDISC) simulate configs/$$c.yaml -o $(PAPER_OUT)/$$c; \
 	done
+
+# re-run every command of docs/tutorial.md and rewrite its quoted outputs from the real
+# ones (about 6 minutes; lines it cannot match are listed for a hand edit); the slow test
+# tests/test_tutorial.py fails when the tutorial and the real outputs differ
+docs-outputs:
+	$(PYTHON) docs/regenerate.py
 
 clean:
 	rm -rf out build dist *.egg-info .pytest_cache .ruff_cache

@@ -183,3 +183,23 @@ def test_cli_names_flags_where_the_app_layer_names_parameters(cli, tmp_path):
 
     with pytest.raises(hd.SpecError, match="^t_final:"):
         hd.simulate(CONFIGS / "paper_si_ft.yaml", "consistent", t_final=-1)
+
+
+def test_tables_follow_the_terminal_width(tmp_path):
+    """COLUMNS sets the width of the tables (rich reads it; nothing fixes a width)."""
+    import os
+    import subprocess
+    import sys
+
+    def table(cols, out):
+        env = dict(os.environ, COLUMNS=str(cols))
+        p = subprocess.run([sys.executable, "-m", "homdisc_cli", "design",
+                            str(CONFIGS / "sdp_chain4_ft.yaml"), "-o", str(tmp_path / out)],
+                           env=env, capture_output=True, text=True, check=True)
+        return [ln for ln in p.stdout.splitlines() if ln[:1] in "┌│└├"]
+
+    narrow, wide = table(60, "a"), table(140, "b")
+    assert narrow and max(len(ln) for ln in narrow) <= 60
+    k_rows = [ln for ln in wide if ln.startswith("│ K ")]
+    assert k_rows and k_rows[0].count(",") == 3  # the 4 gains on one line when it is wide
+    assert len(narrow) > len(wide)  # ... and wrapped when it is narrow

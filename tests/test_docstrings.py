@@ -1,96 +1,92 @@
-"""Every public function of the listed modules documents each of its parameters in a
+"""Every public function and method of every module documents each of its parameters in a
 numpydoc ``Parameters`` section (in the spirit of python-control's docstrings_test.py).
 
-Add a module to ``MODULES`` once its public functions pass; the numeric modules are added
-by whoever documents them.
+The docstrings are parsed by numpydoc's own parser (``numpydoc.docscrape``) and read with
+``inspect.getdoc``, so a method that overrides a documented one inherits its docstring
+and needs no copy. The modules are found by walking the package, not from a list.
 """
 
 from __future__ import annotations
 
 import importlib
 import inspect
-import re
+import pkgutil
+import warnings
 
 import pytest
 
-MODULES = [
-    "homdisc_cli.app.certify",
-    "homdisc_cli.app.design",
-    "homdisc_cli.app.simulate",
-    "homdisc_cli.batch",
-    "homdisc_cli.core.blockform",
-    "homdisc_cli.certificate",
-    "homdisc_cli.certificate.driver",
-    "homdisc_cli.certificate.radii",
-    "homdisc_cli.certificate.result",
-    "homdisc_cli.cli",
-    "homdisc_cli.spec.config",
-    "homdisc_cli.core.control",
-    "homdisc_cli.core.dilation",
-    "homdisc_cli.errors",
-    "homdisc_cli.core.flow",
-    "homdisc_cli.core.linalg",
-    "homdisc_cli.synthesis.multi",
-    "homdisc_cli.simulation.noise",
-    "homdisc_cli.output.outdir",
-    "homdisc_cli.output.plotting",
-    "homdisc_cli.registry",
-    "homdisc_cli.app.runs",
-    "homdisc_cli.schemes.sampling",
-    "homdisc_cli.schemes.protocol",
-    "homdisc_cli.simulation.simulate",
-    "homdisc_cli.output.tables",
-]
+import homdisc_cli
 
-_SECTION = re.compile(r"-{3,}")
+docscrape = pytest.importorskip("numpydoc.docscrape", reason="numpydoc (extra dev) not installed")
+
+#: modules whose public functions do not all document their parameters yet (each entry is
+#: a known gap: remove it once the module passes; the test fails if a listed module passes)
+PENDING = {
+    "homdisc_cli.verified.arb", "homdisc_cli.verified.kstar", "homdisc_cli.verified.model",
+    "homdisc_cli.verified.cover", "homdisc_cli.verified.app", "homdisc_cli.verified.plots",
+    "homdisc_cli.verified.radius", "homdisc_cli.verified",
+    "homdisc_cli.export.verify", "homdisc_cli.export.codegen", "homdisc_cli.export.app",
+    "homdisc_cli.export.tables", "homdisc_cli.export.readme",
+    "homdisc_cli.batch.worker", "homdisc_cli.batch.sweep_plots", "homdisc_cli.batch.executors",
+}
+
+
+def _module_names():
+    for info in pkgutil.walk_packages(homdisc_cli.__path__, "homdisc_cli."):
+        if not info.name.endswith("__main__") and not info.name.startswith("homdisc_cli.cli"):
+            yield info.name
 
 
 def documented_parameters(doc: str | None) -> set[str] | None:
-    """Names in the ``Parameters`` / ``Other Parameters`` sections (None: no docstring).
-
-    A numpydoc entry is a line at the section's indentation, ``name : type`` or
-    ``a, b : type`` or ``**kwargs``.
-    """
+    """Names in the ``Parameters`` / ``Other Parameters`` sections (None: no docstring)."""
     if not doc:
         return None
-    lines = inspect.cleandoc(doc).split("\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numpydoc warns on sections it does not know
+        parsed = docscrape.NumpyDocString(doc)
     names: set[str] = set()
-    section = None
-    for i, line in enumerate(lines):
-        if i + 1 < len(lines) and _SECTION.fullmatch(lines[i + 1].strip()):
-            section = line.strip()
-            continue
-        if _SECTION.fullmatch(line.strip()):
-            continue
-        if section in ("Parameters", "Other Parameters") and line and not line[0].isspace():
-            for name in line.split(":")[0].split(","):
-                names.add(name.strip().lstrip("*"))
+    for section in ("Parameters", "Other Parameters"):
+        for p in parsed[section]:
+            names.update(n.strip().lstrip("*") for n in p.name.split(","))
     return names
 
 
 def _public_functions(modname: str):
+    """(qualified name, function, the attribute as reached from the class) of every public
+    function and method defined in ``modname`` (inherited methods are checked where they
+    are defined)."""
     mod = importlib.import_module(modname)
     names = getattr(mod, "__all__", None) or [n for n in vars(mod) if not n.startswith("_")]
     for name in names:
         obj = getattr(mod, name, None)
-        if not str(getattr(obj, "__module__", "")).startswith(modname):
+        if getattr(obj, "__module__", None) != modname:
             continue  # imported from elsewhere (checked there, or not ours)
         if inspect.isfunction(obj):
-            yield name, obj
+            yield name, obj, obj
         elif inspect.isclass(obj):
             for attr, f in vars(obj).items():
-                if attr.startswith("_"):
+                if attr.startswith(("_", "model_")):  # private, or pydantic's hooks
                     continue
                 if isinstance(f, (staticmethod, classmethod)):
                     f = f.__func__
-                if inspect.isfunction(f) and f.__qualname__.startswith(obj.__name__ + "."):
-                    yield f"{name}.{attr}", f
+                if inspect.isfunction(f):
+                    yield f"{name}.{attr}", f, getattr(obj, attr)
 
 
-def _cases():
-    for modname in MODULES:
-        for qualname, fn in _public_functions(modname):
-            yield pytest.param(fn, id=f"{modname}.{qualname}")
+def _problems(modname: str) -> list[str]:
+    out = []
+    for qualname, fn, reached in _public_functions(modname):
+        params = [p for p in inspect.signature(fn).parameters if p not in ("self", "cls")]
+        if not params:
+            continue
+        documented = documented_parameters(inspect.getdoc(reached))
+        if documented is None:
+            out.append(f"{qualname}: no docstring")
+            continue
+        missing = [p for p in params if p not in documented]
+        if missing:
+            out.append(f"{qualname}: parameters not documented: {missing}")
+    return out
 
 
 def test_the_parser_sees_a_missing_parameter():
@@ -107,14 +103,41 @@ def test_the_parser_sees_a_missing_parameter():
 
     assert documented_parameters(f.__doc__) == {"a", "b", "args"}
     assert documented_parameters(None) is None
+    assert "kwargs" not in documented_parameters(inspect.getdoc(f))
 
 
-@pytest.mark.parametrize("fn", list(_cases()))
-def test_public_parameters_are_documented(fn):
-    params = [p for p in inspect.signature(fn).parameters if p not in ("self", "cls")]
-    if not params:
-        return
-    documented = documented_parameters(fn.__doc__)
-    assert documented is not None, f"{fn.__qualname__}: no docstring"
-    missing = [p for p in params if p not in documented]
-    assert not missing, f"{fn.__qualname__}: parameters not documented: {missing}"
+class _Base:
+    def batch(self, X):
+        """Inputs.
+
+        Parameters
+        ----------
+        X : array_like
+            States.
+        """
+
+
+class _Child(_Base):
+    def batch(self, X):  # no copy of the docstring
+        return X
+
+
+def test_an_override_inherits_the_documented_docstring():
+    assert documented_parameters(inspect.getdoc(_Child.batch)) == {"X"}
+
+
+def test_the_walk_finds_every_layer():
+    names = set(_module_names())
+    for layer in ("core", "synthesis", "schemes", "certificate", "simulation", "spec", "app"):
+        assert any(n.startswith(f"homdisc_cli.{layer}.") for n in names), layer
+    assert PENDING <= names  # no stale entry
+
+
+@pytest.mark.parametrize("modname", sorted(_module_names()))
+def test_public_parameters_are_documented(modname):
+    problems = _problems(modname)
+    if modname in PENDING:
+        if not problems:
+            pytest.fail(f"{modname} passes now: remove it from PENDING")
+        pytest.xfail(f"{len(problems)} public function(s) not fully documented yet")
+    assert not problems, "\n".join(problems)

@@ -434,7 +434,13 @@ class Simulations(dict):
 
     def plot(self, overlay: bool = False):
         """All schemes in one Figure: one column each, or, with ``overlay``, on shared
-        axes."""
+        axes.
+
+        Parameters
+        ----------
+        overlay : bool, optional
+            All schemes on shared axes instead of one column each.
+        """
         from ..output.plotting import comparison_figure, overlay_figure
 
         results = [r.raw for r in self.values()]

@@ -36,7 +36,15 @@ __all__ = ["run_tune", "compute_tune", "tune_kwargs"]
 
 def tune_kwargs(spec: Any, budget: float | None = None) -> dict[str, Any]:
     """Keyword arguments of :func:`homdisc_cli.tune.search.tune_design` from a loaded spec (its
-    ``tune:`` and ``certify:`` sections; ``budget`` overrides ``tune.budget``)."""
+    ``tune:`` and ``certify:`` sections; ``budget`` overrides ``tune.budget``).
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    budget : float, optional
+        Overrides the spec's ``tune.budget``.
+    """
     t = spec.tune
     cs = spec.certify
     kw: dict[str, Any] = {
@@ -61,7 +69,19 @@ def compute_tune(spec: Any, budget: float | None = None,
     """Tune every block of ``spec``; returns the tuned raw spec, the results and the final
     certify run (nothing is written). Refused before any work (BudgetError) when one
     certification of the full grid alone exceeds the limits of :mod:`homdisc_cli.spec.budget`
-    (the search runs several), unless ``allow_large``."""
+    (the search runs several), unless ``allow_large``.
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    budget : float, optional
+        Wall-clock deadline in seconds (default: the spec's).
+    progress : callable, optional
+        Called with a status dict after each evaluation.
+    allow_large : bool, optional
+        Skip the resource checks made before any work.
+    """
     from ..spec import budget as _budget
     from ..spec.config import parse_spec
     from ..tune.search import tune_design
@@ -216,7 +236,21 @@ def run_tune(spec: Any, out_dir: str | Path | None, budget: float | None = None,
     """Tune ``spec`` and write the files of the module docstring into ``out_dir``
     (nothing is written when it is None, or when the computation fails).
     Returns the :class:`~homdisc_cli.app.runs.TuneRun` (its ``summary`` is the certificate
-    dict with its ``tune`` section; it unpacks as ``summary, exit_code``)."""
+    dict with its ``tune`` section; it unpacks as ``summary, exit_code``).
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    out_dir : str or Path or None
+        Output directory (None: compute only, write nothing).
+    budget : float, optional
+        Wall-clock deadline in seconds (default: the spec's ``tune.budget``).
+    progress : callable, optional
+        Called with a status dict after each evaluation.
+    allow_large : bool, optional
+        Skip the resource checks made before any work.
+    """
     from ..output.outdir import yaml_text
     from .certify import stage_files
 

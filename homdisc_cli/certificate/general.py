@@ -184,7 +184,13 @@ class GeneralCertificate:
         return None
 
     def k_ok(self, k: int) -> bool:
-        """Whether every grid value at step k is < 1."""
+        """Whether every grid value at step k is < 1.
+
+        Parameters
+        ----------
+        k : int
+            Number of steps, 1..k_max.
+        """
         w = self.worst[k - 1]
         return bool(np.all(np.isfinite(w)) and np.all(w < 1.0))
 

@@ -46,14 +46,39 @@ class Refiner:
         self.evaluations = 0
 
     def v_of(self, g: np.ndarray) -> np.ndarray:
+        """The point of the unit sphere of coordinates ``g``.
+
+        Parameters
+        ----------
+        g : ndarray
+            (n,) unconstrained coordinates; the point of the unit sphere is their
+            normalization.
+        """
         v = self.Pmh @ g
         return v / math.sqrt(float(v @ self.P @ v))
 
     def delta_of(self, t: float) -> float:
+        """The δ of coordinate ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Unconstrained coordinate of δ; mapped into (0, r*].
+        """
         return math.exp(min(max(t, self.lo), self.hi))
 
     def values(self, deltas: np.ndarray, V: np.ndarray, k: int) -> np.ndarray:
-        """‖Θ_k(δ_i, v_i)v_i‖_d for pairs (δ_i, v_i): one kernel row per δ_i, the diagonal."""
+        """‖Θ_k(δ_i, v_i)v_i‖_d for pairs (δ_i, v_i): one kernel row per δ_i, the diagonal.
+
+        Parameters
+        ----------
+        deltas : ndarray
+            (N,) normalized steps.
+        V : ndarray
+            (N, n) start points on the unit sphere.
+        k : int
+            Number of steps.
+        """
         ker = _Kernel(self.design, self.flow, self.base, np.asarray(deltas, dtype=float))
         cw = np.asarray(V, dtype=float) @ ker.Vinv.T  # one sample per δ row
         worst, _ = _trajectories(ker, np.zeros((0, self.design.n)), cw, k)
@@ -61,7 +86,15 @@ class Refiner:
         return worst[k - 1].copy()
 
     def maximize(self, k: int, starts: list[tuple[float, np.ndarray]]) -> dict:
-        """The largest ‖Θ_k v‖_d found from ``starts`` [(δ, v)]: {k, worst, delta, v}."""
+        """The largest ‖Θ_k v‖_d found from ``starts`` [(δ, v)]: {k, worst, delta, v}.
+
+        Parameters
+        ----------
+        k : int
+            Number of steps.
+        starts : list of (float, ndarray)
+            Starting pairs (δ, v).
+        """
         from scipy.optimize import minimize
 
         best = None
@@ -96,7 +129,23 @@ def starting_points(worst_row: np.ndarray, arg_row: np.ndarray, deltas: np.ndarr
                     samples: np.ndarray, extra: np.ndarray | None,
                     count: int = REFINE_STARTS) -> list[tuple[float, np.ndarray]]:
     """The ``count`` worst grid δ rows of one k (interior local maxima of the row first), each with
-    its worst sample direction (``arg_row``: index into samples, or the extra per-δ point)."""
+    its worst sample direction (``arg_row``: index into samples, or the extra per-δ point).
+
+    Parameters
+    ----------
+    worst_row : ndarray
+        Worst value per δ of the grid.
+    arg_row : ndarray
+        Index of the worst sample per δ.
+    deltas : ndarray
+        The δ grid.
+    samples : ndarray
+        (S, n) sphere samples.
+    extra : ndarray or None
+        Extra start vectors (the kept hard directions).
+    count : int, optional
+        Number of starting points.
+    """
     w = np.where(np.isfinite(worst_row), worst_row, -np.inf)
     D = w.size
     # interior local maxima first: at the grid's lower end ‖Θ_k v‖_d → 1 for every design

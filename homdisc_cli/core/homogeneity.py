@@ -53,6 +53,17 @@ def time_to_level(r0, r, mu: float, rho: float):
     (r^{−μ} − r0^{−μ})/(μρ) when r < r0, 0 when r ≥ r0; for μ < 0, r = 0 gives the
     settling time. For μ > 0, r = 0 is never reached: +inf. Works on arrays
     (broadcast); r0 = +inf is allowed for μ > 0 (the fixed-time bound).
+
+    Parameters
+    ----------
+    r0 : float or ndarray
+        Starting ‖x(0)‖_d ≥ 0 (+inf allowed for μ > 0).
+    r : float or ndarray
+        Target level ‖x‖_d ≥ 0.
+    mu : float
+        Homogeneity degree μ ≠ 0.
+    rho : float
+        Convergence rate ρ > 0.
     """
     mu, rho = _check(mu, rho)
     r0 = np.asarray(r0, dtype=float)
@@ -69,13 +80,33 @@ def time_to_level(r0, r, mu: float, rho: float):
 
 def settling_time(r0, mu: float, rho: float):
     """T(x0) = ‖x0‖_d^{−μ}/(−μρ) for μ < 0 (consequence of Theorem 3); +inf for μ > 0
-    (a fixed-time loop reaches 0 only asymptotically) unless r0 = 0."""
+    (a fixed-time loop reaches 0 only asymptotically) unless r0 = 0.
+
+    Parameters
+    ----------
+    r0 : float or ndarray
+        Starting ‖x(0)‖_d ≥ 0.
+    mu : float
+        Homogeneity degree μ ≠ 0.
+    rho : float
+        Convergence rate ρ > 0.
+    """
     return time_to_level(r0, 0.0, mu, rho)
 
 
 def fixed_time_bound(mu: float, rho: float, r: float = 1.0) -> float:
     """For μ > 0: every trajectory of the continuous loop, from any x0, has entered
-    ‖x‖_d ≤ r by the time 1/(ρμr^μ). For μ < 0 there is no uniform bound: +inf."""
+    ‖x‖_d ≤ r by the time 1/(ρμr^μ). For μ < 0 there is no uniform bound: +inf.
+
+    Parameters
+    ----------
+    mu : float
+        Homogeneity degree μ ≠ 0.
+    rho : float
+        Convergence rate ρ > 0.
+    r : float, optional
+        Level ‖x‖_d to reach (default 1: the unit ball).
+    """
     mu, rho = _check(mu, rho)
     if mu < 0:
         return float("inf")
@@ -84,7 +115,19 @@ def fixed_time_bound(mu: float, rho: float, r: float = 1.0) -> float:
 
 def hnorm_of_delta(delta, mu: float, hhat: float, h: float):
     """‖x‖_d = (δĥ/h)^{1/μ}: the norm of the states that the certificate's grid point δ
-    (step δĥ on the unit sphere) stands for at the sampling period ``h``."""
+    (step δĥ on the unit sphere) stands for at the sampling period ``h``.
+
+    Parameters
+    ----------
+    delta : float or ndarray
+        Normalized steps δ > 0 of the certificate's grid.
+    mu : float
+        Homogeneity degree μ ≠ 0.
+    hhat : float
+        The reference sampling period ĥ = 1/(|μ|ρn).
+    h : float
+        The sampling period.
+    """
     mu = float(mu)
     with np.errstate(over="ignore", divide="ignore"):
         out = np.power(np.asarray(delta, dtype=float) * float(hhat) / float(h), 1.0 / mu)
@@ -92,7 +135,19 @@ def hnorm_of_delta(delta, mu: float, hhat: float, h: float):
 
 
 def delta_of_hnorm(r, mu: float, hhat: float, h: float):
-    """δ = h·r^μ/ĥ: the inverse of :func:`hnorm_of_delta`."""
+    """δ = h·r^μ/ĥ: the inverse of :func:`hnorm_of_delta`.
+
+    Parameters
+    ----------
+    r : float or ndarray
+        Homogeneous norms ‖x‖_d > 0.
+    mu : float
+        Homogeneity degree μ ≠ 0.
+    hhat : float
+        The reference sampling period ĥ = 1/(|μ|ρn).
+    h : float
+        The sampling period.
+    """
     mu = float(mu)
     with np.errstate(over="ignore", divide="ignore"):
         out = float(h) * np.power(np.asarray(r, dtype=float), mu) / float(hhat)
@@ -101,7 +156,19 @@ def delta_of_hnorm(r, mu: float, hhat: float, h: float):
 
 def continuous_reference(mu: float, n: int, k: int, deltas) -> np.ndarray:
     """‖x(t)‖_d at t = kδĥ for the continuous closed loop from ‖x(0)‖_d = 1:
-    ‖x(t)‖_d^{−μ} = 1 + μρt and μρkδĥ = sign(μ)·kδ/n (0 once reached for μ < 0)."""
+    ‖x(t)‖_d^{−μ} = 1 + μρt and μρkδĥ = sign(μ)·kδ/n (0 once reached for μ < 0).
+
+    Parameters
+    ----------
+    mu : float
+        Homogeneity degree μ ≠ 0.
+    n : int
+        State dimension.
+    k : int or ndarray
+        Number of steps.
+    deltas : ndarray
+        Normalized steps δ.
+    """
     deltas = np.asarray(deltas, dtype=float)
     base = 1.0 + np.sign(mu) * k * deltas / n
     with np.errstate(divide="ignore", invalid="ignore"):

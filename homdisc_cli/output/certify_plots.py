@@ -71,7 +71,19 @@ def lambda_min_figure(cert, title: str | None = None, h: float | None = None,
                       x0_delta: float | None = None) -> Figure:
     """δ ↦ λ_min(Δ(δ)) (left, symlog so the region near 0 is visible) and ‖M_δ(1)‖ (right);
     failing grid points in red; with ``h``, a top axis gives the ‖x‖_d each δ stands for
-    at that sampling period and ``x0_delta`` marks the initial state."""
+    at that sampling period and ``x0_delta`` marks the initial state.
+
+    Parameters
+    ----------
+    cert : Certificate
+        The certificate (:class:`homdisc_cli.certificate.Certificate`).
+    title : str, optional
+        Figure title.
+    h : float, optional
+        Sampling period: adds the ‖x‖_d axis on top.
+    x0_delta : float, optional
+        δ of the initial state, marked.
+    """
     d = np.asarray(cert.deltas)
     lam = np.asarray(cert.lambda_min)
     bad = ~(lam > 0)
@@ -115,7 +127,19 @@ def lambda_min_figure(cert, title: str | None = None, h: float | None = None,
 def theta_figure(cert, title: str | None = None, h: float | None = None,
                  x0_delta: float | None = None) -> Figure:
     """Worst ‖Θ_k(δ,v)v‖_d per k against δ; with ``h``, the top axis gives ‖x‖_d at that
-    sampling period and ``x0_delta`` marks the initial state."""
+    sampling period and ``x0_delta`` marks the initial state.
+
+    Parameters
+    ----------
+    cert : Certificate
+        The certificate (:class:`homdisc_cli.certificate.Certificate`).
+    title : str, optional
+        Figure title.
+    h : float, optional
+        Sampling period: adds the ‖x‖_d axis on top.
+    x0_delta : float, optional
+        δ of the initial state, marked.
+    """
     d = np.asarray(cert.deltas)
     W = np.asarray(cert.worst, dtype=float)
     K = W.shape[0]
@@ -171,7 +195,15 @@ def _cmap(name: str):
 def ratio_figure(cert, title: str | None = None) -> Figure:
     """A plant whose A is not nilpotent (:mod:`homdisc_cli.certificate.general`): the worst
     ‖y_k‖_d/‖y_0‖_d over the sphere samples against ‖y_0‖_d, one line per k, the level 1,
-    k* bold, the deadbeat radii r0, r1 (μ < 0) and ‖x0‖_d marked."""
+    k* bold, the deadbeat radii r0, r1 (μ < 0) and ‖x0‖_d marked.
+
+    Parameters
+    ----------
+    cert : GeneralCertificate
+        The certificate of a plant whose A is not nilpotent.
+    title : str, optional
+        Figure title.
+    """
     r = np.asarray(cert.radii)
     W = np.asarray(cert.worst, dtype=float)
     K = W.shape[0]

@@ -22,7 +22,19 @@ def _noop() -> Iterator[None]:
 def progress_bar(enabled: bool = True, label: str = "certify", first: str = "design, radii, Δ(δ)",
                  default: str = "Θ_k trajectories"):
     """A rich progress bar on stderr labelled ``label`` (starting as an indeterminate bar
-    described by ``first``) when ``enabled`` and stderr is a terminal, else a no-op."""
+    described by ``first``) when ``enabled`` and stderr is a terminal, else a no-op.
+
+    Parameters
+    ----------
+    enabled : bool, optional
+        False: a no-op callback.
+    label : str, optional
+        Label of the bar.
+    first : str, optional
+        Text of the first phase.
+    default : str, optional
+        Text of the later phases.
+    """
     if not enabled or not sys.stderr.isatty():
         return _noop()
 
@@ -50,7 +62,13 @@ def progress_bar(enabled: bool = True, label: str = "certify", first: str = "des
 
 
 def given(cb: Any):
-    """A context manager yielding ``cb`` itself (a caller-supplied callback)."""
+    """A context manager yielding ``cb`` itself (a caller-supplied callback).
+
+    Parameters
+    ----------
+    cb : callable
+        The callback to yield.
+    """
 
     @contextlib.contextmanager
     def _ctx() -> Iterator[Any]:

@@ -53,7 +53,13 @@ def content_hash(obj: Any) -> str:
 
 
 def design_K(design_or_multi: Any) -> Any:
-    """K of a design (1×n list of rows), or one K per block for a multi-input design."""
+    """K of a design (1×n list of rows), or one K per block for a multi-input design.
+
+    Parameters
+    ----------
+    design_or_multi : Design or MultiDesign
+        The design.
+    """
     designs = getattr(design_or_multi, "designs", None)
     if designs is not None:
         return [np.asarray(d.K, dtype=float).tolist() for d in designs]
@@ -64,7 +70,15 @@ def run_metadata(spec: Any, design_or_multi: Any = None) -> dict[str, Any]:
     """``{"homdisc_version", "spec_path", "spec_sha256", "overrides", "K"}`` (and
     ``gains_path`` when the design came from ``--gains``) for a loaded
     spec (``spec_sha256`` is None for a spec not read from a file; ``overrides`` lists the
-    ``--set`` assignments applied on top of the file; ``K`` only when a design is given)."""
+    ``--set`` assignments applied on top of the file; ``K`` only when a design is given).
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    design_or_multi : Design or MultiDesign, optional
+        The design whose K is recorded.
+    """
     from .. import __version__
 
     meta: dict[str, Any] = {

@@ -91,7 +91,13 @@ def _physical_memory() -> int:
 
 
 def limits(out_dir: str | Path | None = None) -> dict[str, float]:
-    """The limits on this machine: ``memory_bytes``, ``time_s``, ``output_bytes``."""
+    """The limits on this machine: ``memory_bytes``, ``time_s``, ``output_bytes``.
+
+    Parameters
+    ----------
+    out_dir : str or Path, optional
+        Output directory (its free space bounds the output).
+    """
     mem = max(MEMORY_FRACTION * _physical_memory(), 256 * 2**20)
     out = float(OUTPUT_LIMIT_BYTES)
     if out_dir is not None:
@@ -127,7 +133,19 @@ def _dur(s: float) -> str:
 def check(est: Estimate, what: str, out_dir: str | Path | None = None,
           allow_large: bool = False) -> Estimate:
     """Raise :class:`BudgetError` if ``est`` exceeds :func:`limits` (unless
-    ``allow_large``); returns ``est``."""
+    ``allow_large``); returns ``est``.
+
+    Parameters
+    ----------
+    est : Estimate
+        The estimate.
+    what : str
+        The command or stage (for the message).
+    out_dir : str or Path, optional
+        Output directory (its free space bounds the output).
+    allow_large : bool, optional
+        Do not raise.
+    """
     if allow_large:
         return est
     lim = limits(out_dir)
@@ -174,7 +192,13 @@ def _given_xy(spec: Any) -> list[bool]:
 
 def design_estimate(spec: Any) -> Estimate:
     """The design (Theorem 3): per block, the linear system for G₀ (dimension n² + n,
-    solved densely) and, unless X, Y are given, the SDP (about n²/2 unknowns)."""
+    solved densely) and, unless X, Y are given, the SDP (about n²/2 unknowns).
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    """
     mem, t = 0.0, 0.0
     for ni, given in zip(_blocks(spec), _given_xy(spec), strict=False):
         k = ni * ni + ni
@@ -193,7 +217,21 @@ def simulate_estimate(spec: Any, schemes: list[str], t_final: float, intersample
     """Simulation: ⌈t_final / h⌉ samples per scheme, each recording n + m numbers, plus
     ``intersample`` points of n numbers inside each sample; CSV files and one figure.
     A Monte Carlo study of ``runs`` > 1 adds one (K+1) × runs norm history per scheme and
-    ``runs`` array steps per sample (one row per run in runs_<scheme>.csv)."""
+    ``runs`` array steps per sample (one row per run in runs_<scheme>.csv).
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    schemes : list of str
+        The schemes run.
+    t_final : float
+        Horizon in seconds.
+    intersample : int
+        Extra points recorded per sample.
+    runs : int, optional
+        Monte Carlo runs.
+    """
     n, m = int(spec.n), int(spec.m)
     steps = math.ceil(min(float(t_final) / float(spec.h), _C.HUGE))
     k = max(len(schemes), 1)
@@ -225,7 +263,19 @@ def simulate_estimate(spec: Any, schemes: list[str], t_final: float, intersample
 
 def certify_estimate(spec: Any, delta_points: int, sphere_points: int, k_max: int) -> Estimate:
     """Certification: per block, the δ grid (n×n matrices per δ) and the trajectories
-    Θ_k(δ, v)v for δ × v × k (computed in chunks of δ rows)."""
+    Θ_k(δ, v)v for δ × v × k (computed in chunks of δ rows).
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    delta_points : int
+        δ grid points.
+    sphere_points : int
+        Sphere samples.
+    k_max : int
+        Largest k.
+    """
     from ..certificate.kernel import CHUNK_STATES
 
     D, V, K = float(delta_points), float(sphere_points) + 1, float(k_max)

@@ -29,7 +29,15 @@ _REL = 1e-9  # relative tolerance when comparing μ, ρ, A, B with the gains fil
 
 def frozen_spec_data(spec: Any, gains: dict[str, Any]) -> dict[str, Any]:
     """The spec's data (what the user wrote, plus any ``--set``) with the designed X, Y
-    filled in, ready to be written as YAML and read back by :func:`load_spec`."""
+    filled in, ready to be written as YAML and read back by :func:`load_spec`.
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    gains : dict
+        The gains.json content of its design.
+    """
     data = spec.model_dump(mode="json", exclude_unset=True)
     design = {k: v for k, v in (data.get("design") or {}).items()
               if k not in ("X", "Y", "blocks_override", "objective", "method", "gamma")}
@@ -42,7 +50,13 @@ def frozen_spec_data(spec: Any, gains: dict[str, Any]) -> dict[str, Any]:
 
 
 def read_gains(path: str | Path) -> tuple[Path, dict[str, Any]]:
-    """(file, content) of a gains.json (a directory means its gains.json)."""
+    """(file, content) of a gains.json (a directory means its gains.json).
+
+    Parameters
+    ----------
+    path : str or Path
+        A gains.json, or a design directory holding one.
+    """
     p = Path(path)
     if p.is_dir():
         p = p / GAINS_FILE
@@ -97,6 +111,13 @@ def apply_gains(spec: Any, path: str | Path) -> Any:
     equal to the spec's when the gains file records them; the linear matrix inequality
     holds for the spec's plant (the residual check of a given X, Y). Any mismatch is a
     :class:`SpecError` naming the gains file.
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    path : str or Path
+        A gains.json, or a design directory holding one.
     """
     from .config import parse_spec
 

@@ -40,7 +40,15 @@ def _path(key: str, where: str) -> list[str | int]:
 
 
 def parse_assignment(text: str, where: str = "--set") -> tuple[list[str | int], Any]:
-    """``"a.b[1]=VALUE"`` -> (["a", "b", 1], value read as YAML)."""
+    """``"a.b[1]=VALUE"`` -> (["a", "b", 1], value read as YAML).
+
+    Parameters
+    ----------
+    text : str
+        ``KEY=VALUE``.
+    where : str, optional
+        What the text came from, for messages.
+    """
     if "=" not in text:
         raise SpecError(f"{where}: --set {text!r}: expected KEY=VALUE (e.g. simulation.t_final=20)")
     key, _, raw = text.partition("=")
@@ -59,7 +67,17 @@ def parse_assignment(text: str, where: str = "--set") -> tuple[list[str | int], 
 
 
 def apply_overrides(data: Any, overrides: Sequence[str] | Mapping[str, Any], source: str):
-    """A deep copy of the spec data ``data`` with the overrides applied (not validated)."""
+    """A deep copy of the spec data ``data`` with the overrides applied (not validated).
+
+    Parameters
+    ----------
+    data : dict
+        The spec data as read from YAML.
+    overrides : sequence of str or mapping
+        ``KEY=VALUE`` strings (dotted keys, ``[i]`` indices) or a mapping of them.
+    source : str
+        The file name, for messages.
+    """
     if not isinstance(data, dict):
         return data  # the validator reports the bad top level
     out = copy.deepcopy(data)

@@ -99,7 +99,15 @@ _LOADER = _loader_class()
 
 
 def yaml_error_message(err: yaml.YAMLError, source: str) -> str:
-    """One line ``<source>: invalid YAML at line L, column C: <problem>``."""
+    """One line ``<source>: invalid YAML at line L, column C: <problem>``.
+
+    Parameters
+    ----------
+    err : yaml.YAMLError
+        The parser's error.
+    source : str
+        The file name.
+    """
     mark = getattr(err, "problem_mark", None)
     where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
     problem = getattr(err, "problem", None) or str(err)
@@ -193,7 +201,17 @@ def _flow_depth_exceeds(text: str, limit: int) -> int | None:
 
 
 def parse_yaml(text: str, source: str = "<spec>", allow_large: bool = False) -> Any:
-    """Parse YAML ``text`` once with the checks of this module; returns plain data."""
+    """Parse YAML ``text`` once with the checks of this module; returns plain data.
+
+    Parameters
+    ----------
+    text : str
+        The YAML text.
+    source : str, optional
+        The name messages use for the input (default: the path).
+    allow_large : bool, optional
+        Lift the size limits.
+    """
     f = LARGE_FACTOR if allow_large else 1
     if len(text) > MAX_FILE_BYTES * f:
         raise SpecError(f"{source}: larger than {MAX_FILE_BYTES * f} bytes; refused")
@@ -224,7 +242,19 @@ def parse_yaml(text: str, source: str = "<spec>", allow_large: bool = False) -> 
 def read_text(path: str | Path, source: str | None = None, allow_large: bool = False,
               expected: str = "a YAML spec file") -> str:
     """The UTF-8 text of a regular file of at most :data:`MAX_FILE_BYTES` bytes
-    (``expected`` names the file in the messages)."""
+    (``expected`` names the file in the messages).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    source : str, optional
+        The name messages use for the input (default: the path).
+    allow_large : bool, optional
+        Lift the size limits.
+    expected : str, optional
+        What the file should be, for messages.
+    """
     source = str(path) if source is None else source
     limit = MAX_FILE_BYTES * (LARGE_FACTOR if allow_large else 1)
     try:
@@ -261,6 +291,16 @@ def read_text(path: str | Path, source: str | None = None, allow_large: bool = F
 
 
 def read_yaml(path: str | Path, source: str | None = None, allow_large: bool = False) -> Any:
-    """Read and parse a YAML file (see the module docstring for the limits)."""
+    """Read and parse a YAML file (see the module docstring for the limits).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    source : str, optional
+        The name messages use for the input (default: the path).
+    allow_large : bool, optional
+        Lift the size limits.
+    """
     source = str(path) if source is None else source
     return parse_yaml(read_text(path, source, allow_large), source, allow_large)

@@ -131,7 +131,14 @@ class Design:
         least ``digits`` digits beyond its own conditioning: eps·cond·e^{(λmax−λmin)|ln r|}
         ≤ 10^−digits for a non-normal G_d (components along fast eigen-directions are then
         below the rounding of the slow ones). None = every scale (G_d diagonal: chain
-        coordinates)."""
+        coordinates).
+
+        Parameters
+        ----------
+        digits : float, optional
+            Decimal digits of accuracy asked of u(x) (the condition number allowed is 10^(16
+            − digits)).
+        """
         c = self.coordinates_condition
         if c is None or self.dil.diagonal:
             return None
@@ -186,6 +193,13 @@ def solve_G0_Y0(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, f
     Returns (G0, Y0, residual). Under Assumption 1 the solution is unique with Y0 = 0.
     Solved for A divided by its largest entry c (G0 is the same, Y0 scales with c), so
     huge or tiny entries of A neither overflow nor lose the equation in round-off.
+
+    Parameters
+    ----------
+    A : ndarray
+        (n, n) plant matrix.
+    B : ndarray
+        (n, 1) input matrix.
     """
     A = np.asarray(A, dtype=float)
     c = float(np.max(np.abs(A))) if A.size else 0.0
@@ -227,7 +241,21 @@ def _snap_integer_G0(A, B, G0, Y0):
 def lmi_residual(A0, B, Gd, rho, X, Y) -> float:
     """Relative residual of the equality in equation (10) (X, Y scaled by their largest entry
     first: the equality is homogeneous in (X, Y), so huge or tiny entries do not
-    overflow). NaN when it cannot be computed; callers treat that as a failure."""
+    overflow). NaN when it cannot be computed; callers treat that as a failure.
+
+    Parameters
+    ----------
+    A0 : ndarray
+        (n, n) matrix A + B K0 (nilpotent).
+    B : ndarray
+        (n, 1) input matrix.
+    Gd : ndarray
+        (n, n) generator of the dilation.
+    rho : float
+        Convergence rate ρ > 0.
+    X, Y : ndarray
+        The candidate solution.
+    """
     X = np.asarray(X, dtype=float)
     Y = np.asarray(Y, dtype=float)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -261,7 +289,21 @@ def _lmi_operator(A0, B, Gd, rho):
 
 
 def polish_XY(A0, B, Gd, rho, X, Y):
-    """Smallest (Frobenius) change of (X, Y) that makes the equality of equation (10) exact."""
+    """Smallest (Frobenius) change of (X, Y) that makes the equality of equation (10) exact.
+
+    Parameters
+    ----------
+    A0 : ndarray
+        (n, n) matrix A + B K0 (nilpotent).
+    B : ndarray
+        (n, 1) input matrix.
+    Gd : ndarray
+        (n, n) generator of the dilation.
+    rho : float
+        Convergence rate ρ > 0.
+    X, Y : ndarray
+        A solution of the LMI (10) to project onto its exact equality.
+    """
     n, m = B.shape
     L, iu = _lmi_operator(A0, B, Gd, rho)
     w = np.concatenate([X[iu], Y.reshape(-1)])
@@ -302,7 +344,25 @@ def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1
 
     ``scale`` (vector t > 0): solve in the balanced coordinates x = diag(t) x̂, i.e. for
     X̂ = T⁻¹XT⁻¹, Ŷ = YT⁻¹ with T⁻¹A0T, T⁻¹B, T⁻¹G_dT (the same LMI); the objectives
-    then apply to X̂."""
+    then apply to X̂.
+
+    Parameters
+    ----------
+    A0 : ndarray
+        (n, n) matrix A + B K0 (nilpotent).
+    B : ndarray
+        (n, 1) input matrix.
+    Gd : ndarray
+        (n, n) generator of the dilation.
+    rho : float
+        Convergence rate ρ > 0.
+    objective : str, optional
+        SDP objective (registry ``OBJECTIVES``).
+    eps : float, optional
+        Margin of the strict inequality G_dX + XG_dᵀ ⪰ eps·I (objective dependent).
+    scale : ndarray, optional
+        Vector t > 0 of the balanced coordinates x = diag(t) x̂ (None: the given coordinates).
+    """
     check_name(objective, OBJECTIVES, "objective", field="design.objective", error=DesignError)
     if scale is not None:
         t = np.asarray(scale, dtype=float)
@@ -428,6 +488,35 @@ def design_controller(
     ``A`` may be a state-space object (anything with ``.A`` and ``.B``, e.g. a
     python-control ``StateSpace``) with ``B`` omitted: ``design_controller(sys, mu=-0.25,
     rho=1.0)``. Raises :class:`DesignError` with a reason when a step fails.
+
+    Parameters
+    ----------
+    A : array_like or state-space object
+        (n, n) plant matrix, or an object with ``.A`` and ``.B`` (B then omitted).
+    B : array_like, optional
+        (n, m) input matrix (m = 1 here; multi-input plants:
+        :func:`homdisc_cli.design_blocks`).
+    mu : float
+        Homogeneity degree μ ∈ [−1, 1/ñ], μ ≠ 0 (μ < 0 finite time, μ > 0 fixed time with a
+        second design).
+    rho : float
+        Convergence rate ρ > 0 of d/dt‖x‖_d = −ρ‖x‖_d^{1+μ}.
+    X, Y : array_like, optional
+        A given solution of the LMI (10) (both or neither); no SDP is solved.
+    normalization : str, optional
+        Scaling of the SDP's solution (registry ``NORMALIZATIONS``; default ``x11``: X₁₁ =
+        1).
+    objective : str, optional
+        SDP objective (registry ``OBJECTIVES``; default ``max_margin``).
+    polish : bool, optional
+        Project a given X, Y onto the exact equality of (10) (default True).
+    nilpotent_tol : float, optional
+        Relative tolerance of the nilpotency test of A (reported as ``nilpotent``).
+    method : str, optional
+        ``sdp`` (default) or ``block`` (closed-form X, Y, no solver).
+    gamma : float or sequence of float, optional
+        With ``method='block'``: the member of the solution family (scalar or n − 1 positive
+        numbers).
     """
     if mu is None or rho is None:
         raise DesignError("mu, rho: both are required")
@@ -577,7 +666,17 @@ def design_controller(
 
 
 def remark_XY(mu: float, rho: float, x11: float = 1.0):
-    """Closed-form X = x11 X̃, Y of Remark 3 for the double integrator (n = 2)."""
+    """Closed-form X = x11 X̃, Y of Remark 3 for the double integrator (n = 2).
+
+    Parameters
+    ----------
+    mu : float
+        Homogeneity degree μ.
+    rho : float
+        Convergence rate ρ > 0.
+    x11 : float, optional
+        The free entry X₁₁ > 0 of Remark 3's closed form.
+    """
     Xt = np.array(
         [[1.0, -rho * (1 - mu)], [-rho * (1 - mu), 7 * (2 - mu) ** 2 * rho**2 * (1 - mu) / 8]]
     )

@@ -39,7 +39,15 @@ DEFAULT_GAMMA = 1.0
 
 def chain_coordinates(A0: np.ndarray, B: np.ndarray) -> np.ndarray:
     """T = [A0^{n−1}B, …, A0B, B]: T⁻¹A0T is the shift (ones above the diagonal) and
-    T⁻¹B = e_n, for a single-input pair with A0 nilpotent and (A0, B) controllable."""
+    T⁻¹B = e_n, for a single-input pair with A0 nilpotent and (A0, B) controllable.
+
+    Parameters
+    ----------
+    A0 : ndarray
+        (n, n) nilpotent A + B K0.
+    B : ndarray
+        (n, 1) input matrix.
+    """
     n = A0.shape[0]
     b = np.asarray(B, dtype=float).reshape(n)
     cols = [b]
@@ -54,7 +62,19 @@ def chain_coordinates(A0: np.ndarray, B: np.ndarray) -> np.ndarray:
 def chain_X(n: int, mu: float, rho: float, gamma) -> tuple[np.ndarray, np.ndarray]:
     """(X, Y) in chain coordinates (A0 = shift, B = e_n, G_d = diag(1 − (n−i)μ)) with
     X_11 = 1 and X_kk = (1 + γ_k)·threshold_k (k = 2..n; ``gamma`` has n − 1 entries
-    or is a scalar). X ≻ 0 and G_d X + X G_dᵀ ≻ 0 by construction."""
+    or is a scalar). X ≻ 0 and G_d X + X G_dᵀ ≻ 0 by construction.
+
+    Parameters
+    ----------
+    n : int
+        Chain length.
+    mu : float
+        Homogeneity degree μ.
+    rho : float
+        Convergence rate ρ > 0.
+    gamma : float or sequence of float
+        The member of the family, γ ∈ (0, ∞)^{n−1} (a scalar: all equal).
+    """
     gamma = np.broadcast_to(np.asarray(gamma, dtype=float), (max(n - 1, 0),))
     if np.any(~(gamma > 0)) or not np.all(np.isfinite(gamma)):
         raise DesignError("design.method block: every gamma must be a positive number")
@@ -109,7 +129,17 @@ def _schur(M: np.ndarray, b: np.ndarray) -> float:
 
 def chain_Y(X: np.ndarray, g: np.ndarray, rho: float) -> np.ndarray:
     """Y (1×n) from the last row of the equality, chain coordinates:
-    Y_j = −[A0X + XA0ᵀ + ρ(G_dX + XG_dᵀ)]_{n,j} for j < n and half of it for j = n."""
+    Y_j = −[A0X + XA0ᵀ + ρ(G_dX + XG_dᵀ)]_{n,j} for j < n and half of it for j = n.
+
+    Parameters
+    ----------
+    X : ndarray
+        (n, n) X of :func:`chain_X`.
+    g : ndarray
+        Diagonal of the chain's dilation generator G_d.
+    rho : float
+        Convergence rate ρ > 0.
+    """
     n = X.shape[0]
     R = np.zeros((n, n))
     R[:-1, :] += X[1:, :]  # (A0 X)_{ij} = X_{i+1, j}
@@ -128,6 +158,21 @@ def block_XY(A0: np.ndarray, B: np.ndarray, Gd: np.ndarray, mu: float, rho: floa
     ``gamma``: scalar or n − 1 positive numbers (how far each diagonal entry lies above
     its threshold; see the module docstring). X is returned with X_11 of the chain
     coordinates equal to 1 (the caller normalizes).
+
+    Parameters
+    ----------
+    A0 : ndarray
+        (n, n) matrix A + B K0 (nilpotent).
+    B : ndarray
+        (n, 1) input matrix.
+    Gd : ndarray
+        (n, n) generator of the dilation.
+    mu : float
+        Homogeneity degree μ.
+    rho : float
+        Convergence rate ρ > 0.
+    gamma : float or sequence of float, optional
+        The member of the solution family (scalar or n − 1 positive numbers; default 1).
     """
     A0 = np.asarray(A0, dtype=float)
     n = A0.shape[0]

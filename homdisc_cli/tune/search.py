@@ -139,7 +139,15 @@ class _Done(Exception):
 
 
 def score_of(worst_per_k: np.ndarray, ok_per_k: np.ndarray) -> tuple[float, int | None]:
-    """(score, k*) of the module docstring from max‖Θ_k v‖_d per k and whether k passes."""
+    """(score, k*) of the module docstring from max‖Θ_k v‖_d per k and whether k passes.
+
+    Parameters
+    ----------
+    worst_per_k : ndarray
+        Worst ‖Θ_k v‖_d on the grid for k = 1..k_max (inf: not computed).
+    ok_per_k : ndarray of bool
+        Whether k passes (every grid value < 1).
+    """
     worst_per_k = np.asarray(worst_per_k, dtype=float)
     k_max = worst_per_k.size
     for k in range(1, k_max + 1):
@@ -157,7 +165,21 @@ def _full_score(cert) -> tuple[float, int | None]:
 
 
 def family_design(A, B, mu: float, rho: float, gamma) -> Design:
-    """The member γ of the design family (block construction, X_11 = 1)."""
+    """The member γ of the design family (block construction, X_11 = 1).
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) plant matrix.
+    B : array_like
+        (n, 1) input matrix.
+    mu : float
+        Homogeneity degree μ.
+    rho : float
+        Convergence rate ρ > 0.
+    gamma : ndarray
+        The member γ ∈ (0, ∞)^{n−1} of the closed-form family.
+    """
     return design_controller(A, B, mu, rho, method="block", gamma=gamma, normalization="x11")
 
 
@@ -420,6 +442,31 @@ def tune_design(
 
     Returns a :class:`TuneResult`; its ``design`` is never worse (in the full-grid score)
     than the starting design. Raises :class:`HomdiscError` for bad input.
+
+    Parameters
+    ----------
+    A : array_like
+        (n, n) plant matrix.
+    B : array_like
+        (n, 1) input matrix.
+    mu : float
+        The spec's μ (the start, and the value kept without ``mu_range``).
+    rho : float
+        The spec's ρ.
+    mu_range, rho_range : tuple of float, optional
+        [lo, hi] searched for μ and ρ (None: fixed).
+    budget : float, optional
+        Wall-clock deadline in seconds, final full-grid checks included.
+    seed : int, optional
+        Seed of the sphere samples and of the search's random restarts.
+    reserve_checks : int, optional
+        Full-grid checks to keep time for at the end.
+    progress : callable, optional
+        Called after each evaluation with a status dict.
+    start : dict, optional
+        Keyword arguments of the starting design (default: the SDP).
+    **options
+        Further :class:`TuneOptions` fields (``k_max``, ``delta_points``, ...).
     """
     from ..certificate import certify_design
 

@@ -44,7 +44,7 @@ def _run(name, scheme, x0=None, t_final=None, **kw):
 
 
 class ZeroScheme:
-    """A plant-level scheme object that is not a sampling.Scheme (u = 0)."""
+    """A plant-level scheme object that is not a sampling.SingleInputScheme (u = 0)."""
 
     name = "zero"
     exact_flow = False

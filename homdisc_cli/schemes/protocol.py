@@ -28,7 +28,7 @@ must provide
 - ``vector_advance`` (exact-flow schemes): True when ``advance(tau, X)`` also takes a batch
   (N, n) (else the Monte Carlo simulator runs such a scheme trajectory by trajectory).
 
-Subclassing :class:`Scheme` explicitly (as ``sampling.Scheme`` and the ``multi`` schemes
+Subclassing :class:`Scheme` explicitly (as ``sampling.SingleInputScheme`` and the ``multi`` schemes
 do) documents the intent; a structural match is enough for ``isinstance`` checks.
 """
 

@@ -340,7 +340,7 @@ class Sampler:
 
 
 # ---------------------------------------------------------------------- schemes
-class Scheme(SchemeProtocol):
+class SingleInputScheme(SchemeProtocol):
     """Base of the single-input schemes; implements :class:`homdisc_cli.schemes.protocol.Scheme`.
 
     A sampled-time controller: ``control(x)`` gives u_k for the measured x_k.
@@ -386,13 +386,6 @@ class Scheme(SchemeProtocol):
         raise NotImplementedError
 
     def batch_stepper(self):
-        """A fresh per-sample input function for N trajectories advanced together.
-
-        Returns
-        -------
-        callable
-            ``step(X)``: (N, n) measured states at this sample -> (N, m) inputs.
-        """
         return self.batch
 
     def control(self, x):
@@ -411,39 +404,15 @@ class Scheme(SchemeProtocol):
         return self.batch(np.asarray(x, dtype=float)[None])[0]
 
 
-class ExplicitScheme(Scheme):
+class ExplicitScheme(SingleInputScheme):
     """u_k = u(x_k), equation (41)."""
 
     name = "explicit"
 
     def batch(self, X):
-        """The inputs for a batch of states (stateless schemes).
-
-        Parameters
-        ----------
-        X : array_like
-            (N, n) measured states.
-
-        Returns
-        -------
-        ndarray
-            (N, m) inputs.
-        """
         return continuous_control(self.design, np.atleast_2d(X))
 
     def control(self, x):
-        """The input u_k for the measured state x_k.
-
-        Parameters
-        ----------
-        x : array_like
-            (n,) measured state x_k.
-
-        Returns
-        -------
-        ndarray
-            (m,) the input u_k.
-        """
         return continuous_control1(self.design, x)
 
 
@@ -507,43 +476,19 @@ class ContinuousScheme(ExplicitScheme):
         return continuous_control1(self.design, x)
 
 
-class ConsistentScheme(Scheme):
+class ConsistentScheme(SingleInputScheme):
     """u_k = ũ_h(x_k) = K̃_h(‖x_k‖_d) x_k, equation (22)."""
 
     name = "consistent"
 
     def batch(self, X):
-        """The inputs for a batch of states (stateless schemes).
-
-        Parameters
-        ----------
-        X : array_like
-            (N, n) measured states.
-
-        Returns
-        -------
-        ndarray
-            (N, m) inputs.
-        """
         return self.sampler.consistent_u(np.atleast_2d(X))[:, None]
 
     def control(self, x):
-        """The input u_k for the measured state x_k.
-
-        Parameters
-        ----------
-        x : array_like
-            (n,) measured state x_k.
-
-        Returns
-        -------
-        ndarray
-            (m,) the input u_k.
-        """
         return np.array([self.sampler.consistent_u1(x)])
 
 
-class FullScheme(Scheme):
+class FullScheme(SingleInputScheme):
     """Equation (21): every n samples, the n inputs computed from x_k.
 
     Parameters
@@ -610,18 +555,6 @@ class FullScheme(Scheme):
         return step
 
     def control(self, x):
-        """The input u_k for the measured state x_k.
-
-        Parameters
-        ----------
-        x : array_like
-            (n,) measured state x_k.
-
-        Returns
-        -------
-        ndarray
-            (m,) the input u_k.
-        """
         if not self._queue:
             block = self.sampler.full_block1(x)
             # block = [u_{k+n-1}, ..., u_k]: apply in time order
@@ -629,24 +562,12 @@ class FullScheme(Scheme):
         return self._queue.pop(0)
 
 
-class SemiImplicitScheme(Scheme):
+class SemiImplicitScheme(SingleInputScheme):
     """HCS Toolbox ``si_hpc``: u_k = K_x (I − h(A + B K_x))⁻¹ x_k with K_x the homogeneous gain."""
 
     name = "semi_implicit"
 
     def control(self, x):
-        """The input u_k for the measured state x_k.
-
-        Parameters
-        ----------
-        x : array_like
-            (n,) measured state x_k.
-
-        Returns
-        -------
-        ndarray
-            (m,) the input u_k.
-        """
         d = self.design
         x = np.asarray(x, dtype=float)
         Kx = gain_matrix(d, x)
@@ -655,18 +576,6 @@ class SemiImplicitScheme(Scheme):
             return Kx @ np.linalg.solve(Msys, x)
 
     def batch(self, X):
-        """The inputs for a batch of states (stateless schemes).
-
-        Parameters
-        ----------
-        X : array_like
-            (N, n) measured states.
-
-        Returns
-        -------
-        ndarray
-            (N, m) inputs.
-        """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         d = self.design
         Kx = gain_matrix(d, X)  # (N, m, n)
@@ -686,7 +595,7 @@ _CLASSES = {
 }
 
 
-def make_scheme(name: str, design, h: float, sampler: Sampler | None = None) -> Scheme:
+def make_scheme(name: str, design, h: float, sampler: Sampler | None = None) -> SingleInputScheme:
     """Build the sampled-time scheme ``name`` for (design, h).
 
     Parameters

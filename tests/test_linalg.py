@@ -64,3 +64,21 @@ def test_norm2_extremes(scale):
     X = np.array([[3.0, 4.0], [0.0, 0.0], [np.inf, 1.0]]) * scale
     r = norm2(X, axis=1)
     assert r[0] == pytest.approx(5.0 * scale, rel=1e-15) and r[1] == 0.0 and r[2] == math.inf
+
+
+def test_one_rank_test_for_controllability_and_the_block_form():
+    """A badly scaled but independent pair of inputs: the block-form check and the
+    controllability index use the same column-scaled rank, so they agree."""
+    from homdisc_cli.core.blockform import find_block_form
+    from homdisc_cli.core.linalg import controllability_index, numerical_rank
+
+    B = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1e-13], [0.0, 0.0]])
+    assert numerical_rank(B) == 2
+    assert numerical_rank(B * np.array([1e100, 1e-100])) == 2  # column scale never matters
+    assert numerical_rank(np.array([[1.0, 2.0], [2.0, 4.0]])) == 1
+    A = np.zeros((4, 4))
+    A[0, 1] = A[2, 3] = 1.0
+    Bp = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1e-13]])
+    assert controllability_index(A, Bp) == (2, 4)
+    bf = find_block_form(A, Bp)
+    assert bf is not None and sorted(bf.blocks) == [2, 2]

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import HomdiscError, SpecError
 from . import constants as _C
-from .linalg import is_nilpotent, nilpotency_residual
+from .linalg import is_nilpotent, nilpotency_residual, numerical_rank
 from .text import num, vec
 
 __all__ = [
@@ -78,11 +78,6 @@ def _as_AB(A, B):
     return A, B
 
 
-def _rank(M, rtol=1e-9) -> int:
-    if M.size == 0:
-        return 0
-    s = np.linalg.svd(M, compute_uv=False)
-    return int(np.sum(s > rtol * max(s[0], _C.SCALE_FLOOR))) if s[0] > 0 else 0
 
 
 
@@ -273,8 +268,9 @@ def find_block_form(A, B, blocks=None, rtol: float = 1e-8, max_inputs: int = 7) 
     n, m = B.shape
     if m > max_inputs:
         raise SpecError(f"B: block-form detection tries all input orders; m = {m} > {max_inputs}")
-    if _rank(B) < m:
-        raise SpecError(f"B: rank(B) = {_rank(B)} < m = {m}; Assumption 2 needs independent inputs")
+    rank_b = numerical_rank(B)
+    if rank_b < m:
+        raise SpecError(f"B: rank(B) = {rank_b} < m = {m}; Assumption 2 needs independent inputs")
     if not is_nilpotent(A, 1e-8):
         raise SpecError(
             f"A: not nilpotent (residual {nilpotency_residual(A):.3g}), so no block form of "

@@ -13,6 +13,36 @@ from . import constants as _C
 RANK_RTOL = 1e-9
 
 
+def numerical_rank(M: npt.ArrayLike, rtol: float = RANK_RTOL) -> int:
+    """The rank of ``M`` as every rank test of homdisc counts it: the columns scaled to unit
+    norm (so the answer does not change when one input or one state is rescaled), then the
+    singular values above ``rtol`` times the largest.
+
+    Parameters
+    ----------
+    M : array_like
+        (p, q) matrix.
+    rtol : float, optional
+        Relative threshold (default :data:`RANK_RTOL`).
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> numerical_rank([[1.0, 0.0], [0.0, 1e-12]])  # a tiny but independent column
+    2
+    """
+    M = np.asarray(M, dtype=float)
+    if M.size == 0:
+        return 0
+    norms = np.linalg.norm(M, axis=0)
+    norms[~(norms > 0)] = 1.0
+    s = np.linalg.svd(M / norms, compute_uv=False)
+    return int(np.sum(s > rtol * max(s[0], _C.SCALE_FLOOR))) if s[0] > 0 else 0
+
+
 def controllability_index(A: npt.ArrayLike, B: npt.ArrayLike) -> tuple[int | None, int]:
     """Controllability index and rank of the pair (A, B).
 
@@ -60,11 +90,7 @@ def controllability_index(A: npt.ArrayLike, B: npt.ArrayLike) -> tuple[int | Non
     m = B.shape[1]
 
     def rank_of(k: int) -> int:
-        C = np.hstack(blocks[:k])
-        norms = np.linalg.norm(C, axis=0)
-        norms[~(norms > 0)] = 1.0
-        s = np.linalg.svd(C / norms, compute_uv=False)
-        return int(np.sum(s > RANK_RTOL * max(s[0], _C.SCALE_FLOOR))) if s.size and s[0] > 0 else 0
+        return numerical_rank(np.hstack(blocks[:k]))
 
     full = rank_of(n)
     if full < n:

@@ -20,6 +20,10 @@ from ..core import constants as _C
 from ..core.flow import Flow
 from ..schemes.sampling import Sampler
 
+__all__ = [
+    "CHUNK_STATES",
+]
+
 #: states with max |coordinate| below e^{_LOG_ZERO} are treated as the origin, above
 #: e^{_LOG_HUGE} as diverged
 _LOG_ZERO, _LOG_HUGE = _C.LOG_ZERO, _C.LOG_HUGE

@@ -18,6 +18,13 @@ import numpy as np
 from ..core import constants as _C
 from .kernel import _Kernel, _trajectories
 
+__all__ = [
+    "REFINE_STARTS",
+    "REFINE_MAXFEV",
+    "Refiner",
+    "starting_points",
+]
+
 #: starting points per k (the worst grid δ rows with distinct sample directions)
 REFINE_STARTS = 3
 #: function evaluations per start (bounded cost: one kernel step per evaluation)

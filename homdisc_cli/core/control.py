@@ -12,6 +12,12 @@ import numpy.typing as npt
 
 from .constants import EXP_MAX
 
+__all__ = [
+    "continuous_control",
+    "continuous_control1",
+    "gain_matrix",
+]
+
 
 def continuous_control(design, x: npt.ArrayLike) -> np.ndarray:
     """u(x) of equation (11), batched.

@@ -36,6 +36,11 @@ from .constants import (  # noqa: F401
 from .constants import TINY as _TINY
 from .linalg import spd_sqrt
 
+__all__ = [
+    "Dilation",
+    "hnorm",
+]
+
 
 def _newton(evaluate, data, s, lo, hi):
     """The safeguarded Newton iteration on ln f(s), batched over the last axis of ``data``.

@@ -25,6 +25,19 @@ from . import constants as _C
 from .constants import EXP_SUM_MAX
 from .linalg import spd_sqrt
 
+__all__ = [
+    "QUAD_PREFER",
+    "QUAD_DIRECT_SAFETY",
+    "QUAD_TRUNC_MAX",
+    "QUAD_DELTA_GRID",
+    "QUAD_NODE_CHOICES",
+    "QUAD_NODES_MAX",
+    "QUAD_DELTA_SINGLE",
+    "ROT_EXACT_TOL",
+    "Flow",
+    "ClosedLoopQuadrature",
+]
+
 #: the quadrature form is used at δ_eff where its error bound is below QUAD_PREFER times
 #: the direct formula's (see :class:`ClosedLoopQuadrature`; 0 = never, inf = wherever its
 #: truncation error is below QUAD_TRUNC_MAX)

@@ -8,6 +8,20 @@ import numpy.typing as npt
 from ..errors import DesignError, SpecError
 from . import constants as _C
 
+__all__ = [
+    "RANK_RTOL",
+    "numerical_rank",
+    "controllability_index",
+    "ctrb_index",
+    "nilpotency_residual",
+    "is_nilpotent",
+    "spd_sqrt",
+    "p_opnorm",
+    "norm2",
+    "sym",
+    "state_space",
+]
+
 #: rank test of the controllability matrix: singular values below RANK_RTOL·σ_max (after
 #: scaling every column to unit norm) count as zero
 RANK_RTOL = 1e-9

@@ -21,6 +21,16 @@ from scipy.linalg import expm
 from ..errors import DesignError
 from . import constants as _C
 
+__all__ = [
+    "zoh",
+    "zoh_integral",
+    "controllability_Wh",
+    "ClosedLoopMatrices",
+    "w1_solve_expB",
+    "w1_inverse",
+    "closed_loop_matrices",
+]
+
 
 def zoh(A: npt.ArrayLike, B: npt.ArrayLike, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order hold (A_h, B_h) of equation (18), from one expm of the augmented matrix.

@@ -22,7 +22,7 @@ import numpy as np
 from ..core import constants as _C
 from ..core.control import continuous_control, continuous_control1, gain_matrix
 from ..core.flow import Flow
-from ..core.sampled import (  # noqa: F401  (re-exported: the scheme module's public names)
+from ..core.sampled import (  # re-exported (see __all__)
     ClosedLoopMatrices,
     closed_loop_matrices,
     controllability_Wh,
@@ -34,6 +34,24 @@ from ..core.sampled import (  # noqa: F401  (re-exported: the scheme module's pu
 from ..errors import DesignError
 from ..registry import SAMPLER_SCHEMES, SCHEMES, check_name
 from .protocol import Scheme as SchemeProtocol
+
+__all__ = [
+    "ClosedLoopMatrices",
+    "closed_loop_matrices",
+    "controllability_Wh",
+    "w1_inverse",
+    "w1_solve_expB",
+    "zoh",
+    "zoh_integral",
+    "Sampler",
+    "SingleInputScheme",
+    "ExplicitScheme",
+    "ContinuousScheme",
+    "ConsistentScheme",
+    "FullScheme",
+    "SemiImplicitScheme",
+    "make_scheme",
+]
 
 
 class Sampler:

@@ -213,3 +213,24 @@ def test_alpha_beta_bracket_eigenvalues_of_Gd():
         assert d.beta <= ev.min() + 1e-12 and d.alpha >= ev.max() - 1e-12
     d = design_controller(A, B, -0.25, 1.0, X=X_FT, Y=Y_FT)
     assert 0.98 < d.beta < 0.99
+
+
+def test_one_mu_check_for_the_spec_and_the_library():
+    """The spec loader and design_controller refuse the same μ with the same reason."""
+    from homdisc_cli.core.homogeneity import mu_violation
+    from homdisc_cli.errors import DesignError, SpecError
+    from homdisc_cli.spec.config import parse_spec
+    from homdisc_cli.synthesis.design import design_controller
+
+    A = [[0, 1, 0], [0, 0, 1], [0, 0, 0]]
+    B = [[0], [0], [1]]
+    assert mu_violation(1.0 / 3.0, 3) is None and mu_violation(-1.0, 3) is None
+    assert mu_violation(np.nextafter(1.0 / 3.0, 1.0), 3) is None  # rounding of 1/ñ
+    for mu in (0.5, -1.5, 0.0, 1e-200):
+        reason = mu_violation(mu, 3)
+        assert reason
+        with pytest.raises(DesignError) as lib:
+            design_controller(A, B, mu, 1.0)
+        with pytest.raises(SpecError) as spec:
+            parse_spec({"A": A, "B": [0, 0, 1], "mu": mu, "rho": 1.0, "h": 0.1})
+        assert reason in str(lib.value) and reason in str(spec.value)

@@ -23,10 +23,13 @@ Two scalar relations of the paper that the reports and plots need, implemented o
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import DesignError
 from . import constants as _C
+from .text import num
 
 __all__ = [
     "time_to_level",
@@ -35,7 +38,46 @@ __all__ = [
     "hnorm_of_delta",
     "delta_of_hnorm",
     "continuous_reference",
+    "mu_violation",
 ]
+
+
+def mu_violation(mu: float, n_tilde: int, label: str = "ñ") -> str | None:
+    """Why μ is not an admissible homogeneity degree for a plant of index ñ, or None.
+
+    Admissible: μ ∈ [−1, 1/ñ] (Theorem 3), μ ≠ 0 and |μ| ≥ ``MU_MIN`` (below it the time
+    scale 1/(|μ|ρn) is not a floating-point number). The bounds allow a relative rounding
+    of a few ulps, so a μ computed as 1/ñ in floating point is accepted. The one check of μ:
+    the spec loader and :func:`homdisc_cli.synthesis.design.design_controller` both call it.
+
+    Parameters
+    ----------
+    mu : float
+        Homogeneity degree.
+    n_tilde : int
+        Controllability index ñ of the plant (or n_i of a block).
+    label : str, optional
+        How messages name ñ (``n_2`` for a block).
+
+    Returns
+    -------
+    str or None
+        The reason, phrased to follow a field name (``mu: <reason>``).
+    """
+    mu = float(mu)
+    if mu == 0:
+        return "must be nonzero (mu = 0 is linear feedback; the schemes need mu != 0)"
+    if not math.isfinite(mu):
+        return f"must be finite, got {mu!r}"
+    if abs(mu) < _C.MU_MIN:
+        return (f"|mu| = {abs(mu):.3g} is below {_C.MU_MIN:g}: the time scale 1/(|mu| rho n) "
+                "of the homogeneous controller is not a floating-point number; for (nearly) "
+                "linear feedback use |mu| >= 1e-12 or so")
+    hi = 1.0 / n_tilde
+    slack = 4 * np.finfo(float).eps
+    if not -1.0 - slack <= mu <= hi * (1 + slack):
+        return f"must lie in [-1, 1/{label}] = [-1, {num(hi)}] ({label} = {n_tilde}), got {mu!r}"
+    return None
 
 
 def _check(mu: float, rho: float) -> tuple[float, float]:

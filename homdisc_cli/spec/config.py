@@ -33,6 +33,7 @@ from pydantic import (
 from ..core import constants as _C
 from ..core.blockform import block_form_hint, block_form_violation, block_slices
 from ..core.constants import B_RANGE, MU_MIN, RHO_RANGE  # noqa: F401  (re-exported)
+from ..core.homogeneity import mu_violation
 from ..core.linalg import controllability_index as _controllability_index
 from ..core.text import field_path, num, one_line
 from ..errors import FieldError, SpecError
@@ -582,22 +583,10 @@ class Spec(BaseModel):
                     )
         for i, (mu, nt) in enumerate(zip(mus, bounds, strict=True)):
             f = self._idx("mu", i, nblk)
-            if mu == 0:
-                raise FieldError(
-                    f, "must be nonzero (mu = 0 is linear feedback; the schemes need mu != 0)"
-                )
-            if abs(mu) < MU_MIN:
-                raise FieldError(
-                    f, f"|mu| = {abs(mu):.3g} is below {MU_MIN:g}: the time scale "
-                    "1/(|mu| rho n) of the homogeneous controller is not a floating-point "
-                    "number; for (nearly) linear feedback use |mu| >= 1e-12 or so"
-                )
-            if not -1.0 <= mu <= 1.0 / nt:
-                which = "ñ" if blocks is None else f"n_{i + 1}"
-                raise FieldError(
-                    f, f"must lie in [-1, 1/{which}] = [-1, {num(1.0 / nt)}] "
-                    f"({which} = {nt}), got {float(mu)!r}",
-                )
+            which = "ñ" if blocks is None else f"n_{i + 1}"
+            reason = mu_violation(mu, nt, which)
+            if reason:
+                raise FieldError(f, reason)
 
         if self.simulation is not None:
             self._check_simulation(n)

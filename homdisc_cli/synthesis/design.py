@@ -41,6 +41,7 @@ import numpy as np
 
 from ..core import constants as _C
 from ..core.dilation import Dilation
+from ..core.homogeneity import mu_violation
 from ..core.linalg import ctrb_index, is_nilpotent, nilpotency_residual, state_space, sym
 from ..core.text import one_line
 from ..errors import DesignError
@@ -538,8 +539,9 @@ def design_controller(
     n_tilde = ctrb_index(A, B)
     if n_tilde is None:
         raise DesignError("A, B: the pair is not controllable")
-    if not (-1.0 - 1e-12 <= mu <= 1.0 / n_tilde + 1e-12):
-        raise DesignError(f"mu: must lie in [-1, 1/ñ] = [-1, {1.0 / n_tilde:.4g}] (got {mu})")
+    reason = mu_violation(mu, n_tilde)
+    if reason:
+        raise DesignError(f"mu: {reason}")
 
     # (8) is solved for B / c (c = its largest entry) and Y0 scaled back: the equations
     # are invariant under B -> B / c, Y0 -> c Y0, and their tolerances are absolute

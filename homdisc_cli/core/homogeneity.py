@@ -39,6 +39,7 @@ __all__ = [
     "delta_of_hnorm",
     "continuous_reference",
     "mu_violation",
+    "rho_violation",
 ]
 
 
@@ -46,8 +47,8 @@ def mu_violation(mu: float, n_tilde: int, label: str = "ñ") -> str | None:
     """Why μ is not an admissible homogeneity degree for a plant of index ñ, or None.
 
     Admissible: μ ∈ [−1, 1/ñ] (Theorem 3), μ ≠ 0 and |μ| ≥ ``MU_MIN`` (below it the time
-    scale 1/(|μ|ρn) is not a floating-point number). The bounds allow a relative rounding
-    of a few ulps, so a μ computed as 1/ñ in floating point is accepted. The one check of μ:
+    scale 1/(|μ|ρn) is not a floating-point number). The upper bound allows a relative
+    rounding of a few ulps, so a μ computed as 1/ñ in floating point is accepted; −1 is exact. The one check of μ:
     the spec loader and :func:`homdisc_cli.synthesis.design.design_controller` both call it.
 
     Parameters
@@ -75,8 +76,33 @@ def mu_violation(mu: float, n_tilde: int, label: str = "ñ") -> str | None:
                 "linear feedback use |mu| >= 1e-12 or so")
     hi = 1.0 / n_tilde
     slack = 4 * np.finfo(float).eps
-    if not -1.0 - slack <= mu <= hi * (1 + slack):
+    if not -1.0 <= mu <= hi * (1 + slack):
         return f"must lie in [-1, 1/{label}] = [-1, {num(hi)}] ({label} = {n_tilde}), got {mu!r}"
+    return None
+
+
+def rho_violation(rho: float) -> str | None:
+    """Why ρ is not an admissible convergence rate, or None: ρ > 0 and within ``RHO_RANGE``
+    (far beyond any time scale; outside it the matrices of the design and of the flow leave
+    double precision). The one check of ρ (spec loader, design, these relations).
+
+    Parameters
+    ----------
+    rho : float
+        Convergence rate.
+
+    Returns
+    -------
+    str or None
+        The reason, phrased to follow a field name (``rho: <reason>``).
+    """
+    rho = float(rho)
+    if not rho > 0:
+        return f"must be > 0, got {num(rho)}"
+    lo, hi = _C.RHO_RANGE
+    if not lo <= rho <= hi:
+        return (f"{num(rho)} is outside [{lo:g}, {hi:g}]: the design and the flow of such a "
+                "rate leave double precision; rescale time instead")
     return None
 
 
@@ -84,8 +110,9 @@ def _check(mu: float, rho: float) -> tuple[float, float]:
     mu, rho = float(mu), float(rho)
     if mu == 0 or not np.isfinite(mu):
         raise DesignError(f"mu: must be finite and nonzero, got {mu}")
-    if not rho > 0:
-        raise DesignError(f"rho: must be > 0, got {rho}")
+    reason = rho_violation(rho)
+    if reason:
+        raise DesignError(f"rho: {reason}")
     return mu, rho
 
 

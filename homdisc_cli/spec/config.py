@@ -33,7 +33,7 @@ from pydantic import (
 from ..core import constants as _C
 from ..core.blockform import block_form_hint, block_form_violation, block_slices
 from ..core.constants import B_RANGE, MU_MIN, RHO_RANGE  # noqa: F401  (re-exported)
-from ..core.homogeneity import mu_violation
+from ..core.homogeneity import mu_violation, rho_violation
 from ..core.linalg import controllability_index as _controllability_index
 from ..core.text import field_path, num, one_line
 from ..errors import FieldError, SpecError
@@ -557,14 +557,9 @@ class Spec(BaseModel):
         mus = self._per_block("mu", self.mu, nblk)
         rhos = self._per_block("rho", self.rho, nblk)
         for i, r in enumerate(rhos):
-            if not r > 0:
-                raise FieldError(self._idx("rho", i, nblk), f"must be > 0, got {num(r)}")
-            if not RHO_RANGE[0] <= r <= RHO_RANGE[1]:
-                raise FieldError(
-                    self._idx("rho", i, nblk),
-                    f"{num(r)} is outside [{RHO_RANGE[0]:g}, {RHO_RANGE[1]:g}]: the design and "
-                    "the flow of such a rate leave double precision; rescale time instead",
-                )
+            reason = rho_violation(r)
+            if reason:
+                raise FieldError(self._idx("rho", i, nblk), reason)
 
         if blocks is None:
             bounds = [n_tilde]

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..core import constants as _C
 from ..core.dilation import Dilation
-from ..core.homogeneity import mu_violation
+from ..core.homogeneity import mu_violation, rho_violation
 from ..core.linalg import ctrb_index, is_nilpotent, nilpotency_residual, state_space, sym
 from ..core.text import one_line
 from ..errors import DesignError
@@ -533,8 +533,9 @@ def design_controller(
     mu, rho = float(mu), float(rho)
     check_name(normalization, NORMALIZATIONS, "normalization", field="design.normalization",
                error=DesignError)
-    if not rho > 0:
-        raise DesignError(f"rho: must be > 0 (got {rho})")
+    reason = rho_violation(rho)
+    if reason:
+        raise DesignError(f"rho: {reason}")
     check_name(method, METHODS, "design method", field="design.method", error=DesignError)
     n_tilde = ctrb_index(A, B)
     if n_tilde is None:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core import constants as _C
 from ..errors import SpecError
 
 __all__ = [
@@ -401,7 +402,7 @@ class SimulationResult:
     """
 
     def __init__(self, res: Any, hnorm: np.ndarray | None, metrics: dict, theory: dict,
-                 title: str = "", settle_tol: float = 1e-9):
+                 title: str = "", settle_tol: float = _C.SETTLE_TOL):
         self.raw = res
         self.scheme = res.name
         self.t = res.t

@@ -192,11 +192,11 @@ def theta_norms(design, deltas, samples, k_max: int, h: float | None = None) -> 
 def certify_design(
     design,
     h: float | None = None,
-    delta_points: int = 200,
-    sphere_points: int = 2000,
-    k_max: int = 10,
-    seed: int = 0,
-    delta_min_fraction: float = 1e-3,
+    delta_points: int = DEFAULTS["delta_points"],
+    sphere_points: int = DEFAULTS["sphere_points"],
+    k_max: int = DEFAULTS["k_max"],
+    seed: int = DEFAULTS["seed"],
+    delta_min_fraction: float = DEFAULTS["delta_min_fraction"],
     progress: Callable[[int, int], None] | None = None,
     refine: bool = True,
 ) -> Certificate:

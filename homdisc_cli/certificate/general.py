@@ -39,7 +39,7 @@ import numpy as np
 from ..core import constants as _C
 from ..errors import AssumptionError, HomdiscError
 from ..schemes.sampling import Sampler
-from .driver import sphere_samples
+from .driver import DEFAULTS, sphere_samples
 from .radii import lower_minus_radius
 
 __all__ = ["GeneralCertificate", "certify_general", "check_general", "deadbeat_radius",
@@ -317,10 +317,10 @@ def certify_general(
     h: float,
     radius_range: tuple[float, float] | None = None,
     x0=None,
-    radius_points: int = 200,
-    sphere_points: int = 2000,
-    k_max: int = 10,
-    seed: int = 0,
+    radius_points: int = DEFAULTS["delta_points"],
+    sphere_points: int = DEFAULTS["sphere_points"],
+    k_max: int = DEFAULTS["k_max"],
+    seed: int = DEFAULTS["seed"],
     refine: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> GeneralCertificate:

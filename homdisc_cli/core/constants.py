@@ -30,6 +30,7 @@ __all__ = [
     "COND_MAX",
     "COND_MAX_W",
     "PLOT_MAX",
+    "SETTLE_TOL",
 ]
 
 #: exp(x) is evaluated only below this (above: +inf, by definition, without a warning)
@@ -88,3 +89,6 @@ COND_MAX_W = 1e14
 #: plots draw values up to this magnitude (matplotlib's log-axis margins overflow near the
 #: largest double); beyond it a value is not drawn and the panel says so
 PLOT_MAX = 1e280
+#: default of ``simulation.settle_tol``: a trajectory has settled once ‖x_k‖₂ stays at or
+#: below this (the metrics, the plots and the Monte Carlo summary)
+SETTLE_TOL = 1e-9

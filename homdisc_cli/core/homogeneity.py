@@ -48,8 +48,9 @@ def mu_violation(mu: float, n_tilde: int, label: str = "ñ") -> str | None:
 
     Admissible: μ ∈ [−1, 1/ñ] (Theorem 3), μ ≠ 0 and |μ| ≥ ``MU_MIN`` (below it the time
     scale 1/(|μ|ρn) is not a floating-point number). The upper bound allows a relative
-    rounding of a few ulps, so a μ computed as 1/ñ in floating point is accepted; −1 is exact. The one check of μ:
-    the spec loader and :func:`homdisc_cli.synthesis.design.design_controller` both call it.
+    rounding of a few ulps, so a μ computed as 1/ñ in floating point is accepted; −1 is
+    exact. The one check of μ: the spec loader and
+    :func:`homdisc_cli.synthesis.design.design_controller` both call it.
 
     Parameters
     ----------

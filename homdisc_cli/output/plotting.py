@@ -32,7 +32,7 @@ def comparison_figure(
     results: Sequence,
     title: str | None = None,
     hnorms: Mapping[str, np.ndarray] | None = None,
-    settle_tol: float = 1e-9,
+    settle_tol: float = _C.SETTLE_TOL,
 ) -> Figure:
     """Figure with one column per
     :class:`~homdisc_cli.simulation.simulate.SimResult` in ``results``.
@@ -96,7 +96,7 @@ def overlay_figure(
     results: Sequence,
     title: str | None = None,
     hnorms: Mapping[str, np.ndarray] | None = None,
-    settle_tol: float = 1e-9,
+    settle_tol: float = _C.SETTLE_TOL,
 ) -> Figure:
     """All schemes on shared axes (``--overlay``): one colour per scheme, one line style
     per state / input component. Rows: states, control (staircase), ‖x_k‖₂ (log) with the
@@ -291,7 +291,8 @@ def _column(ax, r, hn, tol, legend: bool = True):
                    ha="left", va="bottom", fontsize=7, color=_DIVERGED)
 
 
-def runs_figure(runs: Sequence, title: str | None = None, settle_tol: float = 1e-9) -> Figure:
+def runs_figure(runs: Sequence, title: str | None = None,
+                settle_tol: float = _C.SETTLE_TOL) -> Figure:
     """Figure of a Monte Carlo study, one column per scheme
     (:class:`~homdisc_cli.simulation.montecarlo.RunsResult`).
 

@@ -227,7 +227,7 @@ def simulate_runs(
     t_final: float,
     perturbation: Signal | None = None,
     measurement: Signal | None = None,
-    settle_tol: float = 1e-9,
+    settle_tol: float = _C.SETTLE_TOL,
     divergence_bound: float = _C.DIVERGENCE_BOUND,
     channel=None,
     P=None,

@@ -30,6 +30,7 @@ from pydantic import (
     model_validator,
 )
 
+from ..certificate.driver import DEFAULTS as CERTIFY_DEFAULTS
 from ..core import constants as _C
 from ..core.blockform import block_form_hint, block_form_violation, block_slices
 from ..core.constants import B_RANGE, MU_MIN, RHO_RANGE  # noqa: F401  (re-exported)
@@ -40,6 +41,7 @@ from ..errors import FieldError, SpecError
 from ..registry import DESIGN_METHODS as METHODS
 from ..registry import NOISE_KINDS, NORMALIZATIONS, OBJECTIVES, SCHEMES, X0_SET_KINDS
 from ..simulation.montecarlo import MAX_RUNS
+from ..tune.search import DEFAULT_BUDGET
 from .yamlfile import SpecLoader, read_yaml, yaml_error_message
 
 __all__ = [
@@ -250,7 +252,7 @@ class SimulationSpec(BaseModel):
     schemes: list[Literal[SCHEMES]] = Field(  # type: ignore[valid-type]
         list(SCHEMES), description=f"schemes to simulate, among {', '.join(SCHEMES)}"
     )
-    settle_tol: float = Field(1e-9, gt=0, description="settling threshold on ‖x_k‖₂")
+    settle_tol: float = Field(_C.SETTLE_TOL, gt=0, description="settling threshold on ‖x_k‖₂")
     divergence_bound: float = Field(_C.DIVERGENCE_BOUND, gt=0,
                                     description="‖x‖₂ above this = diverged")
     intersample: int = Field(
@@ -362,12 +364,15 @@ class NoiseSpec(BaseModel):
 class CertifySpec(BaseModel):
     model_config = _cfg()
 
-    delta_points: int = Field(200, ge=2, description="grid points on (0, r*] for δ")
-    sphere_points: int = Field(2000, ge=1, description="samples of the unit P-sphere")
-    k_max: int = Field(10, ge=1, description="largest k tried for k*")
-    seed: int = Field(0, ge=0, description="seed of the sphere samples")
+    delta_points: int = Field(CERTIFY_DEFAULTS["delta_points"], ge=2,
+                              description="grid points on (0, r*] for δ")
+    sphere_points: int = Field(CERTIFY_DEFAULTS["sphere_points"], ge=1,
+                               description="samples of the unit P-sphere")
+    k_max: int = Field(CERTIFY_DEFAULTS["k_max"], ge=1, description="largest k tried for k*")
+    seed: int = Field(CERTIFY_DEFAULTS["seed"], ge=0, description="seed of the sphere samples")
     delta_min_fraction: float = Field(
-        1e-3, gt=0, lt=1, description="smallest δ of the geometric grid, as a fraction of r*"
+        CERTIFY_DEFAULTS["delta_min_fraction"], gt=0, lt=1,
+        description="smallest δ of the geometric grid, as a fraction of r*"
     )
     radius_range: list[float] | None = Field(
         None,
@@ -400,7 +405,7 @@ class TuneSpec(BaseModel):
         None, description="[lo, hi]: μ may move in this range (same sign as the spec's μ)"
     )
     rho: list[float] | None = Field(None, description="[lo, hi]: ρ may move in this range")
-    budget: float = Field(120.0, gt=0, le=86400, description="time budget in seconds")
+    budget: float = Field(DEFAULT_BUDGET, gt=0, le=86400, description="time budget in seconds")
     seed: int = Field(0, ge=0, description="seed of the search's coarse sphere samples")
 
     @field_validator("mu", "rho")

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..certificate.driver import DEFAULTS as CERTIFY_DEFAULTS
 from ..core import constants as _C
 from ..errors import DesignError, HomdiscError
 from ..synthesis.design import OBJECTIVES, Design, design_controller
@@ -47,20 +48,24 @@ from ..synthesis.design_block import chain_coordinates, chain_gamma
 __all__ = ["TuneResult", "TuneOptions", "tune_design", "score_of", "family_design"]
 
 
+#: default of the spec's ``tune.budget`` (seconds; a deadline, final checks included)
+DEFAULT_BUDGET = 120.0
+
+
 @dataclass
 class TuneOptions:
     """Search settings (the spec's ``tune:`` section and ``certify:`` grid)."""
 
     mu_range: tuple[float, float] | None = None
     rho_range: tuple[float, float] | None = None
-    budget: float = 120.0
+    budget: float = DEFAULT_BUDGET
     seed: int = 0
     # the final (full-grid) certificate: the spec's certify section
-    delta_points: int = 200
-    sphere_points: int = 2000
-    k_max: int = 10
-    delta_min_fraction: float = 1e-3
-    certify_seed: int = 0
+    delta_points: int = CERTIFY_DEFAULTS["delta_points"]
+    sphere_points: int = CERTIFY_DEFAULTS["sphere_points"]
+    k_max: int = CERTIFY_DEFAULTS["k_max"]
+    delta_min_fraction: float = CERTIFY_DEFAULTS["delta_min_fraction"]
+    certify_seed: int = CERTIFY_DEFAULTS["seed"]
     # the coarse grid of the search
     coarse_delta_points: int = 24
     coarse_sphere_points: int = 150
@@ -421,7 +426,7 @@ def tune_design(
     rho: float,
     mu_range: tuple[float, float] | None = None,
     rho_range: tuple[float, float] | None = None,
-    budget: float = 120.0,
+    budget: float = DEFAULT_BUDGET,
     seed: int = 0,
     reserve_checks: int = 0,
     progress: Callable[[dict], None] | None = None,

@@ -465,6 +465,129 @@ def _numerical(what: str, A, rho: float, source: str) -> str:
             "entries and rho are near 1, or giving design.X, design.Y")
 
 
+def _dilation_step(A, B, mu, n):
+    """Equations (8), (9): G0, Y0, G_d = I + μG0, A0 = A + BK0, K0 and the identity's residual."""
+    # (8) is solved for B / c (c = its largest entry) and Y0 scaled back: the equations
+    # are invariant under B -> B / c, Y0 -> c Y0, and their tolerances are absolute
+    c_B = float(np.abs(B).max()) or 1.0
+    Bs = B / c_B if c_B != 1.0 else B
+    G0, Y0, res0 = solve_G0_Y0(A, Bs)
+    if res0 > 1e-8:
+        raise DesignError(f"the linear equations (8) have no solution (residual {res0:.3g})")
+    # least-squares round-off (~1e-16) is not structure: under Assumption 1, Y0 = 0 and G0
+    # has integer eigenvalues (Remark rem:Gd_diag); report exact zeros
+    chop = 1e-12 * max(1.0, float(np.abs(G0).max()))
+    G0 = np.where(np.abs(G0) < chop, 0.0, G0)
+    Y0 = np.where(np.abs(Y0) < chop, 0.0, Y0)
+    if c_B != 1.0:
+        Y0 = Y0 / c_B
+    G0 = _snap_integer_G0(A, B, G0, Y0)
+    eye = np.eye(n)
+    G0mI = G0 - eye
+    if np.linalg.cond(G0mI) > _C.COND_MAX:
+        raise DesignError("A, B: G0 - I of the linear equations (8) is singular (condition "
+                          f"number > {_C.COND_MAX:.0e}): no dilation G_d = I + mu G0 for this pair")
+    G0mI_inv = np.linalg.inv(G0mI)
+    Gd = eye + mu * G0
+    if np.max(np.linalg.eigvals(-Gd).real) >= 0:
+        raise DesignError("G_d = I + mu G0 is not anti-Hurwitz")
+    A0 = A + B @ Y0 @ G0mI_inv
+    K0 = Y0 @ G0mI_inv
+    id_res = np.linalg.norm(A0 @ Gd - (Gd + mu * eye) @ A0) + np.linalg.norm(Gd @ Bs - Bs)
+    id_res = float(id_res / max(1.0, np.linalg.norm(A0)))
+    if id_res > 1e-8:
+        raise DesignError(f"the identity of equation (9) fails (residual {id_res:.3g})")
+
+    return G0, Y0, Gd, A0, K0, id_res
+
+
+def _xy_step(A0, B, Gd, mu, rho, n, m, X, Y, polish, method, gamma, objective):
+    """X, Y of the LMI (10): given (checked, polished), the block construction or the SDP;
+    returns (X, Y, source, objective, residual of the given X, Y or None)."""
+    given = X is not None or Y is not None
+    res_given = None
+    if given:
+        if X is None or Y is None:
+            raise DesignError("design: give both X and Y, or neither")
+        X = np.asarray(X, dtype=float)
+        Y = np.asarray(Y, dtype=float).reshape(m, n)
+        if X.shape != (n, n):
+            raise DesignError(f"design.X: expected shape ({n}, {n}), got {X.shape}")
+        if not np.allclose(X, X.T, rtol=1e-9, atol=1e-12 * np.abs(X).max()):
+            raise DesignError("design.X: must be symmetric")
+        X = sym(X)
+        res_given = lmi_residual(A0, B, Gd, rho, X, Y)
+        if not np.isfinite(res_given):
+            raise DesignError("design.X, design.Y: the residual of equation (10) cannot be "
+                              "computed (entries too large or not finite)")
+        if not res_given <= GIVEN_RESIDUAL_MAX:
+            raise DesignError(
+                f"design.X, design.Y: do not satisfy equation (10) (relative residual "
+                f"{res_given:.3g} > "
+                f"{GIVEN_RESIDUAL_MAX:g}; rounding alone gives ~1e-5)"
+            )
+        if polish:
+            X, Y = polish_XY(A0, B, Gd, rho, X, Y)
+        source, objective = "given", None
+    elif method == "block":
+        from .design_block import DEFAULT_GAMMA, block_XY
+
+        X, Y = block_XY(A0, B, Gd, mu, rho, DEFAULT_GAMMA if gamma is None else gamma)
+        source, objective = "block", None
+    else:
+        objective = objective or DEFAULT_OBJECTIVE
+        X, Y = _solve_lmi_balanced(A0, B, Gd, mu, rho, objective)
+        source = "sdp"
+
+    return X, Y, source, objective, res_given
+
+
+def _normalized_definite(X, Y, Gd, A, rho, n, normalization, source):
+    """X, Y scaled by the normalization, checked positive definite (with G_dX + XG_dᵀ) in
+    their unit-diagonal scaling; returns (X, Y, X̂, √diag X, λ_min X, λ_min(G_dX + XG_dᵀ))."""
+    scale = {"x11": 1.0 / X[0, 0] if X[0, 0] > 0 else 1.0, "trace": n / np.trace(X), "none": 1.0}[
+        normalization
+    ]
+    if normalization != "none" and scale > 0:
+        X, Y = X * scale, Y * scale
+    # definiteness and P = X⁻¹ in the balanced coordinates X = S X̂ S, S = diag(√X_ii):
+    # exact signs and an accurate inverse even when cond X is far beyond 1/eps
+    dX = np.diag(X)
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
+        raise DesignError(_numerical("X, Y are not finite", A, rho, source))
+    if not np.all(dX > 0):
+        if source == "sdp":
+            raise DesignError(_numerical("the solver's X is not positive definite (a "
+                                         "diagonal entry is <= 0)", A, rho, source))
+        raise DesignError("design.X: not positive definite (a diagonal entry is <= 0)")
+    sX = np.sqrt(dX)
+    Xh = X / np.outer(sX, sX)
+    GX = sym(Gd @ X + X @ Gd.T)
+    x_min_h = float(np.linalg.eigvalsh(Xh)[0])
+    g_min_h = float(np.linalg.eigvalsh(GX / np.outer(sX, sX))[0])
+    if x_min_h <= 0:
+        if source == "sdp":
+            raise DesignError(_numerical("the solver's X is not positive definite (smallest "
+                                         f"eigenvalue of its unit-diagonal scaling "
+                                         f"{x_min_h:.3g})", A, rho, source))
+        raise DesignError("design.X: not positive definite (smallest eigenvalue of the "
+                          f"unit-diagonal scaling {x_min_h:.3g})")
+    if g_min_h <= 0:
+        msg = ("G_d X + X G_dᵀ is not positive definite (smallest eigenvalue of its "
+               f"scaling {g_min_h:.3g})")
+        if source == "sdp":
+            raise DesignError(_numerical("the solver's " + msg, A, rho, source))
+        raise DesignError(f"design: {msg}")
+    x_min = float(np.linalg.eigvalsh(X)[0])
+    gdx_min = float(np.linalg.eigvalsh(GX)[0])
+    # below rounding, report the lower bound λ_min(S X̂ S) ≥ λ_min(X̂) min S²
+    if x_min <= 0:
+        x_min = x_min_h * float(dX.min())
+    if gdx_min <= 0:
+        gdx_min = g_min_h * float(dX.min())
+    return X, Y, Xh, sX, x_min, gdx_min
+
+
 def design_controller(
     A,
     B=None,
@@ -544,112 +667,11 @@ def design_controller(
     if reason:
         raise DesignError(f"mu: {reason}")
 
-    # (8) is solved for B / c (c = its largest entry) and Y0 scaled back: the equations
-    # are invariant under B -> B / c, Y0 -> c Y0, and their tolerances are absolute
-    c_B = float(np.abs(B).max()) or 1.0
-    Bs = B / c_B if c_B != 1.0 else B
-    G0, Y0, res0 = solve_G0_Y0(A, Bs)
-    if res0 > 1e-8:
-        raise DesignError(f"the linear equations (8) have no solution (residual {res0:.3g})")
-    # least-squares round-off (~1e-16) is not structure: under Assumption 1, Y0 = 0 and G0
-    # has integer eigenvalues (Remark rem:Gd_diag); report exact zeros
-    chop = 1e-12 * max(1.0, float(np.abs(G0).max()))
-    G0 = np.where(np.abs(G0) < chop, 0.0, G0)
-    Y0 = np.where(np.abs(Y0) < chop, 0.0, Y0)
-    if c_B != 1.0:
-        Y0 = Y0 / c_B
-    G0 = _snap_integer_G0(A, B, G0, Y0)
-    eye = np.eye(n)
-    G0mI = G0 - eye
-    if np.linalg.cond(G0mI) > _C.COND_MAX:
-        raise DesignError("A, B: G0 - I of the linear equations (8) is singular (condition "
-                          f"number > {_C.COND_MAX:.0e}): no dilation G_d = I + mu G0 for this pair")
-    G0mI_inv = np.linalg.inv(G0mI)
-    Gd = eye + mu * G0
-    if np.max(np.linalg.eigvals(-Gd).real) >= 0:
-        raise DesignError("G_d = I + mu G0 is not anti-Hurwitz")
-    A0 = A + B @ Y0 @ G0mI_inv
-    K0 = Y0 @ G0mI_inv
-    id_res = np.linalg.norm(A0 @ Gd - (Gd + mu * eye) @ A0) + np.linalg.norm(Gd @ Bs - Bs)
-    id_res = float(id_res / max(1.0, np.linalg.norm(A0)))
-    if id_res > 1e-8:
-        raise DesignError(f"the identity of equation (9) fails (residual {id_res:.3g})")
-
-    given = X is not None or Y is not None
-    res_given = None
-    if given:
-        if X is None or Y is None:
-            raise DesignError("design: give both X and Y, or neither")
-        X = np.asarray(X, dtype=float)
-        Y = np.asarray(Y, dtype=float).reshape(m, n)
-        if X.shape != (n, n):
-            raise DesignError(f"design.X: expected shape ({n}, {n}), got {X.shape}")
-        if not np.allclose(X, X.T, rtol=1e-9, atol=1e-12 * np.abs(X).max()):
-            raise DesignError("design.X: must be symmetric")
-        X = sym(X)
-        res_given = lmi_residual(A0, B, Gd, rho, X, Y)
-        if not np.isfinite(res_given):
-            raise DesignError("design.X, design.Y: the residual of equation (10) cannot be "
-                              "computed (entries too large or not finite)")
-        if not res_given <= GIVEN_RESIDUAL_MAX:
-            raise DesignError(
-                f"design.X, design.Y: do not satisfy equation (10) (relative residual "
-                f"{res_given:.3g} > "
-                f"{GIVEN_RESIDUAL_MAX:g}; rounding alone gives ~1e-5)"
-            )
-        if polish:
-            X, Y = polish_XY(A0, B, Gd, rho, X, Y)
-        source, objective = "given", None
-    elif method == "block":
-        from .design_block import DEFAULT_GAMMA, block_XY
-
-        X, Y = block_XY(A0, B, Gd, mu, rho, DEFAULT_GAMMA if gamma is None else gamma)
-        source, objective = "block", None
-    else:
-        objective = objective or DEFAULT_OBJECTIVE
-        X, Y = _solve_lmi_balanced(A0, B, Gd, mu, rho, objective)
-        source = "sdp"
-
-    scale = {"x11": 1.0 / X[0, 0] if X[0, 0] > 0 else 1.0, "trace": n / np.trace(X), "none": 1.0}[
-        normalization
-    ]
-    if normalization != "none" and scale > 0:
-        X, Y = X * scale, Y * scale
-    # definiteness and P = X⁻¹ in the balanced coordinates X = S X̂ S, S = diag(√X_ii):
-    # exact signs and an accurate inverse even when cond X is far beyond 1/eps
-    dX = np.diag(X)
-    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
-        raise DesignError(_numerical("X, Y are not finite", A, rho, source))
-    if not np.all(dX > 0):
-        if source == "sdp":
-            raise DesignError(_numerical("the solver's X is not positive definite (a "
-                                         "diagonal entry is <= 0)", A, rho, source))
-        raise DesignError("design.X: not positive definite (a diagonal entry is <= 0)")
-    sX = np.sqrt(dX)
-    Xh = X / np.outer(sX, sX)
-    GX = sym(Gd @ X + X @ Gd.T)
-    x_min_h = float(np.linalg.eigvalsh(Xh)[0])
-    g_min_h = float(np.linalg.eigvalsh(GX / np.outer(sX, sX))[0])
-    if x_min_h <= 0:
-        if source == "sdp":
-            raise DesignError(_numerical("the solver's X is not positive definite (smallest "
-                                         f"eigenvalue of its unit-diagonal scaling "
-                                         f"{x_min_h:.3g})", A, rho, source))
-        raise DesignError("design.X: not positive definite (smallest eigenvalue of the "
-                          f"unit-diagonal scaling {x_min_h:.3g})")
-    if g_min_h <= 0:
-        msg = ("G_d X + X G_dᵀ is not positive definite (smallest eigenvalue of its "
-               f"scaling {g_min_h:.3g})")
-        if source == "sdp":
-            raise DesignError(_numerical("the solver's " + msg, A, rho, source))
-        raise DesignError(f"design: {msg}")
-    x_min = float(np.linalg.eigvalsh(X)[0])
-    gdx_min = float(np.linalg.eigvalsh(GX)[0])
-    # below rounding, report the lower bound λ_min(S X̂ S) ≥ λ_min(X̂) min S²
-    if x_min <= 0:
-        x_min = x_min_h * float(dX.min())
-    if gdx_min <= 0:
-        gdx_min = g_min_h * float(dX.min())
+    G0, Y0, Gd, A0, K0, id_res = _dilation_step(A, B, mu, n)
+    X, Y, source, objective, res_given = _xy_step(A0, B, Gd, mu, rho, n, m, X, Y, polish,
+                                                   method, gamma, objective)
+    X, Y, Xh, sX, x_min, gdx_min = _normalized_definite(X, Y, Gd, A, rho, n,
+                                                        normalization, source)
     res = lmi_residual(A0, B, Gd, rho, X, Y)
     if not res <= 1e-3:
         raise DesignError(_numerical(f"X, Y do not satisfy equation (10) (relative residual "

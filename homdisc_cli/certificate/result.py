@@ -34,13 +34,6 @@ class Radius:
     is_bound: bool
     description: str
 
-    def _refined_text(self, k: int) -> str:
-        r = self.refined.get(k)
-        if r is None:
-            return ""
-        return (f", refined off the grid: {float(r['worst']):.6g} at δ = "
-                f"{float(r['delta']):.4g}")
-
     def to_dict(self) -> dict:
         """Return the JSON form.
 

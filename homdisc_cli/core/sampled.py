@@ -215,6 +215,19 @@ def _rational_chain_data(A, B):
     return W, Winv, AkB[:n], fact, (C, den)
 
 
+def _rational_data_of(design):
+    """The exact-rational data of :func:`_rational_chain_data`, cached on the design (None:
+    A is not exactly nilpotent)."""
+    data = getattr(design, "_w1_rational", False)
+    if data is False:
+        data = _rational_chain_data(design.A, design.B)
+        try:
+            object.__setattr__(design, "_w1_rational", data)
+        except (AttributeError, TypeError):
+            pass
+    return data
+
+
 def w1_solve_expB(design, t) -> np.ndarray:
     """W_1⁻¹e^{t_j A}B for the times t (q,) -> (q, n): the integrand rows of the
     quadrature form (t = n − σ_j). Computed in exact rationals and rounded once when A is
@@ -234,13 +247,7 @@ def w1_solve_expB(design, t) -> np.ndarray:
         (q, n).
     """
     t = np.asarray(t, dtype=float).reshape(-1)
-    data = getattr(design, "_w1_rational", False)
-    if data is False:
-        data = _rational_chain_data(design.A, design.B)
-        try:
-            object.__setattr__(design, "_w1_rational", data)
-        except (AttributeError, TypeError):
-            pass
+    data = _rational_data_of(design)
     if data is None:  # A nilpotent only to rounding: the truncated series, a float solve
         n = design.n
         A = np.asarray(design.A, dtype=float)
@@ -280,13 +287,7 @@ def w1_inverse(design) -> np.ndarray | None:
     ndarray or None
         (n, n).
     """
-    data = getattr(design, "_w1_rational", False)
-    if data is False:
-        data = _rational_chain_data(design.A, design.B)
-        try:
-            object.__setattr__(design, "_w1_rational", data)
-        except (AttributeError, TypeError):
-            pass
+    data = _rational_data_of(design)
     if data is None:
         return None
     try:

@@ -38,7 +38,7 @@ _EXPORTS: dict[str, str] = {
     "CertifyResult": "app.api",
     "parse_spec": "spec.config",
     "spec_json_schema": "spec.config",
-    "Spec": "spec.config",
+    "Spec": "spec.models",
     "Dilation": "core.dilation",
     "hnorm": "core.dilation",
     "design_controller": "synthesis.design",

@@ -24,7 +24,7 @@ DEFAULT_STAGES: tuple[str, ...] = ("design", "certify", "simulate")
 def _usable_name(name: Any) -> bool:
     """A spec's ``name`` can label its case (else the file stem does; the spec's own
     validation then reports the bad name): a plain, not too long string."""
-    from ..spec.config import MAX_NAME_CHARS
+    from ..spec.models import MAX_NAME_CHARS
 
     return (isinstance(name, str) and bool(name) and not _is_marker(name)
             and len(name) <= MAX_NAME_CHARS

@@ -446,7 +446,7 @@ class Simulations(dict):
 
         results = [r.raw for r in self.values()]
         hn = {k: r.hnorm for k, r in self.items() if r.hnorm is not None} or None
-        tol = float(self.summary.get("settle_tol", 1e-9))
+        tol = float(self.summary.get("settle_tol", _C.SETTLE_TOL))
         if overlay:
             return overlay_figure(results, self._title, hn, settle_tol=tol)
         return comparison_figure(results, self._title, hn, settle_tol=tol)
@@ -509,7 +509,7 @@ def simulate(spec: Any, schemes: str | Sequence[str] | None = None, *, gains: An
     run = compute_simulate(s, schemes=names, intersample=intersample, t_final=t_final,
                            runs=runs)
     summary = run.summary
-    tol = float(summary.get("settle_tol", 1e-9))
+    tol = float(summary.get("settle_tol", _C.SETTLE_TOL))
     out = Simulations()
     for nm, res in run.results.items():
         out[nm] = SimulationResult(res, run.hnorms.get(nm), summary["schemes"][nm],

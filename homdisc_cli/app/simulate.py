@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core import constants as _C
 from ..core.homogeneity import fixed_time_bound, settling_time, time_to_level
 from ..core.text import vec
 from ..errors import SpecError
@@ -426,7 +427,7 @@ def _stage(run: SimulateRun, od: OutputDir, fmt: str, overlay: bool = False) -> 
             names.append(fname)
     from ..output.plotting import comparison_figure, overlay_figure
 
-    settle_tol = float(run.summary.get("settle_tol", 1e-9))
+    settle_tol = float(run.summary.get("settle_tol", _C.SETTLE_TOL))
     draw = overlay_figure if overlay else comparison_figure
     fig = draw(list(run.results.values()), run.title, run.hnorms or None,
                settle_tol=settle_tol)

@@ -31,6 +31,7 @@ __all__ = [
     "COND_MAX_W",
     "PLOT_MAX",
     "SETTLE_TOL",
+    "NILPOTENT_TOL",
 ]
 
 #: exp(x) is evaluated only below this (above: +inf, by definition, without a warning)
@@ -92,3 +93,6 @@ PLOT_MAX = 1e280
 #: default of ``simulation.settle_tol``: a trajectory has settled once ‖x_k‖₂ stays at or
 #: below this (the metrics, the plots and the Monte Carlo summary)
 SETTLE_TOL = 1e-9
+#: default relative tolerance of the nilpotency test of A (‖Aⁿ‖ relative to ‖A‖ⁿ): below it
+#: A counts as nilpotent (Assumption 1 reported, the paper's schemes apply as stated)
+NILPOTENT_TOL = 1e-6

@@ -161,7 +161,7 @@ def nilpotency_residual(A: npt.ArrayLike) -> float:
     return float(np.linalg.norm(np.linalg.matrix_power(A / scale, n), 2))
 
 
-def is_nilpotent(A: npt.ArrayLike, tol: float = 1e-6) -> bool:
+def is_nilpotent(A: npt.ArrayLike, tol: float = _C.NILPOTENT_TOL) -> bool:
     """Nilpotency test tolerant to rounded user input (A^n ≈ 0 relative to ‖A‖^n).
 
     Parameters

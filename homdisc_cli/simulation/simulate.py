@@ -633,7 +633,7 @@ def _run_ivp(A, B, scheme, x0, t, pert, qp, meas, qm, bound, taus, E=None, tick=
     return np.array(xs), us, xms, dense, diverged_at, reason
 
 
-def block_metrics(t, X, blocks, tol: float = 1e-9) -> list[dict]:
+def block_metrics(t, X, blocks, tol: float = _C.SETTLE_TOL) -> list[dict]:
     """Per-block settling time (on ‖x_i‖₂), final and max norm of a trajectory.
 
     Parameters

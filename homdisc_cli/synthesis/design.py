@@ -59,6 +59,13 @@ from ..registry import DESIGN_METHODS as METHODS
 BALANCING_GAMMAS = (1.0, 0.3, 3.0, 0.1, 0.6, 10.0)
 # given X, Y off the eq:LMI equality by more than this are rejected, not polished
 GIVEN_RESIDUAL_MAX = 1e-3
+#: relative residual above which the linear equations (8) or the identity (9) count as
+#: unsolved, and an SDP solution of (10) in balanced coordinates as inaccurate
+EQUATION_RTOL = 1e-8
+#: entries of G0, Y0 below this (relative to max|G0|) are least-squares round-off: exact zeros
+CHOP_RTOL = 1e-12
+#: the relative residual of (10) above which the final X, Y are refused
+RESIDUAL_MAX = 1e-3
 
 
 @dataclass
@@ -415,7 +422,7 @@ def _accurate(A0, B, Gd, rho, X, Y) -> bool:
     """X, Y solve the equality of (10) to 1e-8 and X, G_dX + XG_dᵀ are positive definite
     (tested on the unit-diagonal scalings)."""
     d = np.diag(X)
-    if not np.all(d > 0) or lmi_residual(A0, B, Gd, rho, X, Y) > 1e-8:
+    if not np.all(d > 0) or lmi_residual(A0, B, Gd, rho, X, Y) > EQUATION_RTOL:
         return False
     s = np.sqrt(d)
     S = np.outer(s, s)
@@ -472,11 +479,11 @@ def _dilation_step(A, B, mu, n):
     c_B = float(np.abs(B).max()) or 1.0
     Bs = B / c_B if c_B != 1.0 else B
     G0, Y0, res0 = solve_G0_Y0(A, Bs)
-    if res0 > 1e-8:
+    if res0 > EQUATION_RTOL:
         raise DesignError(f"the linear equations (8) have no solution (residual {res0:.3g})")
     # least-squares round-off (~1e-16) is not structure: under Assumption 1, Y0 = 0 and G0
     # has integer eigenvalues (Remark rem:Gd_diag); report exact zeros
-    chop = 1e-12 * max(1.0, float(np.abs(G0).max()))
+    chop = CHOP_RTOL * max(1.0, float(np.abs(G0).max()))
     G0 = np.where(np.abs(G0) < chop, 0.0, G0)
     Y0 = np.where(np.abs(Y0) < chop, 0.0, Y0)
     if c_B != 1.0:
@@ -495,7 +502,7 @@ def _dilation_step(A, B, mu, n):
     K0 = Y0 @ G0mI_inv
     id_res = np.linalg.norm(A0 @ Gd - (Gd + mu * eye) @ A0) + np.linalg.norm(Gd @ Bs - Bs)
     id_res = float(id_res / max(1.0, np.linalg.norm(A0)))
-    if id_res > 1e-8:
+    if id_res > EQUATION_RTOL:
         raise DesignError(f"the identity of equation (9) fails (residual {id_res:.3g})")
 
     return G0, Y0, Gd, A0, K0, id_res
@@ -598,7 +605,7 @@ def design_controller(
     normalization: str = DEFAULT_NORMALIZATION,
     objective: str | None = None,
     polish: bool = True,
-    nilpotent_tol: float = 1e-6,
+    nilpotent_tol: float = _C.NILPOTENT_TOL,
     method: str = DEFAULT_METHOD,
     gamma=None,
 ) -> Design:
@@ -673,7 +680,7 @@ def design_controller(
     X, Y, Xh, sX, x_min, gdx_min = _normalized_definite(X, Y, Gd, A, rho, n,
                                                         normalization, source)
     res = lmi_residual(A0, B, Gd, rho, X, Y)
-    if not res <= 1e-3:
+    if not res <= RESIDUAL_MAX:
         raise DesignError(_numerical(f"X, Y do not satisfy equation (10) (relative residual "
                                      f"{res:.3g})", A, rho, source))
     P = sym(np.linalg.inv(Xh) / np.outer(sX, sX))

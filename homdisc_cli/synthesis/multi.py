@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import constants as _C
 from ..core.blockform import (
     BlockForm,
     _as_AB,
@@ -68,7 +69,7 @@ __all__ = [
 
 
 
-def check_assumption2(A, B, blocks, nilpotent_tol: float = 1e-6):
+def check_assumption2(A, B, blocks, nilpotent_tol: float = _C.NILPOTENT_TOL):
     """Validate Assumption 2 (the block form, equation (4)) and return ``[(A_i, B_i)]``.
 
     Parameters
@@ -234,7 +235,7 @@ def design_blocks(
     normalization: str = "x11",
     objective: str | None = None,
     polish: bool = True,
-    nilpotent_tol: float = 1e-6,
+    nilpotent_tol: float = _C.NILPOTENT_TOL,
     method: str = "sdp",
 ) -> MultiDesign:
     """Design every block of an Assumption-2 plant by the design theorem (Theorem 3).

@@ -160,3 +160,15 @@ def test_every_public_exception_is_defined_in_errors():
                     and not name.startswith("_") and mod.__name__ != "homdisc_cli.errors"):
                 bad.append(f"{mod.__name__}.{name}")
     assert not bad, f"exceptions outside errors.py: {bad}"
+
+
+def test_core_misuse_is_a_homdisc_error_not_an_internal_one():
+    """A library misuse raises an exception of errors.py with a reason (the CLI's exit 2),
+    never a bare ValueError (which the CLI would report as an internal error)."""
+    from types import SimpleNamespace
+
+    from homdisc_cli.core.flow import Flow
+    from homdisc_cli.errors import DesignError
+
+    with pytest.raises(DesignError, match="mu"):
+        Flow(SimpleNamespace(mu=0))

@@ -319,7 +319,7 @@ class CertifyResult:
         cert = self.certs[block]
         if self.certificate.get("plant") == "general" or which == "kstar_ratio":
             if self.certificate.get("plant") != "general":
-                raise ValueError("which: kstar_ratio is the figure of a plant whose A is not "
+                raise SpecError("which: kstar_ratio is the figure of a plant whose A is not "
                                  "nilpotent; use lambda_min or theta_worst")
             from ..output.certify_plots import ratio_figure
 

@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from ..errors import DesignError
 from . import constants as _C
 from .constants import EXP_SUM_MAX
 from .linalg import spd_sqrt
@@ -79,7 +80,7 @@ class Flow:
 
     def __init__(self, design):
         if design.mu == 0:
-            raise ValueError("the closed-form flow needs mu != 0")
+            raise DesignError("mu: the closed-form flow needs mu != 0")
         self.design = design
         self.mu, self.rho = design.mu, design.rho
         self.dil = design.dil

@@ -42,7 +42,7 @@ import numpy as np
 
 from .. import registry
 from ..core import constants
-from ..errors import SpecError
+from ..errors import DesignError, SpecError
 from .tables import BlockTables, PlantTables, newton_constants
 
 __all__ = [
@@ -183,7 +183,8 @@ class Generated:
 def _lit(v: float, single: bool) -> str:
     v = float(v)
     if v != v:
-        raise ValueError("NaN in a generated table")
+        raise DesignError("a table of the exported controller is NaN (the design or h is "
+                          "outside double precision)")
     if v in (float("inf"), float("-inf")):
         return ("-" if v < 0 else "") + "HUGE_VAL"
     if single:

@@ -25,9 +25,6 @@ PENDING = {
     "homdisc_cli.verified.arb", "homdisc_cli.verified.kstar", "homdisc_cli.verified.model",
     "homdisc_cli.verified.cover", "homdisc_cli.verified.app", "homdisc_cli.verified.plots",
     "homdisc_cli.verified.radius", "homdisc_cli.verified",
-    "homdisc_cli.export.verify", "homdisc_cli.export.codegen", "homdisc_cli.export.app",
-    "homdisc_cli.export.tables", "homdisc_cli.export.readme",
-    "homdisc_cli.batch.worker", "homdisc_cli.batch.sweep_plots", "homdisc_cli.batch.executors",
 }
 
 

@@ -32,7 +32,15 @@ WORKER_MEMORY_BYTES = 400 * 2**20
 def job_count(requested: int | None, cases: int) -> int:
     """Worker processes to start: ``requested`` (default: all cores) capped by the cores,
     by half of the memory at :data:`WORKER_MEMORY_BYTES` each, and by the number of
-    cases."""
+    cases.
+
+    Parameters
+    ----------
+    requested : int or None
+        Worker processes asked for (None: all cores).
+    cases : int
+        Number of cases (no more workers than cases).
+    """
     import os
 
     from ..spec.budget import _physical_memory

@@ -32,7 +32,13 @@ def _num(v: Any) -> float | None:
 
 def sweep_metrics(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
     """(key, label) of the metrics with at least one number in ``rows``; the per-scheme
-    settling times appear as ``settling_time[<scheme>]``."""
+    settling times appear as ``settling_time[<scheme>]``.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The report rows of the batch (one per case, the swept parameters and the metrics).
+    """
     out = [(k, lab) for k, lab in _METRICS if any(_num(r.get(k)) is not None for r in rows)]
     schemes: list[str] = []
     for r in rows:
@@ -53,7 +59,13 @@ def _value(row: dict[str, Any], key: str) -> float | None:
 
 def sweep_figures(rows: list[dict[str, Any]]) -> list[tuple[str, Any]]:
     """[(file name, Figure)] for every swept parameter with numeric values (no figure when
-    nothing was swept)."""
+    nothing was swept).
+
+    Parameters
+    ----------
+    rows : list of dict
+        The report rows of the batch (one per case, the swept parameters and the metrics).
+    """
     from matplotlib.figure import Figure
 
     rows = [r for r in rows if r.get("params")]

@@ -227,11 +227,31 @@ class CaseTimeout(BaseException):
 
 
 def timeout_message(seconds: float) -> str:
+    """The one-line reason of a case stopped by its time limit.
+
+    Parameters
+    ----------
+    seconds : float
+        The per-case time limit.
+    """
     return f"timeout: the case ran longer than --timeout {seconds:g} s and was stopped"
 
 
 def timeout_row(case: dict[str, Any], stages: Sequence[str], limit: float,
                 wall: float | None) -> dict[str, Any]:
+    """The report row of a case stopped by its time limit.
+
+    Parameters
+    ----------
+    case : dict
+        The case (its name, spec data and swept values).
+    stages : sequence of str
+        The stages to run, in order.
+    limit : float
+        The per-case time limit in seconds.
+    wall : float or None
+        Seconds the case ran before it was stopped.
+    """
     return {
         "name": case["name"], "dir": case.get("dir", dir_name(case["name"])),
         "source": case.get("source"), "params": case.get("params", {}),
@@ -245,7 +265,17 @@ def run_case_timed(case: dict[str, Any], stages: Sequence[str],
                    options: CaseOptions | None = None):
     """:func:`run_case` stopped after ``options.timeout`` seconds (an interval timer in
     the main thread; elsewhere, e.g. on a Dask worker thread, no limit is applied here):
-    the case becomes an error row whose message mentions the timeout."""
+    the case becomes an error row whose message mentions the timeout.
+
+    Parameters
+    ----------
+    case : dict
+        The case (its name, spec data and swept values).
+    stages : sequence of str
+        The stages to run, in order.
+    options : CaseOptions, optional
+        The batch's options (``timeout`` among them).
+    """
     import contextlib
     import importlib
     import signal

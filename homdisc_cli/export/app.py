@@ -32,7 +32,30 @@ def compute_export(spec: Any, scheme: str = "consistent", precision: str = "doub
     """Generate (and with ``verify`` check) the C code of ``spec``'s controller; no I/O
     outside a temporary directory. With ``verify``, the closed-loop run (two simulations
     of the spec's run) is checked against the limits of :mod:`homdisc_cli.spec.budget` before
-    any work (BudgetError), unless ``allow_large``."""
+    any work (BudgetError), unless ``allow_large``.
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    scheme : str, optional
+        ``consistent`` (default) or ``explicit``.
+    precision : str, optional
+        ``double`` (default) or ``single``.
+    prefix : str, optional
+        Prefix of every generated C name (default: from the spec's name).
+    verify : bool, optional
+        Compile the code with the system C compiler and compare it with the Python
+        controller.
+    source : str, optional
+        The spec's file name, written into the generated comments.
+    states : int, optional
+        Number of test states of the verification.
+    timing : bool, optional
+        Measure the time per call when verifying.
+    allow_large : bool, optional
+        Skip the resource checks made before any work.
+    """
     if verify and getattr(spec, "simulation", None) is not None:
         from ..spec import budget
 
@@ -96,7 +119,32 @@ def run_export(spec: Any, out_dir: str | Path | None, scheme: str = "consistent"
                timing: bool = True, allow_large: bool = False) -> ExportRun:
     """Export ``spec``'s controller as C to ``out_dir`` (nothing is written when it is None
     or when anything fails). Returns the :class:`~homdisc_cli.app.runs.ExportRun` (it unpacks
-    as ``summary, exit_code``)."""
+    as ``summary, exit_code``).
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    out_dir : str or Path or None
+        Output directory (None: compute only, write nothing).
+    scheme : str, optional
+        ``consistent`` (default) or ``explicit``.
+    precision : str, optional
+        ``double`` (default) or ``single``.
+    prefix : str, optional
+        Prefix of every generated C name (default: from the spec's name).
+    verify : bool, optional
+        Compile the code with the system C compiler and compare it with the Python
+        controller.
+    source : str, optional
+        The spec's file name, written into the generated comments.
+    states : int, optional
+        Number of test states of the verification.
+    timing : bool, optional
+        Measure the time per call when verifying.
+    allow_large : bool, optional
+        Skip the resource checks made before any work.
+    """
     od = (OutputDir(out_dir, command="export", inputs=spec_inputs(spec))
           if out_dir is not None else None)
     run = compute_export(spec, scheme=scheme, precision=precision, prefix=prefix,

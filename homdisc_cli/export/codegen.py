@@ -118,7 +118,13 @@ def check_prefix(prefix: str) -> str:
     """A C identifier usable as the prefix of every generated name: letters, digits and
     '_', not starting with a digit, not a keyword, at most :data:`PREFIX_MAX` characters,
     and none of the names the C standard reserves (:data:`_RESERVED`). SpecError (exit 2)
-    naming the rule otherwise."""
+    naming the rule otherwise.
+
+    Parameters
+    ----------
+    prefix : str
+        The prefix asked for.
+    """
     p = prefix or ""
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", p) or len(p) > PREFIX_MAX:
         raise SpecError(
@@ -150,13 +156,27 @@ def _namespace(text: str, prefix: str) -> str:
 
 
 def check_options(scheme: str, precision: str) -> None:
-    """SpecError naming the valid values unless scheme and precision are known."""
+    """SpecError naming the valid values unless scheme and precision are known.
+
+    Parameters
+    ----------
+    scheme : str
+        The exported scheme.
+    precision : str
+        The working precision.
+    """
     registry.check_name(scheme, EXPORT_SCHEMES, "export scheme", "--scheme")
     registry.check_name(precision, PRECISIONS, "precision", "--precision")
 
 
 def default_prefix(name: str | None) -> str:
-    """The spec name made a C identifier (``paper-si-ft`` -> ``paper_si_ft``)."""
+    """The spec name made a C identifier (``paper-si-ft`` -> ``paper_si_ft``).
+
+    Parameters
+    ----------
+    name : str or None
+        The spec's name.
+    """
     p = re.sub(r"[^A-Za-z0-9_]", "_", name or "")
     p = re.sub(r"_+", "_", p).strip("_")[:PREFIX_MAX].rstrip("_")
     try:
@@ -356,7 +376,21 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
     ``source_head.c.tmpl`` (precision, constants, the block struct), the block tables,
     ``norm.c.tmpl`` (the homogeneous norm), ``consistent.c.tmpl`` or ``explicit.c.tmpl``
     (the scheme) and ``entry.c.tmpl`` (the public functions); NAME_test.c from
-    ``harness.c.tmpl``."""
+    ``harness.c.tmpl``.
+
+    Parameters
+    ----------
+    pt : PlantTables
+        The tables of the plant (:func:`homdisc_cli.export.plant_tables`).
+    prefix : str
+        Prefix of every generated C name.
+    scheme : str, optional
+        ``consistent`` or ``explicit``.
+    precision : str, optional
+        ``double`` or ``single``.
+    source : str, optional
+        What the tables came from, for the comments.
+    """
     from .. import __version__
     from .readme import readme_text
 

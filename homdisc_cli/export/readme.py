@@ -8,6 +8,23 @@ from .tables import PlantTables
 
 def readme_text(pt: PlantTables, prefix: str, scheme: str, precision: str, source: str,
                 verify: dict | None = None) -> str:
+    """The README.md of an exported controller.
+
+    Parameters
+    ----------
+    pt : PlantTables
+        The tables of the plant.
+    prefix : str
+        Prefix of the generated names.
+    scheme : str
+        The exported scheme.
+    precision : str
+        The working precision.
+    source : str
+        What the tables came from.
+    verify : dict, optional
+        The verification report, summarized in the README.
+    """
     from .codegen import MAX_NEWTON, PATHS, STATUS
 
     P = prefix.upper()

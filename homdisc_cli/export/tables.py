@@ -174,7 +174,23 @@ def _real_modes(k, crow, tau: float) -> list:
 def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0,
                  need_consistent: bool = True) -> BlockTables:
     """Tables of one single-input design at sampling period h (the consistent-scheme part
-    only when ``need_consistent``)."""
+    only when ``need_consistent``).
+
+    Parameters
+    ----------
+    design : Design
+        The (block's) design.
+    h : float
+        The sampling period.
+    sampler : Sampler, optional
+        Its precomputation (built here when None).
+    offset : int, optional
+        Index of the block's first state in the plant's state.
+    index : int, optional
+        Index of the block's input.
+    need_consistent : bool, optional
+        Build the consistent scheme's tables too (False: the explicit scheme's only).
+    """
     dil = design.dil
     if not (dil.eigen_ok and dil.real):
         raise DesignError(
@@ -236,7 +252,23 @@ def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0
 def plant_tables(spec=None, *, design=None, multi_design=None, h=None, scheme="consistent",
                  name="homdisc") -> PlantTables:
     """Tables of the whole plant: from a loaded spec, or from a single-input ``design`` or
-    a ``multi_design`` (:class:`~homdisc_cli.synthesis.multi.MultiDesign`) with ``h``."""
+    a ``multi_design`` (:class:`~homdisc_cli.synthesis.multi.MultiDesign`) with ``h``.
+
+    Parameters
+    ----------
+    spec : Spec, optional
+        A loaded spec (its design, h and name), or the keywords below.
+    design : Design, optional
+        A single-input design.
+    multi_design : MultiDesign, optional
+        A multi-input design.
+    h : float, optional
+        The sampling period.
+    scheme : str, optional
+        The exported scheme.
+    name : str, optional
+        The controller's name (the default prefix).
+    """
     need = scheme == "consistent"
     if spec is not None:
         h = float(spec.h)

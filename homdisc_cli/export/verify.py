@@ -70,7 +70,19 @@ def find_compiler() -> str | None:
 def compile_c(gen, workdir: Path, cc: str | None = None, shared: bool = True) -> dict:
     """Write the generated files to ``workdir`` and build ``<prefix>_test`` (and
     ``lib<prefix>.so`` when ``shared``). Returns paths and the compiler's warnings (none
-    expected: -Werror)."""
+    expected: -Werror).
+
+    Parameters
+    ----------
+    gen : Generated
+        The generated files.
+    workdir : Path
+        Where to write and build them.
+    cc : str, optional
+        The C compiler (default: :func:`find_compiler`).
+    shared : bool, optional
+        Also build the shared library used by the closed-loop check.
+    """
     cc = cc or find_compiler()
     if cc is None:
         raise CompileError("no C compiler found (set CC or install cc)")
@@ -97,7 +109,19 @@ def verification_states(pt, count: int = 10000, seed: int = 20261214,
                         lo: float = -300.0, hi: float = 300.0) -> np.ndarray:
     """(N, n) states: per block a random direction (unit max-norm) times 10^e with e
     uniform in [lo, hi]; then x = 0, each block alone zero, axis-aligned states at a few
-    scales, and the first rows at exactly ±1e±300."""
+    scales, and the first rows at exactly ±1e±300.
+
+    Parameters
+    ----------
+    pt : PlantTables
+        The tables of the plant.
+    count : int, optional
+        Number of states.
+    seed : int, optional
+        Seed of the draw.
+    lo, hi : float, optional
+        Range of log10 ‖x‖ per block.
+    """
     rng = np.random.default_rng(seed)
     X = np.zeros((count, pt.n))
     for b in pt.blocks:
@@ -122,7 +146,15 @@ def verification_states(pt, count: int = 10000, seed: int = 20261214,
 
 
 def reference_scheme(pt, scheme: str):
-    """The Python reference of the exported controller (same design objects)."""
+    """The Python reference of the exported controller (same design objects).
+
+    Parameters
+    ----------
+    pt : PlantTables
+        The tables of the plant.
+    scheme : str
+        The exported scheme.
+    """
     from ..schemes.sampling import make_scheme
 
     if pt.multi:
@@ -177,7 +209,17 @@ def ref_m(ref) -> int:
 
 
 def run_harness(exe: Path, X: np.ndarray, m: int) -> dict:
-    """Run the harness on the states X; returns status (N,), u (N, m), iters, path."""
+    """Run the harness on the states X; returns status (N,), u (N, m), iters, path.
+
+    Parameters
+    ----------
+    exe : Path
+        The compiled harness.
+    X : ndarray
+        (N, n) states.
+    m : int
+        Number of inputs.
+    """
     with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
         for x in X:
             f.write(" ".join(repr(float(v)) for v in x) + "\n")
@@ -194,7 +236,13 @@ def run_harness(exe: Path, X: np.ndarray, m: int) -> dict:
 
 def flush_subnormal(U: np.ndarray) -> np.ndarray:
     """U with every entry of magnitude below the smallest normal double set to 0 (what the
-    generated C returns there; NaN and ±inf stay)."""
+    generated C returns there; NaN and ±inf stay).
+
+    Parameters
+    ----------
+    U : ndarray
+        Inputs.
+    """
     U = np.array(U, dtype=float)
     with np.errstate(invalid="ignore"):
         U[np.abs(U) < DBL_MIN] = 0.0
@@ -210,7 +258,22 @@ def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | Non
     determined to ``tol`` in double precision (ε·κ > tol/10) are not compared; they
     are counted as ``ill_conditioned`` (with the smallest ‖x‖ among them). The C code
     returns a component below the smallest normal double as exactly 0 (flush to zero), so
-    the reference is flushed the same way before the comparison."""
+    the reference is flushed the same way before the comparison.
+
+    Parameters
+    ----------
+    out : dict
+        What :func:`run_harness` returned.
+    U_ref : ndarray
+        (N, m) inputs of the Python reference.
+    X : ndarray
+        (N, n) states.
+    kappa : ndarray, optional
+        Condition number of u at each state (states where ε·κ exceeds the tolerance are not
+        compared).
+    tol : float, optional
+        Relative tolerance.
+    """
     st, U = out["status"], out["u"]
     U_ref = flush_subnormal(U_ref)
     fin_ref = np.all(np.isfinite(U_ref), axis=1)
@@ -280,7 +343,21 @@ class CController:
 
 def closed_loop(spec, pt, lib_path: Path, prefix: str, scheme: str) -> dict:
     """Simulate the spec's run (x0, t_final, noise) with the C controller and with the
-    Python scheme; compare the trajectories and the settling times."""
+    Python scheme; compare the trajectories and the settling times.
+
+    Parameters
+    ----------
+    spec : Spec
+        The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
+    pt : PlantTables
+        The tables of the plant.
+    lib_path : Path
+        The compiled shared library.
+    prefix : str
+        Prefix of the generated names.
+    scheme : str
+        The exported scheme.
+    """
     from ..simulation.noise import ROLE_MEASUREMENT, ROLE_PERTURBATION, signal_from_spec
     from ..simulation.simulate import simulate
 
@@ -316,7 +393,19 @@ def closed_loop(spec, pt, lib_path: Path, prefix: str, scheme: str) -> dict:
 # ----------------------------------------------------------------------------- timing
 def bench_harness(exe: Path, X: np.ndarray, seconds: float = 0.3, repeats: int = 5) -> dict:
     """ns per call of the compiled controller over the states X (min/median/max of
-    ``repeats`` runs of the harness's --bench loop, each ~``seconds`` of CPU time)."""
+    ``repeats`` runs of the harness's --bench loop, each ~``seconds`` of CPU time).
+
+    Parameters
+    ----------
+    exe : Path
+        The compiled harness.
+    X : ndarray
+        (N, n) states.
+    seconds : float, optional
+        Time per repeat.
+    repeats : int, optional
+        Number of repeats.
+    """
     with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
         for x in X:
             f.write(" ".join(repr(float(v)) for v in x) + "\n")
@@ -412,7 +501,23 @@ def _fmt(v) -> str:
 def verify_export(gen, pt, spec=None, count: int = 10000, timing: bool = True,
                   cc: str | None = None) -> VerifyReport:
     """Compile ``gen`` in a temporary directory, compare it with the Python reference on
-    ``count`` states (+ special states), run the spec's closed loop, time it."""
+    ``count`` states (+ special states), run the spec's closed loop, time it.
+
+    Parameters
+    ----------
+    gen : Generated
+        The generated files.
+    pt : PlantTables
+        The tables of the plant.
+    spec : Spec, optional
+        The spec (for the closed-loop check).
+    count : int, optional
+        Number of test states.
+    timing : bool, optional
+        Measure the time per call.
+    cc : str, optional
+        The C compiler.
+    """
     rep = VerifyReport(precision=gen.precision,
                        tolerance=TOL_SINGLE if gen.precision == "single" else TOL_DOUBLE)
     cc = cc or find_compiler()

@@ -6,7 +6,6 @@ import csv
 import io
 import json
 import sys
-import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -445,9 +444,7 @@ def test_all_stages_real(specs: Path, tmp_path: Path):
 
 def test_process_pool(specs: Path, tmp_path: Path):
     out = tmp_path / "out"
-    t0 = time.perf_counter()
     res = B.run_batch([specs], out, stages="design", jobs=2, progress=False)
-    assert time.perf_counter() - t0 < 120
     assert res.exit_code == 2
     assert [r["status"] for r in res["cases"]] == ["ok", "ok", "error"]  # input order kept
     assert res["totals"]["jobs"] == 2

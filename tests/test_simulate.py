@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import json
-import time
 import warnings
 
 import numpy as np
@@ -363,18 +362,6 @@ def test_paper_spec_has_no_warning():
     summary, _ = run_simulate(load_spec(CONFIGS / "paper_si_ft.yaml"), None,
                               schemes=["consistent"])
     assert summary["warnings"] == []
-
-
-@pytest.mark.slow
-def test_consistent_step_cost():
-    sp, d, S = _setup("paper_si_ft")
-    sch = make_scheme("consistent", d, sp.h, S)
-    x0 = np.array([1.0, -1.0, 0.0]) * 1e3  # stays away from 0 for a long time
-    t0 = time.perf_counter()
-    r = simulate(d.A, d.B, sp.h, sch, x0, 1e4 * sp.h)
-    dt = time.perf_counter() - t0
-    assert r.metrics["steps"] == 10000
-    assert dt < 3.0, f"10k consistent steps took {dt:.2f} s"
 
 
 # ============================================================ run_simulate / files

@@ -462,3 +462,57 @@ def test_quadrature_and_direct_forms_agree(name, monkeypatch):
     Tq = theta_norms(d, deltas, V, 6)
     tol = 1e-9 if d.n == 3 else 1e-6
     np.testing.assert_allclose(Tq, Td, atol=tol, rtol=0)
+
+
+def _norm_by_bisection(Gd, P, x) -> float:
+    """‖x‖_d from its definition (the r with ‖d(−ln r)x‖_P = 1), by bisection on s = ln r with
+    scipy's matrix exponential: no code of homdisc's dilation."""
+    from scipy.linalg import expm
+
+    def f(s):
+        y = expm(-s * Gd) @ x
+        return float(y @ P @ y) - 1.0
+
+    lo, hi = -50.0, 50.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if f(mid) > 0:  # ‖d(−s)x‖_P decreases in s
+            lo = mid
+        else:
+            hi = mid
+    return math.exp(0.5 * (lo + hi))
+
+
+@pytest.mark.parametrize("name", ["paper_si_ft", "paper_si_fxt"])
+def test_theta_against_a_high_precision_closed_loop(designs, name):
+    """‖Θ_k(δ, v)v‖_d of the certificate kernel against the closed loop built independently:
+    the zero-order hold from scipy's expm of the augmented matrix [[A, B], [0, 0]]h, the
+    consistent control from the Arb reference (tests/hp_reference.py) and the norm by
+    bisection on its definition."""
+    pytest.importorskip("flint")
+    from hp_reference import Reference
+    from scipy.linalg import expm
+
+    d = designs[name]
+    n = d.n
+    deltas = np.array([0.05, 0.5, 1.0])
+    V = sphere_samples(d.P, 3, seed=5)
+    K = 3
+    T = theta_norms(d, deltas, V, K)
+    for j, dl in enumerate(deltas):
+        h = dl * hhat_of(d)
+        aug = np.zeros((n + 1, n + 1))
+        aug[:n, :n], aug[:n, n:] = d.A * h, np.asarray(d.B).reshape(n, 1) * h
+        E = expm(aug)
+        Ah, Bh = E[:n, :n], E[:n, n]
+        ref = Reference(d, h)
+        for q, v in enumerate(V):
+            y = np.array(v, dtype=float)
+            for k in range(K):
+                y = Ah @ y + Bh * ref.u(y)
+                if not np.any(y):
+                    assert T[k, j, q] == 0.0
+                    continue
+                # the certificate's value is accurate to its conditioning (ĥ-steps of a
+                # well-conditioned n = 3 design: far below 1e-9)
+                assert T[k, j, q] == pytest.approx(_norm_by_bisection(d.Gd, d.P, y), rel=1e-9)

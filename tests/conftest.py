@@ -18,6 +18,13 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 
+#: the paper's printed solutions of the LMI (10) for its n = 3 examples (Section 5, μ = −0.25
+#: finite time and μ = 0.25 fixed time); the configs repeat them (tests/test_docs.py checks)
+X_FT = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]
+Y_FT = [[2.8828, -39.4523, -49.3488]]
+X_FXT = [[1.0, -0.5, -0.8854], [-0.5, 1.5104, -1.1328], [-0.8854, -1.1328, 8.5707]]
+Y_FXT = [[2.4609, -6.5883, -8.5707]]
+
 CHAIN3: dict[str, Any] = {
     "name": "chain3",
     "A": [[0, 1, 0], [0, 0, 1], [0, 0, 0]],

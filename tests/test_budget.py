@@ -8,6 +8,7 @@ import time
 import tracemalloc
 
 import pytest
+from conftest import X_FT, Y_FT
 
 from homdisc_cli.app.certify import compute_certify
 from homdisc_cli.app.design import design_gains
@@ -18,8 +19,8 @@ from homdisc_cli.spec.config import parse_spec
 CHAIN3 = {
     "A": [[0, 1, 0], [0, 0, 1], [0, 0, 0]], "B": [[0], [0], [1]], "mu": -0.25, "rho": 1.0,
     "h": 0.05,
-    "design": {"X": [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]],
-               "Y": [[2.8828, -39.4523, -49.3488]]},
+    "design": {"X": X_FT,
+               "Y": Y_FT},
     "simulation": {"x0": [1, -1, 0], "t_final": 1.0, "schemes": ["explicit", "consistent"]},
 }
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import X_FT, X_FXT, Y_FT, Y_FXT
 from scipy.integrate import solve_ivp
 
 from homdisc_cli.core.control import continuous_control, gain_matrix
@@ -9,10 +10,6 @@ from homdisc_cli.synthesis.design import design_controller
 
 A3 = np.diag([1.0, 1.0], 1)
 B3 = np.array([[0.0], [0.0], [1.0]])
-X_FT = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]
-Y_FT = [[2.8828, -39.4523, -49.3488]]
-X_FXT = [[1.0, -0.5, -0.8854], [-0.5, 1.5104, -1.1328], [-0.8854, -1.1328, 8.5707]]
-Y_FXT = [[2.4609, -6.5883, -8.5707]]
 
 
 def closed_loop(d):

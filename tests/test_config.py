@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import BAD_SPECS, CHAIN3, CONFIGS, chain3, multi
+from conftest import BAD_SPECS, CHAIN3, CONFIGS, X_FT, chain3, multi
 
 from homdisc_cli.errors import HomdiscError, SpecError
 from homdisc_cli.spec.config import (
@@ -62,7 +62,7 @@ def test_name_defaults_to_file_stem(write_spec):
 
 
 def test_flat_B_is_a_column_and_flat_Y_a_row(write_spec):
-    X = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]
+    X = X_FT
     Y = [2.8828, -39.4523, -49.3488]
     s = load_spec(write_spec(chain3(B=[0, 0, 1], design={"X": X, "Y": Y})))
     assert s.B_array().shape == (3, 1)

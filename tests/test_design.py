@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import X_FT, X_FXT, Y_FT, Y_FXT
 from scipy.linalg import expm
 
 from homdisc_cli.errors import DesignError
@@ -22,10 +23,6 @@ def chain(n):
     return A, B
 
 
-X_FT = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]
-Y_FT = [[2.8828, -39.4523, -49.3488]]
-X_FXT = [[1.0, -0.5, -0.8854], [-0.5, 1.5104, -1.1328], [-0.8854, -1.1328, 8.5707]]
-Y_FXT = [[2.4609, -6.5883, -8.5707]]
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 6])

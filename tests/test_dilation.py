@@ -4,6 +4,7 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import X_FT, X_FXT, Y_FT, Y_FXT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.linalg import expm
@@ -13,8 +14,6 @@ from homdisc_cli.synthesis.design import design_controller
 
 A3 = np.diag([1.0, 1.0], 1)
 B3 = np.array([[0.0], [0.0], [1.0]])
-X_FT = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]
-Y_FT = [[2.8828, -39.4523, -49.3488]]
 
 
 @pytest.fixture(scope="module")
@@ -82,8 +81,8 @@ def test_extremes_finite_accurate_no_warning(ft, rotated, scale):
 
 def test_fixed_time_generator_lognorm_beyond_float_range():
     """G_d eigenvalues < 1 (mu > 0): ‖x‖_d can exceed the float range; lognorm stays finite."""
-    X = [[1.0, -0.5, -0.8854], [-0.5, 1.5104, -1.1328], [-0.8854, -1.1328, 8.5707]]
-    Y = [[2.4609, -6.5883, -8.5707]]
+    X = X_FXT
+    Y = Y_FXT
     d = design_controller(A3, B3, 0.25, 1.0, X=X, Y=Y)
     x = np.array([1.0, -1.0, 0.5]) * 1e300
     with warnings.catch_warnings():

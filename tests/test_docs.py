@@ -150,3 +150,13 @@ def test_every_command_is_in_readme():
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     missing = [c for c in commands if f"homdisc {c}" not in readme]
     assert not missing, f"README.md does not show: {missing}"
+
+
+def test_the_paper_configs_carry_the_papers_printed_solutions():
+    """configs/paper_si_*.yaml give X, Y exactly as printed in the paper (conftest's copy)."""
+    import yaml
+    from conftest import CONFIGS, X_FT, X_FXT, Y_FT, Y_FXT
+
+    for name, (X, Y) in {"paper_si_ft": (X_FT, Y_FT), "paper_si_fxt": (X_FXT, Y_FXT)}.items():
+        data = yaml.safe_load((CONFIGS / f"{name}.yaml").read_text())
+        assert data["design"]["X"] == X and data["design"]["Y"] == Y, name

@@ -13,7 +13,7 @@ import json
 import numpy as np
 import pytest
 import yaml
-from conftest import CONFIGS
+from conftest import CONFIGS, X_FT, Y_FT
 from scipy.integrate import solve_ivp
 
 from homdisc_cli.certificate.multi import certify_blocks, mimo_certificate
@@ -35,8 +35,8 @@ from homdisc_cli.synthesis.multi import (
 )
 
 TOL = 1e-9
-X1 = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]
-Y1 = [[2.8828, -39.4523, -49.3488]]
+X1 = X_FT
+Y1 = Y_FT
 X2 = [[1.0, -4.0], [-4.0, 63.0]]
 Y2 = [[-39.0, -126.0]]
 

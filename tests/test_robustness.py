@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import X_FT, Y_FT
 from typer.testing import CliRunner
 
 from homdisc_cli import batch as B
@@ -25,8 +26,6 @@ from homdisc_cli.spec.config import parse_spec
 from homdisc_cli.synthesis.design import design_controller
 
 ROOT = Path(__file__).resolve().parents[1]
-X_FT = [[1.0, -1.5, 0.6063], [-1.5, 3.5187, -4.3984], [0.6063, -4.3984, 49.3488]]
-Y_FT = [[2.8828, -39.4523, -49.3488]]
 CHAIN = [[0, 1, 0], [0, 0, 1], [0, 0, 0]]
 
 

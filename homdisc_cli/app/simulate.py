@@ -231,7 +231,7 @@ def compute_simulate(
     T = float(sim.t_final if t_final is None else t_final)
     if not np.isfinite(T) or T <= 0:
         raise SpecError(f"t_final: must be a positive number (got {t_final})")
-    if T < h * (1 - 1e-9):
+    if T < h * (1 - _C.REL_SLACK):
         raise SpecError(f"t_final: must be at least one sampling period h = {h:g} (got {T:g})")
     J = int(sim.intersample if intersample is None else intersample)
     if J < 0:

@@ -52,6 +52,8 @@ _CHUNK_STATES = 1 << 15
 #: Nelder–Mead refinement: number of starts and evaluations per start
 REFINE_STARTS = 4
 REFINE_EVALS = 100
+#: Nelder–Mead's stopping tolerances of the refinement (in log ‖x‖_d and in the ratio)
+REFINE_XATOL, REFINE_FATOL = 1e-10, 1e-14
 
 
 def check_general(design) -> None:
@@ -302,7 +304,8 @@ def _refine(sampler: Sampler, k: int, starts: list[tuple[float, np.ndarray]],
     best, best_r, evals = -math.inf, None, 0
     for lnr, v in starts:
         res = minimize(neg, np.concatenate([[lnr], v]), method="Nelder-Mead",
-                       options={"maxfev": REFINE_EVALS, "xatol": 1e-10, "fatol": 1e-14})
+                       options={"maxfev": REFINE_EVALS, "xatol": REFINE_XATOL,
+                                "fatol": REFINE_FATOL})
         evals += int(res.nfev)
         val = -float(res.fun)
         if val > best:

@@ -27,6 +27,9 @@ __all__ = [
 #: states with max |coordinate| below e^{_LOG_ZERO} are treated as the origin, above
 #: e^{_LOG_HUGE} as diverged
 _LOG_ZERO, _LOG_HUGE = _C.LOG_ZERO, _C.LOG_HUGE
+#: the series of the kernel's matrices is truncated once a term's bound is below this times
+#: the smallest step (relative to the double precision of the sum: far below it)
+SERIES_TRUNC = 1e-18
 #: number of states (δ rows × samples) iterated together (keeps arrays cache-sized)
 CHUNK_STATES = 1 << 15
 
@@ -109,7 +112,8 @@ class _Kernel:
             hphi += coef[:, None, None] * Ak[None]
             Ak = Ak @ A
             coef = coef * steps / (k + 2)
-            if not Ak.any() or float(np.max(coef)) * nA ** (k + 1) <= 1e-18 * float(np.min(steps)):
+            tail = float(np.max(coef)) * nA ** (k + 1)
+            if not Ak.any() or tail <= SERIES_TRUNC * float(np.min(steps)):
                 break
         self.Eq = np.einsum("ij,jk,dkl,lm->dim", Vinv, A, hphi, V)
         self.bq = np.einsum("ij,djk,k->di", Vinv, hphi, b)
@@ -331,16 +335,16 @@ def _real_rotation(design):
     blocks = []
     i = 0
     while i < n:
-        if i + 1 < n and abs(T[i + 1, i]) > 1e-12 * scale:
+        if i + 1 < n and abs(T[i + 1, i]) > _C.ROUNDOFF_RTOL * scale:
             b = T[i, i + 1]
             diag = abs(T[i, i]) + abs(T[i + 1, i + 1])
-            if abs(T[i + 1, i] + b) > 1e-9 * scale or diag > 1e-9 * scale:
+            if abs(T[i + 1, i] + b) > _C.REL_SLACK * scale or diag > _C.REL_SLACK * scale:
                 return None
             # expm([[0, b], [−b, 0]]φ) = [[cos bφ, sin bφ], [−sin bφ, cos bφ]]
             blocks.append((i, i + 1, float(b)))
             i += 2
         else:
-            if abs(T[i, i]) > 1e-9 * scale:
+            if abs(T[i, i]) > _C.REL_SLACK * scale:
                 return None
             i += 1
     return Xh @ U, U.T @ Xmh, blocks

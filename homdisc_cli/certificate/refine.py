@@ -29,6 +29,8 @@ __all__ = [
 REFINE_STARTS = 3
 #: function evaluations per start (bounded cost: one kernel step per evaluation)
 REFINE_MAXFEV = 160
+#: Nelder–Mead's stopping tolerances (in the unconstrained coordinates and in ‖Θ_k v‖_d)
+REFINE_XATOL, REFINE_FATOL = 1e-6, 1e-9
 
 
 class Refiner:
@@ -122,8 +124,8 @@ class Refiner:
             for i in range(1, n1):
                 simplex[i + 1, i] += 0.1 * gn
             res = minimize(f, x0, method="Nelder-Mead",
-                           options=dict(maxfev=REFINE_MAXFEV, xatol=1e-6, fatol=1e-9,
-                                        initial_simplex=simplex))
+                           options=dict(maxfev=REFINE_MAXFEV, xatol=REFINE_XATOL,
+                                        fatol=REFINE_FATOL, initial_simplex=simplex))
             xb, fb = (res.x, float(res.fun)) if float(res.fun) <= f0 else (x0, f0)
             cand = {"k": int(k), "worst": -fb, "delta": self.delta_of(xb[0]),
                     "v": [float(c) for c in self.v_of(xb[1:])]}

@@ -44,6 +44,9 @@ __all__ = [
 
 #: entries of A, B below TOL·max(1, max|A|, max|B|) count as zero in the structure tests
 TOL = 1e-12
+#: the block-form detection needs A nilpotent to this relative tolerance (its chains are
+#: built from exact powers of A); also its rank tolerance
+NILPOTENT_RTOL = 1e-8
 
 
 def block_slices(blocks) -> list[slice]:
@@ -141,7 +144,7 @@ class BlockForm:
         """True when no transformation is needed (T = I, inputs in order)."""
         n = self.T.shape[0]
         return self.order == list(range(len(self.order))) and bool(
-            np.allclose(self.T, np.eye(n), atol=1e-12)
+            np.allclose(self.T, np.eye(n), atol=_C.ROUNDOFF_RTOL)
         )
 
     def to_z(self, x):
@@ -238,7 +241,8 @@ def _block_form_for_order(A, B, order, rtol):
     return T, sizes
 
 
-def find_block_form(A, B, blocks=None, rtol: float = 1e-8, max_inputs: int = 7) -> BlockForm:
+def find_block_form(A, B, blocks=None, rtol: float = NILPOTENT_RTOL,
+                    max_inputs: int = 7) -> BlockForm:
     """Detect x = T z and an input order that put (A, B) into the block form of Assumption 2.
 
     The user's input order is kept when it admits a block form; otherwise the order with
@@ -271,7 +275,7 @@ def find_block_form(A, B, blocks=None, rtol: float = 1e-8, max_inputs: int = 7) 
     rank_b = numerical_rank(B)
     if rank_b < m:
         raise SpecError(f"B: rank(B) = {rank_b} < m = {m}; Assumption 2 needs independent inputs")
-    if not is_nilpotent(A, 1e-8):
+    if not is_nilpotent(A, NILPOTENT_RTOL):
         raise SpecError(
             f"A: not nilpotent (residual {nilpotency_residual(A):.3g}), so no block form of "
             "Assumption 2 exists (its diagonal blocks are nilpotent)"
@@ -284,7 +288,7 @@ def find_block_form(A, B, blocks=None, rtol: float = 1e-8, max_inputs: int = 7) 
             continue
         T, sizes = res
         c = float(np.linalg.cond(T))
-        if best is None or c < best[0] * (1 - 1e-9):
+        if best is None or c < best[0] * (1 - _C.REL_SLACK):
             best = (c, T, list(order), sizes)
         if list(order) == list(range(m)):
             break  # the user's own input order works: keep it
@@ -301,9 +305,9 @@ def find_block_form(A, B, blocks=None, rtol: float = 1e-8, max_inputs: int = 7) 
     Az = Tinv @ A @ T
     Bz = Tinv @ B[:, order]
     # clean rounding noise in the structurally zero entries
-    tiny = 1e-12 * max(1.0, float(np.abs(Az).max()))
+    tiny = _C.ROUNDOFF_RTOL * max(1.0, float(np.abs(Az).max()))
     Az[np.abs(Az) < tiny] = 0.0
-    Bz[np.abs(Bz) < 1e-12] = 0.0
+    Bz[np.abs(Bz) < _C.ROUNDOFF_RTOL] = 0.0
     return BlockForm(T=T, Tinv=Tinv, order=order, blocks=sizes, Az=Az, Bz=Bz, cond=c)
 
 

@@ -32,6 +32,10 @@ __all__ = [
     "PLOT_MAX",
     "SETTLE_TOL",
     "NILPOTENT_TOL",
+    "ROUNDOFF_RTOL",
+    "REL_SLACK",
+    "SYM_RTOL",
+    "EIGEN_COND_MAX",
 ]
 
 #: exp(x) is evaluated only below this (above: +inf, by definition, without a warning)
@@ -96,3 +100,14 @@ SETTLE_TOL = 1e-9
 #: default relative tolerance of the nilpotency test of A (‖Aⁿ‖ relative to ‖A‖ⁿ): below it
 #: A counts as nilpotent (Assumption 1 reported, the paper's schemes apply as stated)
 NILPOTENT_TOL = 1e-6
+#: a computed entry below this, relative to the largest one of its kind, is round-off: it
+#: is chopped to 0, or (an imaginary part, a coupling) treated as absent
+ROUNDOFF_RTOL = 1e-12
+#: relative slack of comparisons between computed floats that are equal in exact arithmetic
+#: (a horizon that is a multiple of h, a best-so-far test, a structure in a Schur form)
+REL_SLACK = 1e-9
+#: relative tolerance of the symmetry test of a user-given X (the spec and design_controller)
+SYM_RTOL = 1e-8
+#: G_d's eigendecomposition d(s) = V e^{Λs} V⁻¹ is used (the fast paths) only when cond(V)
+#: is below this; otherwise the scaled matrix-exponential paths
+EIGEN_COND_MAX = 1e8

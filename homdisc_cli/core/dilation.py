@@ -22,6 +22,7 @@ import numpy.typing as npt
 from scipy.linalg import expm
 
 from ..errors import DesignError
+from . import constants as _C
 
 # re-exported names: tests and older callers read them from here
 from .constants import (  # noqa: F401
@@ -151,8 +152,8 @@ class Dilation:
         if self.diagonal:
             lam, V = np.diag(Gd).astype(complex), np.eye(n, dtype=complex)
             cond = 1.0
-        self.eigen_ok = bool(np.isfinite(cond) and cond < 1e8)
-        self.real = bool(np.all(np.abs(lam.imag) <= 1e-12 * max(1.0, np.abs(lam).max())))
+        self.eigen_ok = bool(np.isfinite(cond) and cond < _C.EIGEN_COND_MAX)
+        self.real = bool(np.all(np.abs(lam.imag) <= _C.ROUNDOFF_RTOL * max(1.0, np.abs(lam).max())))
         if self.real:
             lam, V = lam.real.copy(), V.real.copy()
         self.lam, self.V = lam, V

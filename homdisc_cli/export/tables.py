@@ -21,12 +21,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core import constants
+from ..core import constants as _C
 from ..core.flow import QUAD_DELTA_SINGLE
 from ..errors import DesignError
 
 __all__ = ["BlockTables", "block_tables", "plant_tables", "PlantTables", "SINGLE_QUAD_DELTA",
            "newton_constants"]
 
+#: |Im k|·τ below this: a real mode (its cos and sin are 1 and the angle to rounding)
+REAL_MODE_TOL = 1e-17
 #: single precision: the quadrature form is used up to δ_eff = SINGLE_QUAD_DELTA (instead of
 #: the Sampler's double-precision switch), because the direct formula loses κ·eps_float with
 #: κ ~ δ_eff^-(n-1); the nodes are chosen for a truncation error ≤ 1e-8 there
@@ -151,7 +154,7 @@ def _real_modes(k, crow, tau: float) -> list:
             continue
         used[j] = True
         kj, cj = complex(k[j]), crow[j]
-        if abs(kj.imag) * tau < 1e-17:
+        if abs(kj.imag) * tau < REAL_MODE_TOL:
             modes.append((kj.real, 0.0, cj.real.tolist(), cj.imag.tolist()))
             continue
         best, err = None, math.inf
@@ -161,8 +164,8 @@ def _real_modes(k, crow, tau: float) -> list:
             e = abs(complex(k[i]) - kj.conjugate())
             if e < err:
                 best, err = i, e
-        ok = (best is not None and err <= 1e-9 * max(1.0, abs(kj))
-              and float(np.max(np.abs(crow[best] - cj.conj()))) <= 1e-9 * scale)
+        ok = (best is not None and err <= _C.REL_SLACK * max(1.0, abs(kj))
+              and float(np.max(np.abs(crow[best] - cj.conj()))) <= _C.REL_SLACK * scale)
         if ok:
             used[best] = True
             modes.append((kj.real, kj.imag, (2 * cj.real).tolist(), (2 * cj.imag).tolist()))

@@ -35,6 +35,9 @@ from ..errors import DesignError
 from ..registry import SAMPLER_SCHEMES, SCHEMES, check_name
 from .protocol import Scheme as SchemeProtocol
 
+#: the quadrature's weights must sum to 1 to this (a check of the tables, not a tolerance of u)
+QUAD_WEIGHT_TOL = 1e-8
+
 __all__ = [
     "ClosedLoopMatrices",
     "closed_loop_matrices",
@@ -123,7 +126,7 @@ class Sampler:
         self.quad_delta = 0.0 if q is None else q.delta_switch  # the switching δ_eff
         if q is not None:
             self.quad_G = self._quad_weights(q)  # (q, n); every column sums to 1
-            if not np.allclose(self.quad_G.sum(axis=0), 1.0, rtol=0, atol=1e-8):
+            if not np.allclose(self.quad_G.sum(axis=0), 1.0, rtol=0, atol=QUAD_WEIGHT_TOL):
                 raise DesignError("internal: the quadrature weights of W_h⁻¹(Q − A_hⁿ)x do "
                                   "not integrate 1 (too few nodes for n)")
             self._quad_g1 = self.quad_G[:, -1].tolist()

@@ -121,7 +121,7 @@ def n_samples(t_final: float, h: float) -> int:
     >>> n_samples(8.0, 0.05)
     160
     """
-    return max(1, int(math.floor(t_final / h * (1.0 + 1e-9) + 1e-9)))
+    return max(1, int(math.floor(t_final / h * (1.0 + _C.REL_SLACK) + _C.REL_SLACK)))
 
 
 def sample_times(K: int, h: float) -> np.ndarray:
@@ -185,7 +185,7 @@ def norm_metrics(t: np.ndarray, nr: np.ndarray, t_final: float, settle_tol: floa
     with np.errstate(invalid="ignore"):
         mx = np.where(finite, nr, -np.inf).max(axis=0)
     max_norm = np.where(finite.any(axis=0), mx, np.nan)
-    tail = t >= (1.0 - RESIDUAL_FRACTION) * t_final - 1e-12 * max(1.0, abs(t_final))
+    tail = t >= (1.0 - RESIDUAL_FRACTION) * t_final - _C.ROUNDOFF_RTOL * max(1.0, abs(t_final))
     res_rows = np.where(tail[:, None] & recorded, nr, -np.inf)
     residual = res_rows.max(axis=0) if np.any(tail) else np.full(N, -np.inf)
     final = nr[last, cols]

@@ -62,7 +62,7 @@ __all__ = [
 
 
 #: relative tolerance of the symmetry test of a user-given X
-SYM_RTOL = 1e-8
+SYM_RTOL = _C.SYM_RTOL
 
 Matrix = list[list[float]]
 

@@ -66,6 +66,8 @@ EQUATION_RTOL = 1e-8
 CHOP_RTOL = 1e-12
 #: the relative residual of (10) above which the final X, Y are refused
 RESIDUAL_MAX = 1e-3
+#: K0 below this relative to K is zero (the plant is nilpotent: no pre-feedback)
+K0_ZERO_RTOL = 1e-13
 
 
 @dataclass
@@ -117,7 +119,7 @@ class Design:
     def K0_zero(self) -> bool:
         """K0 = 0 up to rounding (max|K0| ≤ 1e-13·(1 + max|K|)), as under Assumption 1: the
         one test used wherever the closed loop is written without the linear part."""
-        return float(np.abs(self.K0).max()) <= 1e-13 * (1.0 + float(np.abs(self.K).max()))
+        return float(np.abs(self.K0).max()) <= K0_ZERO_RTOL * (1.0 + float(np.abs(self.K).max()))
 
     @property
     def coordinates_condition(self) -> float | None:
@@ -239,7 +241,7 @@ def _snap_integer_G0(A, B, G0, Y0):
     if np.any(Y0):
         return G0
     R = np.round(G0)
-    if float(np.max(np.abs(G0 - R))) > 1e-9 * max(1.0, float(np.max(np.abs(G0)))):
+    if float(np.max(np.abs(G0 - R))) > _C.REL_SLACK * max(1.0, float(np.max(np.abs(G0)))):
         return G0
     if np.any(A @ R - R @ A - A) or np.any(R @ B):
         return G0
@@ -520,7 +522,7 @@ def _xy_step(A0, B, Gd, mu, rho, n, m, X, Y, polish, method, gamma, objective):
         Y = np.asarray(Y, dtype=float).reshape(m, n)
         if X.shape != (n, n):
             raise DesignError(f"design.X: expected shape ({n}, {n}), got {X.shape}")
-        if not np.allclose(X, X.T, rtol=1e-9, atol=1e-12 * np.abs(X).max()):
+        if not np.allclose(X, X.T, rtol=_C.SYM_RTOL, atol=_C.ROUNDOFF_RTOL * np.abs(X).max()):
             raise DesignError("design.X: must be symmetric")
         X = sym(X)
         res_given = lmi_residual(A0, B, Gd, rho, X, Y)

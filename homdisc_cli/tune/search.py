@@ -527,7 +527,7 @@ def tune_design(
                 # the end of the range farthest from the spec's μ first (certification is
                 # easier nearer 0), then bisection toward the spec's μ: the nearest μ
                 # that certifies (to the resolution the budget allows)
-                ends = [v for v in (mu_range[0], mu_range[1]) if abs(v - mu) > 1e-12]
+                ends = [v for v in (mu_range[0], mu_range[1]) if abs(v - mu) > _C.ROUNDOFF_RTOL]
                 far = max(ends, key=lambda v: abs(v - mu)) if ends else None
                 if far is not None and far != 0.0 and _mu_allowed(A, B, far):
                     ok = S.at_mu(far, rho, max(opts.maxfev // 2, 10), 0.5)

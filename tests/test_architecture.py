@@ -105,3 +105,31 @@ def test_no_overflow_guard_literal_outside_the_constants_module(layer):
     if layer == "verified":  # ball-arithmetic stand-ins for ±inf; see the module docstrings
         pytest.xfail("verified/ still spells its ±1e300 stand-ins and 1e-300 floors as literals")
     assert not bad, "\n".join(bad)
+
+
+def _is_tolerance(v) -> bool:
+    return isinstance(v, float) and 0.0 < abs(v) <= 1e-5
+
+
+#: modules whose inline tolerances are not named yet
+TOLERANCES_PENDING = {"homdisc_cli.core.flow"}
+
+
+@pytest.mark.parametrize("layer", sorted(k for k in RANK if k not in ("errors", "registry", "cli")))
+def test_every_tolerance_is_a_named_constant(layer):
+    """A small float (a tolerance, a slack, a floor) appears only as a module-level named
+    constant (in core/constants.py or beside the one code that uses it), never inline in an
+    expression or as a bare default value."""
+    bad = []
+    for path, mod, _ in _modules():
+        if mod.split(".")[1:2] != [layer] or path.name == "constants.py":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        named = {id(sub) for node in tree.body if isinstance(node, (ast.Assign, ast.AnnAssign))
+                 for sub in ast.walk(node)}
+        bad += [f"{mod}:{node.lineno}: {node.value!r}" for node in ast.walk(tree)
+                if isinstance(node, ast.Constant) and _is_tolerance(node.value)
+                and id(node) not in named and mod not in TOLERANCES_PENDING]
+    if layer == "verified":
+        pytest.xfail("verified/ still spells some tolerances inline")
+    assert not bad, "\n".join(bad)

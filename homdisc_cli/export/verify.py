@@ -50,6 +50,8 @@ __all__ = [
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2")
 #: required element-wise relative agreement with the Python reference
 TOL_DOUBLE = 1e-12
+#: one nanosecond in seconds
+NS = 1e-9
 TOL_SINGLE = 1e-3
 #: the smallest positive normal double (the C flushes |u_i| below it to 0)
 DBL_MIN = constants.TINY
@@ -417,7 +419,7 @@ def bench_harness(exe: Path, X: np.ndarray, seconds: float = 0.3, repeats: int =
             return float(r.stdout.split()[0])
 
         ns = run(max(1, int(2e4 / len(X))))  # calibrate
-        reps = max(1, int(seconds / (ns * 1e-9 * len(X))))
+        reps = max(1, int(seconds / (ns * NS * len(X))))
         vals = sorted(run(reps) for _ in range(repeats))
     finally:
         os.unlink(name)

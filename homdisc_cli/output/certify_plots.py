@@ -59,12 +59,16 @@ def _hnorm_axis(ax, cert, h: float | None, x0_delta: float | None) -> None:
         )
 
 
+#: the symlog λ_min axis is linear down to this fraction of the largest |λ_min| (at least)
+SYMLOG_MIN = 1e-12
+
+
 def _symlog_threshold(lam: np.ndarray) -> float:
     """Linear range of the symlog λ_min axis: down to the smallest |λ_min| worth seeing."""
     a = np.abs(lam[np.isfinite(lam) & (lam != 0)])
     if a.size == 0:
-        return 1e-12
-    return float(max(np.min(a), 1e-12 * np.max(a), _C.SCALE_FLOOR))
+        return SYMLOG_MIN
+    return float(max(np.min(a), SYMLOG_MIN * np.max(a), _C.SCALE_FLOOR))
 
 
 def lambda_min_figure(cert, title: str | None = None, h: float | None = None,

@@ -77,6 +77,8 @@ def comparison_figure(
 #: |values| above this are not drawn on the linear state / control axes (matplotlib's axis
 #: limits, margins and transforms overflow near the float maximum)
 PLOT_MAX = _C.PLOT_MAX
+#: the norm axis reaches down at most to this fraction of the settling tolerance
+NORM_AXIS_DECADES = 1e-6
 
 
 def _drawable(v):
@@ -158,7 +160,7 @@ def overlay_figure(
             v = v[np.isfinite(v)]
             if v.size:
                 lo, hi = float(v.min()), float(v.max())
-                pad = 0.15 * max(hi - lo, 1e-12)
+                pad = 0.15 * max(hi - lo, _C.ROUNDOFF_RTOL)
                 a.set_ylim(lo - pad, hi + pad)
         ax[0].text(0.01, 0.02, "diverged schemes leave the axes (red line: where they "
                    "stopped)", transform=ax[0].transAxes, fontsize=7, color=_DIVERGED)
@@ -187,7 +189,7 @@ def _norm_limits(a, values, tol: float, settled: bool) -> bool:
         fmin = float(finite.min())
         show_tol = show_tol or fmin < 100.0 * tol
         lo = min(fmin, tol) / 10.0 if show_tol else fmin / 10.0
-        lo = max(lo, tol * 1e-6, _C.SCALE_FLOOR)
+        lo = max(lo, tol * NORM_AXIS_DECADES, _C.SCALE_FLOOR)
         big = PLOT_MAX  # matplotlib's log-axis margins overflow near the float maximum
         hi = min(float(finite.max()), big / 10.0) * 10.0
         with np.errstate(over="ignore"):

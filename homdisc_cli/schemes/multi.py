@@ -19,6 +19,9 @@ from .protocol import ExactFlowScheme, Scheme
 
 __all__ = ["MultiScheme", "MultiContinuous", "make_multi_scheme"]
 
+#: tolerances of the ODE integration of the coupled continuous loop (blocks driven by others)
+ODE_RTOL, ODE_ATOL = 1e-10, 1e-14
+
 
 class MultiScheme(Scheme):
     """u = (u_1(x_1), …, u_m(x_m)) with one single-input scheme per block (docs/theory.md,
@@ -146,8 +149,8 @@ class MultiContinuous(ExactFlowScheme):
     stateful = False
     vector_advance = False
 
-    def __init__(self, md: MultiDesign, h: float | None = None, rtol: float = 1e-10,
-                 atol: float = 1e-14):
+    def __init__(self, md: MultiDesign, h: float | None = None, rtol: float = ODE_RTOL,
+                 atol: float = ODE_ATOL):
         from ..core.flow import Flow
 
         if any(d.mu == 0 for d in md.designs):

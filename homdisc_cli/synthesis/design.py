@@ -68,6 +68,8 @@ CHOP_RTOL = 1e-12
 RESIDUAL_MAX = 1e-3
 #: K0 below this relative to K is zero (the plant is nilpotent: no pre-feedback)
 K0_ZERO_RTOL = 1e-13
+#: margin of the SDP's strict inequality G_dX + XG_dᵀ ⪰ eps·I (X₁₁-normalized scale)
+LMI_EPS = 1e-6
 
 
 @dataclass
@@ -348,7 +350,7 @@ def balancing(A0, B, Gd, mu: float, rho: float, gamma: float = 1.0) -> np.ndarra
     return t
 
 
-def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = 1e-6,
+def solve_lmi(A0, B, Gd, rho, objective: str = DEFAULT_OBJECTIVE, eps: float = LMI_EPS,
               scale=None):
     """Solve equation (10) as an SDP with cvxpy/Clarabel. Returns (X, Y) before normalization.
 

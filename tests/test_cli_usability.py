@@ -203,3 +203,10 @@ def test_tables_follow_the_terminal_width(tmp_path):
     k_rows = [ln for ln in wide if ln.startswith("│ K ")]
     assert k_rows and k_rows[0].count(",") == 3  # the 4 gains on one line when it is wide
     assert len(narrow) > len(wide)  # ... and wrapped when it is narrow
+
+
+def test_certify_names_the_proofs_precision_bits(cli):
+    """certify's working precision is --bits (export's --precision is double|single); the
+    0.2 spelling --precision is still accepted but not shown."""
+    r = cli("certify", "--help")
+    assert "--bits" in r.output and "--precision" not in r.output

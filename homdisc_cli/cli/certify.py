@@ -46,8 +46,13 @@ def certify(
         "(needs the extra: pip install 'homdisc[verified]'); exit 0 only if proven.",
     ),
     precision: int | None = typer.Option(
-        None, "--precision", min=53, metavar="BITS", show_default=False,
-        help=f"--verified: working precision in bits (default {VDEFAULTS['precision']}).",
+        None, "--bits", min=53, metavar="BITS", show_default=False,
+        help=f"--verified: working precision of the ball arithmetic in bits (default "
+        f"{VDEFAULTS['precision']}).",
+    ),
+    precision_old: int | None = typer.Option(
+        None, "--precision", min=53, hidden=True,  # the 0.2 name (export's --precision is
+        # double|single): still accepted
     ),
     time_budget: float | None = typer.Option(
         None, "--time-budget", min=0.001, metavar="S", show_default=False,
@@ -94,7 +99,8 @@ def certify(
     if verified:
         from ..verified.app import verified_options
 
-        vopts = verified_options(precision, time_budget, max_boxes, refine_margin or None)
+        bits = precision if precision is not None else precision_old
+        vopts = verified_options(bits, time_budget, max_boxes, refine_margin or None)
     rep = Report(quiet, as_json, no_progress)
     s = load(spec, sets, gains, allow_large=allow_large)
     run = run_certify(

@@ -68,9 +68,16 @@ class Frame:
         self.Sg = ab.sym(self.T.transpose() * Sg * self.T)  # Tᵀ(PG_d + G_dᵀP)T
         self.I = model.I
 
+        self.Ghat = self.Tinv * model.Gd * self.T  # T⁻¹G_dT
+
     def dil(self, s: arb) -> arb_mat:
-        """T⁻¹ d(s) T."""
-        return self.Tinv * self.model.dil(s) * self.T
+        """T⁻¹ d(s) T for every s of the ball ``s``: T⁻¹d(s_m)T · e^{(s − s_m)T⁻¹G_dT}
+        (s_m the midpoint; the wide part is not multiplied by |T⁻¹|, |T|)."""
+        sm = arb(s.mid())
+        out = self.Tinv * self.model.dil(sm) * self.T
+        if s.rad() > 0:
+            out = out * (self.Ghat * (s - sm)).exp()
+        return out
 
     def E(self, dlo: float, dhi: float) -> arb_mat | None:
         E = E_enclosure(self.model, dlo, dhi)
@@ -83,11 +90,12 @@ def _mid_vec(y: arb_mat) -> arb_mat:
     return arb_mat([[arb(y[i, 0].mid())] for i in range(y.nrows())])
 
 
-def log_dnorm(frame: Frame, y: arb_mat) -> arb | None:
+def log_dnorm(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
     """A ball containing ln‖y‖_d for every vector y in the ball vector ``y`` (n × 1,
-    original coordinates), or None (the ball contains 0, or β, β̄ are not proven).
-    The dilation is applied in the original coordinates (diagonal: no wrapping), the
-    P-norm in the frame coordinates (P̂ ≈ I)."""
+    original coordinates; with ``hat`` the frame coordinates ŷ = T⁻¹y), or None (the ball
+    contains 0, or β, β̄ are not proven). The dilation is applied in the original
+    coordinates (diagonal: no wrapping; with ``hat`` the thin T⁻¹d(−s)T), the P-norm in
+    the frame coordinates (P̂ ≈ I)."""
     model = frame.model
     beta, beta_up = model.beta, getattr(model, "beta_up", None)
     if beta is None or beta_up is None or not beta > 0:
@@ -96,7 +104,7 @@ def log_dnorm(frame: Frame, y: arb_mat) -> arb | None:
     # estimate s_m of ln‖mid y‖_d: Newton on φ(s) = ½ ln(zᵀPz), z = d(−s)·y,
     # φ'(s) = −zᵀS_gz/(2zᵀPz), on midpoints in Arb (deterministic, full precision);
     # then the rigorous enclosure around it
-    ym = _mid_vec(y)
+    ym = _mid_vec(frame.T * _mid_vec(y)) if hat else _mid_vec(y)
     q0 = (ym.transpose() * P * ym)[0, 0]
     if not q0 > 0:
         return None
@@ -116,7 +124,7 @@ def log_dnorm(frame: Frame, y: arb_mat) -> arb | None:
             break
     if not s.is_finite():
         return None
-    zh = frame.Tinv * (model.dil(-s) * y)
+    zh = frame.dil(-s) * y if hat else frame.Tinv * (model.dil(-s) * y)
     q = (zh.transpose() * frame.P * zh)[0, 0]
     if not q > 0:
         return None
@@ -125,13 +133,13 @@ def log_dnorm(frame: Frame, y: arb_mat) -> arb | None:
     return s + lnp * inv
 
 
-def log_dnorm_upper(frame: Frame, y: arb_mat) -> arb | None:
+def log_dnorm_upper(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
     """Where the ball ``y`` may contain 0 (the state may reach the origin, e.g. μ < 0
     with δ' ≥ 1): the ball [−1e300, U] with U ≥ ln‖y‖_d for every y in it, from
     ‖y‖_P² ≤ q < 1 and ln‖y‖_d ≤ ln‖y‖_P / β̄ (module docstring); −1e300 stands for −∞
     (‖y‖_d may be 0), so only the upper end may be used (a proof of < 1, never ≥ 1).
-    None if q ≥ 1."""
-    yh = frame.Tinv * y
+    None if q ≥ 1. ``hat``: ``y`` in the frame coordinates."""
+    yh = y if hat else frame.Tinv * y
     q = (yh.transpose() * frame.P * yh)[0, 0]
     qu = ab.upper(q)
     if not (0 < qu < 1):
@@ -176,11 +184,8 @@ def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[
     out = []
     for i in range(k):
         dl = delta * (model.mu * logr).exp()  # δ_i = δ r_i^μ
-        lo, hi = ab.lower(dl), ab.upper(dl)
-        if not lo > 0:
-            return None
-        E = E_enclosure(model, lo, hi)
-        if E is None or not ab.finite(E):
+        E = _E_ball(model, dl)  # the Taylor model, else the series / direct form
+        if E is None:
             return None
         w = u + E * u
         ls = log_dnorm(frame, w)
@@ -379,19 +384,28 @@ def taylor_E(model, base: arb, N: int) -> list | None:
     return E
 
 
-def E_dE_taylor(model, dl: arb, N: int = 4):
+def E_dE_taylor(model, dl: arb, N: int = 4, center: arb | None = None, frame=None):
     """Enclosures of E(δ) and E'(δ) for every δ in the ball ``dl`` from Taylor's theorem
     with the Lagrange remainder: E(c + t) = Σ_{j<N} C_j(c)t^j + C_N(ξ)t^N,
-    E'(c + t) = Σ_{1≤j<N} jC_j(c)t^{j−1} + NC_N(ξ)t^{N−1} (c the midpoint, C_N(ξ)
-    enclosed by the coefficients over the whole ball). None if an enclosure fails."""
-    c = arb(dl.mid())
+    E'(c + t) = Σ_{1≤j<N} jC_j(c)t^{j−1} + NC_N(ξ)t^{N−1} (c the midpoint of ``dl`` or
+    every point of the ball ``center`` ⊂ ``dl``, C_N(ξ) enclosed by the coefficients over
+    the whole ball). With ``center`` the pair (E, E') over ``center`` (from the same
+    coefficients) is returned as well: ((E, E') over dl, (E, E') over center). With
+    ``frame`` everything is of Ê = T⁻¹ET (the coefficients are transformed before the
+    polynomial is evaluated, so the wide parts are not multiplied by |T⁻¹|, |T|). None if
+    an enclosure fails."""
+    c = arb(dl.mid()) if center is None else center
     Cc = taylor_E(model, c, N)
     if Cc is None:
         return None
+    if frame is not None:
+        Cc = [frame.Tinv * C * frame.T for C in Cc]
     if dl.rad() > 0:
         Ci = taylor_E(model, dl, N)
         if Ci is None:
             return None
+        if frame is not None:
+            Ci = [frame.Tinv * C * frame.T for C in Ci]
         t = dl - c
     else:
         Ci, t = Cc, arb(0)
@@ -401,98 +415,215 @@ def E_dE_taylor(model, dl: arb, N: int = 4):
     dE = Ci[N] * N
     for j in range(N - 1, 0, -1):
         dE = dE * t + Cc[j] * j
+    if center is not None:
+        return (E, dE), (Cc[0], Cc[1])
     return E, dE
 
 
-def _isect(a: arb_mat, b: arb_mat) -> arb_mat:
-    out = arb_mat(a.nrows(), a.ncols())
-    for i in range(a.nrows()):
-        for j in range(a.ncols()):
-            out[i, j] = a[i, j].intersection(b[i, j])
-    return out
+def _E_ball(model, dl: arb) -> arb_mat | None:
+    """E(δ) for every δ of the ball ``dl``: the Taylor model where it applies, else the
+    scaled series / direct form (:func:`E_enclosure`)."""
+    lo, hi = ab.lower(dl), ab.upper(dl)
+    if not lo > 0:
+        return None
+    ed = E_dE_taylor(model, dl)
+    E = ed[0] if ed is not None else E_enclosure(model, lo, hi)
+    if E is None or not ab.finite(E):
+        return None
+    return E
 
 
-def _trajectory(frame: Frame, delta: arb, x: arb_mat, Dx: arb_mat | None, k: int,
-                center=None, spread: arb_mat | None = None):
-    """The k-step recursion in frame coordinates from û = x/‖x‖_P̂ and δ, with forward
-    derivatives with respect to the p box parameters when ``Dx`` (n × p, dx/dparam; δ is
-    parameter 0) is given. With ``center`` (the thin trajectory at the box centre, a list
-    of (δ_i, û_i, ln r_i) from a call without derivatives) and ``spread`` (p × 1, the
-    balls [−r_j, r_j] of the box half-widths), every value is intersected with its
-    mean-value form value(centre) + D·spread (both enclose the same exact value).
-    Returns the list of (δ_i, û_i, ln r_{i+1}) per step, or None."""
+def _E_dE_pair(frame: Frame, rng: arb, cen: arb):
+    """((Ê, Ê') over the ball ``rng``, (Ê, Ê') over the ball ``cen`` ⊂ ``rng``), Ê = T⁻¹ET
+    (frame coordinates): the Taylor model around ``cen``, else the direct form of
+    :func:`E_dE_direct` (twice)."""
     model = frame.model
-    q = (x.transpose() * frame.P * x)[0, 0]
+    if not ab.lower(rng) > 0:
+        return None
+    pr = E_dE_taylor(model, rng, center=cen, frame=frame)
+    if pr is not None:
+        return pr
+    out = []
+    for b in (rng, cen):
+        ed = E_dE_direct(model, ab.lower(b), ab.upper(b))
+        if ed is None:
+            return None
+        out.append(tuple(frame.Tinv * M * frame.T for M in ed))
+    return tuple(out)
+
+
+# ------------------------------------------------------------------ affine forms
+@dataclass
+class Aff:
+    """A first-order (affine) enclosure over a box: the quantity (m × 1) at the point
+    p = p_c + t of the box lies in c + L·t + R for its own t ∈ 𝐓 (the ball vector of the
+    offsets from the box centre, shared by every quantity of one box): c encloses the
+    value at the centre, L (m × p) the derivative at the centre, R ∋ 0 the second-order
+    remainder. (Each of c, L, R is a ball: "lies in" means for some members.)"""
+
+    c: arb_mat
+    L: arb_mat
+    R: arb_mat
+
+    def dev(self, T: arb_mat) -> arb_mat:
+        """The ball vector L·𝐓 + R ∋ value − centre value."""
+        return self.L * T + self.R
+
+    def range(self, T: arb_mat) -> arb_mat:
+        return self.c + self.dev(T)
+
+    def rows(self, i0: int, i1: int) -> Aff:
+        return Aff(*(_rows(M, i0, i1) for M in (self.c, self.L, self.R)))
+
+    def __add__(self, o: Aff) -> Aff:
+        return Aff(self.c + o.c, self.L + o.L, self.R + o.R)
+
+
+def _rows(M: arb_mat, i0: int, i1: int) -> arb_mat:
+    return arb_mat([[M[i, j] for j in range(M.ncols())] for i in range(i0, i1)])
+
+
+def _stack(*forms: Aff) -> Aff:
+    def cat(ms):
+        return arb_mat([[M[i, j] for j in range(M.ncols())] for M in ms
+                        for i in range(M.nrows())])
+    return Aff(cat([f.c for f in forms]), cat([f.L for f in forms]), cat([f.R for f in forms]))
+
+
+def _aff_apply(a: Aff, T: arb_mat, val_c: arb_mat, Dc: arb_mat, Dr: arb_mat) -> Aff:
+    """φ(a) as an affine form from φ over the centre ball (``val_c``), Dφ over the centre
+    ball (``Dc``) and Dφ over the range of ``a`` (``Dr``; φ C¹ there). With a = c' + δa,
+    c' ∈ c, δa ∈ L·t + R (mean-value theorem on the segment, inside the convex range):
+    φ(a) = φ(c') + Dφ(c')(L't + r') + (Dφ(ξ) − Dφ(c'))δa, so
+    φ(a) ∈ φ(c) + (Dφ(c)L)·t + [Dφ(c)R + (Dφ(range) − Dφ(c))·(L𝐓 + R)]."""
+    R = Dc * a.R + (Dr - Dc) * a.dev(T)
+    return Aff(val_c, Dc * a.L, ab.ball_hull_zero(R))
+
+
+def _sphere_jet(frame: Frame, x: arb_mat):
+    """x ↦ v̂ = x/‖x‖_P̂ (frame coordinates of v = Tx/‖Tx‖_P) and its derivative
+    (I − x xᵀP̂/q)/√q, q = xᵀP̂x, for every x of the ball vector ``x`` (None if q may
+    be 0)."""
+    xtP = x.transpose() * frame.P
+    q = (xtP * x)[0, 0]
     if not q > 0:
         return None
     rq = arb(1) / q.sqrt()
-    u = frame.T * (x * rq)  # original coordinates from here on (d(s) diagonal)
-    jets = Dx is not None
-    if jets:
-        p = Dx.ncols()
-        Dq = (x.transpose() * frame.P * Dx) * arb(2)  # 1 × p
-        Du = frame.T * (Dx * rq - x * (Dq * (rq * rq * rq * arb(0.5))))
-        Dd = arb_mat(1, p)
-        Dd[0, 0] = arb(1)
-        Dl = arb_mat(1, p)
-    logr = arb(0)
-    out = []
-    if center is not None and (len(center) < k or any(c[1] is None for c in center[:k - 1])):
+    return x * rq, frame.I * rq - x * xtP * (rq * rq * rq)
+
+
+def _norm_jet(frame: Frame, w: arb_mat):
+    """ŵ ↦ (s, û) = (ln‖w‖_d, T⁻¹d(−s)w) (frame coordinates, w = Tŵ) and its derivative
+    ((n + 1) × n) for every ŵ of the ball vector ``w``: by the implicit function theorem
+    on ‖d(−s)w‖_P = 1, ds = 2ẑᵀP̂ d̂(−s)dŵ / ẑᵀŜẑ and dû = d̂(−s)dŵ − Ĝẑ ds, with
+    ẑ = d̂(−s)ŵ = û, d̂ = T⁻¹dT, Ĝ = T⁻¹G_dT, Ŝ = Tᵀ(PG_d + G_dᵀP)T. None where the norm
+    cannot be enclosed (the ball may contain 0)."""
+    n = frame.n
+    s = log_dnorm(frame, w, hat=True)
+    if s is None or not s.is_finite():
         return None
-    for i in range(k):
-        dl = delta * (model.mu * logr).exp()
-        if jets:
-            Ddl = Dd * (model.mu * logr).exp() + Dl * (dl * model.mu)
-            if center is not None:
-                dl = dl.intersection(center[i][0] + (Ddl * spread)[0, 0])
-        lo, hi = ab.lower(dl), ab.upper(dl)
-        if not lo > 0:
-            return None
-        ed = E_dE_taylor(model, dl)
-        if ed is None:
-            if jets:
-                return None
-            E = E_enclosure(model, lo, hi)
-            if E is None or not ab.finite(E):
-                return None
+    dmin = frame.dil(-s)
+    z = dmin * w
+    zt = z.transpose()
+    den = (zt * frame.Sg * z)[0, 0]
+    if not den > 0:
+        return None
+    Ds = (zt * frame.P * dmin) * (arb(2) / den)  # 1 × n
+    Du = dmin - frame.Ghat * z * Ds
+    val = arb_mat([[s]] + [[z[i, 0]] for i in range(n)])
+    D = arb_mat([[Ds[0, j] for j in range(n)]]
+                + [[Du[i, j] for j in range(n)] for i in range(n)])
+    return val, D
+
+
+def _box_frame(box: Box, n: int):
+    """(centre point p_c as a list of floats, 𝐓 the ball vector of offsets p − p_c (exact
+    differences of doubles, so p_c need not be the exact midpoint), the face coordinates
+    as a function of p: x = x(p_c) + Dx·t)."""
+    rng = [box.d] + list(box.x)
+    pc = [0.5 * (a + b) for a, b in rng]
+    T = arb_mat([[(arb(a) - arb(c)).union(arb(b) - arb(c))] for (a, b), c in zip(rng, pc,
+                                                                                   strict=True)])
+    j, sgn = box.face // 2, (1.0 if box.face % 2 == 0 else -1.0)
+    xc = arb_mat(n, 1)
+    Dx = arb_mat(n, n)
+    col = 1
+    for i in range(n):
+        if i == j:
+            xc[i, 0] = arb(sgn)
         else:
-            E, dE = ed
-        w = u + E * u
-        if jets:
-            Dw = Du + E * Du + (dE * u) * Ddl
-            if center is not None:
-                w = _isect(w, center[i][3] + Dw * spread)
-        ls = log_dnorm(frame, w)
-        if ls is None and i == k - 1 and not jets:  # the last step may reach the origin
-            up = log_dnorm_upper(frame, w)
-            if up is not None:
-                out.append((dl, None, ab.interval(-1e300, ab.upper(logr + arb(ab.upper(up)))),
-                            w, up))
-                return out
-        if ls is None or not ls.is_finite():
+            xc[i, 0] = arb(pc[col])
+            Dx[i, col] = arb(1)
+            col += 1
+    return pc, T, xc, Dx
+
+
+def affine_theta_log(frame: Frame, box: Box, k: int) -> tuple[arb, arb_mat] | None:
+    """The centred (first-order Taylor model) enclosure of f(δ, p) = ln‖Θ_k(δ, v(p))v(p)‖_d
+    over the box: every step of the unit-sphere recursion is carried as an affine form
+    c + L·t + R in the box offsets t (δ and the face coordinates), the linear part from the
+    exact chain rule at the centre, the remainder from the mean-value theorem of that one
+    step (:func:`_aff_apply`). Returns (ball ⊇ f(box), L of f (1 × p): the linear part, for
+    choosing a split) or None (an enclosure fails: the plain enclosure is what remains).
+    Where the last step's range may contain the origin, the ball is [−1e300, U] (only U
+    is used, :func:`log_dnorm_upper`)."""
+    model = frame.model
+    n = frame.n
+    pc, T, xc, Dx = _box_frame(box, n)
+    p = n
+    z1 = arb_mat(1, 1)
+    dform = Aff(arb_mat([[arb(pc[0])]]), arb_mat([[arb(1)] + [arb(0)] * (p - 1)]), z1)
+    xform = Aff(xc, Dx, arb_mat(n, 1))
+    X = xform.range(T)
+    cen, rng = _sphere_jet(frame, xc), _sphere_jet(frame, X)
+    if cen is None or rng is None:
+        return None
+    uform = _aff_apply(xform, T, cen[0], cen[1], rng[1])
+    lform = None  # ln r_0 = 0
+    mu = model.mu
+    for i in range(k):
+        # δ_i = δ r_i^μ = δ e^{μ ln r_i}
+        if lform is None:
+            dlf = dform
+        else:
+            a = _stack(dform, lform)
+            A = a.range(T)
+            ec, er = (mu * a.c[1, 0]).exp(), (mu * A[1, 0]).exp()
+            vc = a.c[0, 0] * ec
+            dlf = _aff_apply(a, T, arb_mat([[vc]]), arb_mat([[ec, mu * vc]]),
+                             arb_mat([[er, mu * A[0, 0] * er]]))
+        DL = dlf.range(T)[0, 0]
+        pr = _E_dE_pair(frame, DL, dlf.c[0, 0])
+        if pr is None:
             return None
-        dmin = model.dil(-ls)
-        un = dmin * w
-        if jets:
-            # dls = 2 zᵀP d(−s) dw / (zᵀ(PG_d + G_dᵀP)z), z = d(−s)w, evaluated in the
-            # frame coordinates (ẑ = T⁻¹z)
-            zh = frame.Tinv * un
-            den = (zh.transpose() * frame.Sg * zh)[0, 0]
-            if not den > 0:
+        (Er, dEr), (Ec, dEc) = pr
+        # w = u + E(δ_i)u, D = [E'u | I + E]
+        a = _stack(dlf, uform)
+        A = a.range(T)
+        uc, U = _rows(a.c, 1, n + 1), _rows(A, 1, n + 1)
+
+        def jac(E, dE, u):
+            Eu, J = dE * u, model.I + E
+            return arb_mat([[Eu[r, 0]] + [J[r, j] for j in range(n)] for r in range(n)])
+        wform = _aff_apply(a, T, uc + Ec * uc, jac(Ec, dEc, uc), jac(Er, dEr, U))
+        W = wform.range(T)
+        nc, nr = _norm_jet(frame, wform.c), _norm_jet(frame, W)
+        if nc is None:
+            return None
+        if nr is None:
+            if i < k - 1:
                 return None
-            Dls = (zh.transpose() * frame.P * (frame.Tinv * (dmin * Dw))) * (arb(2) / den)
-            if center is not None:
-                ls = ls.intersection(center[i][4] + (Dls * spread)[0, 0])
-            Du = dmin * Dw - model.Gd * un * Dls
-            if center is not None and center[i][1] is not None:
-                un = _isect(un, center[i][1] + Du * spread)
-            Dl = Dl + Dls
-        logr = logr + ls
-        if jets and center is not None:
-            logr = logr.intersection(center[i][2] + (Dl * spread)[0, 0])
-        out.append((dl, un, logr, w, ls))
-        u = un
-    return out
+            up = log_dnorm_upper(frame, W, hat=True)
+            if up is None:
+                return None
+            lu = ab.upper(lform.range(T)[0, 0]) if lform is not None else 0.0
+            return ab.interval(-1e300, ab.upper(arb(lu) + arb(ab.upper(up)))), None
+        su = _aff_apply(wform, T, nc[0], nc[1], nr[1])
+        sform = su.rows(0, 1)
+        lform = sform if lform is None else lform + sform
+        uform = su.rows(1, n + 1)
+    f = lform.range(T)[0, 0]
+    return f, lform.L
 
 
 # ------------------------------------------------------------------ sphere faces
@@ -752,56 +883,42 @@ def check_boxes(roots: list[Box], splits: list[tuple], final: list[Box], n: int,
         fail("the final boxes are not the leaves of the recorded splits")
 
 
-def _box_inputs(frame: Frame, box: Box, center: bool):
-    """(δ ball, x ball vector, dx/dparam) of a box (thin balls at its centre)."""
-    n = frame.n
-    j, sgn = box.face // 2, (1.0 if box.face % 2 == 0 else -1.0)
-    rng = [box.d] + list(box.x)
-    if center:
-        rng = [(0.5 * (a + b), 0.5 * (a + b)) for a, b in rng]
-    delta = ab.interval(*rng[0])
-    xs, it = [], iter(rng[1:])
-    Dx = arb_mat(n, n)
-    col = 1
-    for i in range(n):
-        if i == j:
-            xs.append(arb(sgn))
-        else:
-            xs.append(ab.interval(*next(it)))
-            Dx[i, col] = arb(1)
-            col += 1
-    return delta, arb_mat([[c] for c in xs]), Dx
-
-
 def enclose_box(frame: Frame, box: Box, k: int) -> arb | None:
-    """A ball containing ln‖Θ_k(δ, v)v‖_d for every (δ, v) of the box: the naive ball
-    enclosure intersected with the mean-value form f(centre) + J(box)·(box − centre)
-    (J: forward derivatives over the box, see :func:`_trajectory`)."""
-    d, x, _ = _box_inputs(frame, box, center=False)
-    naive = _trajectory(frame, d, x, None, k)
-    dc, xc, _ = _box_inputs(frame, box, center=True)
-    cen = _trajectory(frame, dc, xc, None, k)
-    best = naive[-1][2] if naive else None
-    if cen is not None:
-        _, _, Dx = _box_inputs(frame, box, center=False)
-        rng = [box.d] + list(box.x)
-        spread = arb_mat([[ab.interval(-0.5 * (b - a), 0.5 * (b - a))] for a, b in rng])
-        jet = _trajectory(frame, d, x, Dx, k, center=cen, spread=spread)
-        if jet is not None:
-            mv = jet[-1][2]
-            best = mv if best is None else best.intersection(mv)
-    return best
+    """A ball containing ln‖Θ_k(δ, v)v‖_d for every (δ, v) of the box: the centred
+    (affine) enclosure of :func:`affine_theta_log` intersected with the plain ball
+    evaluation of :func:`theta_log` (both are valid enclosures)."""
+    return enclose_box_split(frame, box, k)[0]
+
+
+def enclose_box_split(frame: Frame, box: Box, k: int):
+    """(enclosure as in :func:`enclose_box`, preferred split dimension or None)."""
+    aff = affine_theta_log(frame, box, k)
+    best, dim = None, None
+    if aff is not None:
+        best, Lf = aff
+        if Lf is not None:
+            # the dimension of the largest linear contribution |∂f/∂p_j|·width_j
+            dim = int(np.argmax([ab.upper(abs(Lf[0, j])) * (b - a) for j, (a, b) in
+                                 enumerate([box.d] + list(box.x))]))
+    u = face_vector(frame, box.face, [tuple(x) for x in box.x])
+    plain = theta_log(frame, box.d[0], box.d[1], u, k) if u is not None else None
+    if plain is not None:
+        pl = plain[-1]
+        # both contain the value ([−1e300, U] where only an upper end is known)
+        best = pl if best is None else best.intersection(pl)
+    return best, dim
 
 
 def _evaluate(frame, box: Box, k: int):
-    L = enclose_box(frame, box, k)
+    """(status, enclosure, preferred split dimension or None) of a box."""
+    L, dim = enclose_box_split(frame, box, k)
     if L is None:
-        return OPEN, None
+        return OPEN, None, dim
     if L < 0:
-        return PROVEN, L
+        return PROVEN, L, dim
     if L >= 0:
-        return DISPROVEN, L
-    return OPEN, L
+        return DISPROVEN, L, dim
+    return OPEN, L, dim
 
 
 def probe_points(model, k: int, d1: float, R: float, nd: int = 12, nx: int = 5,
@@ -867,7 +984,7 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
             stopped = "time"
             break
         _, _, box = heapq.heappop(heap)
-        st, L = _evaluate(frame, box, k)
+        st, L, pdim = _evaluate(frame, box, k)
         evaluated += 1
         if st == DISPROVEN:
             done.append((box, st, L))
@@ -881,7 +998,11 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
             done.append((box, st, L))
         else:
             w = box.widths(dspan)
-            dim = int(np.argmax(w))
+            # the dimension of the largest linear contribution of the centred form
+            # (where it exists), else the widest (normalized) one
+            dim = int(np.argmax(w)) if pdim is None else pdim
+            if w[dim] * (dspan if dim == 0 else 1.0) < min_width:
+                dim = int(np.argmax(w))
             if w[dim] * (dspan if dim == 0 else 1.0) < min_width:
                 done.append((box, OPEN, L))
                 continue

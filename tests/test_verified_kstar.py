@@ -230,3 +230,116 @@ def test_cli_paper_si_ft_kstar_section(cli, tmp_path):
         assert r.exit_code == 0
     else:
         assert r.exit_code == 1 and c["proven"] is False
+
+
+# ------------------------------------------------------------------ the centred enclosure
+def _point_log(fr, d, face, p, k=3):
+    """ln‖Θ_k(δ, v(p))v(p)‖_d at one point by the thin ball recursion (128 bits)."""
+    u = ks.face_vector(fr, face, [(t, t) for t in p[1:]])
+    return ks.theta_log(fr, p[0], p[0], u, k)[-1]
+
+
+def _random_boxes(seed, N, widths):
+    rng = np.random.default_rng(seed)
+    for _ in range(N):
+        w = float(rng.choice(widths))
+        dc = float(rng.uniform(0.12, 1.0))
+        face = int(rng.integers(0, 6))
+        xc = rng.uniform(-0.9, 0.9, 2)
+        yield ks.Box(face, (dc - w / 2, dc + w / 2),
+                     tuple((float(x - w / 2), float(x + w / 2)) for x in xc))
+
+
+def test_centred_enclosure_contains_point_trajectories(model):
+    """The affine (first-order Taylor model) enclosure of a box contains ln‖Θ_3 v‖_d at
+    random points of the box, computed two independent ways: the thin 128-bit ball
+    recursion and the float certificate kernel (accurate to FLOAT_TOL here)."""
+    d, m = model
+    fr = ks.Frame(m)
+    rng = np.random.default_rng(7)
+    checked = 0
+    with ab.precision(128):
+        for box in _random_boxes(11, 8, [1e-5, 1e-4, 5e-4]):
+            res = ks.affine_theta_log(fr, box, 3)
+            if res is None:
+                continue
+            F, _ = res
+            pts = [[rng.uniform(*box.d)] + [rng.uniform(a, b) for a, b in box.x]
+                   for _ in range(6)]
+            V = np.array([[float(u[i, 0].mid()) for i in range(d.n)] for u in
+                          (ks.face_vector(fr, box.face, [(t, t) for t in p[1:]]) for p in pts)])
+            fl = theta_norms(d, [p[0] for p in pts], V, 3)[2]  # (δ, v): the diagonal
+            for i, p in enumerate(pts):
+                ref = _point_log(fr, d, box.face, p)
+                if ref.rad() > 1e299:  # reached the origin: only an upper end exists
+                    assert ab.upper(ref) <= ab.upper(F) or F.rad() > 1e299
+                    continue
+                assert F.overlaps(ref)
+                lf = math.log(fl[i, i])
+                assert ab.lower(F) - FLOAT_TOL * 10 <= lf <= ab.upper(F) + FLOAT_TOL * 10
+                checked += 1
+    assert checked >= 20
+
+
+def test_centred_linear_part_is_the_gradient(model):
+    """The linear part L of the centred form is the derivative of ln‖Θ_3 v‖_d at the box
+    centre: it must agree with central differences of the thin recursion (step 1e-6:
+    truncation h²|f'''|/6 ≲ 1e-12·1e6, far below the tolerance 1e-4·(1 + |L|))."""
+    d, m = model
+    fr = ks.Frame(m)
+    hstep = 1e-6
+    with ab.precision(128):
+        for box in _random_boxes(12, 4, [1e-9]):
+            res = ks.affine_theta_log(fr, box, 3)
+            assert res is not None
+            _, Lf = res
+            pc = [0.5 * (a + b) for a, b in [box.d] + list(box.x)]
+            for j in range(d.n):
+                pp, pm = list(pc), list(pc)
+                pp[j] += hstep
+                pm[j] -= hstep
+                fd = float((_point_log(fr, d, box.face, pp).mid()
+                            - _point_log(fr, d, box.face, pm).mid())) / (2 * hstep)
+                lj = float(Lf[0, j].mid())
+                assert abs(lj - fd) <= 1e-4 * (1 + abs(lj)) + float(Lf[0, j].rad())
+
+
+def test_norm_and_sphere_jets_are_derivatives(model):
+    """The derivatives of the two nonlinear steps (the implicit-function derivative of the
+    log-norm and the sphere map) against central differences of their own values."""
+    d, m = model
+    fr = ks.Frame(m)
+    rng = np.random.default_rng(13)
+    h = 1e-7
+    with ab.precision(128):
+        for _ in range(3):
+            w = rng.standard_normal(d.n)
+            x = rng.uniform(-1, 1, d.n)
+            for jet, y in ((ks._norm_jet, w), (ks._sphere_jet, x)):
+                val, D = jet(fr, ab.mat(y[:, None]))
+                for j in range(d.n):
+                    e = np.zeros(d.n)
+                    e[j] = h
+                    vp = ab.mid(jet(fr, ab.mat((y + e)[:, None]))[0])
+                    vm = ab.mid(jet(fr, ab.mat((y - e)[:, None]))[0])
+                    fd = (vp - vm)[:, 0] / (2 * h)
+                    col = ab.mid(D)[:, j]
+                    assert np.allclose(col, fd, rtol=1e-6, atol=1e-6)
+
+
+def test_centred_enclosure_is_tighter_than_the_plain_one(model):
+    """Where both exist, the centred form is narrower than the plain ball recursion on a
+    small box (the plain one wraps: its width does not shrink like the box's)."""
+    d, m = model
+    fr = ks.Frame(m)
+    wins = 0
+    with ab.precision(128):
+        for box in _random_boxes(14, 6, [1e-4]):
+            res = ks.affine_theta_log(fr, box, 3)
+            u = ks.face_vector(fr, box.face, [tuple(x) for x in box.x])
+            plain = ks.theta_log(fr, box.d[0], box.d[1], u, 3)
+            if res is None or res[0].rad() > 1e299:
+                continue
+            if plain is None or plain[-1].rad() > 10 * res[0].rad():
+                wins += 1
+    assert wins >= 3

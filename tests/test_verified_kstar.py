@@ -298,8 +298,8 @@ def test_centred_linear_part_is_the_gradient(model):
                 pp, pm = list(pc), list(pc)
                 pp[j] += hstep
                 pm[j] -= hstep
-                fd = float((_point_log(fr, d, box.face, pp).mid()
-                            - _point_log(fr, d, box.face, pm).mid())) / (2 * hstep)
+                fd = float(_point_log(fr, d, box.face, pp).mid()
+                            - _point_log(fr, d, box.face, pm).mid()) / (2 * hstep)
                 lj = float(Lf[0, j].mid())
                 assert abs(lj - fd) <= 1e-4 * (1 + abs(lj)) + float(Lf[0, j].rad())
 

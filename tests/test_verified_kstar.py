@@ -263,7 +263,7 @@ def test_centred_enclosure_contains_point_trajectories(model):
             res = ks.affine_theta_log(fr, box, 3)
             if res is None:
                 continue
-            F, _ = res
+            F = res[0]
             pts = [[rng.uniform(*box.d)] + [rng.uniform(a, b) for a, b in box.x]
                    for _ in range(6)]
             V = np.array([[float(u[i, 0].mid()) for i in range(d.n)] for u in
@@ -282,26 +282,30 @@ def test_centred_enclosure_contains_point_trajectories(model):
 
 
 def test_centred_linear_part_is_the_gradient(model):
-    """The linear part L of the centred form is the derivative of ln‖Θ_3 v‖_d at the box
-    centre: it must agree with central differences of the thin recursion (step 1e-6:
-    truncation h²|f'''|/6 ≲ 1e-12·1e6, far below the tolerance 1e-4·(1 + |L|))."""
+    """The linear part of the centred form of q = ‖Θ_3 v‖_P² (the last step's quantity)
+    is its derivative at the box centre: it must agree with central differences of the
+    values at thin boxes (step 1e-6: truncation h²|q‴|/6 ≲ 1e-12·1e6, far below the
+    tolerance 1e-4·(1 + |L|))."""
     d, m = model
     fr = ks.Frame(m)
     hstep = 1e-6
+
+    def q_at(face, p):
+        b = ks.Box(face, (p[0], p[0]), tuple((t, t) for t in p[1:]))
+        return float(ks.affine_theta_log(fr, b, 3)[2].mid())
     with ab.precision(128):
         for box in _random_boxes(12, 4, [1e-9]):
             res = ks.affine_theta_log(fr, box, 3)
             assert res is not None
-            _, Lf = res
+            Lq = res[1]
             pc = [0.5 * (a + b) for a, b in [box.d] + list(box.x)]
             for j in range(d.n):
                 pp, pm = list(pc), list(pc)
                 pp[j] += hstep
                 pm[j] -= hstep
-                fd = float(_point_log(fr, d, box.face, pp).mid()
-                            - _point_log(fr, d, box.face, pm).mid()) / (2 * hstep)
-                lj = float(Lf[0, j].mid())
-                assert abs(lj - fd) <= 1e-4 * (1 + abs(lj)) + float(Lf[0, j].rad())
+                fd = (q_at(box.face, pp) - q_at(box.face, pm)) / (2 * hstep)
+                lj = float(Lq[0, j].mid())
+                assert abs(lj - fd) <= 1e-4 * (1 + abs(lj)) + float(Lq[0, j].rad())
 
 
 def test_norm_and_sphere_jets_are_derivatives(model):
@@ -327,9 +331,9 @@ def test_norm_and_sphere_jets_are_derivatives(model):
                     assert np.allclose(col, fd, rtol=1e-6, atol=1e-6)
 
 
-def test_centred_enclosure_is_tighter_than_the_plain_one(model):
-    """Where both exist, the centred form is narrower than the plain ball recursion on a
-    small box (the plain one wraps: its width does not shrink like the box's)."""
+def test_centred_enclosure_decides_where_the_plain_one_cannot(model):
+    """On small boxes the centred form's upper end (what decides a proof) is below the
+    plain ball recursion's, which wraps (its width does not shrink like the box's)."""
     d, m = model
     fr = ks.Frame(m)
     wins = 0
@@ -338,8 +342,8 @@ def test_centred_enclosure_is_tighter_than_the_plain_one(model):
             res = ks.affine_theta_log(fr, box, 3)
             u = ks.face_vector(fr, box.face, [tuple(x) for x in box.x])
             plain = ks.theta_log(fr, box.d[0], box.d[1], u, 3)
-            if res is None or res[0].rad() > 1e299:
+            if res is None:
                 continue
-            if plain is None or plain[-1].rad() > 10 * res[0].rad():
+            if plain is None or ab.upper(plain[-1]) > ab.upper(res[0]):
                 wins += 1
     assert wins >= 3

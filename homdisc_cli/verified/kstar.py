@@ -48,6 +48,8 @@ from flint import arb, arb_mat
 from . import arb as ab
 
 PROVEN, DISPROVEN, OPEN = "proven", "disproven", "open"
+#: order of the Taylor model of E(δ) in the centred box enclosure
+TAYLOR_ORDER = 8
 
 
 # ------------------------------------------------------------------ enclosures
@@ -440,7 +442,9 @@ def _E_dE_pair(frame: Frame, rng: arb, cen: arb):
     model = frame.model
     if not ab.lower(rng) > 0:
         return None
-    pr = E_dE_taylor(model, rng, center=cen, frame=frame)
+    # order 8: the Lagrange term C_N(ξ)t^N over the range is wrapped (its coefficients over
+    # a ball are far wider than at a point), so it must be of high order in t
+    pr = E_dE_taylor(model, rng, N=TAYLOR_ORDER, center=cen, frame=frame)
     if pr is not None:
         return pr
     out = []
@@ -456,48 +460,74 @@ def _E_dE_pair(frame: Frame, rng: arb, cen: arb):
 @dataclass
 class Aff:
     """A first-order (affine) enclosure over a box: the quantity (m × 1) at the point
-    p = p_c + t of the box lies in c + L·t + R for its own t ∈ 𝐓 (the ball vector of the
-    offsets from the box centre, shared by every quantity of one box): c encloses the
-    value at the centre, L (m × p) the derivative at the centre, R ∋ 0 the second-order
-    remainder. (Each of c, L, R is a ball: "lies in" means for some members.)"""
+    p = p_c + t of the box lies in c + L·τ, τ = (t, e), where t ∈ 𝐓 is the offset from
+    the box centre and e ∈ [−1, 1]^q are the remainder symbols: each nonlinear step adds
+    one symbol per component for its second-order remainder (:func:`_aff_apply`). τ is
+    shared by every quantity of one box (the symbols are numbers fixed by the point p), so
+    later linear maps act on the remainders exactly and they can cancel — a remainder
+    carried as a box would be wrapped (multiplied by |Dφ|) at every step. c encloses the
+    value at the centre; c, L are balls ("lies in" means for some members)."""
 
     c: arb_mat
-    L: arb_mat
-    R: arb_mat
+    L: arb_mat  # m × (columns so far); missing trailing columns are 0
 
-    def dev(self, T: arb_mat) -> arb_mat:
-        """The ball vector L·𝐓 + R ∋ value − centre value."""
-        return self.L * T + self.R
+    def dev(self, tau: list) -> arb_mat:
+        """The ball vector L·τ ∋ value − centre value (``tau``: the balls 𝐓, [−1, 1]…)."""
+        q = self.L.ncols()
+        return self.L * arb_mat([[x] for x in tau[:q]])
 
-    def range(self, T: arb_mat) -> arb_mat:
-        return self.c + self.dev(T)
+    def range(self, tau: list) -> arb_mat:
+        return self.c + self.dev(tau)
 
     def rows(self, i0: int, i1: int) -> Aff:
-        return Aff(*(_rows(M, i0, i1) for M in (self.c, self.L, self.R)))
+        return Aff(_rows(self.c, i0, i1), _rows(self.L, i0, i1))
 
     def __add__(self, o: Aff) -> Aff:
-        return Aff(self.c + o.c, self.L + o.L, self.R + o.R)
+        q = max(self.L.ncols(), o.L.ncols())
+        return Aff(self.c + o.c, _pad(self.L, q) + _pad(o.L, q))
 
 
 def _rows(M: arb_mat, i0: int, i1: int) -> arb_mat:
     return arb_mat([[M[i, j] for j in range(M.ncols())] for i in range(i0, i1)])
 
 
+def _pad(M: arb_mat, q: int) -> arb_mat:
+    if M.ncols() == q:
+        return M
+    return arb_mat([[M[i, j] if j < M.ncols() else arb(0) for j in range(q)]
+                    for i in range(M.nrows())])
+
+
 def _stack(*forms: Aff) -> Aff:
+    q = max(f.L.ncols() for f in forms)
+
     def cat(ms):
         return arb_mat([[M[i, j] for j in range(M.ncols())] for M in ms
                         for i in range(M.nrows())])
-    return Aff(cat([f.c for f in forms]), cat([f.L for f in forms]), cat([f.R for f in forms]))
+    return Aff(cat([f.c for f in forms]), cat([_pad(f.L, q) for f in forms]))
 
 
-def _aff_apply(a: Aff, T: arb_mat, val_c: arb_mat, Dc: arb_mat, Dr: arb_mat) -> Aff:
+def _aff_apply(a: Aff, tau: list, val_c: arb_mat, Dc: arb_mat, Dr: arb_mat) -> Aff:
     """φ(a) as an affine form from φ over the centre ball (``val_c``), Dφ over the centre
     ball (``Dc``) and Dφ over the range of ``a`` (``Dr``; φ C¹ there). With a = c' + δa,
-    c' ∈ c, δa ∈ L·t + R (mean-value theorem on the segment, inside the convex range):
-    φ(a) = φ(c') + Dφ(c')(L't + r') + (Dφ(ξ) − Dφ(c'))δa, so
-    φ(a) ∈ φ(c) + (Dφ(c)L)·t + [Dφ(c)R + (Dφ(range) − Dφ(c))·(L𝐓 + R)]."""
-    R = Dc * a.R + (Dr - Dc) * a.dev(T)
-    return Aff(val_c, Dc * a.L, ab.ball_hull_zero(R))
+    c' ∈ c, δa = L'τ (members), by the mean-value theorem on the segment (inside the
+    convex range): φ(a) = φ(c') + Dφ(c')L'τ + (Dφ(ξ) − Dφ(c'))δa, so
+    φ(a) ∈ φ(c) + (Dφ(c)L)·τ + ρ, ρ ∈ (Dφ(range) − Dφ(c))·(L·τ-range); ρ_i = |ρ|_i e_i with
+    a new symbol e_i ∈ [−1, 1] per nonzero component (appended to ``tau``)."""
+    rho = (Dr - Dc) * a.dev(tau)
+    L = _pad(Dc * a.L, len(tau))
+    m = L.nrows()
+    mags = [max(abs(ab.lower(rho[i, 0])), abs(ab.upper(rho[i, 0]))) for i in range(m)]
+    new = [i for i in range(m) if mags[i] > 0]
+    q = len(tau)
+    out = arb_mat(m, q + len(new))
+    for i in range(m):
+        for j in range(q):
+            out[i, j] = L[i, j]
+    for col, i in enumerate(new):
+        out[i, q + col] = arb(mags[i])
+        tau.append(ab.interval(-1.0, 1.0))
+    return Aff(val_c, out)
 
 
 def _sphere_jet(frame: Frame, x: arb_mat):
@@ -512,27 +542,39 @@ def _sphere_jet(frame: Frame, x: arb_mat):
     return x * rq, frame.I * rq - x * xtP * (rq * rq * rq)
 
 
-def _norm_jet(frame: Frame, w: arb_mat):
+def _norm_jet(frame: Frame, w: arb_mat, centre=None, dev: arb_mat | None = None):
     """ŵ ↦ (s, û) = (ln‖w‖_d, T⁻¹d(−s)w) (frame coordinates, w = Tŵ) and its derivative
     ((n + 1) × n) for every ŵ of the ball vector ``w``: by the implicit function theorem
     on ‖d(−s)w‖_P = 1, ds = 2ẑᵀP̂ d̂(−s)dŵ / ẑᵀŜẑ and dû = d̂(−s)dŵ − Ĝẑ ds, with
     ẑ = d̂(−s)ŵ = û, d̂ = T⁻¹dT, Ĝ = T⁻¹G_dT, Ŝ = Tᵀ(PG_d + G_dᵀP)T. None where the norm
-    cannot be enclosed (the ball may contain 0)."""
+    cannot be enclosed (the ball may contain 0).
+
+    The derivative is evaluated on balls S ∋ s(ŵ), Z ∋ û(ŵ) (ŵ in the ball). With
+    ``centre`` (the value over the centre ball) and ``dev`` (∋ ŵ − centre point) they are
+    narrowed before: the plain S and Z = d̂(−S)ŵ ignore that s and ŵ are dependent; the
+    mean-value form value(centre) + D(S, Z)·dev also encloses (s, û) and is intersected
+    with them (twice)."""
     n = frame.n
     s = log_dnorm(frame, w, hat=True)
     if s is None or not s.is_finite():
         return None
-    dmin = frame.dil(-s)
-    z = dmin * w
-    zt = z.transpose()
-    den = (zt * frame.Sg * z)[0, 0]
-    if not den > 0:
-        return None
-    Ds = (zt * frame.P * dmin) * (arb(2) / den)  # 1 × n
-    Du = dmin - frame.Ghat * z * Ds
+    z = frame.dil(-s) * w
+    for it in range(3 if centre is not None else 1):
+        dmin = frame.dil(-s)
+        zt = z.transpose()
+        den = (zt * frame.Sg * z)[0, 0]
+        if not den > 0:
+            return None
+        Ds = (zt * frame.P * dmin) * (arb(2) / den)  # 1 × n
+        Du = dmin - frame.Ghat * z * Ds
+        D = arb_mat([[Ds[0, j] for j in range(n)]]
+                    + [[Du[i, j] for j in range(n)] for i in range(n)])
+        if it == 2 or centre is None:
+            break
+        mv = centre + D * dev
+        s = s.intersection(mv[0, 0])
+        z = arb_mat([[z[i, 0].intersection(mv[i + 1, 0])] for i in range(n)])
     val = arb_mat([[s]] + [[z[i, 0]] for i in range(n)])
-    D = arb_mat([[Ds[0, j] for j in range(n)]]
-                + [[Du[i, j] for j in range(n)] for i in range(n)])
     return val, D
 
 
@@ -558,22 +600,23 @@ def _box_frame(box: Box, n: int):
     return pc, T, xc, Dx
 
 
-def affine_theta_log(frame: Frame, box: Box, k: int) -> tuple[arb, arb_mat] | None:
+def affine_theta_log(frame: Frame, box: Box, k: int) -> tuple[arb, arb_mat, arb] | None:
     """The centred (first-order Taylor model) enclosure of f(δ, p) = ln‖Θ_k(δ, v(p))v(p)‖_d
     over the box: every step of the unit-sphere recursion is carried as an affine form
     c + L·t + R in the box offsets t (δ and the face coordinates), the linear part from the
     exact chain rule at the centre, the remainder from the mean-value theorem of that one
-    step (:func:`_aff_apply`). Returns (ball ⊇ f(box), L of f (1 × p): the linear part, for
-    choosing a split) or None (an enclosure fails: the plain enclosure is what remains).
-    Where the last step's range may contain the origin, the ball is [−1e300, U] (only U
-    is used, :func:`log_dnorm_upper`)."""
+    step (:func:`_aff_apply`); the last step as the quadratic form q = ‖y_k‖_P²
+    (:func:`_last_step`). Returns (ball ⊇ f(box), the linear part of q (1 × columns; the
+    first p are ∂q/∂(δ, face coordinates) at the centre, used to choose a split), q at the
+    centre) or None (an enclosure fails: the plain enclosure is what remains). Where the
+    final state may be 0, the ball is [−1e300, U] (only U is used)."""
     model = frame.model
     n = frame.n
-    pc, T, xc, Dx = _box_frame(box, n)
+    pc, T0, xc, Dx = _box_frame(box, n)
     p = n
-    z1 = arb_mat(1, 1)
-    dform = Aff(arb_mat([[arb(pc[0])]]), arb_mat([[arb(1)] + [arb(0)] * (p - 1)]), z1)
-    xform = Aff(xc, Dx, arb_mat(n, 1))
+    T = [T0[j, 0] for j in range(p)]  # τ: the offsets, then the remainder symbols
+    dform = Aff(arb_mat([[arb(pc[0])]]), arb_mat([[arb(1)] + [arb(0)] * (p - 1)]))
+    xform = Aff(xc, Dx)
     X = xform.range(T)
     cen, rng = _sphere_jet(frame, xc), _sphere_jet(frame, X)
     if cen is None or rng is None:
@@ -606,24 +649,55 @@ def affine_theta_log(frame: Frame, box: Box, k: int) -> tuple[arb, arb_mat] | No
             Eu, J = dE * u, model.I + E
             return arb_mat([[Eu[r, 0]] + [J[r, j] for j in range(n)] for r in range(n)])
         wform = _aff_apply(a, T, uc + Ec * uc, jac(Ec, dEc, uc), jac(Er, dEr, U))
+        if i == k - 1:
+            return _last_step(frame, lform, wform, T)
         W = wform.range(T)
-        nc, nr = _norm_jet(frame, wform.c), _norm_jet(frame, W)
-        if nc is None:
-            return None
+        nc = _norm_jet(frame, wform.c)
+        nr = None if nc is None else _norm_jet(frame, W, nc[0], wform.dev(T))
         if nr is None:
-            if i < k - 1:
-                return None
-            up = log_dnorm_upper(frame, W, hat=True)
-            if up is None:
-                return None
-            lu = ab.upper(lform.range(T)[0, 0]) if lform is not None else 0.0
-            return ab.interval(-1e300, ab.upper(arb(lu) + arb(ab.upper(up)))), None
+            return None
         su = _aff_apply(wform, T, nc[0], nc[1], nr[1])
         sform = su.rows(0, 1)
         lform = sform if lform is None else lform + sform
         uform = su.rows(1, n + 1)
-    f = lform.range(T)[0, 0]
-    return f, lform.L
+    raise AssertionError("unreachable")
+
+
+def _last_step(frame: Frame, lform: Aff | None, wform: Aff, T: list):
+    """The last step without a log-norm: ‖Θ_k v‖_d < 1 ⟺ ‖y_k‖_P < 1 (‖y‖_d = 1 ⟺
+    ‖y‖_P = 1, and the norm is monotone along the dilation), y_k = d(ln r_{k−1})w_k, so
+    q = ŷᵀP̂ŷ, ŷ = d̂(l)ŵ (l = ln r_{k−1}), is carried as an affine form:
+    dq = 2ŷᵀP̂(Ĝŷ dl + d̂(l)dŵ) — a quadratic form, no division by the size of w (the
+    log-norm's derivatives grow like 1/‖w‖ where the state is small). Then
+    ln‖y_k‖_d ∈ ½ln q · hull(1/β̄, 1/β) (module docstring; same sign as ln q); where q may
+    be 0 only the upper end ½ln q̄/β̄ (q̄ < 1) is returned, as [−1e300, U]."""
+    model = frame.model
+    n = frame.n
+    if lform is None:
+        lform = Aff(arb_mat(1, 1), arb_mat(1, 1))
+    a = _stack(lform, wform)
+    A = a.range(T)
+
+    def jet(l_, w):
+        y = frame.dil(l_) * w
+        ytP = y.transpose() * frame.P
+        q = (ytP * y)[0, 0]
+        dl = (ytP * frame.Ghat * y)[0, 0] * arb(2)
+        dw = ytP * frame.dil(l_) * arb(2)
+        return q, arb_mat([[dl] + [dw[0, j] for j in range(n)]])
+    qc, Dc = jet(a.c[0, 0], _rows(a.c, 1, n + 1))
+    _, Dr = jet(A[0, 0], _rows(A, 1, n + 1))
+    qf = _aff_apply(a, T, arb_mat([[qc]]), Dc, Dr)
+    Q = qf.range(T)[0, 0]
+    inv = (arb(1) / model.beta_up).union(arb(1) / model.beta)
+    Lf = _rows(qf.L, 0, 1)
+    if Q > 0:
+        return Q.log() * arb(0.5) * inv, Lf, qf.c[0, 0]
+    qu = ab.upper(Q)
+    if not 0 < qu < 1:
+        return None
+    up = ab.upper(arb(qu).log() * arb(0.5) / model.beta_up)
+    return ab.interval(-1e300, up), Lf, qf.c[0, 0]
 
 
 # ------------------------------------------------------------------ sphere faces
@@ -895,7 +969,7 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
     aff = affine_theta_log(frame, box, k)
     best, dim = None, None
     if aff is not None:
-        best, Lf = aff
+        best, Lf, _ = aff
         if Lf is not None:
             # the dimension of the largest linear contribution |∂f/∂p_j|·width_j
             dim = int(np.argmax([ab.upper(abs(Lf[0, j])) * (b - a) for j, (a, b) in

@@ -89,8 +89,12 @@ def test_theta_enclosure_contains_the_certificate_kernel(model):
                 logs = ks.theta_log(fr, float(delta), float(delta), ab.mat(v[:, None]), 3)
             assert logs is not None
             for k in range(len(logs)):
-                if ref[k, j, i] == 0.0:  # reached the origin: only an upper end is claimed
-                    assert float(logs[k].rad()) > 1e299 and k == len(logs) - 1
+                if ks.is_upper_only(logs[k]):  # may reach the origin: only an upper end
+                    assert k == len(logs) - 1
+                    # near 0 the float state is round-off: its error ≲ κ·eps·‖M‖ ≲ 1e-9
+                    # (P-norm), i.e. ln‖·‖_d ≲ ln(1e-9)/β̄ < −10 for these designs
+                    lr = math.log(ref[k, j, i]) if ref[k, j, i] > 0 else -math.inf
+                    assert lr <= ab.upper(logs[k]) + FLOAT_TOL * 10 or lr < -10
                     continue
                 lr = math.log(ref[k, j, i])
                 assert abs(float(logs[k].mid()) - lr) <= FLOAT_TOL * 10 + float(logs[k].rad())
@@ -271,8 +275,8 @@ def test_centred_enclosure_contains_point_trajectories(model):
             fl = theta_norms(d, [p[0] for p in pts], V, 3)[2]  # (δ, v): the diagonal
             for i, p in enumerate(pts):
                 ref = _point_log(fr, d, box.face, p)
-                if ref.rad() > 1e299:  # reached the origin: only an upper end exists
-                    assert ab.upper(ref) <= ab.upper(F) or F.rad() > 1e299
+                if ks.is_upper_only(ref):  # reached the origin: only an upper end exists
+                    assert ab.upper(ref) <= ab.upper(F) or ks.is_upper_only(F)
                     continue
                 assert F.overlaps(ref)
                 lf = math.log(fl[i, i])

@@ -48,11 +48,37 @@ from flint import arb, arb_mat
 from . import arb as ab
 
 PROVEN, DISPROVEN, OPEN = "proven", "disproven", "open"
+#: an enclosure that is only an upper bound U (the state may be 0, ln‖·‖_d = −∞) is the
+#: ball [U − UPPER_ONLY_SPAN, U]; only its upper end is used. (A lower end like −1e300
+#: would lose U: a ball's radius is stored to ~30 bits, i.e. to ±1e291 there.)
+UPPER_ONLY_SPAN = 1e3
 #: order of the Taylor model of E(δ) in the centred box enclosure
 TAYLOR_ORDER = 8
 
 
 # ------------------------------------------------------------------ enclosures
+def upper_only(U: float) -> arb:
+    """The ball standing for "≤ U" (see :data:`UPPER_ONLY_SPAN`)."""
+    return ab.interval(U - UPPER_ONLY_SPAN, U)
+
+
+def is_upper_only(x: arb) -> bool:
+    return bool(x.rad() >= UPPER_ONLY_SPAN / 4)
+
+
+def meet(a: arb | None, b: arb | None) -> arb | None:
+    """The intersection of two enclosures of the same number, either of which may be an
+    upper bound only (:func:`upper_only`)."""
+    if a is None or b is None:
+        return a if b is None else b
+    U = min(ab.upper(a), ab.upper(b))
+    proper = [x for x in (a, b) if not is_upper_only(x)]
+    if not proper:
+        return upper_only(U)
+    p = proper[0] if len(proper) == 1 else proper[0].intersection(proper[1])
+    return p if ab.upper(p) <= U else ab.interval(ab.lower(p), U)
+
+
 class Frame:
     """The coordinates ŷ = T⁻¹y in which the enclosures are computed: T (exact doubles,
     :func:`sphere_T`) ≈ P^{−1/2}, so P̂ = TᵀPT ≈ I and the ball vectors of the recursion
@@ -137,9 +163,9 @@ def log_dnorm(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
 
 def log_dnorm_upper(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
     """Where the ball ``y`` may contain 0 (the state may reach the origin, e.g. μ < 0
-    with δ' ≥ 1): the ball [−1e300, U] with U ≥ ln‖y‖_d for every y in it, from
-    ‖y‖_P² ≤ q < 1 and ln‖y‖_d ≤ ln‖y‖_P / β̄ (module docstring); −1e300 stands for −∞
-    (‖y‖_d may be 0), so only the upper end may be used (a proof of < 1, never ≥ 1).
+    with δ' ≥ 1): the ball :func:`upper_only` (U) with U ≥ ln‖y‖_d for every y in it,
+    from ‖y‖_P² ≤ q < 1 and ln‖y‖_d ≤ ln‖y‖_P / β̄ (module docstring); ‖y‖_d may be 0,
+    so only the upper end may be used (a proof of < 1, never ≥ 1).
     None if q ≥ 1. ``hat``: ``y`` in the frame coordinates."""
     yh = y if hat else frame.Tinv * y
     q = (yh.transpose() * frame.P * yh)[0, 0]
@@ -147,7 +173,7 @@ def log_dnorm_upper(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
     if not (0 < qu < 1):
         return None
     up = ab.upper(arb(qu).log() * arb(0.5) / frame.model.beta_up)
-    return ab.interval(-1e300, up)
+    return upper_only(up)
 
 
 def E_enclosure(model, dlo: float, dhi: float) -> arb_mat | None:
@@ -178,7 +204,7 @@ def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[
     """Balls containing ln‖Θ_i(δ, v)v‖_d, i = 1..k, for every δ ∈ [dlo, dhi] and every
     unit vector v in the ball ``u`` (original coordinates; the unit-sphere
     recursion of the module docstring), or None where an enclosure fails (undecided).
-    Where the last step may reach the origin its ball is [−1e300, U] (only U is used,
+    Where the last step may reach the origin its ball is upper_only(U) (only U is used,
     see :func:`log_dnorm_upper`)."""
     model = frame.model
     delta = ab.interval(dlo, dhi)
@@ -194,7 +220,7 @@ def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[
         if ls is None and i == k - 1:  # the last step may reach the origin
             ls = log_dnorm_upper(frame, w)
             if ls is not None:
-                out.append(ab.interval(-1e300, ab.upper(logr + arb(ab.upper(ls)))))
+                out.append(upper_only(ab.upper(logr + arb(ab.upper(ls)))))
                 return out
         if ls is None or not ls.is_finite():
             return None
@@ -609,7 +635,7 @@ def affine_theta_log(frame: Frame, box: Box, k: int) -> tuple[arb, arb_mat, arb]
     (:func:`_last_step`). Returns (ball ⊇ f(box), the linear part of q (1 × columns; the
     first p are ∂q/∂(δ, face coordinates) at the centre, used to choose a split), q at the
     centre) or None (an enclosure fails: the plain enclosure is what remains). Where the
-    final state may be 0, the ball is [−1e300, U] (only U is used)."""
+    final state may be 0, the ball is upper_only(U) (only U is used)."""
     model = frame.model
     n = frame.n
     pc, T0, xc, Dx = _box_frame(box, n)
@@ -670,7 +696,7 @@ def _last_step(frame: Frame, lform: Aff | None, wform: Aff, T: list):
     dq = 2ŷᵀP̂(Ĝŷ dl + d̂(l)dŵ) — a quadratic form, no division by the size of w (the
     log-norm's derivatives grow like 1/‖w‖ where the state is small). Then
     ln‖y_k‖_d ∈ ½ln q · hull(1/β̄, 1/β) (module docstring; same sign as ln q); where q may
-    be 0 only the upper end ½ln q̄/β̄ (q̄ < 1) is returned, as [−1e300, U]."""
+    be 0 only the upper end ½ln q̄/β̄ (q̄ < 1) is returned, as upper_only(U)."""
     model = frame.model
     n = frame.n
     if lform is None:
@@ -697,7 +723,7 @@ def _last_step(frame: Frame, lform: Aff | None, wform: Aff, T: list):
     if not 0 < qu < 1:
         return None
     up = ab.upper(arb(qu).log() * arb(0.5) / model.beta_up)
-    return ab.interval(-1e300, up), Lf, qf.c[0, 0]
+    return upper_only(up), Lf, qf.c[0, 0]
 
 
 # ------------------------------------------------------------------ sphere faces
@@ -978,8 +1004,7 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
     plain = theta_log(frame, box.d[0], box.d[1], u, k) if u is not None else None
     if plain is not None:
         pl = plain[-1]
-        # both contain the value ([−1e300, U] where only an upper end is known)
-        best = pl if best is None else best.intersection(pl)
+        best = meet(best, pl)  # both contain the value
     return best, dim
 
 

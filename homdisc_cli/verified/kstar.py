@@ -556,6 +556,19 @@ def _aff_apply(a: Aff, tau: list, val_c: arb_mat, Dc: arb_mat, Dr: arb_mat) -> A
     return Aff(val_c, out)
 
 
+def _aff_range(val_c: arb_mat, rng: arb_mat, tau: list) -> Aff:
+    """A quantity known only by its value over the centre ball and a range over the box:
+    value ∈ c + (range − c), the whole deviation on new symbols (no linear part)."""
+    m = val_c.nrows()
+    q = len(tau)
+    d = rng - val_c
+    L = arb_mat(m, q + m)
+    for i in range(m):
+        L[i, q + i] = arb(max(abs(ab.lower(d[i, 0])), abs(ab.upper(d[i, 0]))))
+        tau.append(ab.interval(-1.0, 1.0))
+    return Aff(val_c, L)
+
+
 def _sphere_jet(frame: Frame, x: arb_mat):
     """x ↦ v̂ = x/‖x‖_P̂ (frame coordinates of v = Tx/‖Tx‖_P) and its derivative
     (I − x xᵀP̂/q)/√q, q = xᵀP̂x, for every x of the ball vector ``x`` (None if q may
@@ -662,19 +675,27 @@ def affine_theta_log(frame: Frame, box: Box, k: int) -> tuple[arb, arb_mat, arb]
             dlf = _aff_apply(a, T, arb_mat([[vc]]), arb_mat([[ec, mu * vc]]),
                              arb_mat([[er, mu * A[0, 0] * er]]))
         DL = dlf.range(T)[0, 0]
-        pr = _E_dE_pair(frame, DL, dlf.c[0, 0])
-        if pr is None:
-            return None
-        (Er, dEr), (Ec, dEc) = pr
-        # w = u + E(δ_i)u, D = [E'u | I + E]
         a = _stack(dlf, uform)
         A = a.range(T)
         uc, U = _rows(a.c, 1, n + 1), _rows(A, 1, n + 1)
+        pr = _E_dE_pair(frame, DL, dlf.c[0, 0])
+        if pr is not None:
+            # w = u + E(δ_i)u, D = [E'u | I + E]
+            (Er, dEr), (Ec, dEc) = pr
 
-        def jac(E, dE, u):
-            Eu, J = dE * u, model.I + E
-            return arb_mat([[Eu[r, 0]] + [J[r, j] for j in range(n)] for r in range(n)])
-        wform = _aff_apply(a, T, uc + Ec * uc, jac(Ec, dEc, uc), jac(Er, dEr, U))
+            def jac(E, dE, u):
+                Eu, J = dE * u, model.I + E
+                return arb_mat([[Eu[r, 0]] + [J[r, j] for j in range(n)] for r in range(n)])
+            wform = _aff_apply(a, T, uc + Ec * uc, jac(Ec, dEc, uc), jac(Er, dEr, U))
+        else:
+            # E is not differentiable on the range (μ < 0 and δ_i = 1 in it: the origin is
+            # reached) or its Taylor model fails: this step only by its range
+            Ec, Er = _E_ball(model, dlf.c[0, 0]), _E_ball(model, DL)
+            if Ec is None or Er is None:
+                return None
+            Ec, Er = frame.Tinv * Ec * frame.T, frame.Tinv * Er * frame.T
+            wc = uc + Ec * uc
+            wform = _aff_range(wc, U + Er * U, T)
         if i == k - 1:
             return _last_step(frame, lform, wform, T)
         W = wform.range(T)

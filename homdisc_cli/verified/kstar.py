@@ -153,12 +153,46 @@ def log_dnorm(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
     if not s.is_finite():
         return None
     zh = frame.dil(-s) * y if hat else frame.Tinv * (model.dil(-s) * y)
-    q = (zh.transpose() * frame.P * zh)[0, 0]
-    if not q > 0:
+    nz = _pnorm_ball(frame.P, zh)
+    if nz is None:
         return None
-    lnp = q.log() * arb(0.5)
+    lnp = nz.log()
     inv = (arb(1) / beta_up).union(arb(1) / beta)
-    return s + lnp * inv
+    out = s + lnp * inv
+    if zh.nrows() and any(zh[i, 0].rad() > 0 for i in range(zh.nrows())):
+        # θ is the mean of φ' = ½xᵀŜx/xᵀP̂x along x = d̂(t)ẑ, t between 0 and ln‖y‖_d − s:
+        # its range over the ball (intersected with [β, β̄]) is narrower than [β, β̄]
+        # where the directions of the ball vary little
+        rho = max(abs(ab.lower(out - s)), abs(ab.upper(out - s)))
+        X = frame.dil(arb(0, rho)) * zh
+        num = (X.transpose() * frame.Sg * X)[0, 0] * arb(0.5)
+        nx = _pnorm_ball(frame.P, X)
+        if nx is not None:
+            th = num / (nx * nx)
+            lo, hi = max(ab.lower(th), ab.lower(beta)), min(ab.upper(th), ab.upper(beta_up))
+            if 0 < lo <= hi:
+                out = out.intersection(s + lnp * (arb(1) / arb(hi)).union(arb(1) / arb(lo)))
+    return out
+
+
+def _pnorm_ball(P: arb_mat, z: arb_mat) -> arb | None:
+    """A ball ∋ ‖z‖_P (> 0) for every z of the ball vector, or None: √(zᵀPz) evaluated on
+    the balls, intersected with the triangle inequality ‖z_m‖_P ± ‖z − z_m‖_P,
+    ‖z − z_m‖_P² ≤ rᵀ|P|r (z_m the midpoints, r the radii), which does not add up
+    the entries' magnitudes."""
+    q = (z.transpose() * P * z)[0, 0]
+    nz = q.sqrt() if q > 0 else None
+    n = z.nrows()
+    zm = _mid_vec(z)
+    qm = (zm.transpose() * P * zm)[0, 0]
+    r = arb_mat([[arb(ab.upper(abs(z[i, 0] - zm[i, 0])))] for i in range(n)])
+    Pa = arb_mat([[arb(ab.upper(abs(P[i, j]))) for j in range(n)] for i in range(n)])
+    e = (r.transpose() * Pa * r)[0, 0].sqrt()
+    if qm > 0:
+        t = qm.sqrt() + arb(0, ab.upper(e))
+        if t > 0:
+            nz = t if nz is None else nz.intersection(t)
+    return nz
 
 
 def log_dnorm_upper(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
@@ -598,10 +632,15 @@ def _norm_jet(frame: Frame, w: arb_mat, centre=None, dev: arb_mat | None = None)
     if s is None or not s.is_finite():
         return None
     z = frame.dil(-s) * w
+    beta, beta_up = frame.model.beta, frame.model.beta_up
     for it in range(3 if centre is not None else 1):
         dmin = frame.dil(-s)
         zt = z.transpose()
         den = (zt * frame.Sg * z)[0, 0]
+        nz = _pnorm_ball(frame.P, z)
+        if nz is not None and not den > 0:
+            # Ŝ ⪰ 2βP̂ and Ŝ ⪯ 2β̄P̂ (congruence of the proven bounds): den ∈ 2[β, β̄]‖z‖²_P̂
+            den = (nz * nz * arb(2)) * beta.union(beta_up)
         if not den > 0:
             return None
         Ds = (zt * frame.P * dmin) * (arb(2) / den)  # 1 × n

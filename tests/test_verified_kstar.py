@@ -351,3 +351,41 @@ def test_centred_enclosure_decides_where_the_plain_one_cannot(model):
             if plain is None or ab.upper(plain[-1]) > ab.upper(res[0]):
                 wins += 1
     assert wins >= 3
+
+
+CHAIN2_K2 = """name: chain2-kstar2
+A: [[0, 1], [0, 0]]
+B: [[0], [1]]
+mu: 0.5
+rho: 0.3
+h: 0.1
+simulation:
+  x0: [1, -1]
+  t_final: 5.0
+"""
+
+
+@pytest.mark.slow
+def test_cli_proves_kstar_2_for_an_n2_chain(cli, tmp_path):
+    """An n = 2 chain (μ = ½, ρ = 0.3, SDP design) whose grid k* is 2: k = 1 is
+    disproven, k = 2 must be proven on all of (0, R] × sphere (small-δ end plus every box
+    of the branch and bound proven), exit 0; and the proven bound of ‖Θ_2 v‖_d over the
+    boxes must lie above the float kernel's values there (a proof below a sampled value
+    would be wrong)."""
+    spec = tmp_path / "chain2.yaml"
+    spec.write_text(CHAIN2_K2)
+    out = tmp_path / "o"
+    r = cli("certify", spec, "--verified", "-o", out, "--no-progress", "--time-budget", 900,
+            "--max-boxes", 10_000_000)
+    c = __import__("json").loads((out / "certificate.json").read_text())
+    ksec = c["verified"]["kstar"]
+    assert r.exit_code == 0 and c["proven"] is True
+    assert ksec["k"] == 2 and ksec["verdict"] == "proven" and ksec["stopped_by"] is None
+    bb = ksec["covered"]["branch_and_bound"]
+    assert bb["boxes_final"]["open"] == 0 and bb["measure_fraction"]["proven"] == 1.0
+    d1, R = bb["delta_range"]
+    assert ksec["covered"]["small_delta"]["range"] == [0.0, d1]
+    d = design_controller(**load_spec(spec).design_kwargs())
+    V = _unit_samples(d, 400, 21)
+    th = theta_norms(d, np.linspace(d1, R, 25), V, 2)[1]
+    assert th.max() < 1.0 and th.max() <= ksec["worst_upper"]

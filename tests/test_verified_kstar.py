@@ -89,8 +89,12 @@ def test_theta_enclosure_contains_the_certificate_kernel(model):
                 logs = ks.theta_log(fr, float(delta), float(delta), ab.mat(v[:, None]), 3)
             assert logs is not None
             for k in range(len(logs)):
-                if ref[k, j, i] == 0.0:  # reached the origin: only an upper end is claimed
-                    assert float(logs[k].rad()) > 1e299 and k == len(logs) - 1
+                if ks.is_upper_only(logs[k]):  # may reach the origin: only an upper end
+                    assert k == len(logs) - 1
+                    # near 0 the float state is round-off: its error ≲ κ·eps·‖M‖ ≲ 1e-9
+                    # (P-norm), i.e. ln‖·‖_d ≲ ln(1e-9)/β̄ < −10 for these designs
+                    lr = math.log(ref[k, j, i]) if ref[k, j, i] > 0 else -math.inf
+                    assert lr <= ab.upper(logs[k]) + FLOAT_TOL * 10 or lr < -10
                     continue
                 lr = math.log(ref[k, j, i])
                 assert abs(float(logs[k].mid()) - lr) <= FLOAT_TOL * 10 + float(logs[k].rad())
@@ -230,3 +234,158 @@ def test_cli_paper_si_ft_kstar_section(cli, tmp_path):
         assert r.exit_code == 0
     else:
         assert r.exit_code == 1 and c["proven"] is False
+
+
+# ------------------------------------------------------------------ the centred enclosure
+def _point_log(fr, d, face, p, k=3):
+    """ln‖Θ_k(δ, v(p))v(p)‖_d at one point by the thin ball recursion (128 bits)."""
+    u = ks.face_vector(fr, face, [(t, t) for t in p[1:]])
+    return ks.theta_log(fr, p[0], p[0], u, k)[-1]
+
+
+def _random_boxes(seed, N, widths):
+    rng = np.random.default_rng(seed)
+    for _ in range(N):
+        w = float(rng.choice(widths))
+        dc = float(rng.uniform(0.12, 1.0))
+        face = int(rng.integers(0, 6))
+        xc = rng.uniform(-0.9, 0.9, 2)
+        yield ks.Box(face, (dc - w / 2, dc + w / 2),
+                     tuple((float(x - w / 2), float(x + w / 2)) for x in xc))
+
+
+def test_centred_enclosure_contains_point_trajectories(model):
+    """The affine (first-order Taylor model) enclosure of a box contains ln‖Θ_3 v‖_d at
+    random points of the box, computed two independent ways: the thin 128-bit ball
+    recursion and the float certificate kernel (accurate to FLOAT_TOL here)."""
+    d, m = model
+    fr = ks.Frame(m)
+    rng = np.random.default_rng(7)
+    checked = 0
+    with ab.precision(128):
+        for box in _random_boxes(11, 8, [1e-5, 1e-4, 5e-4]):
+            res = ks.affine_theta_log(fr, box, 3)
+            if res is None:
+                continue
+            F = res[0]
+            pts = [[rng.uniform(*box.d)] + [rng.uniform(a, b) for a, b in box.x]
+                   for _ in range(6)]
+            V = np.array([[float(u[i, 0].mid()) for i in range(d.n)] for u in
+                          (ks.face_vector(fr, box.face, [(t, t) for t in p[1:]]) for p in pts)])
+            fl = theta_norms(d, [p[0] for p in pts], V, 3)[2]  # (δ, v): the diagonal
+            for i, p in enumerate(pts):
+                ref = _point_log(fr, d, box.face, p)
+                if ks.is_upper_only(ref):  # reached the origin: only an upper end exists
+                    assert ab.upper(ref) <= ab.upper(F) or ks.is_upper_only(F)
+                    continue
+                assert F.overlaps(ref)
+                lf = math.log(fl[i, i])
+                assert ab.lower(F) - FLOAT_TOL * 10 <= lf <= ab.upper(F) + FLOAT_TOL * 10
+                checked += 1
+    assert checked >= 20
+
+
+def test_centred_linear_part_is_the_gradient(model):
+    """The linear part of the centred form of q = ‖Θ_3 v‖_P² (the last step's quantity)
+    is its derivative at the box centre: it must agree with central differences of the
+    values at thin boxes (step 1e-6: truncation h²|q‴|/6 ≲ 1e-12·1e6, far below the
+    tolerance 1e-4·(1 + |L|))."""
+    d, m = model
+    fr = ks.Frame(m)
+    hstep = 1e-6
+
+    def q_at(face, p):
+        b = ks.Box(face, (p[0], p[0]), tuple((t, t) for t in p[1:]))
+        return float(ks.affine_theta_log(fr, b, 3)[2].mid())
+    with ab.precision(128):
+        for box in _random_boxes(12, 4, [1e-9]):
+            res = ks.affine_theta_log(fr, box, 3)
+            assert res is not None
+            Lq = res[1]
+            pc = [0.5 * (a + b) for a, b in [box.d] + list(box.x)]
+            for j in range(d.n):
+                pp, pm = list(pc), list(pc)
+                pp[j] += hstep
+                pm[j] -= hstep
+                fd = (q_at(box.face, pp) - q_at(box.face, pm)) / (2 * hstep)
+                lj = float(Lq[0, j].mid())
+                assert abs(lj - fd) <= 1e-4 * (1 + abs(lj)) + float(Lq[0, j].rad())
+
+
+def test_norm_and_sphere_jets_are_derivatives(model):
+    """The derivatives of the two nonlinear steps (the implicit-function derivative of the
+    log-norm and the sphere map) against central differences of their own values."""
+    d, m = model
+    fr = ks.Frame(m)
+    rng = np.random.default_rng(13)
+    h = 1e-7
+    with ab.precision(128):
+        for _ in range(3):
+            w = rng.standard_normal(d.n)
+            x = rng.uniform(-1, 1, d.n)
+            for jet, y in ((ks._norm_jet, w), (ks._sphere_jet, x)):
+                val, D = jet(fr, ab.mat(y[:, None]))
+                for j in range(d.n):
+                    e = np.zeros(d.n)
+                    e[j] = h
+                    vp = ab.mid(jet(fr, ab.mat((y + e)[:, None]))[0])
+                    vm = ab.mid(jet(fr, ab.mat((y - e)[:, None]))[0])
+                    fd = (vp - vm)[:, 0] / (2 * h)
+                    col = ab.mid(D)[:, j]
+                    assert np.allclose(col, fd, rtol=1e-6, atol=1e-6)
+
+
+def test_centred_enclosure_decides_where_the_plain_one_cannot(model):
+    """On small boxes the centred form's upper end (what decides a proof) is below the
+    plain ball recursion's, which wraps (its width does not shrink like the box's)."""
+    d, m = model
+    fr = ks.Frame(m)
+    wins = 0
+    with ab.precision(128):
+        for box in _random_boxes(14, 6, [1e-4]):
+            res = ks.affine_theta_log(fr, box, 3)
+            u = ks.face_vector(fr, box.face, [tuple(x) for x in box.x])
+            plain = ks.theta_log(fr, box.d[0], box.d[1], u, 3)
+            if res is None:
+                continue
+            if plain is None or ab.upper(plain[-1]) > ab.upper(res[0]):
+                wins += 1
+    assert wins >= 3
+
+
+CHAIN2_K2 = """name: chain2-kstar2
+A: [[0, 1], [0, 0]]
+B: [[0], [1]]
+mu: 0.5
+rho: 0.3
+h: 0.1
+simulation:
+  x0: [1, -1]
+  t_final: 5.0
+"""
+
+
+@pytest.mark.slow
+def test_cli_proves_kstar_2_for_an_n2_chain(cli, tmp_path):
+    """An n = 2 chain (μ = ½, ρ = 0.3, SDP design) whose grid k* is 2: k = 1 is
+    disproven, k = 2 must be proven on all of (0, R] × sphere (small-δ end plus every box
+    of the branch and bound proven), exit 0; and the proven bound of ‖Θ_2 v‖_d over the
+    boxes must lie above the float kernel's values there (a proof below a sampled value
+    would be wrong)."""
+    spec = tmp_path / "chain2.yaml"
+    spec.write_text(CHAIN2_K2)
+    out = tmp_path / "o"
+    r = cli("certify", spec, "--verified", "-o", out, "--no-progress", "--time-budget", 900,
+            "--max-boxes", 10_000_000)
+    c = __import__("json").loads((out / "certificate.json").read_text())
+    ksec = c["verified"]["kstar"]
+    assert r.exit_code == 0 and c["proven"] is True
+    assert ksec["k"] == 2 and ksec["verdict"] == "proven" and ksec["stopped_by"] is None
+    bb = ksec["covered"]["branch_and_bound"]
+    assert bb["boxes_final"]["open"] == 0 and bb["measure_fraction"]["proven"] == 1.0
+    d1, R = bb["delta_range"]
+    assert ksec["covered"]["small_delta"]["range"] == [0.0, d1]
+    d = design_controller(**load_spec(spec).design_kwargs())
+    V = _unit_samples(d, 400, 21)
+    th = theta_norms(d, np.linspace(d1, R, 25), V, 2)[1]
+    assert th.max() < 1.0 and th.max() <= ksec["worst_upper"]

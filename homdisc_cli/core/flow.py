@@ -35,6 +35,7 @@ __all__ = [
     "QUAD_NODES_MAX",
     "QUAD_DELTA_SINGLE",
     "ROT_EXACT_TOL",
+    "OM_ZERO_TOL",
     "Flow",
     "ClosedLoopQuadrature",
 ]
@@ -62,6 +63,14 @@ QUAD_DELTA_SINGLE = 0.5
 #: this relative residual; otherwise the eigendecomposition of Ã itself (the symmetrized
 #: matrix differs from Ã by residual·‖Ã‖, an O(δ_eff) relative error of ũ_h)
 ROT_EXACT_TOL = 64 * 2.0 ** -52
+#: a rotation frequency |ω| ≤ OM_ZERO_TOL·n·eps·max|ω| is the eigensolver's rounding of 0
+OM_ZERO_TOL = 8.0
+
+
+def _om_noise(om) -> float:
+    """n·eps·max|ω|: the scale of the eigensolver's absolute error on the frequencies ω."""
+    om = np.asarray(om)
+    return om.size * float(np.finfo(float).eps) * (float(np.max(np.abs(om))) if om.size else 0.0)
 
 
 class Flow:
@@ -97,6 +106,10 @@ class Flow:
         if rot:
             Sk = 0.5 * (S - S.T)
             om, U = np.linalg.eigh(1j * Sk)
+            # a frequency within the eigensolver's own error of 0 is 0 (an odd n always
+            # has one: the determinant of a skew matrix of odd size is 0); its mode then
+            # contributes exactly nothing to the O(ŝ) part of the quadrature form
+            om = np.where(np.abs(om) <= OM_ZERO_TOL * _om_noise(om), 0.0, om)
             self.om = om  # R(φ) = U diag(e^{-i om φ}) Uᴴ
             self.left = Xh @ U  # expm(Ãφ) = left diag(e^{-i om φ}) right
             self.right = U.conj().T @ Xmh
@@ -468,16 +481,18 @@ class ClosedLoopQuadrature:
         self._choose(nodes)
         # plain-Python copies for inputs1: conjugate mode pairs (ω, −ω) give conjugate
         # terms, so one of each pair counts twice (Re(c e^{kŝ}) + Re(c̄ e^{k̄ŝ}) = 2Re(·))
-        self._lnc1 = self.lnc.tolist()
+        # (a mode with ω = 0 exactly contributes e^{0ŝ} − 1 = 0 and is left out)
         om = np.asarray(flow.om)
         tiny = 1e-9 * max(omax, _C.SCALE_FLOOR)
-        keep = [i for i in range(om.size) if np.real(om[i]) > tiny or abs(np.real(om[i])) <= tiny]
+        keep = [i for i in range(om.size)
+                if om[i] != 0 and (np.real(om[i]) > tiny or abs(np.real(om[i])) <= tiny)]
         self.mode_index = keep
         self._fac1 = [2.0 if np.real(om[i]) > tiny else 1.0 for i in keep]
         Kl = np.asarray(self.Kl)
         self._Kl1 = [complex(f * Kl[i]) for f, i in zip(self._fac1, keep, strict=True)]
         self._k1 = [complex(-1j * om[i]) for i in keep]
         self._ab1 = [(k.real, 0.5 * k.imag) for k in self._k1]  # e^{(a+ib)ŝ}: a, b/2
+        self._log_coef1 = {}  # τ -> ln(|μ|ρτ), for the single-state loop
 
     def _set_rule(self, q: int) -> None:
         from numpy.polynomial.legendre import leggauss
@@ -485,6 +500,7 @@ class ClosedLoopQuadrature:
         x, w = leggauss(int(q))
         self.nodes, self.weights = 0.5 * (x + 1.0), 0.5 * w
         self.lnc = np.log(self.nodes)
+        self._c1 = self.nodes.tolist()  # plain-float nodes of the single-state loop
 
     # ------------------------------------------------------ error bounds and the switch
     def _grid_states(self):
@@ -663,7 +679,6 @@ class ClosedLoopQuadrature:
             return self
         other = copy.copy(self)
         other._set_rule(q)
-        other._lnc1 = other.lnc.tolist()
         return other
 
     @classmethod
@@ -841,10 +856,10 @@ class ClosedLoopQuadrature:
         U = self.inputs(tau, s, y, kval)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
 
-    def inputs1_unit(self, tau: float, s: float, ry, ky: float):
-        """Single-state form of :meth:`integrate_unit` in plain floats: (e^{(1+μ)s},
-        [(u_j − u_0)/e^{(1+μ)s}]) so that Σ_j G_j u_j = e^{(1+μ)s}(Ky + Σ_j G_j d_j) for
-        weights summing to 1; None outside the quadrature's range (as :meth:`inputs1`).
+    def inputs1_unit(self, tau: float, s: float, ry, ky: float, g):
+        """Single-state form of :meth:`integrate_unit` in plain floats, for weights ``g``
+        summing to 1: Σ_j g_j u_j = e^{(1+μ)s}(Ky + Σ_j g_j d_j), d_j = (u_j − u_0)/e^{(1+μ)s};
+        None outside the quadrature's range (as :meth:`inputs1`).
 
         Parameters
         ----------
@@ -856,51 +871,70 @@ class ClosedLoopQuadrature:
             Rotation coordinates of y of the modes ``mode_index``.
         ky : float
             K y.
+        g : sequence of float
+            One weight per node.
 
         Returns
         -------
-        tuple or None
+        float or None
         """
-        terms = self._node_terms1(tau, s, ry)
-        if terms is None:
+        r = self._node_terms1(tau, s, ry, ky, g)
+        if r is None:
             return None
-        mu, e1 = self.mu, 1.0 + self.mu
-        exp, expm1 = math.exp, math.expm1
-        out = []
-        for lg, m in terms:
-            e = -e1 * lg / mu  # −(1+μ)ρŝ
-            out.append(expm1(e) * ky + exp(e) * m)
-        return exp(e1 * s), out
+        return math.exp((1.0 + self.mu) * s) * (ky + r)
 
-    def _node_terms1(self, tau: float, s: float, ry):
-        """[(ρμ·ŝ(τc_j), Re Σ_i c_i (e^{(a_i+ib_i)ŝ} − 1))] over the nodes, in plain floats
-        (the one loop behind :meth:`inputs1_unit` and :meth:`inputs1`); None outside the
-        quadrature's range (δ_eff ≥ 1, or e^{(1+μ)s} beyond the double range).
-        K e^{Ãŝ}y = Ky + that sum, with e^{ib} − 1 = 2i sin(b/2)e^{ib/2}."""
-        mu, rho = self.mu, self.rho
-        a = mu * s + math.log(abs(mu) * rho * tau)  # ln δ_eff
+    def _node_terms1(self, tau: float, s: float, ry, ky=None, g=None):
+        """The one plain-float loop over the nodes behind :meth:`inputs1_unit` and
+        :meth:`inputs1`; None outside the quadrature's range (δ_eff ≥ 1, or e^{(1+μ)s}
+        beyond the double range).
+
+        At node j, ρμ·ŝ(τc_j) = ln(1 ± δ_eff c_j) (log1p of the product, as the exported
+        C) and m_j = Re Σ_i c_i (e^{(a_i+ib_i)ŝ} − 1), so K e^{Ãŝ}y = Ky + m_j, with
+        e^{ib} − 1 = 2i sin(b/2)e^{ib/2}. Without ``ky``: [(ρμ·ŝ_j, m_j)]; with ``ky`` and
+        ``g``: Σ_j g_j d_j, d_j = expm1(e_j)·Ky + e^{e_j}·m_j, e_j = −(1+μ)ρŝ_j (the unit form
+        of :meth:`integrate_unit`)."""
+        mu = self.mu
+        la = self._log_coef1.get(tau)
+        if la is None:
+            la = self._log_coef1[tau] = math.log(abs(mu) * self.rho * tau)
+        a = mu * s + la  # ln δ_eff
         if not (a < 0.0 and (1.0 + mu) * s < EXP_SUM_MAX):
             return None
-        c = [(v.real, v.imag) for v in (k * r for k, r in zip(self._Kl1, ry, strict=True))]
-        exp, log, log1p, expm1, sin, cos = (math.exp, math.log, math.log1p, math.expm1,
-                                            math.sin, math.cos)
-        inv = 1.0 / (rho * mu)
-        modes = list(zip(c, self._ab1, strict=True))
-        out = []
-        for lc in self._lnc1:
-            aj = a + lc
-            lg = log1p(exp(aj)) if mu > 0 else log(-expm1(aj))  # ρμ·ŝ(τc_j); aj < 0
+        log1p, expm1, sin, cos = math.log1p, math.expm1, math.sin, math.cos
+        inv = 1.0 / (self.rho * mu)
+        ed = math.exp(a) if mu > 0 else -math.exp(a)  # ±δ_eff: ρμ·ŝ_j = ln(1 ± δ_eff c_j)
+        rot, gen = [], []  # pure rotation modes (a_i = 0), and the others
+        for k, r, (ar, hb) in zip(self._Kl1, ry, self._ab1, strict=True):
+            c = k * r
+            if ar == 0.0:
+                rot.append((c.real, c.imag, hb))
+            else:
+                gen.append((c.real, c.imag, ar, hb))
+        unit = ky is not None
+        if unit:
+            exp, ce = math.exp, -(1.0 + mu) / mu
+            acc = 0.0
+        else:
+            out = []
+            g = self._c1
+        for cj, gj in zip(self._c1, g, strict=True):
+            lg = log1p(ed * cj)  # ρμ·ŝ(τc_j)
             sh = lg * inv
             m = 0.0
-            for (cr, ci), (ar, hb) in modes:
+            for cr, ci, hb in rot:
+                sn = sin(hb * sh)
+                m += cr * (-2.0 * sn * sn) - ci * (2.0 * sn * cos(hb * sh))
+            for cr, ci, ar, hb in gen:
                 sn = sin(hb * sh)
                 er, ei = -2.0 * sn * sn, 2.0 * sn * cos(hb * sh)
-                if ar != 0.0:
-                    ea = expm1(ar * sh)
-                    er, ei = ea * (1.0 + er) + er, ea * ei + ei
-                m += cr * er - ci * ei
-            out.append((lg, m))
-        return out
+                ea = expm1(ar * sh)
+                m += cr * (ea * (1.0 + er) + er) - ci * (ea * ei + ei)
+            if unit:
+                e = ce * lg  # −(1+μ)ρŝ_j
+                acc += gj * (expm1(e) * ky + exp(e) * m)
+            else:
+                out.append((lg, m))
+        return acc if unit else out
 
     def inputs1(self, tau: float, s: float, ry, ky: float) -> list[float] | None:
         """Single-state :meth:`inputs` in plain floats (no numpy call): the fast path of

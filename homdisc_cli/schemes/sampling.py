@@ -122,6 +122,7 @@ class Sampler:
         # and W_h = d_*(ln h)W_1, W_h⁻¹(Q_{nh} − A_hⁿ)x = ∫_0^n W_1⁻¹e^{(n−σ)A}B u(x(hσ))dσ
         q = self.flow.quad
         self._mus_switch = -math.inf
+        self._mu = float(design.mu)
         self.quad_G = None
         self.quad_delta = 0.0 if q is None else q.delta_switch  # the switching δ_eff
         if q is not None:
@@ -250,13 +251,13 @@ class Sampler:
         s, z = self.design.dil.lognorm1_z(x)
         if z is None:
             return 0.0 - lin
-        if self._quad_rows(s):
+        if self._mu * s <= self._mus_switch:  # _quad_rows(s) (s is finite here)
             ky = sum(map(operator.mul, self._u1_KV, z))
             r = self.flow.quad.inputs1_unit(self.tau, s, [sum(map(operator.mul, R[j], z))
                                                           for j in self.flow.quad.mode_index],
-                                            ky)
+                                            ky, self._quad_g1)
             if r is not None:  # R = right·V: the rotation coordinates of y = V z
-                return r[0] * (ky + sum(map(operator.mul, r[1], self._quad_g1)))
+                return r
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)
             return float(self._block_quad1(s, y)[-1])
         fl = self.flow

@@ -530,7 +530,7 @@ class Dilation:
         Parameters
         ----------
         x : array_like
-            One state (n,).
+            One state (n,) (a list of floats is read as it is).
 
         Returns
         -------
@@ -545,9 +545,9 @@ class Dilation:
             When x contains NaN or inf.
         """
         exp, log, inf = math.exp, math.log, math.inf
-        xl = np.asarray(x, dtype=float).reshape(-1).tolist()
+        xl = x if type(x) is list else np.asarray(x, dtype=float).reshape(-1).tolist()
         m = max(map(abs, xl))
-        if not math.isfinite(m):
+        if not math.isfinite(m) or any(map(math.isnan, xl)):  # (max skips a NaN after 0)
             raise DesignError("homogeneous norm: state contains NaN or inf")
         if m == 0.0:
             return -inf, None

@@ -235,20 +235,20 @@ class Sampler:
         Parameters
         ----------
         x : array_like
-            One state (n,).
+            One state (n,) (a list of floats is read as it is).
 
         Returns
         -------
         float
         """
-        x = np.asarray(x, dtype=float)
         t = self._u1
         if t is None:
+            x = np.asarray(x, dtype=float)
             return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x)
         a, Mc, R, k, lam, wl, lam_max = t
-        xl = x.reshape(-1).tolist()
+        xl = x if type(x) is list else np.asarray(x, dtype=float).reshape(-1).tolist()
         lin = sum(map(operator.mul, wl, xl))
-        s, z = self.design.dil.lognorm1_z(x)
+        s, z = self.design.dil.lognorm1_z(xl)
         if z is None:
             return 0.0 - lin
         if self._mu * s <= self._mus_switch:  # _quad_rows(s) (s is finite here)
@@ -266,7 +266,7 @@ class Sampler:
             return 0.0 - lin
         sigma = s - fl.rho * sh
         if abs(sigma) * lam_max >= _C.DILATION_EXP_MAX:
-            return float(self.wn @ fl.advance1(self.tau, x)) - lin
+            return float(self.wn @ fl.advance1(self.tau, np.array(xl))) - lin
         w = [cmath.exp(kj * sh) * sum(map(operator.mul, Rj, z))
              for kj, Rj in zip(k, R, strict=True)]
         q = 0.0
@@ -508,6 +508,20 @@ class ConsistentScheme(SingleInputScheme):
 
     def control(self, x):
         return np.array([self.sampler.consistent_u1(x)])
+
+    def control1(self, x) -> float:
+        """u_k as a float, for x_k a list of floats (the simulator's plain-float loop).
+
+        Parameters
+        ----------
+        x : list of float
+            (n,) measured state x_k.
+
+        Returns
+        -------
+        float
+        """
+        return self.sampler.consistent_u1(x)
 
 
 class FullScheme(SingleInputScheme):

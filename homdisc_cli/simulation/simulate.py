@@ -27,6 +27,7 @@ Divergence: the run stops at the first sample where ‖x‖₂ exceeds
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +44,8 @@ __all__ = ["SimResult", "simulate", "compute_metrics", "norm_metrics", "n_sample
 
 RESIDUAL_FRACTION = 0.2  # residual amplitude: max ‖x_k‖₂ over the last 20% of the horizon
 IVP_SUBSTEPS = 20  # RK4 steps per sample for the sampling-free reference with noise
+#: single-input plants up to this order are stepped in plain floats (schemes with control1)
+FLOAT_LOOP_NMAX = 8
 
 
 @dataclass
@@ -385,7 +388,9 @@ def simulate(
         run = _run_ivp(A, B, scheme, x0, t, perturbation, qp, measurement, qm, divergence_bound,
                        taus, E, tick)
     else:
-        run = _run_zoh(A, B, h, scheme, x0, t, perturbation, qp, qm, divergence_bound, taus, E,
+        zoh_loop = (_run_zoh1 if m == 1 and n <= FLOAT_LOOP_NMAX
+                    and callable(getattr(scheme, "control1", None)) else _run_zoh)
+        run = zoh_loop(A, B, h, scheme, x0, t, perturbation, qp, qm, divergence_bound, taus, E,
                        tick)
     if progress is not None:
         progress(K, K)
@@ -485,19 +490,76 @@ def _run_zoh(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus, E=None, tick=Non
                 break
             xs[k + 1] = xn
             x = xn
-        # exact inter-sample points of the completed intervals
-        dense = np.zeros((0, len(taus), n))
-        k_int = min(k_end, ku_end)
-        if len(taus) and k_int > 0:
-            ABj = [zoh(A, B, tau) for tau in taus]
-            Aj = np.stack([a for a, _ in ABj])
-            Bj = np.stack([b for _, b in ABj])
-            X, U = xs[:k_int], us[:k_int]
-            D = np.einsum("jab,kb->kja", Aj, X) + np.einsum("jab,kb->kja", Bj, U)
-            if w is not None:
-                D = D + w[:k_int, 1:]
-            dense = D
+        dense = _dense_zoh(A, B, taus, xs, us, w, min(k_end, ku_end))
     return xs[: k_end + 1], us[:ku_end], xms[:ku_end], dense, diverged_at, reason
+
+
+def _dense_zoh(A, B, taus, xs, us, w, k_int):
+    """The exact inter-sample points of the first ``k_int`` completed intervals of a ZOH
+    run: (k_int, J, n)."""
+    n = A.shape[0]
+    if not (len(taus) and k_int > 0):
+        return np.zeros((0, len(taus), n))
+    ABj = [zoh(A, B, tau) for tau in taus]
+    Aj = np.stack([a for a, _ in ABj])
+    Bj = np.stack([b for _, b in ABj])
+    X, U = xs[:k_int], us[:k_int]
+    D = np.einsum("jab,kb->kja", Aj, X) + np.einsum("jab,kb->kja", Bj, U)
+    if w is not None:
+        D = D + w[:k_int, 1:]
+    return D
+
+
+def _run_zoh1(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus, E=None, tick=None):
+    """:func:`_run_zoh` for a single-input plant of order n ≤ :data:`FLOAT_LOOP_NMAX` and a
+    scheme with ``control1``: the same steps in plain floats (no numpy call per sample;
+    the ZOH product A_h x summed in the order of the rows)."""
+    n = B.shape[0]
+    Ah, Bh = zoh(A, B, h)
+    K = len(t) - 1
+    w = None
+    if pert is not None:
+        pe = PerturbationEffect(A, pert, h, taus, direction=_direction(E, n))
+        w = pe.effects(qp, t[:K])  # (K, J+1, n)
+    Ahl, bl = Ah.tolist(), Bh[:, 0].tolist()
+    wl = None if w is None else w[:, 0].tolist()
+    qml = None if qm is None else qm.tolist()
+    control1 = scheme.control1
+    mul, bb = operator.mul, bound * bound
+    x = x0.tolist()
+    xs, us, xms = [x], [], []
+    diverged_at, reason = None, None
+    with np.errstate(all="ignore"):
+        for k in range(K):
+            if tick is not None:
+                tick(k)
+            xm = x if qml is None else [a + b for a, b in zip(x, qml[k], strict=True)]
+            xms.append(xm)
+            try:
+                u = float(control1(xm))
+            except (np.linalg.LinAlgError, OverflowError, FloatingPointError):
+                u = math.nan
+            us.append(u)
+            if not math.isfinite(u):
+                diverged_at, reason = float(t[k]), "control not finite"
+                break
+            xn = [sum(map(mul, Ai, x)) + bi * u for Ai, bi in zip(Ahl, bl, strict=True)]
+            if wl is not None:
+                xn = [a + b for a, b in zip(xn, wl[k], strict=True)]
+            vv = sum(map(mul, xn, xn))
+            if not (vv <= bb and vv < math.inf):
+                r = _check_state(np.array(xn), bound)
+                if r is not None:
+                    diverged_at, reason = float(t[k + 1]), r
+                    if r != "state not finite":
+                        xs.append(xn)
+                    break
+            xs.append(xn)
+            x = xn
+        xs_a = np.array(xs, dtype=float).reshape(-1, n)
+        us_a = np.array(us, dtype=float).reshape(-1, 1)
+        dense = _dense_zoh(A, B, taus, xs_a, us_a, w, min(len(xs) - 1, len(us)))
+    return xs_a, us_a, np.array(xms, dtype=float).reshape(-1, n), dense, diverged_at, reason
 
 
 def _run_flow(scheme, x0, t, h, bound, taus, tick=None):

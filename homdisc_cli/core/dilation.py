@@ -520,7 +520,8 @@ class Dilation:
             return s, np.zeros(self.n)
         return s, (np.array(z) if self._V_identity else self.V @ np.array(z))
 
-    def lognorm1_z(self, x: npt.ArrayLike) -> tuple[float, list[float] | None]:
+    def lognorm1_z(self, x: npt.ArrayLike, s0: float | None = None
+                   ) -> tuple[float, list[float] | None]:
         """(s, z) for ONE state x, z = V⁻¹ d(-s) x as a list of floats (None for x = 0).
 
         Only for a real, well-conditioned eigendecomposition (``eigen_ok and real``).
@@ -579,9 +580,13 @@ class Dilation:
         lo, hi = lo - pad, hi + pad
         # start: the Newton step from s = 0 (ln f(0) = 2 ln‖x‖, slope −g(0)/f(0)): a
         # Rayleigh-quotient estimate ln‖x‖ / (½ xᵀ(PG_d + G_dᵀP)x / xᵀPx), in the bracket
-        s = 2.0 * ln_p * f0 / g0 if g0 > 0.0 else 0.5 * (lo + hi)
-        if not lo <= s <= hi:
-            s = 0.5 * (lo + hi)
+        # (or the caller's guess s0, e.g. the previous sample's value, when in the bracket)
+        if s0 is not None and lo <= s0 <= hi:
+            s = s0
+        else:
+            s = 2.0 * ln_p * f0 / g0 if g0 > 0.0 else 0.5 * (lo + hi)
+            if not lo <= s <= hi:
+                s = 0.5 * (lo + hi)
         tiny, acc, tol = _TINY, NEWTON_ACCEPT, NEWTON_TOL
         for _ in range(NEWTON_MAXITER):
             f = g = 0.0

@@ -637,6 +637,33 @@ class ClosedLoopQuadrature:
         self.delta_max = max(self.delta_max, self.delta_switch)
         self.delta_nodes = self.delta_switch
         self._set_rule(q)
+        self.bands = self._bands(q) if nodes is None else []
+
+    def _bands(self, q: int) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        """Fewer-node rules for the single-state path at small δ_eff: for each node count
+        qq < q of :data:`QUAD_NODE_CHOICES`, (ln δ_qq, nodes, weights) with δ_qq the largest
+        grid δ such that at every grid δ' ≤ δ_qq its error bound (truncation against 2qq
+        nodes plus rounding) is within max(2 × that of the q nodes, ``error_bound``): the
+        design's stated accuracy is kept. Sorted by qq; a state with ln δ_eff ≤ ln δ_qq
+        may use the first such rule."""
+        out = []
+        _, ref = self._quad_errors(q)
+        lim = np.maximum(2.0 * ref, self.error_bound)
+        inside = self.deltas <= self.delta_switch * (1.0 + 1e-12)
+        try:
+            for qq in QUAD_NODE_CHOICES:
+                if qq >= q:
+                    break
+                _, tot = self._quad_errors(qq)
+                good = (tot <= lim) & inside
+                k = int(np.argmin(good)) if not np.all(good) else good.size
+                if k > 0:
+                    self._set_rule(qq)
+                    out.append((math.log(float(self.deltas[k - 1])), self.nodes.copy(),
+                                self.weights.copy()))
+        finally:
+            self._set_rule(q)
+        return out
 
     def nodes_for(self, delta: float, tol: float) -> int:
         """The fewest nodes of :data:`QUAD_NODE_CHOICES` whose truncation error (q against
@@ -856,7 +883,7 @@ class ClosedLoopQuadrature:
         U = self.inputs(tau, s, y, kval)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
 
-    def inputs1_unit(self, tau: float, s: float, ry, ky: float, g):
+    def inputs1_unit(self, tau: float, s: float, ry, ky: float, g, nodes=None):
         """Single-state form of :meth:`integrate_unit` in plain floats, for weights ``g``
         summing to 1: Σ_j g_j u_j = e^{(1+μ)s}(Ky + Σ_j g_j d_j), d_j = (u_j − u_0)/e^{(1+μ)s};
         None outside the quadrature's range (as :meth:`inputs1`).
@@ -873,17 +900,19 @@ class ClosedLoopQuadrature:
             K y.
         g : sequence of float
             One weight per node.
+        nodes : sequence of float, optional
+            The nodes of ``g`` on [0, 1] (default: the rule's own).
 
         Returns
         -------
         float or None
         """
-        r = self._node_terms1(tau, s, ry, ky, g)
+        r = self._node_terms1(tau, s, ry, ky, g, nodes)
         if r is None:
             return None
         return math.exp((1.0 + self.mu) * s) * (ky + r)
 
-    def _node_terms1(self, tau: float, s: float, ry, ky=None, g=None):
+    def _node_terms1(self, tau: float, s: float, ry, ky=None, g=None, nodes=None):
         """The one plain-float loop over the nodes behind :meth:`inputs1_unit` and
         :meth:`inputs1`; None outside the quadrature's range (δ_eff ≥ 1, or e^{(1+μ)s}
         beyond the double range).
@@ -892,7 +921,8 @@ class ClosedLoopQuadrature:
         C) and m_j = Re Σ_i c_i (e^{(a_i+ib_i)ŝ} − 1), so K e^{Ãŝ}y = Ky + m_j, with
         e^{ib} − 1 = 2i sin(b/2)e^{ib/2}. Without ``ky``: [(ρμ·ŝ_j, m_j)]; with ``ky`` and
         ``g``: Σ_j g_j d_j, d_j = expm1(e_j)·Ky + e^{e_j}·m_j, e_j = −(1+μ)ρŝ_j (the unit form
-        of :meth:`integrate_unit`)."""
+        of :meth:`integrate_unit`). ``nodes``: the plain-float nodes of ``g``'s rule (default:
+        the rule's own, ``_c1``)."""
         mu = self.mu
         la = self._log_coef1.get(tau)
         if la is None:
@@ -911,13 +941,15 @@ class ClosedLoopQuadrature:
             else:
                 gen.append((c.real, c.imag, ar, hb))
         unit = ky is not None
+        if nodes is None:
+            nodes = self._c1
         if unit:
             exp, ce = math.exp, -(1.0 + mu) / mu
             acc = 0.0
         else:
             out = []
-            g = self._c1
-        for cj, gj in zip(self._c1, g, strict=True):
+            g = nodes
+        for cj, gj in zip(nodes, g, strict=True):
             lg = log1p(ed * cj)  # ρμ·ŝ(τc_j)
             sh = lg * inv
             m = 0.0

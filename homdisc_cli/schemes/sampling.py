@@ -132,6 +132,12 @@ class Sampler:
                                   "not integrate 1 (too few nodes for n)")
             self._quad_g1 = self.quad_G[:, -1].tolist()
             self._mus_switch = q.mus_limit(self.tau)
+            # consistent_u1 at small δ_eff: the fewer-node rules of ClosedLoopQuadrature.bands
+            # (ln δ_eff limit, last-row weights, nodes), tried in order
+            self._ln_coef = math.log(abs(design.mu) * design.rho * self.tau)
+            self._quad_bands1 = [
+                (lim, (n * w * w1_solve_expB(design, n * (1.0 - c))[:, -1]).tolist(), c.tolist())
+                for lim, c, w in q.bands]
 
     def _quad_weights(self, q):
         """n·w_j·W_1⁻¹e^{(n−σ_j)A}B at the nodes σ_j = n·c_j of the quadrature ``q``."""
@@ -241,38 +247,63 @@ class Sampler:
         -------
         float
         """
+        return self.consistent_u1_s(x)[0]
+
+    def consistent_u1_s(self, x, s0: float | None = None) -> tuple[float, float]:
+        """:meth:`consistent_u1` that also returns s = ln‖x‖_d, the norm's Newton iteration
+        started from ``s0`` when it lies in the bracket (a start only: the result is the
+        same to rounding; see Dilation.lognorm1_z).
+
+        Parameters
+        ----------
+        x : array_like
+            One state (n,) (a list of floats is read as it is).
+        s0 : float, optional
+            A guess of ln‖x‖_d.
+
+        Returns
+        -------
+        (float, float)
+            ũ_h(x) and ln‖x‖_d (−inf for x = 0; NaN where the path does not compute it).
+        """
         t = self._u1
         if t is None:
             x = np.asarray(x, dtype=float)
-            return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x)
+            return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x), math.nan
         a, Mc, R, k, lam, wl, lam_max = t
         xl = x if type(x) is list else np.asarray(x, dtype=float).reshape(-1).tolist()
         lin = sum(map(operator.mul, wl, xl))
-        s, z = self.design.dil.lognorm1_z(xl)
+        s, z = self.design.dil.lognorm1_z(xl, s0)
         if z is None:
-            return 0.0 - lin
+            return 0.0 - lin, s
         if self._mu * s <= self._mus_switch:  # _quad_rows(s) (s is finite here)
             ky = sum(map(operator.mul, self._u1_KV, z))
+            g, c = self._quad_g1, None
+            a_ln = self._mu * s + self._ln_coef  # ln δ_eff
+            for lim, gb, cb in self._quad_bands1:
+                if a_ln <= lim:
+                    g, c = gb, cb
+                    break
             r = self.flow.quad.inputs1_unit(self.tau, s, [sum(map(operator.mul, R[j], z))
                                                           for j in self.flow.quad.mode_index],
-                                            ky, self._quad_g1)
+                                            ky, g, c)
             if r is not None:  # R = right·V: the rotation coordinates of y = V z
-                return r
+                return r, s
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)
-            return float(self._block_quad1(s, y)[-1])
+            return float(self._block_quad1(s, y)[-1]), s
         fl = self.flow
         sh, alive = fl.shat1(self.tau, s)
         if not alive:
-            return 0.0 - lin
+            return 0.0 - lin, s
         sigma = s - fl.rho * sh
         if abs(sigma) * lam_max >= _C.DILATION_EXP_MAX:
-            return float(self.wn @ fl.advance1(self.tau, np.array(xl))) - lin
+            return float(self.wn @ fl.advance1(self.tau, np.array(xl))) - lin, s
         w = [cmath.exp(kj * sh) * sum(map(operator.mul, Rj, z))
              for kj, Rj in zip(k, R, strict=True)]
         q = 0.0
         for ai, li, Mi in zip(a, lam, Mc, strict=True):
             q += ai * math.exp(li * sigma) * sum(map(operator.mul, Mi, w)).real
-        return q - lin
+        return q - lin, s
 
     def full_block1(self, x):
         """Single-state fast path of :meth:`full_block`.
@@ -509,8 +540,15 @@ class ConsistentScheme(SingleInputScheme):
     def control(self, x):
         return np.array([self.sampler.consistent_u1(x)])
 
+    def reset(self):
+        self._s_next = None
+
     def control1(self, x) -> float:
         """u_k as a float, for x_k a list of floats (the simulator's plain-float loop).
+
+        The norm's Newton iteration starts from the previous call's ln‖x‖_d advanced by the
+        sampling-free loop over h (ln‖x(t+h)‖_d = s − ρŝ(h, s), Corollary 1): a start
+        only, the value is that of a cold start to rounding; :meth:`reset` forgets it.
 
         Parameters
         ----------
@@ -521,7 +559,14 @@ class ConsistentScheme(SingleInputScheme):
         -------
         float
         """
-        return self.sampler.consistent_u1(x)
+        S = self.sampler
+        u, s = S.consistent_u1_s(x, getattr(self, "_s_next", None))
+        if math.isfinite(s):
+            sh, alive = S.flow.shat1(self.h, s)
+            self._s_next = s - S.flow.rho * sh if alive else None
+        else:
+            self._s_next = None
+        return u
 
 
 class FullScheme(SingleInputScheme):

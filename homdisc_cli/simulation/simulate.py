@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass, field
+from decimal import Decimal
 
 import numpy as np
 
@@ -142,7 +143,16 @@ def sample_times(K: int, h: float) -> np.ndarray:
     ndarray
         (K+1,).
     """
-    t = np.arange(K + 1) * float(h)
+    h = float(h)
+    # h = M/10^e with few digits and every k·M below 10^12: k·M/10^e (exact integers, one
+    # correctly rounded division) is the 12-digit rounding of k·h (which is within 2.3e-16
+    # of the 12-digit decimal k·M/10^e), without formatting each time
+    sign, digits, exp = Decimal(repr(h)).as_tuple()
+    if not sign and isinstance(exp, int) and -22 <= exp <= 0 and len(digits) <= 12:
+        M = int("".join(map(str, digits)))
+        if K * M < 10**12:
+            return (np.arange(K + 1, dtype=np.int64) * M) / 10.0 ** (-exp)
+    t = np.arange(K + 1) * h
     return np.array([float(f"{v:.12g}") for v in t])
 
 
@@ -525,36 +535,38 @@ def _run_zoh1(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus, E=None, tick=No
     wl = None if w is None else w[:, 0].tolist()
     qml = None if qm is None else qm.tolist()
     control1 = scheme.control1
-    mul, bb = operator.mul, bound * bound
+    mul, bb, isfinite, inf = operator.mul, bound * bound, math.isfinite, math.inf
+    rows = list(zip(Ahl, bl))
     x = x0.tolist()
     xs, us, xms = [x], [], []
+    xs_append, us_append, xms_append = xs.append, us.append, xms.append
     diverged_at, reason = None, None
     with np.errstate(all="ignore"):
         for k in range(K):
             if tick is not None:
                 tick(k)
             xm = x if qml is None else [a + b for a, b in zip(x, qml[k], strict=True)]
-            xms.append(xm)
+            xms_append(xm)
             try:
-                u = float(control1(xm))
+                u = control1(xm)
             except (np.linalg.LinAlgError, OverflowError, FloatingPointError):
                 u = math.nan
-            us.append(u)
-            if not math.isfinite(u):
+            us_append(u)
+            if not isfinite(u):
                 diverged_at, reason = float(t[k]), "control not finite"
                 break
-            xn = [sum(map(mul, Ai, x)) + bi * u for Ai, bi in zip(Ahl, bl, strict=True)]
+            xn = [sum(map(mul, Ai, x)) + bi * u for Ai, bi in rows]
             if wl is not None:
                 xn = [a + b for a, b in zip(xn, wl[k], strict=True)]
             vv = sum(map(mul, xn, xn))
-            if not (vv <= bb and vv < math.inf):
+            if not (vv <= bb and vv < inf):
                 r = _check_state(np.array(xn), bound)
                 if r is not None:
                     diverged_at, reason = float(t[k + 1]), r
                     if r != "state not finite":
                         xs.append(xn)
                     break
-            xs.append(xn)
+            xs_append(xn)
             x = xn
         xs_a = np.array(xs, dtype=float).reshape(-1, n)
         us_a = np.array(us, dtype=float).reshape(-1, 1)

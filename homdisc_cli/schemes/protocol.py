@@ -26,7 +26,10 @@ must provide
   schemes return ``batch``; the ``full`` scheme keeps its n-input windows per trajectory).
   Used by the Monte Carlo simulator (:mod:`homdisc_cli.simulation.montecarlo`);
 - ``vector_advance`` (exact-flow schemes): True when ``advance(tau, X)`` also takes a batch
-  (N, n) (else the Monte Carlo simulator runs such a scheme trajectory by trajectory).
+  (N, n) (else the Monte Carlo simulator runs such a scheme trajectory by trajectory);
+- ``control1(x)`` (optional, single input): ``control`` for x a list of n floats, returning
+  a float; with it the simulator steps a plant of order n ≤ 8 in plain floats (no numpy
+  call per sample). It must give the same input as ``control`` (to rounding).
 
 Subclassing :class:`Scheme` explicitly (as ``sampling.SingleInputScheme`` and the ``multi`` schemes
 do) documents the intent; a structural match is enough for ``isinstance`` checks.

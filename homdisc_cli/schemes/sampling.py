@@ -131,6 +131,8 @@ class Sampler:
                 raise DesignError("internal: the quadrature weights of W_h⁻¹(Q − A_hⁿ)x do "
                                   "not integrate 1 (too few nodes for n)")
             self._quad_g1 = self.quad_G[:, -1].tolist()
+            if self._u1 is not None:
+                self._u1_Rm = [self._u1[2][j] for j in q.mode_index]
             self._mus_switch = q.mus_limit(self.tau)
             # consistent_u1 at small δ_eff: the fewer-node rules of ClosedLoopQuadrature.bands
             # (ln δ_eff limit, last-row weights, nodes), tried in order
@@ -271,23 +273,24 @@ class Sampler:
             x = np.asarray(x, dtype=float)
             return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x), math.nan
         a, Mc, R, k, lam, wl, lam_max = t
+        mul = operator.mul
         xl = x if type(x) is list else np.asarray(x, dtype=float).reshape(-1).tolist()
-        lin = sum(map(operator.mul, wl, xl))
+        lin = sum(map(mul, wl, xl))
         s, z = self.design.dil.lognorm1_z(xl, s0)
         if z is None:
             return 0.0 - lin, s
         if self._mu * s <= self._mus_switch:  # _quad_rows(s) (s is finite here)
-            ky = sum(map(operator.mul, self._u1_KV, z))
+            ky = sum(map(mul, self._u1_KV, z))
             g, c = self._quad_g1, None
             a_ln = self._mu * s + self._ln_coef  # ln δ_eff
             for lim, gb, cb in self._quad_bands1:
                 if a_ln <= lim:
                     g, c = gb, cb
                     break
-            r = self.flow.quad.inputs1_unit(self.tau, s, [sum(map(operator.mul, R[j], z))
-                                                          for j in self.flow.quad.mode_index],
-                                            ky, g, c)
-            if r is not None:  # R = right·V: the rotation coordinates of y = V z
+            # R = right·V: the rotation coordinates of y = V z (rows of the quadrature's modes)
+            r = self.flow.quad.inputs1_unit(self.tau, s, [sum(map(mul, Rj, z))
+                                                          for Rj in self._u1_Rm], ky, g, c)
+            if r is not None:
                 return r, s
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)
             return float(self._block_quad1(s, y)[-1]), s
@@ -540,6 +543,8 @@ class ConsistentScheme(SingleInputScheme):
     def control(self, x):
         return np.array([self.sampler.consistent_u1(x)])
 
+    _s_next = None  # control1's start of the norm's Newton iteration
+
     def reset(self):
         self._s_next = None
 
@@ -560,12 +565,9 @@ class ConsistentScheme(SingleInputScheme):
         float
         """
         S = self.sampler
-        u, s = S.consistent_u1_s(x, getattr(self, "_s_next", None))
-        if math.isfinite(s):
-            sh, alive = S.flow.shat1(self.h, s)
-            self._s_next = s - S.flow.rho * sh if alive else None
-        else:
-            self._s_next = None
+        u, s = S.consistent_u1_s(x, self._s_next)
+        sh, alive = S.flow.shat1(self.h, s)  # (not alive for s = ±inf or NaN)
+        self._s_next = s - S.flow.rho * sh if alive else None
         return u
 
 

@@ -536,7 +536,7 @@ def _run_zoh1(A, B, h, scheme, x0, t, pert, qp, qm, bound, taus, E=None, tick=No
     qml = None if qm is None else qm.tolist()
     control1 = scheme.control1
     mul, bb, isfinite, inf = operator.mul, bound * bound, math.isfinite, math.inf
-    rows = list(zip(Ahl, bl))
+    rows = list(zip(Ahl, bl, strict=True))
     x = x0.tolist()
     xs, us, xms = [x], [], []
     xs_append, us_append, xms_append = xs.append, us.append, xms.append

@@ -76,6 +76,14 @@ class _Kernel:
             self.om = np.asarray(flow.om)
             self.left = Vinv @ flow.left
             self.right = flow.right @ V
+            # one mode of each conjugate pair (ω, −ω̄), counted twice, and the real modes
+            # once (the pairing of ClosedLoopQuadrature's single-state tables)
+            om = self.om
+            tiny = 1e-9 * max(float(np.max(np.abs(om))) if om.size else 0.0, 1e-300)
+            self._mode_pairs = [(i, 2.0 if np.real(om[i]) > tiny else 1.0)
+                                for i in range(om.size)
+                                if om[i] != 0 and (np.real(om[i]) > tiny
+                                                   or abs(np.real(om[i])) <= tiny)]
         # cancellation factor of the direct formula F_δ y + L_δ Q y, per δ row
         self.kappa_direct = flow.kappa(deltas)
         self._setup_quadrature(design, flow, base, deltas * hhat)
@@ -135,10 +143,22 @@ class _Kernel:
                     val = val + np.cos(om * sh) * al + np.sin(om * sh) * be
                 return val
         else:
-            at = [self.kl[i] * t[i] for i in range(n)]
+            # Re Σ_i c_i e^{k_i ŝ}, k = −iω, c_i = (K·left)_i t_i: the modes of a real Ã come
+            # in conjugate pairs with conjugate c (one of each pair, twice), and
+            # Re(c e^{(a+ib)ŝ}) = e^{aŝ}(Re c·cos bŝ − Im c·sin bŝ) in real arithmetic
+            terms = []
+            for i, fac in self._mode_pairs:
+                c = fac * (self.kl[i] * t[i])
+                k = complex(-1j * self.om[i])
+                terms.append((np.real(c), np.imag(c), k.real, k.imag))
 
             def kval(sh):
-                return sum((at[i] * np.exp(-1j * self.om[i] * sh) for i in range(n)), 0.0).real
+                val = 0.0
+                for cr, ci, a, b in terms:
+                    ph = b * sh
+                    v = cr * np.cos(ph) - ci * np.sin(ph)
+                    val = val + (v if a == 0.0 else np.exp(a * sh) * v)
+                return val
 
         return self.flow.quad.integrate(tau, s, None, self.qG, kval)
 

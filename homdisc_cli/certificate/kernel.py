@@ -154,10 +154,13 @@ class _Kernel:
 
             def kval(sh):
                 val = 0.0
+                # e^{aŝ} = 1 to below 1e-18 when |a ŝ| is (a: the rounding of an
+                # imaginary eigenvalue's real part): not evaluated
+                big = float(np.max(np.abs(sh))) if np.size(sh) else 0.0
                 for cr, ci, a, b in terms:
                     ph = b * sh
                     v = cr * np.cos(ph) - ci * np.sin(ph)
-                    val = val + (v if a == 0.0 else np.exp(a * sh) * v)
+                    val = val + (v if a == 0.0 or abs(a) * big <= 1e-18 else np.exp(a * sh) * v)
                 return val
 
         return self.flow.quad.integrate(tau, s, None, self.qG, kval)
@@ -263,8 +266,15 @@ class _Kernel:
                 out_d = self.step(C, self.control(s, Z, live))
             if use_q is None or not np.any(use_q):
                 return out_d
-        t = [sum(self.right[i, j] * Z[j] for j in range(n)) for i in range(n)]
-        uq = np.where(use_q, self._u_quad(s, t, self.tau_delta), 0.0)
+        if out_d is None:  # every live state: no gather
+            t = [sum(self.right[i, j] * Z[j] for j in range(n)) for i in range(n)]
+            uq = np.where(use_q, self._u_quad(s, t, self.tau_delta), 0.0)
+        else:  # only the states the rule selects (the others keep the direct formula)
+            Zq = [Zj[use_q] for Zj in Z]
+            t = [sum(self.right[i, j] * Zq[j] for j in range(n)) for i in range(n)]
+            uq = np.zeros(np.shape(s))
+            uq[use_q] = self._u_quad(s[use_q], t,
+                                     np.broadcast_to(self.tau_delta, np.shape(s))[use_q])
         out_q = []
         for i in range(n):
             acc = C[i] + self.bq[:, i : i + 1] * uq

@@ -806,9 +806,43 @@ class ClosedLoopQuadrature:
         a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
         out = np.empty((self.nodes.size,) + np.broadcast(s, a).shape)
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            for j, lc in enumerate(self.lnc):
-                sh, _ = fl.shat_log(a + lc)
+            for j, sh in enumerate(self.node_shats(a)):
                 out[j] = np.exp((1.0 + self.mu) * (s - self.rho * sh)) * kval(sh)
+        return out
+
+    def node_shats(self, a) -> list[np.ndarray]:
+        """ŝ(τc_j) at every node for a = ln δ_eff (any shape): ρμ·ŝ = ln(1 ± δ_eff c_j) by
+        log1p of the product δ_eff·c_j (as the single-state loop and the exported C), 0
+        where the flow has stopped (μ < 0 and δ_eff c_j ≥ 1) or a is not finite (as
+        :meth:`Flow.shat_log`; for μ > 0 and a > 30, ln(1 + e^{a + ln c_j}) in the
+        overflow-free form).
+
+        Parameters
+        ----------
+        a : array_like
+            ln δ_eff = ln(|μ|ρτ‖x‖_d^μ).
+
+        Returns
+        -------
+        list of ndarray
+            One array of the shape of ``a`` per node.
+        """
+        mu, inv = self.mu, 1.0 / (self.rho * self.mu)
+        a = np.asarray(a, dtype=float)
+        fin = np.isfinite(a)
+        out = []
+        with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
+            ed = np.exp(np.where(fin, a, -np.inf))  # δ_eff (0 where a is not finite)
+            big = np.flatnonzero(fin & (a > 30.0)) if mu > 0 else None
+            for c, lc in zip(self._c1, self.lnc.tolist(), strict=True):
+                x = ed * c
+                if mu > 0:
+                    lg = np.log1p(x)
+                    if big is not None and big.size:
+                        lg = np.where(fin & (a > 30.0), np.logaddexp(0.0, a + lc), lg)
+                else:
+                    lg = np.where(x < 1.0, np.log1p(-x), 0.0)
+                out.append(lg * inv)
         return out
 
     def integrate_unit(self, tau, s, y, G):
@@ -847,8 +881,7 @@ class ClosedLoopQuadrature:
         e1 = 1.0 + self.mu
         D = np.empty((self.nodes.size,) + np.broadcast(s, a).shape)
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            for j, lc in enumerate(self.lnc):
-                sh, _ = fl.shat_log(a + lc)
+            for j, sh in enumerate(self.node_shats(a)):
                 e = -e1 * self.rho * sh
                 m = ((ry * np.expm1(-1j * sh[..., None] * fl.om)) @ self.Kl).real
                 D[j] = np.expm1(e) * ky + np.exp(e) * m

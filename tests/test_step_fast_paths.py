@@ -235,3 +235,62 @@ def test_sample_times_equal_the_12_digit_rounding(h, K):
     t = np.arange(K + 1) * h
     ref = np.array([float(f"{v:.12g}") for v in t])
     assert np.array_equal(sample_times(K, h), ref)
+
+
+# ------------------------------------------------------------ certificate kernel step
+def _kernel_vs_sampler(d, deltas, seed):
+    from homdisc_cli.certificate.kernel import _Kernel
+    from homdisc_cli.core.flow import Flow
+
+    hhat = d.hhat
+    fl = Flow(d)
+    ker = _Kernel(d, fl, Sampler(d, hhat, flow=fl), np.asarray(deltas, dtype=float))
+    rng = np.random.default_rng(seed)
+    N = 40
+    # ‖y‖_d from 1e-3 to 1e3: at each δ row some states take the quadrature form and
+    # some the direct formula (the kernel gathers the former)
+    _, Y0 = d.dil.lognorm(rng.normal(size=(N, d.n)), return_projection=True)
+    Y = d.dil.apply(rng.uniform(-3, 3, N) * math.log(10.0), Y0)
+    D = len(deltas)
+    C = [np.tile((Y @ ker.Vinv.T)[:, i], (D, 1)) for i in range(d.n)]
+    live = np.ones((D, N), bool)
+    s, Z, zero, bad = ker.lognorm(C, np.full((D, N), np.nan), live)
+    out = ker.advance(C, s, Z, live & ~zero & ~bad)
+    got = np.stack([np.real(c) for c in out], axis=-1) @ ker.V.T  # (D, N, n)
+    a = d.mu * s + ker.lndelta
+    # the kernel takes the direct formula only above the switch, where its cancellation
+    # factor is at most κ(δ_switch) (homogeneity); the quadrature within its error bound
+    kap = float(fl.kappa(np.array([fl.quad.delta_switch]))[0])
+    tol = 256 * d.n * EPS * kap + 8 * fl.quad.error_bound
+    mixed = 0
+    for r, dl in enumerate(deltas):
+        # reference: y_{k+1} = A_h y + B_h ũ_h(y), ũ_h by the sampler's own switching (no
+        # cancellation in the sum; Sampler.z would cancel by κ(δ))
+        S = Sampler(d, dl * hhat, flow=fl)
+        ref = Y @ S.Ah.T + np.outer(S.consistent_u(Y), S.Bh[:, 0])
+        scale = np.max(np.abs(Y), axis=1) + np.max(np.abs(ref), axis=1)
+        err = np.max(np.abs(got[r] - ref), axis=1) / scale
+        assert np.all(err <= tol), (dl, float(err.max()), tol)
+        q = a[r] <= math.log(ker.delta_switch)
+        mixed += bool(q.any() and (~q).any())
+    return mixed
+
+
+@pytest.mark.parametrize("which", ["sdp", "block"])
+def test_kernel_step_of_complex_mode_designs_matches_the_sampler(which):
+    """tune_chain6: Ã is X-skew only to ~1e-11..1e-9, so the kernel takes its complex-mode
+    branch (conjugate pairs in real arithmetic) and gathers the quadrature states."""
+    from homdisc_cli.core.flow import Flow
+    from homdisc_cli.tune.search import family_design
+
+    sp, d, S = _setup("tune_chain6")
+    if which == "block":
+        d = family_design(d.A, d.B, d.mu, d.rho, np.ones(d.n - 1))
+    assert not Flow(d).exact_rotation
+    mixed = _kernel_vs_sampler(d, [1e-3, 0.02, 0.1, 0.5, 1.0], seed=8)
+    assert mixed >= 2  # rows where both forms occur (the gather is exercised)
+
+
+def test_kernel_step_of_rotation_design_matches_the_sampler():
+    sp, d, S = _setup("paper_si_ft")
+    _kernel_vs_sampler(d, [1e-3, 0.05, 0.5], seed=9)

@@ -658,7 +658,7 @@ class Dilation:
         """
         x = np.asarray(x, dtype=float)
         if x.ndim == 1 and self.eigen_ok and self.real:
-            s = self.lognorm1_z(x)[0]
+            s = self.lognorm1_z(x.tolist())[0]
             return math.exp(s) if s < EXP_MAX else math.inf
         s = self.lognorm(x)
         with np.errstate(over="ignore"):

@@ -986,9 +986,9 @@ class ClosedLoopQuadrature:
             lg = log1p(ed * cj)  # ρμ·ŝ(τc_j)
             sh = lg * inv
             m = 0.0
-            for cr, ci, hb in rot:
+            for cr, ci, hb in rot:  # Re c(e^{ib} − 1) = −2 sin(b/2)(Re c sin(b/2) + Im c cos(b/2))
                 sn = sin(hb * sh)
-                m += cr * (-2.0 * sn * sn) - ci * (2.0 * sn * cos(hb * sh))
+                m -= 2.0 * sn * (cr * sn + ci * cos(hb * sh))
             for cr, ci, ar, hb in gen:
                 sn = sin(hb * sh)
                 er, ei = -2.0 * sn * sn, 2.0 * sn * cos(hb * sh)

@@ -274,7 +274,10 @@ class Sampler:
             return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x), math.nan
         a, Mc, R, k, lam, wl, lam_max = t
         mul = operator.mul
-        xl = x if type(x) is list else np.asarray(x, dtype=float).reshape(-1).tolist()
+        if type(x) is np.ndarray and x.ndim == 1:
+            xl = x.tolist()
+        else:
+            xl = x if type(x) is list else np.asarray(x, dtype=float).reshape(-1).tolist()
         lin = sum(map(mul, wl, xl))
         s, z = self.design.dil.lognorm1_z(xl, s0)
         if z is None:
@@ -541,7 +544,7 @@ class ConsistentScheme(SingleInputScheme):
         return self.sampler.consistent_u(np.atleast_2d(X))[:, None]
 
     def control(self, x):
-        return np.array([self.sampler.consistent_u1(x)])
+        return np.array([self.sampler.consistent_u1_s(x)[0]])
 
     _s_next = None  # control1's start of the norm's Newton iteration
 

@@ -77,13 +77,9 @@ class _Kernel:
             self.left = Vinv @ flow.left
             self.right = flow.right @ V
             # one mode of each conjugate pair (ω, −ω̄), counted twice, and the real modes
-            # once (the pairing of ClosedLoopQuadrature's single-state tables)
-            om = self.om
-            tiny = 1e-9 * max(float(np.max(np.abs(om))) if om.size else 0.0, 1e-300)
-            self._mode_pairs = [(i, 2.0 if np.real(om[i]) > tiny else 1.0)
-                                for i in range(om.size)
-                                if om[i] != 0 and (np.real(om[i]) > tiny
-                                                   or abs(np.real(om[i])) <= tiny)]
+            # once: the pairing of ClosedLoopQuadrature's single-state tables
+            q = flow.quad
+            self._mode_pairs = [] if q is None else list(zip(q.mode_index, q._fac1, strict=True))
         # cancellation factor of the direct formula F_δ y + L_δ Q y, per δ row
         self.kappa_direct = flow.kappa(deltas)
         self._setup_quadrature(design, flow, base, deltas * hhat)

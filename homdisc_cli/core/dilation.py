@@ -532,6 +532,10 @@ class Dilation:
         ----------
         x : array_like
             One state (n,) (a list of floats is read as it is).
+        s0 : float, optional
+            A guess of ln‖x‖_d (e.g. the previous sample's value): the iteration starts
+            there when it lies in the bracket, else at the usual start. Only the number of
+            iterations depends on it; the result is the same to rounding.
 
         Returns
         -------

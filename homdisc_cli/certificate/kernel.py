@@ -27,6 +27,9 @@ __all__ = [
 #: states with max |coordinate| below e^{_LOG_ZERO} are treated as the origin, above
 #: e^{_LOG_HUGE} as diverged
 _LOG_ZERO, _LOG_HUGE = _C.LOG_ZERO, _C.LOG_HUGE
+#: |a ŝ| at and below which e^{aŝ} is taken as 1 (a: the rounding of an imaginary
+#: eigenvalue's real part; the factor is 1 to below this relative error)
+UNIT_EXP_TOL = 1e-18
 #: the series of the kernel's matrices is truncated once a term's bound is below this times
 #: the smallest step (relative to the double precision of the sum: far below it)
 SERIES_TRUNC = 1e-18
@@ -150,13 +153,13 @@ class _Kernel:
 
             def kval(sh):
                 val = 0.0
-                # e^{aŝ} = 1 to below 1e-18 when |a ŝ| is (a: the rounding of an
-                # imaginary eigenvalue's real part): not evaluated
+                # e^{aŝ} = 1 to below UNIT_EXP_TOL when |aŝ| is: not evaluated
                 big = float(np.max(np.abs(sh))) if np.size(sh) else 0.0
                 for cr, ci, a, b in terms:
                     ph = b * sh
                     v = cr * np.cos(ph) - ci * np.sin(ph)
-                    val = val + (v if a == 0.0 or abs(a) * big <= 1e-18 else np.exp(a * sh) * v)
+                    val = val + (v if a == 0.0 or abs(a) * big <= UNIT_EXP_TOL
+                                 else np.exp(a * sh) * v)
                 return val
 
         return self.flow.quad.integrate(tau, s, None, self.qG, kval)

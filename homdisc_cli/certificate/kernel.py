@@ -22,6 +22,7 @@ from ..schemes.sampling import Sampler
 
 __all__ = [
     "CHUNK_STATES",
+    "UNIT_EXP_TOL",
 ]
 
 #: states with max |coordinate| below e^{_LOG_ZERO} are treated as the origin, above

@@ -39,6 +39,8 @@ CHUNK_STATES = 1 << 15
 
 
 class _Kernel:
+    qbands: list = []  # fewer-node quadrature rules (set with the quadrature)
+
     """One step of Θ_k for all δ and samples at once, in eigen-coordinates of G_d.
 
     A state y ∈ ℝⁿ is stored as c = V⁻¹y, as a list of n arrays of shape (D, N)
@@ -107,6 +109,8 @@ class _Kernel:
         if self.delta_switch <= 0:
             return
         self.qG = base.quad_G[:, -1]  # e_nᵀ of the weights ⊗ W_1⁻¹e^{(n−σ_j)A}B
+        # the fewer-node rules at small δ_eff (ln δ_eff limit, e_nᵀ weights, nodes)
+        self.qbands = [(lim, np.asarray(g), c) for lim, g, c in base._quad_bands1]
         self.kl = (np.asarray(design.K, dtype=float)[0] @ V) @ self.left  # K V · left
         A = np.asarray(design.A, dtype=float)
         b = np.asarray(design.B, dtype=float)[:, 0]
@@ -128,7 +132,33 @@ class _Kernel:
 
     def _u_quad(self, s, t, tau):
         """ũ for states with s = ln‖y‖_d, t = right·z (z = d(−s)y, eigen-coordinates),
-        windows τ (broadcast with s)."""
+        windows τ (broadcast with s). Each state takes the fewest-node rule of
+        ClosedLoopQuadrature.bands that covers its δ_eff (as the single-state control),
+        the full rule otherwise."""
+        bands = self.qbands
+        if bands:
+            shape = np.broadcast_shapes(np.shape(s), np.shape(tau))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                a = self.mu * np.asarray(s, dtype=float) + np.log(
+                    abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
+            grp = np.full(shape, len(bands))
+            for k in range(len(bands) - 1, -1, -1):  # the first band that covers a state
+                grp[np.broadcast_to(a <= bands[k][0], shape)] = k
+            ks = np.unique(grp)
+            if ks.size > 1 or ks[0] < len(bands):
+                S = np.broadcast_to(s, shape)
+                T = np.broadcast_to(tau, shape)
+                tt = [np.broadcast_to(ti, shape) for ti in t]
+                out = np.empty(shape)
+                for k in ks.tolist():
+                    m = grp == k
+                    G, nodes = (self.qG, None) if k == len(bands) else bands[k][1:]
+                    out[m] = self._u_quad_rule(S[m], [ti[m] for ti in tt], T[m], G, nodes)
+                return out
+        return self._u_quad_rule(s, t, tau, self.qG, None)
+
+    def _u_quad_rule(self, s, t, tau, G, nodes):
+        """:meth:`_u_quad` with one rule (weights G, nodes; None: the full rule)."""
         n = self.n
         if self.real_rot:
             kl = self.kl
@@ -163,7 +193,7 @@ class _Kernel:
                                  else np.exp(a * sh) * v)
                 return val
 
-        return self.flow.quad.integrate(tau, s, None, self.qG, kval)
+        return self.flow.quad.integrate(tau, s, None, G, kval, nodes)
 
     def M1_minus_I(self, flow: Flow, deltas: np.ndarray, hhat: float) -> np.ndarray:
         """E(δ) = M_{δĥ}(1) − I per δ row (original coordinates): the direct formula on the

@@ -771,7 +771,7 @@ class ClosedLoopQuadrature:
         """
         return np.power.outer(np.asarray(t, dtype=float), np.arange(self.n)) @ self.AkB
 
-    def inputs(self, tau, s, y, kval=None):
+    def inputs(self, tau, s, y, kval=None, nodes=None):
         """u(x(τc_j)) at every node for states s (N,) (or any shape), y = d(−s)x.
 
         ``kval(ŝ)`` gives K e^{Ãŝ}y for the states (same shape as s); by default from
@@ -787,6 +787,8 @@ class ClosedLoopQuadrature:
             (N, n) d(−s)x (unused when ``kval`` is given).
         kval : callable, optional
             ŝ ↦ K e^{Ãŝ}y for the states.
+        nodes : sequence of float, optional
+            The nodes on [0, 1] of a fewer-node rule (:attr:`bands`; default: the rule's own).
 
         Returns
         -------
@@ -804,13 +806,14 @@ class ClosedLoopQuadrature:
 
         s = np.asarray(s, dtype=float)
         a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
-        out = np.empty((self.nodes.size,) + np.broadcast(s, a).shape)
+        nq = self.nodes.size if nodes is None else len(nodes)
+        out = np.empty((nq,) + np.broadcast(s, a).shape)
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            for j, sh in enumerate(self.node_shats(a)):
+            for j, sh in enumerate(self.node_shats(a, nodes)):
                 out[j] = np.exp((1.0 + self.mu) * (s - self.rho * sh)) * kval(sh)
         return out
 
-    def node_shats(self, a) -> list[np.ndarray]:
+    def node_shats(self, a, nodes=None) -> list[np.ndarray]:
         """ŝ(τc_j) at every node for a = ln δ_eff (any shape): ρμ·ŝ = ln(1 ± δ_eff c_j) by
         log1p of the product δ_eff·c_j (as the single-state loop and the exported C), 0
         where the flow has stopped (μ < 0 and δ_eff c_j ≥ 1) or a is not finite (as
@@ -821,12 +824,19 @@ class ClosedLoopQuadrature:
         ----------
         a : array_like
             ln δ_eff = ln(|μ|ρτ‖x‖_d^μ).
+        nodes : sequence of float, optional
+            The nodes on [0, 1] (default: the rule's own).
 
         Returns
         -------
         list of ndarray
             One array of the shape of ``a`` per node.
         """
+        if nodes is None:
+            cs, lcs = self._c1, self.lnc.tolist()
+        else:
+            cs = [float(c) for c in nodes]
+            lcs = [math.log(c) for c in cs]
         mu, inv = self.mu, 1.0 / (self.rho * self.mu)
         a = np.asarray(a, dtype=float)
         fin = np.isfinite(a)
@@ -834,7 +844,7 @@ class ClosedLoopQuadrature:
         with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
             ed = np.exp(np.where(fin, a, -np.inf))  # δ_eff (0 where a is not finite)
             big = np.flatnonzero(fin & (a > 30.0)) if mu > 0 else None
-            for c, lc in zip(self._c1, self.lnc.tolist(), strict=True):
+            for c, lc in zip(cs, lcs, strict=True):
                 x = ed * c
                 if mu > 0:
                     lg = np.log1p(x)
@@ -892,7 +902,7 @@ class ClosedLoopQuadrature:
             return base[..., None] * (ky[..., None] + acc)
         return base * (ky + acc)
 
-    def integrate(self, tau, s, y, G, kval=None):
+    def integrate(self, tau, s, y, G, kval=None, nodes=None):
         """Σ_j G_j u(x(τc_j)): ``G`` (q,) or (q, m) includes the weights and the interval
         length. Returns s.shape or (*s.shape, m).
 
@@ -908,12 +918,14 @@ class ClosedLoopQuadrature:
             (q,) or (q, m) weights.
         kval : callable, optional
             As in :meth:`inputs`.
+        nodes : sequence of float, optional
+            As in :meth:`inputs` (``G`` then holds that rule's weights).
 
         Returns
         -------
         ndarray
         """
-        U = self.inputs(tau, s, y, kval)
+        U = self.inputs(tau, s, y, kval, nodes)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
 
     def inputs1_unit(self, tau: float, s: float, ry, ky: float, g, nodes=None):

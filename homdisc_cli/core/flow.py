@@ -493,6 +493,7 @@ class ClosedLoopQuadrature:
         self._k1 = [complex(-1j * om[i]) for i in keep]
         self._ab1 = [(k.real, 0.5 * k.imag) for k in self._k1]  # e^{(a+ib)ŝ}: a, b/2
         self._log_coef1 = {}  # τ -> ln(|μ|ρτ), for the single-state loop
+        self._inv1, self._ce1 = 1.0 / (self.rho * self.mu), -(1.0 + self.mu) / self.mu
 
     def _set_rule(self, q: int) -> None:
         from numpy.polynomial.legendre import leggauss
@@ -976,7 +977,7 @@ class ClosedLoopQuadrature:
         if not (a < 0.0 and (1.0 + mu) * s < EXP_SUM_MAX):
             return None
         log1p, expm1, sin, cos = math.log1p, math.expm1, math.sin, math.cos
-        inv = 1.0 / (self.rho * mu)
+        inv = self._inv1  # 1/(ρμ)
         ed = math.exp(a) if mu > 0 else -math.exp(a)  # ±δ_eff: ρμ·ŝ_j = ln(1 ± δ_eff c_j)
         rot, gen = [], []  # pure rotation modes (a_i = 0), and the others
         for k, r, (ar, hb) in zip(self._Kl1, ry, self._ab1, strict=True):
@@ -989,7 +990,7 @@ class ClosedLoopQuadrature:
         if nodes is None:
             nodes = self._c1
         if unit:
-            exp, ce = math.exp, -(1.0 + mu) / mu
+            exp, ce = math.exp, self._ce1  # −(1+μ)/μ
             acc = 0.0
         else:
             out = []

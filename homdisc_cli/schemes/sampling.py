@@ -131,6 +131,7 @@ class Sampler:
                 raise DesignError("internal: the quadrature weights of W_h⁻¹(Q − A_hⁿ)x do "
                                   "not integrate 1 (too few nodes for n)")
             self._quad_g1 = self.quad_G[:, -1].tolist()
+            self._quad1, self._e1 = q, 1.0 + float(design.mu)
             if self._u1 is not None:
                 self._u1_Rm = [self._u1[2][j] for j in q.mode_index]
             self._mus_switch = q.mus_limit(self.tau)
@@ -290,11 +291,12 @@ class Sampler:
                 if a_ln <= lim:
                     g, c = gb, cb
                     break
-            # R = right·V: the rotation coordinates of y = V z (rows of the quadrature's modes)
-            r = self.flow.quad.inputs1_unit(self.tau, s, [sum(map(mul, Rj, z))
-                                                          for Rj in self._u1_Rm], ky, g, c)
+            # R = right·V: the rotation coordinates of y = V z (rows of the quadrature's modes);
+            # Σ_j g_j d_j of ClosedLoopQuadrature.inputs1_unit, its loop called directly
+            r = self._quad1._node_terms1(self.tau, s, [sum(map(mul, Rj, z))
+                                                       for Rj in self._u1_Rm], ky, g, c)
             if r is not None:
-                return r, s
+                return math.exp(self._e1 * s) * (ky + r), s
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)
             return float(self._block_quad1(s, y)[-1]), s
         fl = self.flow

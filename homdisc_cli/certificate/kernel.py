@@ -22,11 +22,15 @@ from ..schemes.sampling import Sampler
 
 __all__ = [
     "CHUNK_STATES",
+    "UNIT_EXP_TOL",
 ]
 
 #: states with max |coordinate| below e^{_LOG_ZERO} are treated as the origin, above
 #: e^{_LOG_HUGE} as diverged
 _LOG_ZERO, _LOG_HUGE = _C.LOG_ZERO, _C.LOG_HUGE
+#: |a ŝ| at and below which e^{aŝ} is taken as 1 (a: the rounding of an imaginary
+#: eigenvalue's real part; the factor is 1 to below this relative error)
+UNIT_EXP_TOL = 1e-18
 #: the series of the kernel's matrices is truncated once a term's bound is below this times
 #: the smallest step (relative to the double precision of the sum: far below it)
 SERIES_TRUNC = 1e-18
@@ -35,6 +39,8 @@ CHUNK_STATES = 1 << 15
 
 
 class _Kernel:
+    qbands: list = []  # fewer-node quadrature rules (set with the quadrature)
+
     """One step of Θ_k for all δ and samples at once, in eigen-coordinates of G_d.
 
     A state y ∈ ℝⁿ is stored as c = V⁻¹y, as a list of n arrays of shape (D, N)
@@ -76,6 +82,10 @@ class _Kernel:
             self.om = np.asarray(flow.om)
             self.left = Vinv @ flow.left
             self.right = flow.right @ V
+            # one mode of each conjugate pair (ω, −ω̄), counted twice, and the real modes
+            # once: the pairing of ClosedLoopQuadrature's single-state tables
+            q = flow.quad
+            self._mode_pairs = [] if q is None else list(zip(q.mode_index, q._fac1, strict=True))
         # cancellation factor of the direct formula F_δ y + L_δ Q y, per δ row
         self.kappa_direct = flow.kappa(deltas)
         self._setup_quadrature(design, flow, base, deltas * hhat)
@@ -99,6 +109,8 @@ class _Kernel:
         if self.delta_switch <= 0:
             return
         self.qG = base.quad_G[:, -1]  # e_nᵀ of the weights ⊗ W_1⁻¹e^{(n−σ_j)A}B
+        # the fewer-node rules at small δ_eff (ln δ_eff limit, e_nᵀ weights, nodes)
+        self.qbands = [(lim, np.asarray(g), c) for lim, g, c in base._quad_bands1]
         self.kl = (np.asarray(design.K, dtype=float)[0] @ V) @ self.left  # K V · left
         A = np.asarray(design.A, dtype=float)
         b = np.asarray(design.B, dtype=float)[:, 0]
@@ -120,7 +132,33 @@ class _Kernel:
 
     def _u_quad(self, s, t, tau):
         """ũ for states with s = ln‖y‖_d, t = right·z (z = d(−s)y, eigen-coordinates),
-        windows τ (broadcast with s)."""
+        windows τ (broadcast with s). Each state takes the fewest-node rule of
+        ClosedLoopQuadrature.bands that covers its δ_eff (as the single-state control),
+        the full rule otherwise."""
+        bands = self.qbands
+        if bands:
+            shape = np.broadcast_shapes(np.shape(s), np.shape(tau))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                a = self.mu * np.asarray(s, dtype=float) + np.log(
+                    abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
+            grp = np.full(shape, len(bands))
+            for k in range(len(bands) - 1, -1, -1):  # the first band that covers a state
+                grp[np.broadcast_to(a <= bands[k][0], shape)] = k
+            ks = np.unique(grp)
+            if ks.size > 1 or ks[0] < len(bands):
+                S = np.broadcast_to(s, shape)
+                T = np.broadcast_to(tau, shape)
+                tt = [np.broadcast_to(ti, shape) for ti in t]
+                out = np.empty(shape)
+                for k in ks.tolist():
+                    m = grp == k
+                    G, nodes = (self.qG, None) if k == len(bands) else bands[k][1:]
+                    out[m] = self._u_quad_rule(S[m], [ti[m] for ti in tt], T[m], G, nodes)
+                return out
+        return self._u_quad_rule(s, t, tau, self.qG, None)
+
+    def _u_quad_rule(self, s, t, tau, G, nodes):
+        """:meth:`_u_quad` with one rule (weights G, nodes; None: the full rule)."""
         n = self.n
         if self.real_rot:
             kl = self.kl
@@ -135,12 +173,27 @@ class _Kernel:
                     val = val + np.cos(om * sh) * al + np.sin(om * sh) * be
                 return val
         else:
-            at = [self.kl[i] * t[i] for i in range(n)]
+            # Re Σ_i c_i e^{k_i ŝ}, k = −iω, c_i = (K·left)_i t_i: the modes of a real Ã come
+            # in conjugate pairs with conjugate c (one of each pair, twice), and
+            # Re(c e^{(a+ib)ŝ}) = e^{aŝ}(Re c·cos bŝ − Im c·sin bŝ) in real arithmetic
+            terms = []
+            for i, fac in self._mode_pairs:
+                c = fac * (self.kl[i] * t[i])
+                k = complex(-1j * self.om[i])
+                terms.append((np.real(c), np.imag(c), k.real, k.imag))
 
             def kval(sh):
-                return sum((at[i] * np.exp(-1j * self.om[i] * sh) for i in range(n)), 0.0).real
+                val = 0.0
+                # e^{aŝ} = 1 to below UNIT_EXP_TOL when |aŝ| is: not evaluated
+                big = float(np.max(np.abs(sh))) if np.size(sh) else 0.0
+                for cr, ci, a, b in terms:
+                    ph = b * sh
+                    v = cr * np.cos(ph) - ci * np.sin(ph)
+                    val = val + (v if a == 0.0 or abs(a) * big <= UNIT_EXP_TOL
+                                 else np.exp(a * sh) * v)
+                return val
 
-        return self.flow.quad.integrate(tau, s, None, self.qG, kval)
+        return self.flow.quad.integrate(tau, s, None, G, kval, nodes)
 
     def M1_minus_I(self, flow: Flow, deltas: np.ndarray, hhat: float) -> np.ndarray:
         """E(δ) = M_{δĥ}(1) − I per δ row (original coordinates): the direct formula on the
@@ -243,8 +296,15 @@ class _Kernel:
                 out_d = self.step(C, self.control(s, Z, live))
             if use_q is None or not np.any(use_q):
                 return out_d
-        t = [sum(self.right[i, j] * Z[j] for j in range(n)) for i in range(n)]
-        uq = np.where(use_q, self._u_quad(s, t, self.tau_delta), 0.0)
+        if out_d is None:  # every live state: no gather
+            t = [sum(self.right[i, j] * Z[j] for j in range(n)) for i in range(n)]
+            uq = np.where(use_q, self._u_quad(s, t, self.tau_delta), 0.0)
+        else:  # only the states the rule selects (the others keep the direct formula)
+            Zq = [Zj[use_q] for Zj in Z]
+            t = [sum(self.right[i, j] * Zq[j] for j in range(n)) for i in range(n)]
+            uq = np.zeros(np.shape(s))
+            uq[use_q] = self._u_quad(s[use_q], t,
+                                     np.broadcast_to(self.tau_delta, np.shape(s))[use_q])
         out_q = []
         for i in range(n):
             acc = C[i] + self.bq[:, i : i + 1] * uq

@@ -520,7 +520,8 @@ class Dilation:
             return s, np.zeros(self.n)
         return s, (np.array(z) if self._V_identity else self.V @ np.array(z))
 
-    def lognorm1_z(self, x: npt.ArrayLike) -> tuple[float, list[float] | None]:
+    def lognorm1_z(self, x: npt.ArrayLike, s0: float | None = None
+                   ) -> tuple[float, list[float] | None]:
         """(s, z) for ONE state x, z = V⁻¹ d(-s) x as a list of floats (None for x = 0).
 
         Only for a real, well-conditioned eigendecomposition (``eigen_ok and real``).
@@ -530,7 +531,11 @@ class Dilation:
         Parameters
         ----------
         x : array_like
-            One state (n,).
+            One state (n,) (a list of floats is read as it is).
+        s0 : float, optional
+            A guess of ln‖x‖_d (e.g. the previous sample's value): the iteration starts
+            there when it lies in the bracket, else at the usual start. Only the number of
+            iterations depends on it; the result is the same to rounding.
 
         Returns
         -------
@@ -545,9 +550,9 @@ class Dilation:
             When x contains NaN or inf.
         """
         exp, log, inf = math.exp, math.log, math.inf
-        xl = np.asarray(x, dtype=float).reshape(-1).tolist()
+        xl = x if type(x) is list else np.asarray(x, dtype=float).reshape(-1).tolist()
         m = max(map(abs, xl))
-        if not math.isfinite(m):
+        if not math.isfinite(m) or any(map(math.isnan, xl)):  # (max skips a NaN after 0)
             raise DesignError("homogeneous norm: state contains NaN or inf")
         if m == 0.0:
             return -inf, None
@@ -579,9 +584,13 @@ class Dilation:
         lo, hi = lo - pad, hi + pad
         # start: the Newton step from s = 0 (ln f(0) = 2 ln‖x‖, slope −g(0)/f(0)): a
         # Rayleigh-quotient estimate ln‖x‖ / (½ xᵀ(PG_d + G_dᵀP)x / xᵀPx), in the bracket
-        s = 2.0 * ln_p * f0 / g0 if g0 > 0.0 else 0.5 * (lo + hi)
-        if not lo <= s <= hi:
-            s = 0.5 * (lo + hi)
+        # (or the caller's guess s0, e.g. the previous sample's value, when in the bracket)
+        if s0 is not None and lo <= s0 <= hi:
+            s = s0
+        else:
+            s = 2.0 * ln_p * f0 / g0 if g0 > 0.0 else 0.5 * (lo + hi)
+            if not lo <= s <= hi:
+                s = 0.5 * (lo + hi)
         tiny, acc, tol = _TINY, NEWTON_ACCEPT, NEWTON_TOL
         for _ in range(NEWTON_MAXITER):
             f = g = 0.0
@@ -653,7 +662,7 @@ class Dilation:
         """
         x = np.asarray(x, dtype=float)
         if x.ndim == 1 and self.eigen_ok and self.real:
-            s = self.lognorm1_z(x)[0]
+            s = self.lognorm1_z(x.tolist())[0]
             return math.exp(s) if s < EXP_MAX else math.inf
         s = self.lognorm(x)
         with np.errstate(over="ignore"):

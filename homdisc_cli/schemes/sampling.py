@@ -122,6 +122,7 @@ class Sampler:
         # and W_h = d_*(ln h)W_1, W_h⁻¹(Q_{nh} − A_hⁿ)x = ∫_0^n W_1⁻¹e^{(n−σ)A}B u(x(hσ))dσ
         q = self.flow.quad
         self._mus_switch = -math.inf
+        self._mu = float(design.mu)
         self.quad_G = None
         self.quad_delta = 0.0 if q is None else q.delta_switch  # the switching δ_eff
         if q is not None:
@@ -130,7 +131,16 @@ class Sampler:
                 raise DesignError("internal: the quadrature weights of W_h⁻¹(Q − A_hⁿ)x do "
                                   "not integrate 1 (too few nodes for n)")
             self._quad_g1 = self.quad_G[:, -1].tolist()
+            self._quad1, self._e1 = q, 1.0 + float(design.mu)
+            if self._u1 is not None:
+                self._u1_Rm = [self._u1[2][j] for j in q.mode_index]
             self._mus_switch = q.mus_limit(self.tau)
+            # consistent_u1 at small δ_eff: the fewer-node rules of ClosedLoopQuadrature.bands
+            # (ln δ_eff limit, last-row weights, nodes), tried in order
+            self._ln_coef = math.log(abs(design.mu) * design.rho * self.tau)
+            self._quad_bands1 = [
+                (lim, (n * w * w1_solve_expB(design, n * (1.0 - c))[:, -1]).tolist(), c.tolist())
+                for lim, c, w in q.bands]
 
     def _quad_weights(self, q):
         """n·w_j·W_1⁻¹e^{(n−σ_j)A}B at the nodes σ_j = n·c_j of the quadrature ``q``."""
@@ -234,44 +244,74 @@ class Sampler:
         Parameters
         ----------
         x : array_like
-            One state (n,).
+            One state (n,) (a list of floats is read as it is).
 
         Returns
         -------
         float
         """
-        x = np.asarray(x, dtype=float)
+        return self.consistent_u1_s(x)[0]
+
+    def consistent_u1_s(self, x, s0: float | None = None) -> tuple[float, float]:
+        """:meth:`consistent_u1` that also returns s = ln‖x‖_d, the norm's Newton iteration
+        started from ``s0`` when it lies in the bracket (a start only: the result is the
+        same to rounding; see Dilation.lognorm1_z).
+
+        Parameters
+        ----------
+        x : array_like
+            One state (n,) (a list of floats is read as it is).
+        s0 : float, optional
+            A guess of ln‖x‖_d.
+
+        Returns
+        -------
+        (float, float)
+            ũ_h(x) and ln‖x‖_d (−inf for x = 0; NaN where the path does not compute it).
+        """
         t = self._u1
         if t is None:
-            return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x)
+            x = np.asarray(x, dtype=float)
+            return float(self.wn @ self.flow.advance1(self.tau, x) - self.wnAhn @ x), math.nan
         a, Mc, R, k, lam, wl, lam_max = t
-        xl = x.reshape(-1).tolist()
-        lin = sum(map(operator.mul, wl, xl))
-        s, z = self.design.dil.lognorm1_z(x)
+        mul = operator.mul
+        if type(x) is np.ndarray and x.ndim == 1:
+            xl = x.tolist()
+        else:
+            xl = x if type(x) is list else np.asarray(x, dtype=float).reshape(-1).tolist()
+        lin = sum(map(mul, wl, xl))
+        s, z = self.design.dil.lognorm1_z(xl, s0)
         if z is None:
-            return 0.0 - lin
-        if self._quad_rows(s):
-            ky = sum(map(operator.mul, self._u1_KV, z))
-            r = self.flow.quad.inputs1_unit(self.tau, s, [sum(map(operator.mul, R[j], z))
-                                                          for j in self.flow.quad.mode_index],
-                                            ky)
-            if r is not None:  # R = right·V: the rotation coordinates of y = V z
-                return r[0] * (ky + sum(map(operator.mul, r[1], self._quad_g1)))
+            return 0.0 - lin, s
+        if self._mu * s <= self._mus_switch:  # _quad_rows(s) (s is finite here)
+            ky = sum(map(mul, self._u1_KV, z))
+            g, c = self._quad_g1, None
+            a_ln = self._mu * s + self._ln_coef  # ln δ_eff
+            for lim, gb, cb in self._quad_bands1:
+                if a_ln <= lim:
+                    g, c = gb, cb
+                    break
+            # R = right·V: the rotation coordinates of y = V z (rows of the quadrature's modes);
+            # Σ_j g_j d_j of ClosedLoopQuadrature.inputs1_unit, its loop called directly
+            r = self._quad1._node_terms1(self.tau, s, [sum(map(mul, Rj, z))
+                                                       for Rj in self._u1_Rm], ky, g, c)
+            if r is not None:
+                return math.exp(self._e1 * s) * (ky + r), s
             y = np.array(z) if self.design.dil._V_identity else self.design.dil.V @ np.array(z)
-            return float(self._block_quad1(s, y)[-1])
+            return float(self._block_quad1(s, y)[-1]), s
         fl = self.flow
         sh, alive = fl.shat1(self.tau, s)
         if not alive:
-            return 0.0 - lin
+            return 0.0 - lin, s
         sigma = s - fl.rho * sh
         if abs(sigma) * lam_max >= _C.DILATION_EXP_MAX:
-            return float(self.wn @ fl.advance1(self.tau, x)) - lin
+            return float(self.wn @ fl.advance1(self.tau, np.array(xl))) - lin, s
         w = [cmath.exp(kj * sh) * sum(map(operator.mul, Rj, z))
              for kj, Rj in zip(k, R, strict=True)]
         q = 0.0
         for ai, li, Mi in zip(a, lam, Mc, strict=True):
             q += ai * math.exp(li * sigma) * sum(map(operator.mul, Mi, w)).real
-        return q - lin
+        return q - lin, s
 
     def full_block1(self, x):
         """Single-state fast path of :meth:`full_block`.
@@ -506,7 +546,34 @@ class ConsistentScheme(SingleInputScheme):
         return self.sampler.consistent_u(np.atleast_2d(X))[:, None]
 
     def control(self, x):
-        return np.array([self.sampler.consistent_u1(x)])
+        return np.array([self.sampler.consistent_u1_s(x)[0]])
+
+    _s_next = None  # control1's start of the norm's Newton iteration
+
+    def reset(self):
+        self._s_next = None
+
+    def control1(self, x) -> float:
+        """u_k as a float, for x_k a list of floats (the simulator's plain-float loop).
+
+        The norm's Newton iteration starts from the previous call's ln‖x‖_d advanced by the
+        sampling-free loop over h (ln‖x(t+h)‖_d = s − ρŝ(h, s), Corollary 1): a start
+        only, the value is that of a cold start to rounding; :meth:`reset` forgets it.
+
+        Parameters
+        ----------
+        x : list of float
+            (n,) measured state x_k.
+
+        Returns
+        -------
+        float
+        """
+        S = self.sampler
+        u, s = S.consistent_u1_s(x, self._s_next)
+        sh, alive = S.flow.shat1(self.h, s)  # (not alive for s = ±inf or NaN)
+        self._s_next = s - S.flow.rho * sh if alive else None
+        return u
 
 
 class FullScheme(SingleInputScheme):

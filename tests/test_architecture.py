@@ -112,7 +112,7 @@ def _is_tolerance(v) -> bool:
 
 
 #: modules whose inline tolerances are not named yet
-TOLERANCES_PENDING = {"homdisc_cli.core.flow"}
+TOLERANCES_PENDING: set[str] = set()
 
 
 @pytest.mark.parametrize("layer", sorted(k for k in RANK if k not in ("errors", "registry", "cli")))

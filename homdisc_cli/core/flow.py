@@ -35,6 +35,8 @@ __all__ = [
     "QUAD_NODES_MAX",
     "QUAD_DELTA_SINGLE",
     "ROT_EXACT_TOL",
+    "ROT_DEFECTIVE_TOL",
+    "QUAD_SINGLE_TRUNC",
     "OM_ZERO_TOL",
     "Flow",
     "ClosedLoopQuadrature",
@@ -63,6 +65,10 @@ QUAD_DELTA_SINGLE = 0.5
 #: this relative residual; otherwise the eigendecomposition of Ã itself (the symmetrized
 #: matrix differs from Ã by residual·‖Ã‖, an O(δ_eff) relative error of ũ_h)
 ROT_EXACT_TOL = 64 * 2.0 ** -52
+#: ... and, when Ã's eigenvectors are ill-conditioned (a defective Ã), up to this
+ROT_DEFECTIVE_TOL = 1e-8
+#: truncation error asked of the single-precision exporter's quadrature rule
+QUAD_SINGLE_TRUNC = 1e-8
 #: a rotation frequency |ω| ≤ OM_ZERO_TOL·n·eps·max|ω| is the eigensolver's rounding of 0
 OM_ZERO_TOL = 8.0
 
@@ -102,7 +108,8 @@ class Flow:
         if not rot:  # the eigendecomposition of Ã itself (distinct eigenvalues ±iω)
             w, V = np.linalg.eig(At)
             if not (np.all(np.isfinite(V)) and np.linalg.cond(V) < _C.COND_MAX):
-                rot = self.skew_residual < 1e-8  # defective: the rotation form after all
+                # defective: the rotation form after all
+                rot = self.skew_residual < ROT_DEFECTIVE_TOL
         if rot:
             Sk = 0.5 * (S - S.T)
             om, U = np.linalg.eigh(1j * Sk)
@@ -483,7 +490,7 @@ class ClosedLoopQuadrature:
         # terms, so one of each pair counts twice (Re(c e^{kŝ}) + Re(c̄ e^{k̄ŝ}) = 2Re(·))
         # (a mode with ω = 0 exactly contributes e^{0ŝ} − 1 = 0 and is left out)
         om = np.asarray(flow.om)
-        tiny = 1e-9 * max(omax, _C.SCALE_FLOOR)
+        tiny = _C.REL_SLACK * max(omax, _C.SCALE_FLOOR)
         keep = [i for i in range(om.size)
                 if om[i] != 0 and (np.real(om[i]) > tiny or abs(np.real(om[i])) <= tiny)]
         self.mode_index = keep
@@ -650,7 +657,7 @@ class ClosedLoopQuadrature:
         out = []
         _, ref = self._quad_errors(q)
         lim = np.maximum(2.0 * ref, self.error_bound)
-        inside = self.deltas <= self.delta_switch * (1.0 + 1e-12)
+        inside = self.deltas <= self.delta_switch * (1.0 + _C.ROUNDOFF_RTOL)
         try:
             for qq in QUAD_NODE_CHOICES:
                 if qq >= q:
@@ -682,7 +689,7 @@ class ClosedLoopQuadrature:
         int
         """
         keep = self.nodes
-        sel = self.deltas <= delta * (1 + 1e-12)
+        sel = self.deltas <= delta * (1 + _C.ROUNDOFF_RTOL)
         try:
             for q in QUAD_NODE_CHOICES:
                 trunc, _ = self._quad_errors(q)
@@ -702,7 +709,7 @@ class ClosedLoopQuadrature:
         -------
         ClosedLoopQuadrature
         """
-        q = max(self.nodes.size, self.nodes_for(QUAD_DELTA_SINGLE, 1e-8))
+        q = max(self.nodes.size, self.nodes_for(QUAD_DELTA_SINGLE, QUAD_SINGLE_TRUNC))
         if q == self.nodes.size:
             return self
         other = copy.copy(self)

@@ -87,7 +87,7 @@ GUARDS = {600.0, 650.0, 700.0, 708.0, 709.0}
 
 
 def _is_guard(v) -> bool:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
+    if not isinstance(v, float):  # the guards are floats (an int 600 is a count)
         return False
     v = abs(float(v))
     return v in GUARDS or (v != 0.0 and (v >= 1e100 or v <= 1e-100))
@@ -102,8 +102,6 @@ def test_no_overflow_guard_literal_outside_the_constants_module(layer):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Constant) and _is_guard(node.value):
                 bad.append(f"{mod}:{node.lineno}: {node.value!r}")
-    if layer == "verified":  # ball-arithmetic stand-ins for ±inf; see the module docstrings
-        pytest.xfail("verified/ still spells its ±1e300 stand-ins and 1e-300 floors as literals")
     assert not bad, "\n".join(bad)
 
 
@@ -130,6 +128,4 @@ def test_every_tolerance_is_a_named_constant(layer):
         bad += [f"{mod}:{node.lineno}: {node.value!r}" for node in ast.walk(tree)
                 if isinstance(node, ast.Constant) and _is_tolerance(node.value)
                 and id(node) not in named and mod not in TOLERANCES_PENDING]
-    if layer == "verified":
-        pytest.xfail("verified/ still spells some tolerances inline")
     assert not bad, "\n".join(bad)

@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from ..core import constants as _C
 from ..errors import HomdiscError, MissingExtraError
 
 __all__ = ["VerifiedReport", "verify_design", "require_flint", "MISSING_EXTRA", "DEFAULTS"]
@@ -112,7 +113,7 @@ class VerifiedReport:
                     f"{ks['boxes']} boxes; {self.precision} bits, {self.wall_s:.3g} s)")
         if self.proven:
             refined = (self.decided_s is not None
-                       and self.wall_s - self.decided_s > 0.05 * max(self.wall_s, 1e-9))
+                       and self.wall_s - self.decided_s > 0.05 * max(self.wall_s, _C.REL_SLACK))
             when = (f"proof complete after {self.decided_s:.1f} s, margin refined until "
                     f"{self.wall_s:.1f} s" if refined else f"{self.wall_s:.2g} s")
             return (f"k* = 1 proven for every δ ∈ (0, {R:.6g}] and every v on the unit "

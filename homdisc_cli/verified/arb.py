@@ -13,6 +13,8 @@ import math
 import numpy as np
 from flint import arb, arb_mat, ctx, fmpq, fmpq_mat
 
+from ..core import constants as _C
+
 
 @contextlib.contextmanager
 def precision(bits: int):
@@ -23,6 +25,14 @@ def precision(bits: int):
         yield
     finally:
         ctx.prec = old
+
+#: the relative enlargements a float estimate is tried with, smallest first, until the
+#: ball-arithmetic test it feeds passes (a tighter bound when the first one already does)
+SLACK_LADDER = (1e-12, 1e-9, 1e-6, 1e-3)
+#: the same, ending wider (for bounds whose estimate may be far off)
+WIDE_SLACK_LADDER = (*SLACK_LADDER, 1e-1)
+#: fractions a float estimate is shrunk by, smallest first (lower bounds)
+SHRINK_LADDER = (1e-9, 1e-6, 1e-3)
 
 
 def mat(a) -> arb_mat:
@@ -128,8 +138,8 @@ def pd_lower_bound(S: arb_mat) -> float | None:
     m = mid(S)
     r = float(np.linalg.norm(rad(S)))
     lam = float(np.linalg.eigvalsh(0.5 * (m + m.T))[0])
-    for t in (lam - 1.05 * r - 1e-12 * abs(lam), 0.5 * lam - r, lam / 8, lam / 64, lam / 2**10,
-              lam / 2**16):
+    for t in (lam - 1.05 * r - SLACK_LADDER[0] * abs(lam), 0.5 * lam - r, lam / 8, lam / 64,
+              lam / 2**10, lam / 2**16):
         if t > 0 and is_pd(S - eye(n) * arb(t)):
             return t
     if is_pd(S):
@@ -167,8 +177,8 @@ def pnorm_sq_bound(T: arb_mat, P: arb_mat, est: float | None = None) -> arb | No
         Ph = (U * np.sqrt(w)) @ U.T
         Pmh = (U / np.sqrt(w)) @ U.T
         est = float(np.linalg.norm(Ph @ Tm @ Pmh, 2) ** 2)
-    for slack in (1e-12, 1e-9, 1e-6, 1e-3):
-        c = arb(est * (1 + slack) + 1e-300)
+    for slack in SLACK_LADDER:
+        c = arb(est * (1 + slack) + _C.SCALE_FLOOR)
         if is_pd(P * c - T.transpose() * P * T):
             return c
     return None

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import constants as _C
 from . import arb as ab
 
 PROVEN, FAILED, OPEN = "proven", "failed", "open"
@@ -123,7 +124,7 @@ def _evaluate(model, lo: float, hi: float, use_series: bool) -> Piece:
         # λ_min of the original matrix ≥ t/‖T‖₂² (t: bound in the preconditioned one)
         scale = 1.0 / ab.upper(model.T_norm2_sq) if pre else 1.0
         # rounded down (1 − 1e-12): a lower bound of λ_min(Δ(δ))/δ on the piece
-        margin = (hhat * t if use_series else t / hi) * scale * (1 - 1e-12)
+        margin = (hhat * t if use_series else t / hi) * scale * (1 - ab.SLACK_LADDER[0])
         m = ab.mid(S)
         lam = float(np.linalg.eigvalsh(0.5 * (m + m.T))[0]) * scale
         est = hhat * lam if use_series else lam / (0.5 * (lo + hi))
@@ -153,7 +154,7 @@ def _push_or_keep(heap, done, piece: Piece, refine: float, min_rel_width: float)
     m = 0.5 * (a + b)
     if (piece.status == PROVEN and refine > 0 and piece.estimate is not None
             and piece.margin < refine * piece.estimate
-            and (b - a) > min_rel_width * max(b, 1e-300) and a < m < b):
+            and (b - a) > min_rel_width * max(b, _C.SCALE_FLOOR) and a < m < b):
         heapq.heappush(heap, (1, -(b - a), a, b, piece))
     else:
         done.append(piece)
@@ -177,9 +178,15 @@ def failure_points(model, R: float, count: int = 24) -> list[dict]:
     return out
 
 
+#: pieces of [0, R] narrower than this (relative) are not split again
+MIN_REL_WIDTH = 1e-10
+#: the direct form of Δ(δ) is used from this fraction of R when no series bound is given
+DIRECT_FROM = 1e-6
+
+
 def prove_k1(model, R: float, delta_split: float | None = None, time_budget: float = 60.0,
              max_boxes: int = 200_000, initial_pieces: int = 64,
-             min_rel_width: float = 1e-10, refine: float = 0.5,
+             min_rel_width: float = MIN_REL_WIDTH, refine: float = 0.5,
              progress: Callable[[float, float], None] | None = None) -> Cover:
     """Cover [0, R] (units of ĥ) and classify each piece (see the module docstring).
 
@@ -202,7 +209,7 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
     if ds > 0:
         k = max(1, initial_pieces // 4)
         edges += list(np.linspace(0.0, ds, k + 1))
-    lo_direct = ds if ds > 0 else R * 1e-6
+    lo_direct = ds if ds > 0 else R * DIRECT_FROM
     if ds < R:
         k = max(1, initial_pieces - len(edges))
         g = list(np.geomspace(lo_direct, R, k + 1))
@@ -256,7 +263,7 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
         else:
             piece = _evaluate(model, a, b, series)
         boxes += 1
-        wide = (b - a) > min_rel_width * max(b, 1e-300)
+        wide = (b - a) > min_rel_width * max(b, _C.SCALE_FLOOR)
         if piece.status == OPEN and wide and a < m < b:
             heapq.heappush(heap, (0, -(m - a), a, m, None))
             heapq.heappush(heap, (0, -(b - m), m, b, None))

@@ -47,6 +47,10 @@ from flint import arb, arb_mat
 
 from . import arb as ab
 
+#: δ-widths below this are not split again (the box stays open)
+MIN_WIDTH = 1e-9
+#: the sphere frame T must have |det T| above this times max|T|ⁿ
+FRAME_DET_MIN = 1e-8
 PROVEN, DISPROVEN, OPEN = "proven", "disproven", "open"
 #: an enclosure that is only an upper bound U (the state may be 0, ln‖·‖_d = −∞) is the
 #: ball [U − UPPER_ONLY_SPAN, U]; only its upper end is used. (A lower end like −1e300
@@ -794,7 +798,7 @@ def sphere_T(model) -> arb_mat:
     Tm = ab.mid(model.T)
     s = 2.0 ** (math.floor(math.log2(float(np.abs(Tm).max()))) - 20)
     Tq = np.round(Tm / s) * s
-    if abs(np.linalg.det(Tq)) < 1e-8 * float(np.abs(Tq).max()) ** model.n:
+    if abs(np.linalg.det(Tq)) < FRAME_DET_MIN * float(np.abs(Tq).max()) ** model.n:
         raise ValueError("sphere parameterization: T is singular")
     return ab.mat(Tq)
 
@@ -843,8 +847,8 @@ def one_step_ratio_lower(model, d0: float, pieces: int = 64) -> float | None:
             lam = float(np.max(np.linalg.eigvals(np.linalg.solve(Pm, 0.5 * (m + m.T))).real))
             Lam = None
             for f in (1.001, 1.01, 1.1, 1.5, 3.0):
-                if ab.is_pd(P * arb(max(lam, 0.0) * f + 1e-12) - D):
-                    Lam = arb(max(lam, 0.0) * f + 1e-12)
+                if ab.is_pd(P * arb(max(lam, 0.0) * f + ab.SLACK_LADDER[0]) - D):
+                    Lam = arb(max(lam, 0.0) * f + ab.SLACK_LADDER[0])
                     break
             if Lam is None:
                 return None
@@ -1115,7 +1119,7 @@ def probe_points(model, k: int, d1: float, R: float, nd: int = 12, nx: int = 5,
 
 
 def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadline: float,
-                     initial_delta_pieces: int = 16, min_width: float = 1e-9,
+                     initial_delta_pieces: int = 16, min_width: float = MIN_WIDTH,
                      progress: Callable[[int, int, int], None] | None = None,
                      stop_on_disproof: bool = True):
     """Boxes of [d1, R] × faces classified for this k (widest first, bisected along the

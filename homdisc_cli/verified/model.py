@@ -35,12 +35,17 @@ from flint import arb, arb_mat
 
 from . import arb as ab
 
+#: the series form E = hG(h) is summed to the first order whose majorant tail at
+#: series_delta is below SERIES_TOL, at most SERIES_ORDER_MAX terms
+SERIES_TOL = 1e-30
+SERIES_ORDER_MAX = 600
+
 
 class ArbModel:
     """Exact-ball data of one Assumption-1 design (use inside :func:`arb.precision`)."""
 
     def __init__(self, design, series_order: int | None = None, series_delta: float = 0.5,
-                 series_tol: float = 1e-30):
+                 series_tol: float = SERIES_TOL):
         n = design.n
         self.n = n
         self.mu_f, self.rho_f = float(design.mu), float(design.rho)
@@ -105,7 +110,7 @@ class ArbModel:
             if M is None:  # smallest order whose majorant tail at series_delta is tiny
                 gamma = self.a / (abs(self.mu) * self.rho) + abs(arb(-1) - arb(1) / self.mu)
                 M = 20
-                while M < 600:
+                while M < SERIES_ORDER_MAX:
                     t = _majorant_tail(gamma, M, self.series_delta)
                     if t is not None and t < series_tol:
                         break
@@ -130,7 +135,7 @@ class ArbModel:
         Sg = Gd.transpose() * P + P * Gd
         b_est = 0.5 * float(rel_eigs(Sg)[0])
         self.beta = None
-        for f in (1 - 1e-9, 1 - 1e-6, 1 - 1e-3, 0.9, 0.5):
+        for f in (*(1 - f for f in ab.SHRINK_LADDER), 0.9, 0.5):
             b = arb(b_est * f)
             if b_est > 0 and ab.is_pd(Sg - P * (2 * b)):
                 self.beta = b
@@ -139,7 +144,7 @@ class ArbModel:
         # norm of a ball vector, kstar.log_dnorm)
         b_up = 0.5 * float(rel_eigs(Sg)[-1])
         self.beta_up = None
-        for add in (1e-12, 1e-9, 1e-6, 1e-3):
+        for add in ab.SLACK_LADDER:
             b = arb(b_up * (1 + add) + add)
             if ab.is_pd(P * (2 * b) - Sg):
                 self.beta_up = b
@@ -147,7 +152,7 @@ class ArbModel:
         Sa = At.transpose() * P + P * At
         e_est = 0.5 * float(rel_eigs(Sa)[-1])
         self.eps = None
-        for add in (1e-12, 1e-9, 1e-6, 1e-3, 1e-1):
+        for add in ab.WIDE_SLACK_LADDER:
             e = arb(max(e_est, 0.0) + add)
             if ab.is_pd(P * (2 * e) - Sa):
                 self.eps = e

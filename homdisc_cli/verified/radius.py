@@ -89,7 +89,7 @@ def verified_radius(model, r_float: float, r_star_float: float) -> VerifiedRadiu
         for k in range(60):
             if holds(r):
                 break
-            r = r * (1 - 1e-12 * 4**k)
+            r = r * (1 - ab.SLACK_LADDER[0] * 4**k)
         else:
             return None
         R = ab.upper(arb(r) ** model.mu)
@@ -97,7 +97,7 @@ def verified_radius(model, r_float: float, r_star_float: float) -> VerifiedRadiu
         if r >= 1.0:
             r_min = 1.0  # r̲⁻ ≤ 1 by definition, so every admissible r* = (r̲⁻)^μ ≥ 1
         else:
-            for f in (1e-9, 1e-6, 1e-3):
+            for f in ab.SHRINK_LADDER:
                 r_hi = r * (1 + f)
                 D = model.dil(arb(r_hi).log())
                 if any(_norm_gt_one(model, Fp[i] * D) for i in range(1, n)) or r_hi > 1:
@@ -126,7 +126,7 @@ def verified_radius(model, r_float: float, r_star_float: float) -> VerifiedRadiu
         tot = psi_bound(r)
         if tot is not None and tot < 1:
             break
-        r = r * (1 + 1e-9 * 4**k)
+        r = r * (1 + ab.SHRINK_LADDER[0] * 4**k)
     else:
         return None
     R = ab.upper(arb(r) ** model.mu)
@@ -148,7 +148,7 @@ def _plus_lower(model, terms) -> float | None:
     for T in terms:
         Tm = ab.mid(T)
         _u, sv, Wt = np.linalg.svd(Ph @ Tm @ Pmh)
-        v = (Pmh @ Wt[0]) * (1 - 1e-9)
+        v = (Pmh @ Wt[0]) * (1 - ab.SHRINK_LADDER[0])
         va = ab.mat(v[:, None])
         if not (va.transpose() * P * va)[0, 0] <= 1:
             continue
@@ -158,7 +158,7 @@ def _plus_lower(model, terms) -> float | None:
             r0 = float(np.exp(model_lognorm(model, xf)))
         except Exception:  # noqa: BLE001 - a heuristic starting value only
             continue
-        for f in (1e-9, 1e-6, 1e-3, 1e-1):
+        for f in (*ab.SHRINK_LADDER, 1e-1):
             r = r0 * (1 - f)
             y = model.dil(-arb(r).log()) * x
             if (y.transpose() * P * y)[0, 0] >= 1:

@@ -348,12 +348,7 @@ def W1_of(model):
     """W_1⁻¹ (W_1 = [B_1, A_1B_1, …, A_1^{n−1}B_1], h = 1), cached on the model."""
     c = getattr(model, "_W1inv", None)
     if c is None:
-        n = model.n
-        _, A1, B1, _ = model.zoh(arb(1))
-        cols = [B1]
-        for _ in range(n - 1):
-            cols.append(A1 * cols[-1])
-        W1 = arb_mat([[cols[j][i, 0] for j in range(n)] for i in range(n)])
+        W1 = model.wh(arb(1))[3]
         try:
             c = model._W1inv = W1.inv()
         except (ZeroDivisionError, ValueError):

@@ -41,6 +41,14 @@ SERIES_TOL = 1e-30
 SERIES_ORDER_MAX = 600
 
 
+def columns_matrix(b: arb_mat, A: arb_mat, n: int) -> arb_mat:
+    """[b, Ab, …, A^{n−1}b] for a column b (the controllability matrix of (A, b))."""
+    cols = [b]
+    for _ in range(n - 1):
+        cols.append(A * cols[-1])
+    return arb_mat([[cols[j][i, 0] for j in range(n)] for i in range(n)])
+
+
 class ArbModel:
     """Exact-ball data of one Assumption-1 design (use inside :func:`arb.precision`)."""
 
@@ -198,6 +206,12 @@ class ArbModel:
         Ah_m_I = self.A * phi * h
         return Ah_m_I, Ah, phi * self.B * h, phi
 
+    def wh(self, h: arb):
+        """(A_h − I, A_h, B_h, W_h) with W_h = [B_h, A_hB_h, …, A_h^{n−1}B_h] (equation (20)):
+        the one place the ball-arithmetic W_h is built (the float one: core.sampled)."""
+        Ah_m_I, Ah, Bh, _ = self.zoh(h)
+        return Ah_m_I, Ah, Bh, columns_matrix(Bh, Ah, self.n)
+
     def Q1(self, delta: arb, lo: float, hi: float) -> arb_mat:
         """Q_{nh}(1) of the closed-form flow (Corollary 1) for h = δĥ, δ ∈ [lo, hi]:
         d(−ρŝ) e^{Ãŝ}, ŝ = ln(1 + sgn(μ)δ)/(ρμ) (|μ|ρnĥ = 1); Q = 0 where 1 − δ ≤ 0
@@ -229,11 +243,7 @@ class ArbModel:
         n = self.n
         delta = ab.interval(lo, hi)
         h = delta * self.hhat
-        Ah_m_I, Ah, Bh, _ = self.zoh(h)
-        cols = [Bh]
-        for _ in range(n - 1):
-            cols.append(Ah * cols[-1])
-        Wh = arb_mat([[cols[j][i, 0] for j in range(n)] for i in range(n)])
+        Ah_m_I, Ah, Bh, Wh = self.wh(h)
         try:
             Winv = Wh.inv()
         except (ZeroDivisionError, ValueError):
@@ -286,11 +296,7 @@ class ArbModel:
             return
         n, mu, rho = self.n, self.mu, self.rho
         # W_1 and c_j
-        _, A1, B1, _ = self.zoh(arb(1))
-        cols = [B1]
-        for _ in range(n - 1):
-            cols.append(A1 * cols[-1])
-        W1 = arb_mat([[cols[j][i, 0] for j in range(n)] for i in range(n)])
+        _, A1, B1, W1 = self.wh(arb(1))
         W1inv = W1.inv()
         en = arb_mat([[W1inv[n - 1, j] for j in range(n)]])
         c = [(en * self.Apow[j] * self.B)[0, 0] for j in range(n)]

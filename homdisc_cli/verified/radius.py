@@ -44,13 +44,9 @@ class VerifiedRadius:
 def _F_L(model):
     h = model.hhat
     n = model.n
-    _, Ah, Bh, _ = model.zoh(h)
-    cols = [Bh]
-    for _ in range(n - 1):
-        cols.append(Ah * cols[-1])
+    _, Ah, Bh, Wh = model.wh(h)
     from flint import arb_mat
 
-    Wh = arb_mat([[cols[j][i, 0] for j in range(n)] for i in range(n)])
     Winv = Wh.inv()
     wn = arb_mat([[Winv[n - 1, j] for j in range(n)]])
     L = Bh * wn

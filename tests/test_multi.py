@@ -469,3 +469,24 @@ def test_cli_simulate_own_spec_all_schemes(cli, tmp_path):
     for nm in ("full", "consistent", "semi_implicit", "continuous"):
         assert not s[nm]["diverged"] and s[nm]["final_norm"] < 1.0, nm
         assert len(s[nm]["blocks"]) == 3
+
+
+def test_one_per_block_controllability_check_for_spec_and_library():
+    """The spec loader and check_assumption2 refuse an uncontrollable block pair with the
+    same reason (core.blockform.block_controllability_violation)."""
+    from homdisc_cli.core.blockform import block_controllability_violation
+    from homdisc_cli.errors import DesignError, SpecError
+    from homdisc_cli.spec.config import parse_spec
+
+    A = np.zeros((4, 4))
+    A[2, 3] = 1.0  # block 2 = a 2-chain driven by u2
+    A[0, 2] = 1.0  # block 1 (A_1 = 0, B_1 = e_2) is driven by block 2: the whole pair is
+    B = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])  # controllable, block 1 not
+    reason = block_controllability_violation(A, B, [2, 2])
+    assert reason and reason.startswith("block 1 pair is not controllable")
+    with pytest.raises(DesignError) as lib:
+        check_assumption2(A, B, [2, 2])
+    with pytest.raises(SpecError) as spec:
+        parse_spec({"A": A.tolist(), "B": B.tolist(), "blocks": [2, 2], "mu": [-0.5, -0.5],
+                    "rho": [1.0, 1.0], "h": 0.1})
+    assert reason in str(lib.value) and reason in str(spec.value)

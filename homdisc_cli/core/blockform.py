@@ -34,6 +34,7 @@ from .linalg import is_nilpotent, nilpotency_residual, numerical_rank
 from .text import num, vec
 
 __all__ = [
+    "block_controllability_violation",
     "TOL",
     "BlockForm",
     "block_slices",
@@ -82,6 +83,34 @@ def _as_AB(A, B):
 
 
 
+
+
+def block_controllability_violation(A, B, blocks) -> str | None:
+    """Why a diagonal block pair (A_i, B_i) of the block form is not controllable, or None:
+    the one per-block controllability check (the spec and ``check_assumption2``).
+
+    Parameters
+    ----------
+    A : ndarray
+        (n, n) plant matrix in block form.
+    B : ndarray
+        (n, m) input matrix in block form.
+    blocks : sequence of int
+        Block sizes.
+
+    Returns
+    -------
+    str or None
+        ``block i pair is not controllable (rank ... is r < n_i)``.
+    """
+    from .linalg import controllability_index
+
+    for i, s in enumerate(block_slices(blocks)):
+        k_i, r_i = controllability_index(A[s, s], B[s, i : i + 1])
+        if k_i is None:
+            return (f"block {i + 1} pair is not controllable (rank of [B_i, A_i B_i, ...] is "
+                    f"{r_i} < {s.stop - s.start})")
+    return None
 
 
 def block_form_violation(A, B, blocks) -> tuple[str, str] | None:

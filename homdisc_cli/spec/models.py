@@ -29,7 +29,12 @@ from pydantic import (
 
 from ..certificate.driver import DEFAULTS as CERTIFY_DEFAULTS
 from ..core import constants as _C
-from ..core.blockform import block_form_hint, block_form_violation, block_slices
+from ..core.blockform import (
+    block_controllability_violation,
+    block_form_hint,
+    block_form_violation,
+    block_slices,
+)
 from ..core.constants import B_RANGE
 from ..core.homogeneity import mu_violation, rho_violation
 from ..core.linalg import controllability_index as _controllability_index
@@ -569,13 +574,9 @@ class Spec(BaseModel):
             bad = block_form_violation(A, B, blocks)
             if bad is not None:
                 raise FieldError(bad[0], bad[1] + _block_form_hint(A, B, blocks))
-            for i, s in enumerate(block_slices(blocks)):
-                k_i, r_i = controllability_index(A[s, s], B[s, i : i + 1])
-                if k_i is None:
-                    raise FieldError(
-                        "A, B", f"block {i + 1} pair is not controllable "
-                        f"(rank of [B_i, A_i B_i, ...] is {r_i} < {s.stop - s.start})"
-                    )
+            reason = block_controllability_violation(A, B, blocks)
+            if reason:
+                raise FieldError("A, B", reason)
         for i, (mu, nt) in enumerate(zip(mus, bounds, strict=True)):
             f = self._idx("mu", i, nblk)
             which = "ñ" if blocks is None else f"n_{i + 1}"

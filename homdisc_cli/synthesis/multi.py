@@ -45,12 +45,13 @@ from ..core import constants as _C
 from ..core.blockform import (
     BlockForm,
     _as_AB,
+    block_controllability_violation,
     block_form_hint,
     block_form_violation,
     block_slices,
     find_block_form,
 )
-from ..core.linalg import controllability_index, is_nilpotent, nilpotency_residual
+from ..core.linalg import is_nilpotent, nilpotency_residual
 from ..errors import DesignError, HomdiscError, SpecError
 from ..registry import MULTI_SCHEMES
 from .design import Design, design_controller
@@ -115,20 +116,16 @@ def check_assumption2(A, B, blocks, nilpotent_tol: float = _C.NILPOTENT_TOL):
     out = []
     for i, s in enumerate(block_slices(blocks)):
         Ai, Bi = A[s, s].copy(), B[s, i : i + 1].copy()
-        ni = Ai.shape[0]
         if not is_nilpotent(Ai, nilpotent_tol):
             raise DesignError(
                 f"block {i + 1}: A_{i + 1} (rows/cols {s.start + 1}..{s.stop}) is not nilpotent "
                 f"(residual ‖A_i^n_i‖ = {nilpotency_residual(Ai):.3g}); Assumption 2 needs "
                 "nilpotent diagonal blocks"
             )
-        k_i, r = controllability_index(Ai, Bi)
-        if k_i is None:
-            raise DesignError(
-                f"block {i + 1}: the pair (A_{i + 1}, B_{i + 1}) is not controllable "
-                f"(rank of [B_i, A_i B_i, ...] is {r} < n_{i + 1} = {ni})"
-            )
         out.append((Ai, Bi))
+    reason = block_controllability_violation(A, B, blocks)
+    if reason:
+        raise DesignError(reason)
     return out
 
 

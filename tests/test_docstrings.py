@@ -23,8 +23,6 @@ docscrape = pytest.importorskip("numpydoc.docscrape", reason="numpydoc (extra de
 #: a known gap: remove it once the module passes; the test fails if a listed module passes)
 PENDING = {
     "homdisc_cli.verified.arb", "homdisc_cli.verified.kstar", "homdisc_cli.verified.model",
-    "homdisc_cli.verified.cover", "homdisc_cli.verified.app", "homdisc_cli.verified.plots",
-    "homdisc_cli.verified.radius", "homdisc_cli.verified",
 }
 
 

@@ -187,7 +187,33 @@ def verify_design(design, r_float: float, r_star_float: float,
     ``k_max`` > 1: where k = 1 is not proven on all of (0, R], the condition
     ‖Θ_k(δ,v)v‖_d < 1 is tried for k = 2..k_max (:func:`.kstar.prove_kstar`) with the
     rest of the time and box budgets; ``k_grid`` (the float certificate's k*) gets the
-    full remaining budget, smaller k only a small share (to find a failure proof)."""
+    full remaining budget, smaller k only a small share (to find a failure proof).
+
+    Parameters
+    ----------
+    design : Design
+        A single-input design under Assumption 1.
+    r_float, r_star_float : float
+        The float certificate's radius and r* (the proven radius starts from them).
+    precision : int, optional
+        Working precision of the ball arithmetic in bits.
+    time_budget : float, optional
+        Wall-clock budget of the proof in seconds.
+    max_boxes : int, optional
+        Most boxes evaluated (δ-intervals for k = 1 and δ × sphere boxes for k > 1
+        together).
+    series_order : int, optional
+        Order of the series form of E near δ = 0 (None: chosen from its majorant).
+    refine : float, optional
+        With > 0: once decided, bisect proven pieces whose margin is below this fraction of
+        the float estimate while the budget lasts.
+    progress : callable, optional
+        Called as ``progress(decided measure, R)`` by the k = 1 cover.
+    k_max : int, optional
+        Largest k tried where k = 1 fails (1: the k* = 1 condition only).
+    k_grid : int, optional
+        The float certificate's k* (smaller k are only probed for a failure proof).
+    """
     require_flint()
     from . import arb as ab
     from .cover import FAILED, OPEN, PROVEN, check_cover, prove_k1

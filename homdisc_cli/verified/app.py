@@ -18,7 +18,19 @@ from . import DEFAULTS, REFINE_FACTOR, VerifiedReport, require_flint, verify_des
 
 def verified_options(precision=None, time_budget=None, max_boxes=None,
                      refine_margin=None) -> dict[str, Any]:
-    """The options of ``--verified``: :data:`DEFAULTS` with the given ones."""
+    """The options of ``--verified``: :data:`DEFAULTS` with the given ones.
+
+    Parameters
+    ----------
+    precision : int, optional
+        Bits (default from DEFAULTS).
+    time_budget : float, optional
+        Seconds.
+    max_boxes : int, optional
+        Most boxes.
+    refine_margin : bool, optional
+        Sharpen the proven margin once decided.
+    """
     out = dict(DEFAULTS)
     for k, v in (("precision", precision), ("time_budget", time_budget),
                  ("max_boxes", max_boxes), ("refine_margin", refine_margin)):
@@ -30,7 +42,19 @@ def verified_options(precision=None, time_budget=None, max_boxes=None,
 def attach_verified(run, designs: list, options: dict[str, Any], progress=None) -> list:
     """Run :func:`verify_design` for every design of ``run`` (one per block), write the
     ``verified`` sections and the top-level verdict into ``run.certificate``. The time
-    budget is shared equally by the blocks. Returns the reports."""
+    budget is shared equally by the blocks. Returns the reports.
+
+    Parameters
+    ----------
+    run : CertifyRun
+        The certify stage's run (its certificate gains the sections).
+    designs : list of Design
+        One per block.
+    options : dict
+        The options of :func:`verified_options`.
+    progress : callable, optional
+        Progress callback of :func:`verify_design`.
+    """
     require_flint()
     nb = len(designs)
     reports: list[VerifiedReport] = []
@@ -71,6 +95,13 @@ def attach_verified(run, designs: list, options: dict[str, Any], progress=None) 
 
 
 def combined(reports: list[VerifiedReport]) -> dict:
+    """The ``verified`` section of a multi-input certificate from the blocks' reports.
+
+    Parameters
+    ----------
+    reports : list of VerifiedReport
+        One per block.
+    """
     return {
         "method": reports[0].method,
         "statement": " | ".join(f"block {i + 1}: {r.statement}" for i, r in enumerate(reports)),

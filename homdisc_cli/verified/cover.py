@@ -67,7 +67,13 @@ class Cover:
         return [p for p in self.pieces if p.status == FAILED]
 
     def covered(self, status: str = PROVEN) -> list[list[float]]:
-        """Merged [lo, hi] ranges with the given status."""
+        """Merged [lo, hi] ranges with the given status.
+
+        Parameters
+        ----------
+        status : str, optional
+            ``proven``, ``failed`` or ``open``.
+        """
         out: list[list[float]] = []
         for p in self.pieces:
             if p.status != status:
@@ -79,6 +85,13 @@ class Cover:
         return out
 
     def measure(self, status: str) -> float:
+        """Total length of the pieces with ``status``.
+
+        Parameters
+        ----------
+        status : str
+            ``proven``, ``failed`` or ``open``.
+        """
         return float(sum(p.hi - p.lo for p in self.pieces if p.status == status))
 
     @property
@@ -89,7 +102,13 @@ class Cover:
 
 def check_cover(cover: Cover) -> None:
     """Raise HomdiscError unless the pieces tile [0, R] without gaps or overlaps (a real
-    check, also under ``python -O``: a gap would be an unproven δ called proven)."""
+    check, also under ``python -O``: a gap would be an unproven δ called proven).
+
+    Parameters
+    ----------
+    cover : Cover
+        The cover to check.
+    """
     from ..errors import HomdiscError
 
     ps = cover.pieces
@@ -163,7 +182,17 @@ def _push_or_keep(heap, done, piece: Piece, refine: float, min_rel_width: float)
 def failure_points(model, R: float, count: int = 24) -> list[dict]:
     """Point proofs of failure: at δ on a geometric grid of [R/1000, R], a vector v (the
     float eigenvector of λ_min of the enclosure's midpoint) with vᵀΔ(δ)v certainly < 0
-    (the enclosure of the point value is entirely negative). Sorted by δ."""
+    (the enclosure of the point value is entirely negative). Sorted by δ.
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design in ball arithmetic.
+    R : float
+        Right end of the δ range (units of ĥ).
+    count : int, optional
+        Number of grid points tried.
+    """
     out = []
     for x in np.geomspace(R * 1e-3, R, count):
         x = float(x)
@@ -197,7 +226,29 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
 
     ``delta_split``: where the scaled series form hands over to the direct form (default
     min(model.series_delta, R); no series part when the homogeneity identities are not exact).
-    ``progress(proven_or_failed_measure, R)`` is called now and then."""
+    ``progress(proven_or_failed_measure, R)`` is called now and then.
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design in ball arithmetic.
+    R : float
+        Right end of the δ range (units of ĥ).
+    delta_split : float, optional
+        δ below which the series form is used (None: the model's).
+    time_budget : float, optional
+        Seconds.
+    max_boxes : int, optional
+        Most pieces evaluated.
+    initial_pieces : int, optional
+        Pieces of the first geometric cut of [0, R].
+    min_rel_width : float, optional
+        Pieces narrower than this (relative) are not split.
+    refine : float, optional
+        Margin fraction below which proven pieces are refined.
+    progress : callable, optional
+        Called as ``progress(decided measure, R)`` now and then.
+    """
     t0 = time.perf_counter()
     R = float(R)
     use_series_ok = model.series is not None

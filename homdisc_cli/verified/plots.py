@@ -10,7 +10,17 @@ COLOURS = {"proven": "tab:green", "failed": "tab:red", "open": "0.75"}
 
 def cover_figure(report, cert, title: str = ""):
     """Figure: top, λ_min(Δ(δ))/δ on the float grid (markers) and the proven margin
-    (dashed); bottom, the proof's cover of [0, R]."""
+    (dashed); bottom, the proof's cover of [0, R].
+
+    Parameters
+    ----------
+    report : VerifiedReport
+        The proof's report.
+    cert : Certificate
+        The float certificate (its grid).
+    title : str, optional
+        Figure title.
+    """
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 

@@ -68,7 +68,15 @@ def _norm_gt_one(model, T) -> bool:
 
 
 def verified_radius(model, r_float: float, r_star_float: float) -> VerifiedRadius | None:
-    """The proven radius and R (see the module docstring), or None if no proof was found."""
+    """The proven radius and R (see the module docstring), or None if no proof was found.
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design in ball arithmetic.
+    r_float, r_star_float : float
+        The float certificate's radius and r*.
+    """
     n, mu = model.n, model.mu_f
     F, L = _F_L(model)
     Fp = [model.I]

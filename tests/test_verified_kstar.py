@@ -389,3 +389,19 @@ def test_cli_proves_kstar_2_for_an_n2_chain(cli, tmp_path):
     V = _unit_samples(d, 400, 21)
     th = theta_norms(d, np.linspace(d1, R, 25), V, 2)[1]
     assert th.max() < 1.0 and th.max() <= ksec["worst_upper"]
+
+
+def test_the_proof_reports_its_k_gt_1_progress(tmp_path):
+    """certify --verified's progress callback also hears from the k > 1 branch and bound:
+    the boxes decided and open (the CLI shows them in its bar)."""
+    from homdisc_cli.app.certify import run_certify
+    from homdisc_cli.verified.app import verified_options
+
+    spec_path = tmp_path / "c.yaml"
+    spec_path.write_text(CHAIN2_K2)
+    seen = []
+    run_certify(load_spec(spec_path), None, progress=lambda d, t, desc=None: seen.append(desc),
+                verified=verified_options(time_budget=4.0))
+    k_msgs = [s for s in seen if s and "boxes decided" in s]
+    assert k_msgs and all("open" in s for s in k_msgs)
+    assert any("of (0, R] settled" in s for s in seen if s)

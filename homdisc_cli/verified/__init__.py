@@ -176,7 +176,9 @@ def verify_design(design, r_float: float, r_star_float: float,
                   max_boxes: int = DEFAULTS["max_boxes"],
                   series_order: int | None = None, refine: float = 0.0,
                   progress: Callable[[float, float], None] | None = None,
-                  k_max: int = 1, k_grid: int | None = None) -> VerifiedReport:
+                  k_max: int = 1, k_grid: int | None = None,
+                  kstar_progress: Callable[[int, int, int, int], None] | None = None
+                  ) -> VerifiedReport:
     """Prove (or disprove) the k* = 1 condition of Theorem 5 on (0, R] for one
     Assumption-1 design (see the package docstring). ``r_float``, ``r_star_float``: the
     float certificate's radius and r* (the proven radius starts from them). The search
@@ -213,6 +215,9 @@ def verify_design(design, r_float: float, r_star_float: float,
         Largest k tried where k = 1 fails (1: the k* = 1 condition only).
     k_grid : int, optional
         The float certificate's k* (smaller k are only probed for a failure proof).
+    kstar_progress : callable, optional
+        Called as ``kstar_progress(k, boxes evaluated, decided, open)`` by the k > 1
+        branch and bound.
     """
     require_flint()
     from . import arb as ab
@@ -255,7 +260,8 @@ def verify_design(design, r_float: float, r_star_float: float,
             kres = prove_kstar(model, rad.R, cover, int(k_max), left,
                                deadline=time.time() + max(0.0, time_budget
                                                           - (time.perf_counter() - t0)),
-                               k_grid=k_grid, r_star_min=rad.r_star_min)
+                               k_grid=k_grid, r_star_min=rad.r_star_min,
+                               progress=kstar_progress)
     wall = time.perf_counter() - t0
     covered = {
         "R": rad.R,

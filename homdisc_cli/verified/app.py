@@ -59,19 +59,26 @@ def attach_verified(run, designs: list, options: dict[str, Any], progress=None) 
     nb = len(designs)
     reports: list[VerifiedReport] = []
     for i, (d, cert) in enumerate(zip(designs, run.certs, strict=True)):
-        cb = None
+        cb = kcb = None
         if progress is not None:
-            def cb(done, total, i=i):
+            who = f"proof{f' block {i + 1}/{nb}' if nb > 1 else ''}"
+
+            def cb(done, total, i=i, who=who):
                 progress(int(1000 * (i + done / total)), 1000 * nb,
-                         f"proof{f' block {i + 1}/{nb}' if nb > 1 else ''}: "
-                         f"{done / total:.0%} of (0, R] settled")
+                         f"{who}: {done / total:.0%} of (0, R] settled")
+
+            def kcb(k, evaluated, decided, still_open, who=who):
+                # the bar shows the share of the current boxes that is decided
+                progress(decided, max(1, decided + still_open),
+                         f"{who}: k = {k}, {decided} boxes decided, {still_open} open "
+                         f"({evaluated} evaluated)")
         rep = verify_design(d, cert.radius.value, cert.r_star,
                             precision=options["precision"],
                             time_budget=float(options["time_budget"]) / nb,
                             max_boxes=int(options["max_boxes"]),
                             refine=REFINE_FACTOR if options.get("refine_margin") else 0.0,
                             progress=cb, k_max=int(getattr(cert, "k_max", 1) or 1),
-                            k_grid=getattr(cert, "kstar", None))
+                            k_grid=getattr(cert, "kstar", None), kstar_progress=kcb)
         reports.append(rep)
     c = run.certificate
     if nb == 1:

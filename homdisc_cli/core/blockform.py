@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import HomdiscError, SpecError
 from . import constants as _C
-from .linalg import is_nilpotent, nilpotency_residual, numerical_rank
+from .linalg import controllability_index, is_nilpotent, nilpotency_residual, numerical_rank
 from .text import num, vec
 
 __all__ = [
@@ -103,8 +103,6 @@ def block_controllability_violation(A, B, blocks) -> str | None:
     str or None
         ``block i pair is not controllable (rank ... is r < n_i)``.
     """
-    from .linalg import controllability_index
-
     for i, s in enumerate(block_slices(blocks)):
         k_i, r_i = controllability_index(A[s, s], B[s, i : i + 1])
         if k_i is None:

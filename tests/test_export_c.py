@@ -86,11 +86,31 @@ def test_generated_files_are_ascii_with_designated_initializers(scheme, precisio
     assert c.count("        .n = ") == 3 and c.count(".offset = ") == 3
     assert "*/ x" not in c and "/*.yaml" not in c  # the name cannot close/open a comment
     if precision == "single":
-        body = c[c.index("/* block 1:"):c.index("#define CTL_I_IS_ZERO")]
+        body = c[c.index("/* block 1:"):c.index("/* numbers of the double interface")]
         body = re.sub(r"/\*.*?\*/", "", body, flags=re.S)  # comments name mu, rho
         # float tables and initializers: every floating literal carries the f suffix
         lits = re.findall(r"(?<![\w.])(\d+\.\d*(?:e[-+]?\d+)?|\d+e[-+]?\d+)(f?)\b", body)
         assert lits and all(f == "f" for _, f in lits), [v for v, f in lits if not f][:5]
+        _assert_float_throughout(c)
+
+
+def _assert_float_throughout(c: str) -> None:
+    """Single precision computes in float: no double math function is called, and the
+    word double appears only at the interface (x, u and their maximum) and in the exact
+    power-of-two conversions (ldexp of a float converted to double)."""
+    code = re.sub(r"/\*.*?\*/", "", c, flags=re.S)
+    code = re.sub(r'"[^"\n]*"', '""', code)
+    called = set(re.findall(r"\b(exp|log|log1p|expm1|sin|cos|copysign|pow|sqrt|floor)\s*\(",
+                            code))
+    assert not called, called
+    allowed = (r"const double \*x\b", r"double \*u\b", r"const double x\[", r"double u\[",
+               r"double mx\b", r"double v = fabs\(x\[i\]\)", r"ldexp\(\(double\)",
+               r"static double \w+_wide_diff\(")
+    rest = code
+    for pat in allowed:
+        rest = re.sub(pat, "", rest)
+    lines = [ln.strip() for ln in rest.splitlines() if re.search(r"\bdouble\b", ln)]
+    assert not lines, lines
 
 
 # ----------------------------------------------------------------------- strict flags

@@ -240,7 +240,8 @@ def _flat(M) -> list:
 # ----------------------------------------------------------------------------- C text
 #: the C text lives in ``templates/`` (package data), one file per section; codegen fills
 #: the ``${name}`` fields with :class:`string.Template` (no template engine dependency)
-TEMPLATES = ("header.h.tmpl", "source_head.c.tmpl", "norm.c.tmpl", "consistent.c.tmpl",
+TEMPLATES = ("header.h.tmpl", "source_head.c.tmpl", "wide_double.c.tmpl",
+             "wide_single.c.tmpl", "norm.c.tmpl", "consistent.c.tmpl",
              "explicit.c.tmpl", "entry.c.tmpl", "harness.c.tmpl")
 
 
@@ -250,6 +251,19 @@ def template(name: str) -> Template:
     if name not in TEMPLATES:
         raise ValueError(f"unknown export template {name!r}")
     return Template(_template_text(name))
+
+
+#: the line of ``wide_*.c.tmpl`` after which only the consistent scheme's helpers follow
+WIDE_CONSISTENT_ONLY = "/* --- consistent scheme only"
+
+
+def _wide_section(precision: str, scheme: str) -> str:
+    """The numbers of the double interface in the working precision (``wide_*.c.tmpl``);
+    the explicit scheme gets only the helpers it calls (no unused static function)."""
+    text = template(f"wide_{precision}.c.tmpl").template
+    if scheme != "consistent":
+        text = text[:text.index(WIDE_CONSISTENT_ONLY)].rstrip("\n") + "\n"
+    return text
 
 
 @functools.cache
@@ -419,10 +433,11 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
     pmax = max(b.npairs for b in pt.blocks)
     qmax = max([len(b.tq) for b in pt.blocks if b.has_quad] + [1])
     fn = (lambda nm: nm + "f") if single else (lambda nm: nm)
-    single_note = (" (float tables, literals, math functions and arithmetic; double only "
-                   "where the interface needs its range, by explicit conversion: the input "
-                   "scaling max|x_i| and ln max|x_i|, the linear term, the final "
-                   "exponential scale of u)") if single else ""
+    single_note = (" (float tables, literals, math functions and arithmetic throughout; "
+                   "the double interface is met by exact power-of-two scalings: x is "
+                   "scaled by 2^-k before its conversion to float, and u is carried as a "
+                   "float and a binary exponent until its conversion to double)"
+                   ) if single else ""
     if pt.multi:
         design_line = ("Multi-input plant in the block form of Assumption 2: blocks of sizes "
                        + ", ".join(str(b.n) for b in pt.blocks)
@@ -450,6 +465,7 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
         head,
         path_macros + "\n",
         blocks_c,
+        _wide_section(precision, scheme),
         template("norm.c.tmpl").substitute(common),
         template(f"{scheme}.c.tmpl").substitute(common),
         template("entry.c.tmpl").substitute(common),

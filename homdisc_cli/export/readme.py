@@ -100,10 +100,11 @@ def readme_text(pt: PlantTables, prefix: str, scheme: str, precision: str, sourc
     lines += [
         "",
         f"Precision: {precision}."
-        + (" Tables, literals, math functions and arithmetic in `float`; `double` only by "
-           "explicit conversion for the input scaling (max|x_i|, its logarithm), "
-           "the linear term e_nᵀW_h⁻¹A_hⁿx and the final exponential scale of u, as x and "
-           "u may lie outside the float range." if precision == "single"
+        + (" Tables, literals, math functions and all arithmetic in `float` (no `double` "
+           "math function, no `double` operation). x and u keep the whole double range: "
+           "x is scaled by an exact power of two before its conversion to `float`, and u is "
+           "carried as a `float` and a binary exponent until its conversion to `double`. "
+           "The relative error of u grows like 6e-8·|ln‖x‖_d|." if precision == "single"
            else ""),
         "",
         "Flush to zero: a component of u whose magnitude is below the smallest normal double "

@@ -12,15 +12,13 @@ import yaml
 from conftest import BAD_SPECS, CHAIN3, CONFIGS, X_FT, chain3, multi
 
 from homdisc_cli.errors import HomdiscError, SpecError
-from homdisc_cli.spec.config import (
+from homdisc_cli.spec.config import load_spec, parse_spec, spec_json_schema
+from homdisc_cli.spec.models import (
     NORMALIZATIONS,
     OBJECTIVES,
     SCHEMES,
     Spec,
     controllability_index,
-    load_spec,
-    parse_spec,
-    spec_json_schema,
 )
 
 # ---------------------------------------------------------------------------

@@ -54,7 +54,7 @@ def _nested_models(tp):
 
 
 def test_every_spec_field_is_in_spec_md():
-    from homdisc_cli.spec.config import Spec
+    from homdisc_cli.spec.models import Spec
 
     names = _backtick_names("spec.md")
     fields = list(_model_fields(Spec))

@@ -2,7 +2,7 @@
 ``simulate``.
 
 Each takes what the command line takes (a spec file, a directory written by
-``homdisc design``, a dict, or a loaded :class:`~homdisc_cli.spec.config.Spec`), computes
+``homdisc design``, a dict, or a loaded :class:`~homdisc_cli.spec.models.Spec`), computes
 without writing anything, and returns objects with the numbers and a ``.plot()``.
 The command line is a thin layer over the same application functions.
 

@@ -56,7 +56,7 @@ def certify_options(spec: Any, delta_points=None, sphere_points=None, k_max=None
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
     delta_points, sphere_points, k_max, seed : int, optional
     delta_min_fraction : float, optional
 
@@ -159,7 +159,7 @@ def compute_certify(
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
     delta_points, sphere_points, k_max, seed : int, optional
         Override the spec's ``certify:`` section.
     progress : bool or callable, optional
@@ -440,7 +440,7 @@ def run_certify(
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
         A loaded spec.
     out_dir : str or Path or None
         Output directory; nothing is written when None (or when the computation fails).

@@ -54,7 +54,7 @@ def design_of(spec: Any) -> Any:
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
 
     Returns
     -------
@@ -88,7 +88,7 @@ def compute_design(spec: Any, allow_large: bool = False, out_dir: str | Path | N
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
         A loaded spec (single- or multi-input).
     allow_large : bool, optional
         Skip the resource estimate of :mod:`homdisc_cli.spec.budget` (``--allow-large``);
@@ -134,7 +134,7 @@ def design_gains(spec: Any, allow_large: bool = False) -> dict[str, Any]:
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
         A loaded spec.
     allow_large : bool, optional
         Skip the resource estimate of :mod:`homdisc_cli.spec.budget` (``--allow-large``);
@@ -153,7 +153,7 @@ def run_design(spec: Any, out_dir: str | Path | None, allow_large: bool = False
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
         A loaded spec.
     out_dir : str or Path or None
         Output directory; nothing is written when None (or when the design fails).

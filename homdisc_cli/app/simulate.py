@@ -82,7 +82,7 @@ def select_schemes(spec: Any, schemes=None, explicit_vs_consistent: bool = False
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
     schemes : sequence of str, optional
         E.g. repeated ``--scheme``.
     explicit_vs_consistent : bool, optional
@@ -193,7 +193,7 @@ def compute_simulate(
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
         A loaded spec.
     schemes : list of str, optional
         Schemes to run (default: the spec's ``simulation.schemes``).
@@ -370,7 +370,7 @@ def summary_of(spec, results, h, t_final, intersample, pert, meas, warnings) -> 
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
     results : dict
         ``{scheme: SimResult}``.
     h, t_final : float
@@ -473,7 +473,7 @@ def run_simulate(
 
     Parameters
     ----------
-    spec : homdisc_cli.spec.config.Spec
+    spec : homdisc_cli.spec.models.Spec
         A loaded spec.
     out_dir : str or Path or None
         Output directory; nothing is written when None (or when the computation fails).

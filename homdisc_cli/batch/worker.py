@@ -19,7 +19,7 @@ from ..errors import HomdiscError
 from .sweeps import dir_name
 
 if TYPE_CHECKING:
-    from ..spec.config import Spec
+    from ..spec.models import Spec
 
 
 

@@ -41,6 +41,7 @@ from ..errors import AssumptionError, HomdiscError
 from ..schemes.sampling import Sampler
 from .driver import DEFAULTS, sphere_samples
 from .radii import lower_minus_radius
+from .result import first_k
 
 __all__ = ["GeneralCertificate", "certify_general", "check_general", "deadbeat_radius",
            "default_radius_range", "ratio_after", "DEFAULT_RANGE_FACTORS"]
@@ -180,10 +181,7 @@ class GeneralCertificate:
     @property
     def kstar(self) -> int | None:
         """Smallest k with every grid value < 1 (None: none ≤ k_max)."""
-        for k in range(1, self.k_max + 1):
-            if self.k_ok(k):
-                return k
-        return None
+        return first_k(self.k_ok, self.k_max)
 
     def k_ok(self, k: int) -> bool:
         """Whether every grid value at step k is < 1.

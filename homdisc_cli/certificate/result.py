@@ -3,14 +3,33 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Radius", "Certificate", "ROUNDING_SAFETY"]
+__all__ = ["Radius", "Certificate", "ROUNDING_SAFETY", "first_k"]
 
 #: safety factor of the rounding estimate of ‖Θ_k v‖_d (see Certificate.rounding)
 ROUNDING_SAFETY = 16.0
+
+
+def first_k(k_ok: Callable[[int], bool], k_max: int) -> int | None:
+    """The smallest k in 1..k_max with ``k_ok(k)`` (None: none), the k* rule of every
+    certificate class.
+
+    Parameters
+    ----------
+    k_ok : callable
+        Whether the condition holds at step k.
+    k_max : int
+        Largest k tried.
+
+    Returns
+    -------
+    int or None
+    """
+    return next((k for k in range(1, k_max + 1) if k_ok(k)), None)
 
 
 @dataclass
@@ -255,10 +274,7 @@ class Certificate:
 
     @property
     def kstar(self) -> int | None:
-        for k in range(1, self.k_max + 1):
-            if self.k_ok(k):
-                return k
-        return None
+        return first_k(self.k_ok, self.k_max)
 
     def worst_of(self, k: int) -> float:
         """max ‖Θ_k(δ, v)v‖_d over the grid and the refinement.

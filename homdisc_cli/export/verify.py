@@ -210,6 +210,15 @@ def ref_m(ref) -> int:
     return md.m if md is not None else ref.design.m
 
 
+def _states_file(X: np.ndarray) -> str:
+    """A temporary file with one state per line (exact decimal text of each double), for
+    the harness; the caller removes it."""
+    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
+        for x in X:
+            f.write(" ".join(repr(float(v)) for v in x) + "\n")
+        return f.name
+
+
 def run_harness(exe: Path, X: np.ndarray, m: int) -> dict:
     """Run the harness on the states X; returns status (N,), u (N, m), iters, path.
 
@@ -222,10 +231,7 @@ def run_harness(exe: Path, X: np.ndarray, m: int) -> dict:
     m : int
         Number of inputs.
     """
-    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
-        for x in X:
-            f.write(" ".join(repr(float(v)) for v in x) + "\n")
-        name = f.name
+    name = _states_file(X)
     try:
         r = subprocess.run([str(exe), name], capture_output=True, text=True, check=True)
     finally:
@@ -408,10 +414,7 @@ def bench_harness(exe: Path, X: np.ndarray, seconds: float = 0.3, repeats: int =
     repeats : int, optional
         Number of repeats.
     """
-    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
-        for x in X:
-            f.write(" ".join(repr(float(v)) for v in x) + "\n")
-        name = f.name
+    name = _states_file(X)
     try:
         def run(reps):
             r = subprocess.run([str(exe), "--bench", name, str(reps)], capture_output=True,

@@ -3,7 +3,7 @@ overrides), :func:`parse_spec` (data already read) and :func:`spec_json_schema`.
 
 Every error is one line ``<file>: <field path>: <reason>``, raised as
 :class:`~homdisc_cli.errors.SpecError`. The models themselves are in
-:mod:`homdisc_cli.spec.models` (re-exported here).
+:mod:`homdisc_cli.spec.models`.
 """
 
 from __future__ import annotations
@@ -17,45 +17,15 @@ from pydantic import BaseModel, ValidationError
 
 from ..core.text import field_path, one_line
 from ..errors import FieldError, SpecError
-from .models import (  # re-exported: the spec's models are reached through the loader
-    METHODS,
-    NOISE_KINDS,
-    NORMALIZATIONS,
-    OBJECTIVES,
-    SCHEMES,
-    BlockDesign,
-    CertifySpec,
-    DesignSpec,
-    NoiseSignal,
-    NoiseSpec,
-    SimulationSpec,
-    Spec,
-    TuneSpec,
-    X0SetSpec,
-    controllability_index,
-)
-from .yamlfile import SpecLoader, read_yaml, yaml_error_message
+from .models import Spec
+from .yamlfile import read_yaml, yaml_error_message
 
 __all__ = [
-    "SCHEMES",
-    "OBJECTIVES",
-    "NORMALIZATIONS",
-    "NOISE_KINDS",
-    "Spec",
-    "DesignSpec",
-    "BlockDesign",
-    "SimulationSpec",
-    "X0SetSpec",
-    "NoiseSignal",
-    "NoiseSpec",
-    "CertifySpec",
-    "TuneSpec",
-    "METHODS",
     "load_spec",
     "parse_spec",
     "spec_json_schema",
-    "controllability_index",
-    "SpecLoader",
+    "FROZEN_SPEC",
+    "MAX_LISTED_ERRORS",
 ]
 
 

@@ -7,17 +7,7 @@ from pathlib import Path
 import typer
 
 from . import app, guarded
-from .options import (
-    ALLOW_LARGE_OPT,
-    JSON_OPT,
-    NO_PROGRESS_OPT,
-    OUT_OPT,
-    QUIET_OPT,
-    SET_OPT,
-    Report,
-    comma_list,
-    fail_on_divergence_opt,
-)
+from . import options as opt
 
 
 @app.command()
@@ -26,7 +16,7 @@ def batch(
     paths: list[str] = typer.Argument(
         ..., help="Spec files, directories (their *.yaml / *.yml) or globs.", show_default=False
     ),
-    out: Path = OUT_OPT,
+    out: Path = opt.OUT_OPT,
     stages: list[str] = typer.Option(
         ["design,certify,simulate"], "--stages",
         help="Stages to run per case, a comma list and/or repeated: design, certify, "
@@ -40,19 +30,19 @@ def batch(
     scheduler: str | None = typer.Option(
         None, "--scheduler", help="Dask scheduler address (needs the `dask` extra)."
     ),
-    fail_on_divergence: bool = fail_on_divergence_opt(
+    fail_on_divergence: bool = opt.fail_on_divergence_opt(
         "A diverging simulation fails its case (exit 1)."
     ),
-    no_progress: bool = NO_PROGRESS_OPT,
+    no_progress: bool = opt.NO_PROGRESS_OPT,
     timeout: float | None = typer.Option(
         None, "--timeout", min=0.001,
         help="Seconds per case; a case that runs longer is stopped and reported as an "
         "error mentioning the timeout (the batch goes on).",
     ),
-    allow_large: bool = ALLOW_LARGE_OPT,
-    sets: list[str] | None = SET_OPT,
-    quiet: bool = QUIET_OPT,
-    as_json: bool = JSON_OPT,
+    allow_large: bool = opt.ALLOW_LARGE_OPT,
+    sets: list[str] | None = opt.SET_OPT,
+    quiet: bool = opt.QUIET_OPT,
+    as_json: bool = opt.JSON_OPT,
 ) -> None:
     """Run design + certify + simulate for many specs (and sweeps), in parallel.
 
@@ -64,9 +54,9 @@ def batch(
     """
     from ..batch import run_batch
 
-    rep = Report(quiet, as_json, no_progress)
+    rep = opt.Report(quiet, as_json, no_progress)
     result = run_batch(
-        paths, out, stages=",".join(comma_list(stages) or []), jobs=jobs, scheduler=scheduler,
+        paths, out, stages=",".join(opt.comma_list(stages) or []), jobs=jobs, scheduler=scheduler,
         fail_on_divergence=fail_on_divergence, progress=rep.progress, timeout=timeout,
         allow_large=allow_large, overrides=sets,
     )

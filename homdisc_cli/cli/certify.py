@@ -8,26 +8,14 @@ import typer
 
 from ..verified import DEFAULTS as VDEFAULTS
 from . import app, guarded
-from .options import (
-    ALLOW_LARGE_OPT,
-    GAINS_OPT,
-    JSON_OPT,
-    NO_PROGRESS_OPT,
-    OUT_OPT,
-    QUIET_OPT,
-    SET_OPT,
-    SPEC_OR_DIR_ARG,
-    Report,
-    check_failed,
-    load,
-)
+from . import options as opt
 
 
 @app.command()
 @guarded
 def certify(
-    spec: Path = SPEC_OR_DIR_ARG,
-    out: Path = OUT_OPT,
+    spec: Path = opt.SPEC_OR_DIR_ARG,
+    out: Path = opt.OUT_OPT,
     delta_points: int | None = typer.Option(
         None, "--delta-points", min=2, help="δ grid points on (0, r*] (spec: certify.delta_points)."
     ),
@@ -69,12 +57,12 @@ def certify(
         help="--verified: once everything is decided, spend the rest of the time budget "
         "sharpening the proven margin (without it the proof stops when decided).",
     ),
-    gains: Path | None = GAINS_OPT,
-    sets: list[str] | None = SET_OPT,
-    quiet: bool = QUIET_OPT,
-    as_json: bool = JSON_OPT,
-    no_progress: bool = NO_PROGRESS_OPT,
-    allow_large: bool = ALLOW_LARGE_OPT,
+    gains: Path | None = opt.GAINS_OPT,
+    sets: list[str] | None = opt.SET_OPT,
+    quiet: bool = opt.QUIET_OPT,
+    as_json: bool = opt.JSON_OPT,
+    no_progress: bool = opt.NO_PROGRESS_OPT,
+    allow_large: bool = opt.ALLOW_LARGE_OPT,
 ) -> None:
     """Certify the consistent discretization (Theorem 5, Remark 3).
 
@@ -101,8 +89,8 @@ def certify(
 
         bits = precision if precision is not None else precision_old
         vopts = verified_options(bits, time_budget, max_boxes, refine_margin or None)
-    rep = Report(quiet, as_json, no_progress)
-    s = load(spec, sets, gains, allow_large=allow_large)
+    rep = opt.Report(quiet, as_json, no_progress)
+    s = opt.load(spec, sets, gains, allow_large=allow_large)
     run = run_certify(
         s, out, delta_points=delta_points, sphere_points=sphere_points, k_max=k_max,
         seed=seed, progress=rep.progress, verified=vopts, allow_large=allow_large,
@@ -115,10 +103,10 @@ def certify(
     rep.echo(f"wrote {out}/ ({run.wall_time_s:.2f} s)")
     rep.summary(cert)
     if run.exit_code and verified:
-        check_failed(f"{s.source}: the consistency condition is not proven (see the "
+        opt.check_failed(f"{s.source}: the consistency condition is not proven (see the "
                      f"verified section of {out / 'certificate.json'})")
     if run.exit_code:
         hint = failure_hint(run.certificate, str(spec))
-        check_failed(f"{s.source}: the certificate does not hold on the grid (no k* ≤ k_max "
+        opt.check_failed(f"{s.source}: the certificate does not hold on the grid (no k* ≤ k_max "
                      f"found); see {out / 'certificate.json'}"
                      + (f"; try: {hint}" if hint else ""))

@@ -7,29 +7,19 @@ from pathlib import Path
 import typer
 
 from . import app, guarded
-from .options import (
-    ALLOW_LARGE_OPT,
-    JSON_OPT,
-    NO_PROGRESS_OPT,
-    OUT_OPT,
-    QUIET_OPT,
-    SET_OPT,
-    SPEC_OR_DIR_ARG,
-    Report,
-    load,
-)
+from . import options as opt
 
 
 @app.command()
 @guarded
 def design(
-    spec: Path = SPEC_OR_DIR_ARG,
-    out: Path = OUT_OPT,
-    sets: list[str] | None = SET_OPT,
-    quiet: bool = QUIET_OPT,
-    as_json: bool = JSON_OPT,
-    no_progress: bool = NO_PROGRESS_OPT,
-    allow_large: bool = ALLOW_LARGE_OPT,
+    spec: Path = opt.SPEC_OR_DIR_ARG,
+    out: Path = opt.OUT_OPT,
+    sets: list[str] | None = opt.SET_OPT,
+    quiet: bool = opt.QUIET_OPT,
+    as_json: bool = opt.JSON_OPT,
+    no_progress: bool = opt.NO_PROGRESS_OPT,
+    allow_large: bool = opt.ALLOW_LARGE_OPT,
 ) -> None:
     """Design the homogeneous controller (Theorem 3).
 
@@ -42,8 +32,8 @@ def design(
     from ..output.progress import progress_bar
     from ..output.tables import design_table
 
-    rep = Report(quiet, as_json, no_progress)
-    s = load(spec, sets, allow_large=allow_large)
+    rep = opt.Report(quiet, as_json, no_progress)
+    s = opt.load(spec, sets, allow_large=allow_large)
     with progress_bar(rep.progress, "design", "solving the linear matrix inequality"):
         run = run_design(s, out, allow_large=allow_large)
     rep.print(design_table(f"design: {s.name}", run.gains))

@@ -7,26 +7,14 @@ from pathlib import Path
 import typer
 
 from . import app, guarded
-from .options import (
-    ALLOW_LARGE_OPT,
-    GAINS_OPT,
-    JSON_OPT,
-    NO_PROGRESS_OPT,
-    OUT_OPT,
-    QUIET_OPT,
-    SET_OPT,
-    SPEC_OR_DIR_ARG,
-    Report,
-    check_failed,
-    load,
-)
+from . import options as opt
 
 
 @app.command()
 @guarded
 def export(
-    spec: Path = SPEC_OR_DIR_ARG,
-    out: Path = OUT_OPT,
+    spec: Path = opt.SPEC_OR_DIR_ARG,
+    out: Path = opt.OUT_OPT,
     scheme: str = typer.Option(
         "consistent", "--scheme", help="Controller to export: consistent or explicit."
     ),
@@ -44,12 +32,12 @@ def export(
         "(1e4 states, ‖x‖ from 1e-300 to 1e300, and the spec's closed loop); prints the "
         "max relative error and ns per call. Exit 1 if a check fails.",
     ),
-    gains: Path | None = GAINS_OPT,
-    sets: list[str] | None = SET_OPT,
-    quiet: bool = QUIET_OPT,
-    as_json: bool = JSON_OPT,
-    no_progress: bool = NO_PROGRESS_OPT,
-    allow_large: bool = ALLOW_LARGE_OPT,
+    gains: Path | None = opt.GAINS_OPT,
+    sets: list[str] | None = opt.SET_OPT,
+    quiet: bool = opt.QUIET_OPT,
+    as_json: bool = opt.JSON_OPT,
+    no_progress: bool = opt.NO_PROGRESS_OPT,
+    allow_large: bool = opt.ALLOW_LARGE_OPT,
 ) -> None:
     """Generate the sampled-time controller as dependency-free C99.
 
@@ -60,8 +48,8 @@ def export(
     """
     from ..export import run_export
 
-    rep = Report(quiet, as_json, no_progress)
-    s = load(spec, sets, gains, allow_large=allow_large)
+    rep = opt.Report(quiet, as_json, no_progress)
+    s = opt.load(spec, sets, gains, allow_large=allow_large)
     summary, code = run_export(s, out, scheme=scheme, precision=precision, prefix=prefix,
                                verify=verify, source=s.source, allow_large=allow_large)
     rep.echo(f"export: {summary['entry_point']} ({scheme}, {precision})")
@@ -74,5 +62,5 @@ def export(
     rep.echo(f"wrote {out}/: " + ", ".join(summary["files"]))
     rep.summary(summary)
     if code:
-        check_failed(f"{s.source}: the exported controller failed verification "
+        opt.check_failed(f"{s.source}: the exported controller failed verification "
                      f"(see {out / 'verify.json'})")

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from . import app, guarded
-from .options import JSON_OPT, NO_PROGRESS_OPT, QUIET_OPT
+from . import options as opt
 
 SCHEMA_FILE = "homdisc.schema.json"
 
@@ -21,9 +21,9 @@ def schema(
         help=f"Write the JSON Schema to this file (a directory: DIR/{SCHEMA_FILE}) "
         "instead of stdout.",
     ),
-    quiet: bool = QUIET_OPT,
-    as_json: bool = JSON_OPT,
-    no_progress: bool = NO_PROGRESS_OPT,
+    quiet: bool = opt.QUIET_OPT,
+    as_json: bool = opt.JSON_OPT,
+    no_progress: bool = opt.NO_PROGRESS_OPT,
 ) -> None:
     """Print the JSON Schema of the YAML spec (with --json or without -o: on stdout)."""
     from ..errors import HomdiscError

@@ -8,28 +8,14 @@ import typer
 
 from ..registry import SCHEMES
 from . import EXIT_CHECK_FAILED, app, guarded
-from .options import (
-    ALLOW_LARGE_OPT,
-    GAINS_OPT,
-    JSON_OPT,
-    NO_PROGRESS_OPT,
-    OUT_OPT,
-    QUIET_OPT,
-    SET_OPT,
-    SPEC_OR_DIR_ARG,
-    Report,
-    check_failed,
-    comma_list,
-    fail_on_divergence_opt,
-    load,
-)
+from . import options as opt
 
 
 @app.command()
 @guarded
 def simulate(
-    spec: Path = SPEC_OR_DIR_ARG,
-    out: Path = OUT_OPT,
+    spec: Path = opt.SPEC_OR_DIR_ARG,
+    out: Path = opt.OUT_OPT,
     scheme: list[str] | None = typer.Option(
         None, "--scheme", "-s",
         help=f"Schemes to simulate, a comma list and/or repeated: {', '.join(SCHEMES)} "
@@ -43,7 +29,7 @@ def simulate(
         False, "--overlay", help="Draw all schemes on shared axes (instead of one column each)."
     ),
     fmt: str = typer.Option("png", "--format", help="Figure format: png or pdf."),
-    fail_on_divergence: bool = fail_on_divergence_opt(
+    fail_on_divergence: bool = opt.fail_on_divergence_opt(
         "Exit 1 when a simulated scheme diverges."
     ),
     t_final: float | None = typer.Option(
@@ -61,12 +47,12 @@ def simulate(
         "runs_<scheme>.csv, runs.png and percentiles under `runs` in summary.json "
         "(overrides simulation.runs).",
     ),
-    allow_large: bool = ALLOW_LARGE_OPT,
-    gains: Path | None = GAINS_OPT,
-    sets: list[str] | None = SET_OPT,
-    quiet: bool = QUIET_OPT,
-    as_json: bool = JSON_OPT,
-    no_progress: bool = NO_PROGRESS_OPT,
+    allow_large: bool = opt.ALLOW_LARGE_OPT,
+    gains: Path | None = opt.GAINS_OPT,
+    sets: list[str] | None = opt.SET_OPT,
+    quiet: bool = opt.QUIET_OPT,
+    as_json: bool = opt.JSON_OPT,
+    no_progress: bool = opt.NO_PROGRESS_OPT,
 ) -> None:
     """Simulate the sampled-time schemes in closed loop with the plant.
 
@@ -79,10 +65,10 @@ def simulate(
     from ..app.simulate import run_simulate
     from ..output.tables import num, runs_table, simulate_table, theory_lines
 
-    rep = Report(quiet, as_json, no_progress)
-    s = load(spec, sets, gains, allow_large=allow_large)
+    rep = opt.Report(quiet, as_json, no_progress)
+    s = opt.load(spec, sets, gains, allow_large=allow_large)
     run = run_simulate(
-        s, out, schemes=comma_list(scheme), fmt=fmt, fail_on_divergence=fail_on_divergence,
+        s, out, schemes=opt.comma_list(scheme), fmt=fmt, fail_on_divergence=fail_on_divergence,
         intersample=intersample, t_final=t_final, explicit_vs_consistent=explicit_vs_consistent,
         overlay=overlay, progress=rep.progress, allow_large=allow_large, runs=runs,
     )
@@ -97,4 +83,4 @@ def simulate(
     rep.summary(run.summary)
     if run.exit_code:
         div = ", ".join(k for k, d in run.diverged.items() if d)
-        check_failed(f"{s.source}: diverged: {div} (--fail-on-divergence)", EXIT_CHECK_FAILED)
+        opt.check_failed(f"{s.source}: diverged: {div} (--fail-on-divergence)", EXIT_CHECK_FAILED)

@@ -8,34 +8,23 @@ from pathlib import Path
 import typer
 
 from . import EXIT_CHECK_FAILED, app, fail, guarded
-from .options import (
-    ALLOW_LARGE_OPT,
-    JSON_OPT,
-    NO_PROGRESS_OPT,
-    OUT_OPT,
-    QUIET_OPT,
-    SET_OPT,
-    SPEC_OR_DIR_ARG,
-    Report,
-    check_failed,
-    load,
-)
+from . import options as opt
 
 
 @app.command()
 @guarded
 def tune(
-    spec: Path = SPEC_OR_DIR_ARG,
-    out: Path = OUT_OPT,
+    spec: Path = opt.SPEC_OR_DIR_ARG,
+    out: Path = opt.OUT_OPT,
     budget: float | None = typer.Option(
         None, "--budget", help="Time budget of the search in seconds (spec: tune.budget, "
         "default 120).", show_default=False,
     ),
-    allow_large: bool = ALLOW_LARGE_OPT,
-    sets: list[str] | None = SET_OPT,
-    quiet: bool = QUIET_OPT,
-    as_json: bool = JSON_OPT,
-    no_progress: bool = NO_PROGRESS_OPT,
+    allow_large: bool = opt.ALLOW_LARGE_OPT,
+    sets: list[str] | None = opt.SET_OPT,
+    quiet: bool = opt.QUIET_OPT,
+    as_json: bool = opt.JSON_OPT,
+    no_progress: bool = opt.NO_PROGRESS_OPT,
 ) -> None:
     """Search the designs that solve the linear matrix inequality (10) (and μ, ρ in the
     ranges of the spec's tune section) for one whose consistent discretization is
@@ -49,8 +38,8 @@ def tune(
     from ..app.tune import run_tune
     from ..output.tables import certificate_table
 
-    rep = Report(quiet, as_json, no_progress)
-    s = load(spec, sets, allow_large=allow_large)
+    rep = opt.Report(quiet, as_json, no_progress)
+    s = opt.load(spec, sets, allow_large=allow_large)
     if budget is not None and not budget > 0:
         fail(f"--budget: must be a positive number of seconds (got {budget})")
     with _tune_progress(rep.progress) as cb:
@@ -84,7 +73,7 @@ def tune(
         if s.tune is None or s.tune.mu is None:
             hint = ("; μ was kept at the spec's value: let tune search a range, e.g. "
                     "--set 'tune.mu=[-0.6, -0.2]' (μ closer to 0 certifies more easily)")
-        check_failed(f"{s.source}: no certified design found (the files hold the best "
+        opt.check_failed(f"{s.source}: no certified design found (the files hold the best "
                      f"design reached){hint}", EXIT_CHECK_FAILED)
 
 

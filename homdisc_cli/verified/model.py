@@ -42,7 +42,21 @@ SERIES_ORDER_MAX = 600
 
 
 def columns_matrix(b: arb_mat, A: arb_mat, n: int) -> arb_mat:
-    """[b, Ab, …, A^{n−1}b] for a column b (the controllability matrix of (A, b))."""
+    """[b, Ab, …, A^{n−1}b] for a column b (the controllability matrix of (A, b)).
+
+    Parameters
+    ----------
+    b : arb_mat
+        (n, 1) column.
+    A : arb_mat
+        (n, n) matrix.
+    n : int
+        Number of columns.
+
+    Returns
+    -------
+    arb_mat
+    """
     cols = [b]
     for _ in range(n - 1):
         cols.append(A * cols[-1])
@@ -182,7 +196,17 @@ class ArbModel:
 
     # ------------------------------------------------------------ basic pieces
     def dil(self, s: arb) -> arb_mat:
-        """d(s) = e^{s G_d} (exact diagonal for a diagonal G_d)."""
+        """d(s) = e^{s G_d} (exact diagonal for a diagonal G_d).
+
+        Parameters
+        ----------
+        s : arb
+            The dilation exponent.
+
+        Returns
+        -------
+        arb_mat
+        """
         n = self.n
         if self.gd_diag:
             out = arb_mat(n, n)
@@ -192,7 +216,18 @@ class ArbModel:
         return (self.Gd * s).exp()
 
     def zoh(self, h: arb):
-        """(A_h − I, A_h, B_h): A_h = e^{hA}, B_h = hφ₁(hA)B (finite sums, A nilpotent)."""
+        """(A_h − I, A_h, B_h, φ₁(hA)): A_h = e^{hA}, B_h = hφ₁(hA)B (finite sums, A
+        nilpotent).
+
+        Parameters
+        ----------
+        h : arb
+            The sampling period (a ball).
+
+        Returns
+        -------
+        tuple of arb_mat
+        """
         n = self.n
         Ah = ab.zeros(n, n)
         phi = ab.zeros(n, n)
@@ -208,7 +243,17 @@ class ArbModel:
 
     def wh(self, h: arb):
         """(A_h − I, A_h, B_h, W_h) with W_h = [B_h, A_hB_h, …, A_h^{n−1}B_h] (equation (20)):
-        the one place the ball-arithmetic W_h is built (the float one: core.sampled)."""
+        the one place the ball-arithmetic W_h is built (the float one: core.sampled).
+
+        Parameters
+        ----------
+        h : arb
+            The sampling period (a ball).
+
+        Returns
+        -------
+        tuple of arb_mat
+        """
         Ah_m_I, Ah, Bh, _ = self.zoh(h)
         return Ah_m_I, Ah, Bh, columns_matrix(Bh, Ah, self.n)
 
@@ -216,7 +261,20 @@ class ArbModel:
         """Q_{nh}(1) of the closed-form flow (Corollary 1) for h = δĥ, δ ∈ [lo, hi]:
         d(−ρŝ) e^{Ãŝ}, ŝ = ln(1 + sgn(μ)δ)/(ρμ) (|μ|ρnĥ = 1); Q = 0 where 1 − δ ≤ 0
         (μ < 0: the origin is reached). Where ŝ is unbounded or wide (μ < 0, δ → 1) the
-        enclosure is the P-norm ball ‖Q‖_P ≤ e^{−(ρβ − ε) ŝ(lo)}."""
+        enclosure is the P-norm ball ‖Q‖_P ≤ e^{−(ρβ − ε) ŝ(lo)}.
+
+        Parameters
+        ----------
+        delta : arb
+            The ball [lo, hi] of δ.
+        lo, hi : float
+            The δ range [lo, hi] (units of ĥ).
+
+        Returns
+        -------
+        arb_mat or None
+            None when no enclosure is available (the bounds β, ε are not proven).
+        """
         n = self.n
         if self.sgn > 0:
             sh = (arb(1) + delta).log() / (self.rho * self.mu)
@@ -239,7 +297,18 @@ class ArbModel:
         return self.dil(-self.rho * sh) * (self.At * sh).exp()
 
     def E_direct(self, lo: float, hi: float) -> arb_mat | None:
-        """Enclosure of E(δ) = M_{δĥ}(1) − I for δ ∈ [lo, hi] (lo > 0), direct form."""
+        """Enclosure of E(δ) = M_{δĥ}(1) − I for δ ∈ [lo, hi] (lo > 0), direct form.
+
+        Parameters
+        ----------
+        lo, hi : float
+            The δ range [lo, hi] (units of ĥ).
+
+        Returns
+        -------
+        arb_mat or None
+            None when W_h is not proven invertible or Q has no enclosure.
+        """
         n = self.n
         delta = ab.interval(lo, hi)
         h = delta * self.hhat
@@ -256,12 +325,36 @@ class ArbModel:
         return Ah_m_I + Bh * (wn * (Q - Ahn))
 
     def Apow_h(self, Ah):
+        """A_hⁿ.
+
+        Parameters
+        ----------
+        Ah : arb_mat
+            The enclosure of A_h.
+
+        Returns
+        -------
+        arb_mat
+        """
         out = self.I
         for _ in range(self.n):
             out = out * Ah
         return out
 
     def Delta_from_E(self, E: arb_mat, precond: bool = False) -> arb_mat:
+        """Δ = −(PE + EᵀP + EᵀPE) = P − MᵀPM for M = I + E (the k = 1 test matrix).
+
+        Parameters
+        ----------
+        E : arb_mat
+            An enclosure of E(δ).
+        precond : bool, optional
+            Enclose TᵀXT instead (T ≈ P^{-1/2}, see :meth:`Delta_direct`).
+
+        Returns
+        -------
+        arb_mat
+        """
         if precond and self.precond:
             E = self.Tinv * E * self.T
             P = self.Phat
@@ -274,7 +367,19 @@ class ArbModel:
         """Enclosure of Δ(δ), δ ∈ [lo, hi]; with ``precond`` of TᵀΔ(δ)T for the fixed
         invertible T ≈ P^{-1/2} (exact doubles): TᵀΔT ≻ 0 ⟺ Δ ≻ 0, and in these
         coordinates P̂ = TᵀPT ≈ I, so the enclosure is not dominated by the large
-        eigenvalues of an ill-conditioned Δ."""
+        eigenvalues of an ill-conditioned Δ.
+
+        Parameters
+        ----------
+        lo, hi : float
+            The δ range [lo, hi] (units of ĥ).
+        precond : bool, optional
+            Enclose TᵀXT instead (T ≈ P^{-1/2}, see :meth:`Delta_direct`).
+
+        Returns
+        -------
+        arb_mat or None
+        """
         E = self.E_direct(lo, hi)
         if E is None or not ab.finite(E):
             return None
@@ -332,11 +437,34 @@ class ArbModel:
         self.series = {"M": M, "kappa": kap, "C": Cj, "gamma": gamma, "mu0": moment(0)}
 
     def series_tail(self, dhi: float) -> arb | None:
-        """Upper bound of Σ_{m>M} (γ)_m/m! δ^m/(m+1) for 0 ≤ δ ≤ dhi, or None."""
+        """Upper bound of Σ_{m>M} (γ)_m/m! δ^m/(m+1) for 0 ≤ δ ≤ dhi, or None.
+
+        Parameters
+        ----------
+        dhi : float
+            Right end of the δ range.
+
+        Returns
+        -------
+        arb or None
+        """
         s = self.series
         return _majorant_tail(s["gamma"], s["M"], dhi)
 
     def Ktilde_series(self, lo: float, hi: float) -> arb_mat | None:
+        """Enclosure of K̃_{δĥ}(1) for δ ∈ [lo, hi] from the series (centred form of the
+        polynomial part plus the proven tail).
+
+        Parameters
+        ----------
+        lo, hi : float
+            The δ range [lo, hi] (units of ĥ).
+
+        Returns
+        -------
+        arb_mat or None
+            (1, n); None when the tail bound does not converge on [0, hi].
+        """
         s = self.series
         tail = self.series_tail(hi)
         if tail is None:
@@ -364,7 +492,19 @@ class ArbModel:
 
     def D_series(self, lo: float, hi: float, precond: bool = False) -> arb_mat | None:
         """Enclosure of D(δ) = Δ(δ)/(δĥ) for δ ∈ [lo, hi] ⊂ [0, 1) (scaled series form);
-        with ``precond`` of TᵀD(δ)T (T = self.T, see :meth:`Delta_direct`)."""
+        with ``precond`` of TᵀD(δ)T (T = self.T, see :meth:`Delta_direct`).
+
+        Parameters
+        ----------
+        lo, hi : float
+            The δ range [lo, hi] (units of ĥ).
+        precond : bool, optional
+            Enclose TᵀXT instead (T ≈ P^{-1/2}, see :meth:`Delta_direct`).
+
+        Returns
+        -------
+        arb_mat or None
+        """
         if self.series is None:
             return None
         Kt = self.Ktilde_series(lo, hi)
@@ -385,7 +525,17 @@ class ArbModel:
         return ab.sym(-(PG.transpose() + PG) - G.transpose() * PG * h)
 
     def E_series(self, lo: float, hi: float) -> arb_mat | None:
-        """E(δ) = hG(h) from the series (for cross-checks)."""
+        """E(δ) = hG(h) from the series (for cross-checks).
+
+        Parameters
+        ----------
+        lo, hi : float
+            The δ range [lo, hi] (units of ĥ).
+
+        Returns
+        -------
+        arb_mat or None
+        """
         Kt = self.Ktilde_series(lo, hi)
         if Kt is None:
             return None

@@ -33,6 +33,11 @@ from homdisc_cli.spec.config import load_spec
 from homdisc_cli.synthesis.design import design_controller, remark_XY
 
 SMALL = dict(delta_points=10, sphere_points=25, k_max=5)
+EPS = float(np.finfo(float).eps)
+#: multiple of k·ε·κ allowed between the kernel's Θ_k and the independent closed loop (the
+#: measured ratio is at most about 4 on both paper designs; 64 leaves a margin for other
+#: CPUs and BLAS builds)
+THETA_TOL_FACTOR = 64.0
 
 
 def _design(name: str):
@@ -508,11 +513,18 @@ def test_theta_against_a_high_precision_closed_loop(designs, name):
         ref = Reference(d, h)
         for q, v in enumerate(V):
             y = np.array(v, dtype=float)
+            kappa = 1.0
             for k in range(K):
-                y = Ah @ y + Bh * ref.u(y)
+                a, b = Ah @ y, Bh * ref.u(y)
+                y = a + b
                 if not np.any(y):
                     assert T[k, j, q] == 0.0
                     continue
-                # the certificate's value is accurate to its conditioning (ĥ-steps of a
-                # well-conditioned n = 3 design: far below 1e-9)
-                assert T[k, j, q] == pytest.approx(_norm_by_bisection(d.Gd, d.P, y), rel=1e-9)
+                # each step rounds the sum A_h y + B_h u, whose terms cancel: its
+                # componentwise condition κ bounds the step's relative error by a few ε·κ
+                # (in the kernel and in this reference alike); after k steps the error is
+                # at most about k·ε·max κ
+                kappa = max(kappa, float(np.linalg.norm(np.abs(a) + np.abs(b))
+                                         / np.linalg.norm(y)))
+                tol = THETA_TOL_FACTOR * (k + 1) * EPS * kappa
+                assert T[k, j, q] == pytest.approx(_norm_by_bisection(d.Gd, d.P, y), rel=tol)

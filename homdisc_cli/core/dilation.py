@@ -43,6 +43,42 @@ __all__ = [
 ]
 
 
+def _pick(cond, a, b):
+    """The scalar ``where`` of :func:`_newton_update` (one state: plain floats)."""
+    return a if cond else b
+
+
+def _newton_update(s, lf, step, lo, hi, where=np.where):
+    """One update of the safeguarded Newton iteration on ln f(s) (f decreasing in s): the
+    rule of both iterations of this module, written once.
+
+    The bracket [lo, hi] is kept around the root (lf > 0: the root is right of s); a
+    Newton step s + step that leaves it (or is not finite) is replaced by bisection. The
+    iteration is done when the move is at most :data:`NEWTON_ACCEPT`·(1 + |s|) for a Newton
+    step, :data:`NEWTON_TOL`·(1 + |s|) for a bisection step.
+
+    Parameters
+    ----------
+    s, lf, step, lo, hi : float or ndarray
+        The iterate, ln f(s), the Newton step on ln f, and the bracket.
+    where : callable, optional
+        ``np.where`` for arrays (the batched iteration); :func:`_pick` for floats (the
+        single-state one), so that the same lines serve both.
+
+    Returns
+    -------
+    s_new, lo, hi : float or ndarray
+    done : bool or ndarray
+    """
+    lo = where(lf > 0, s, lo)
+    hi = where(lf < 0, s, hi)
+    s_new = s + step
+    ok = (s_new >= lo) & (s_new <= hi)
+    s_new = where(ok, s_new, 0.5 * (lo + hi))
+    done = abs(s_new - s) <= where(ok, NEWTON_ACCEPT, NEWTON_TOL) * (1.0 + abs(s))
+    return s_new, lo, hi, done
+
+
 def _newton(evaluate, data, s, lo, hi):
     """The safeguarded Newton iteration on ln f(s), batched over the last axis of ``data``.
 
@@ -58,19 +94,7 @@ def _newton(evaluate, data, s, lo, hi):
     with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
         for _ in range(NEWTON_MAXITER):
             lf, ratio = evaluate(data, s)
-            lo = np.where(lf > 0, s, lo)
-            hi = np.where(lf < 0, s, hi)
-            step = lf * ratio
-            s_new = s + step
-            bad = ~((s_new >= lo) & (s_new <= hi))
-            scale = 1.0 + np.abs(s)
-            if bad.any():
-                s_new = np.where(bad, 0.5 * (lo + hi), s_new)
-                # a bisection step ends the iteration only when it is below NEWTON_TOL
-                done = np.abs(s_new - s) <= np.where(bad, NEWTON_TOL, NEWTON_ACCEPT) * scale
-            else:
-                done = np.abs(step) <= NEWTON_ACCEPT * scale
-            s = s_new
+            s, lo, hi, done = _newton_update(s, lf, lf * ratio, lo, hi)
             nd = int(np.count_nonzero(done))
             if nd == done.size:
                 break
@@ -591,7 +615,7 @@ class Dilation:
             s = 2.0 * ln_p * f0 / g0 if g0 > 0.0 else 0.5 * (lo + hi)
             if not lo <= s <= hi:
                 s = 0.5 * (lo + hi)
-        tiny, acc, tol = _TINY, NEWTON_ACCEPT, NEWTON_TOL
+        tiny, update, pick = _TINY, _newton_update, _pick
         for _ in range(NEWTON_MAXITER):
             f = g = 0.0
             M = 0.0
@@ -612,18 +636,7 @@ class Dilation:
                     f += a * w
                     g += ap * w
             lf = M + log(f if f > tiny else tiny)
-            step = lf * f / (g if g > tiny else tiny)
-            if lf > 0:
-                lo = s
-            elif lf < 0:
-                hi = s
-            s_new = s + step
-            bad = not (lo <= s_new <= hi)
-            if bad:
-                s_new = 0.5 * (lo + hi)
-            sc = 1.0 + abs(s)
-            done = abs(s_new - s) <= tol * sc or lf == 0 or (not bad and abs(step) <= acc * sc)
-            s = s_new
+            s, lo, hi, done = update(s, lf, lf * f / (g if g > tiny else tiny), lo, hi, pick)
             if done:
                 break
         z = [math.copysign(_exp_clip(lci + lm - s * li), ci) if ci != 0.0 else 0.0

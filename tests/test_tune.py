@@ -12,6 +12,7 @@ import yaml
 from conftest import chain3
 
 from homdisc_cli.certificate import certify_design
+from homdisc_cli.errors import HomdiscError
 from homdisc_cli.synthesis.design import design_controller, lmi_residual
 from homdisc_cli.tune.search import score_of, tune_design
 
@@ -70,6 +71,29 @@ def test_deterministic_for_a_seed():
     np.testing.assert_array_equal(r1.design.X, r2.design.X)
 
 
+def test_evaluation_budget_makes_the_search_independent_of_the_clock(monkeypatch):
+    """With max_evaluations the search stops after that many evaluations, and a clock
+    running 20 times faster (a slower machine, or a loaded one) changes nothing."""
+    import homdisc_cli.tune.search as search
+
+    A, B = chain(3)
+    kw = dict(budget=600, k_max=2, maxfev=6, max_evaluations=4, **GRID)
+    r1 = tune_design(A, B, -0.1, 1.0, **kw)
+    assert r1.stopped_by == "evaluations" and not r1.stopped_by_budget
+    assert r1.evaluations == 4 == len(r1.trace)
+    real = search.time.perf_counter
+    t0 = real()
+    monkeypatch.setattr(search.time, "perf_counter", lambda: t0 + 20.0 * (real() - t0))
+    r2 = tune_design(A, B, -0.1, 1.0, **kw)
+    monkeypatch.undo()
+    assert r2.stopped_by == "evaluations"
+    assert [t["score"] for t in r1.trace] == [t["score"] for t in r2.trace]
+    np.testing.assert_array_equal(r1.design.X, r2.design.X)
+    assert r1.summary()["stopped_by"] == "evaluations"
+    with pytest.raises(HomdiscError, match="max_evaluations"):
+        tune_design(A, B, -0.1, 1.0, max_evaluations=0)
+
+
 def test_score_orders_certified_before_uncertified():
     k_max = 5
     ok = [False, False, True, True, True]
@@ -115,6 +139,7 @@ def test_cli_tune_writes_outputs_and_certify_accepts(cli, write_spec, tmp_path):
         ({"rho": [-1.0, 2.0]}, [], "tune.rho"),
         ({"rho": [2.0, 3.0]}, [], "tune.rho"),
         ({"budget": -5}, [], "tune.budget"),
+        ({"max_evaluations": 0}, [], "tune.max_evaluations"),
         ({"speed": 3}, [], "tune"),
         ({}, ["--budget", "-1"], "--budget"),
     ],

@@ -34,9 +34,11 @@ from .runs import TuneRun
 
 __all__ = ["run_tune", "compute_tune", "tune_kwargs"]
 
-def tune_kwargs(spec: Any, budget: float | None = None) -> dict[str, Any]:
+def tune_kwargs(spec: Any, budget: float | None = None,
+                max_evaluations: int | None = None) -> dict[str, Any]:
     """Keyword arguments of :func:`homdisc_cli.tune.search.tune_design` from a loaded spec (its
-    ``tune:`` and ``certify:`` sections; ``budget`` overrides ``tune.budget``).
+    ``tune:`` and ``certify:`` sections; ``budget`` and ``max_evaluations`` override
+    ``tune.budget`` and ``tune.max_evaluations``).
 
     Parameters
     ----------
@@ -44,14 +46,22 @@ def tune_kwargs(spec: Any, budget: float | None = None) -> dict[str, Any]:
         The loaded spec (:func:`homdisc_cli.spec.config.load_spec`).
     budget : float, optional
         Overrides the spec's ``tune.budget``.
+    max_evaluations : int, optional
+        Overrides the spec's ``tune.max_evaluations``.
     """
-    t = spec.tune
+    from ..spec.models import TuneSpec
+
+    t = spec.tune if spec.tune is not None else TuneSpec()
     cs = spec.certify
+    if max_evaluations is not None and not (isinstance(max_evaluations, int)
+                                            and max_evaluations >= 1):
+        raise HomdiscError(f"max_evaluations: must be an integer >= 1 (got {max_evaluations!r})")
     kw: dict[str, Any] = {
-        "mu_range": None if t is None or t.mu is None else tuple(t.mu),
-        "rho_range": None if t is None or t.rho is None else tuple(t.rho),
-        "budget": (120.0 if t is None else t.budget) if budget is None else float(budget),
-        "seed": 0 if t is None else t.seed,
+        "mu_range": None if t.mu is None else tuple(t.mu),
+        "rho_range": None if t.rho is None else tuple(t.rho),
+        "budget": t.budget if budget is None else float(budget),
+        "max_evaluations": t.max_evaluations if max_evaluations is None else max_evaluations,
+        "seed": t.seed,
         "delta_points": cs.delta_points,
         "sphere_points": cs.sphere_points,
         "k_max": cs.k_max,
@@ -65,7 +75,8 @@ def tune_kwargs(spec: Any, budget: float | None = None) -> dict[str, Any]:
 
 def compute_tune(spec: Any, budget: float | None = None,
                  progress: Callable[[dict], None] | None = None,
-                 allow_large: bool = False) -> dict[str, Any]:
+                 allow_large: bool = False,
+                 max_evaluations: int | None = None) -> dict[str, Any]:
     """Tune every block of ``spec``; returns the tuned raw spec, the results and the final
     certify run (nothing is written). Refused before any work (BudgetError) when one
     certification of the full grid alone exceeds the limits of :mod:`homdisc_cli.spec.budget`
@@ -81,13 +92,15 @@ def compute_tune(spec: Any, budget: float | None = None,
         Called with a status dict after each evaluation.
     allow_large : bool, optional
         Skip the resource checks made before any work.
+    max_evaluations : int, optional
+        Objective evaluations per block (default: the spec's ``tune.max_evaluations``).
     """
     from ..spec import budget as _budget
     from ..spec.config import parse_spec
     from ..tune.search import tune_design
     from .certify import compute_certify
 
-    kw = tune_kwargs(spec, budget)
+    kw = tune_kwargs(spec, budget, max_evaluations)
     est = _budget.certify_estimate(spec, kw["delta_points"], kw["sphere_points"], kw["k_max"])
     _budget.check(est, f"{_budget.where(spec)}tune (one certification of the full grid)",
                   None, allow_large)
@@ -167,6 +180,7 @@ def compute_tune(spec: Any, budget: float | None = None,
     tune_section = {
         "certified": run.holds,
         "budget_s": kw["budget"],
+        "max_evaluations": kw["max_evaluations"],
         "seed": kw["seed"],
         "mu_range": None if kw["mu_range"] is None else list(kw["mu_range"]),
         "rho_range": None if kw["rho_range"] is None else list(kw["rho_range"]),
@@ -176,7 +190,8 @@ def compute_tune(spec: Any, budget: float | None = None,
     if len(results) == 1:
         tune_section.update({k: v for k, v in results[0].summary().items()
                              if k in ("start", "nearest_mu", "evaluations", "full_checks",
-                                      "stopped_by_budget", "mu_tried", "gamma")})
+                                      "stopped_by", "stopped_by_budget", "mu_tried",
+                                      "gamma")})
     run.certificate["tune"] = tune_section
     return {"raw": raw, "results": results, "run": run, "tune": tune_section}
 
@@ -231,8 +246,8 @@ def _figure(results, k_max: int, title: str):
 
 
 def run_tune(spec: Any, out_dir: str | Path | None, budget: float | None = None,
-             progress: Callable[[dict], None] | None = None, allow_large: bool = False
-             ) -> TuneRun:
+             progress: Callable[[dict], None] | None = None, allow_large: bool = False,
+             max_evaluations: int | None = None) -> TuneRun:
     """Tune ``spec`` and write the files of the module docstring into ``out_dir``
     (nothing is written when it is None, or when the computation fails).
     Returns the :class:`~homdisc_cli.app.runs.TuneRun` (its ``summary`` is the certificate
@@ -250,6 +265,8 @@ def run_tune(spec: Any, out_dir: str | Path | None, budget: float | None = None,
         Called with a status dict after each evaluation.
     allow_large : bool, optional
         Skip the resource checks made before any work.
+    max_evaluations : int, optional
+        Objective evaluations per block (default: the spec's ``tune.max_evaluations``).
     """
     from ..output.outdir import yaml_text
     from .certify import stage_files
@@ -258,7 +275,8 @@ def run_tune(spec: Any, out_dir: str | Path | None, budget: float | None = None,
     od = OutputDir(out_dir, command="tune", inputs=spec_inputs(spec)) if out_dir is not None \
         else None
     try:
-        res = compute_tune(spec, budget, progress, allow_large=allow_large)
+        res = compute_tune(spec, budget, progress, allow_large=allow_large,
+                           max_evaluations=max_evaluations)
     except BaseException:
         if od is not None:
             od.close()

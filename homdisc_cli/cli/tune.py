@@ -7,6 +7,7 @@ from pathlib import Path
 
 import typer
 
+from ..tune.search import DEFAULT_BUDGET
 from . import EXIT_CHECK_FAILED, app, fail, guarded
 from . import options as opt
 
@@ -17,8 +18,14 @@ def tune(
     spec: Path = opt.SPEC_OR_DIR_ARG,
     out: Path = opt.OUT_OPT,
     budget: float | None = typer.Option(
-        None, "--budget", help="Time budget of the search in seconds (spec: tune.budget, "
-        "default 120).", show_default=False,
+        None, "--budget", help="Time budget of the search in seconds, a deadline (spec: "
+        f"tune.budget, default {DEFAULT_BUDGET:g}).", show_default=False,
+    ),
+    max_evaluations: int | None = typer.Option(
+        None, "--max-evaluations", min=1, help="At most this many objective evaluations per "
+        "block (spec: tune.max_evaluations; default: no limit but the time budget). When "
+        "this count is what stops the search, the result is the same on any machine.",
+        show_default=False,
     ),
     allow_large: bool = opt.ALLOW_LARGE_OPT,
     sets: list[str] | None = opt.SET_OPT,
@@ -44,7 +51,7 @@ def tune(
         fail(f"--budget: must be a positive number of seconds (got {budget})")
     with _tune_progress(rep.progress) as cb:
         cert, code = run_tune(s, out, budget=budget, progress=cb,
-                              allow_large=allow_large)
+                              allow_large=allow_large, max_evaluations=max_evaluations)
     rep.print(certificate_table(cert, f"tune: {s.name}"))
     t = cert["tune"]
 
@@ -60,7 +67,8 @@ def tune(
             + f"; tuned: mu = {b['mu']:.4g}, rho = {b['rho']:.4g}, k* = {b['kstar'] or 'none'}, "
             f"worst {_m(b.get('worst'))}, margin {_m(b['margin'])}; {b['evaluations']} "
             f"evaluations, {b['full_checks']} full-grid checks"
-            + (" (stopped by the budget)" if b["stopped_by_budget"] else "")
+            + {"time": " (stopped by the time budget)",
+               "evaluations": " (stopped by the evaluation budget)"}.get(b.get("stopped_by"), "")
         )
     rep.print("(worst: max ‖Θ_k* v‖_d, below 1 wanted; margin: the normalized margin, "
               "min (1 − ‖Θ_k* v‖_d)/δ, above 0 wanted)")
@@ -74,7 +82,7 @@ def tune(
             hint = ("; μ was kept at the spec's value: let tune search a range, e.g. "
                     "--set 'tune.mu=[-0.6, -0.2]' (μ closer to 0 certifies more easily)")
         opt.check_failed(f"{s.source}: no certified design found (the files hold the best "
-                     f"design reached){hint}", EXIT_CHECK_FAILED)
+                         f"design reached){hint}", EXIT_CHECK_FAILED)
 
 
 def _tune_progress(enabled: bool):

@@ -66,6 +66,9 @@ __all__ = [
 ]
 
 
+#: largest accepted ``tune.max_evaluations``
+MAX_TUNE_EVALUATIONS = 100_000
+
 #: relative tolerance of the symmetry test of a user-given X
 SYM_RTOL = _C.SYM_RTOL
 
@@ -397,7 +400,7 @@ class CertifySpec(BaseModel):
 
 class TuneSpec(BaseModel):
     """``homdisc tune`` settings: ranges the search may move μ and ρ in (absent: keep the
-    spec's value), the time budget and the seed."""
+    spec's value), the time and evaluation budgets and the seed."""
 
     model_config = _cfg()
 
@@ -405,7 +408,12 @@ class TuneSpec(BaseModel):
         None, description="[lo, hi]: μ may move in this range (same sign as the spec's μ)"
     )
     rho: list[float] | None = Field(None, description="[lo, hi]: ρ may move in this range")
-    budget: float = Field(DEFAULT_BUDGET, gt=0, le=86400, description="time budget in seconds")
+    budget: float = Field(DEFAULT_BUDGET, gt=0, le=86400,
+                          description="time budget in seconds (a deadline)")
+    max_evaluations: int | None = Field(
+        None, ge=1, le=MAX_TUNE_EVALUATIONS,
+        description="at most this many objective evaluations per block (the result is then "
+        "the same on any machine when this count stops the search)")
     seed: int = Field(0, ge=0, description="seed of the search's coarse sphere samples")
 
     @field_validator("mu", "rho")

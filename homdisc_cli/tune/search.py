@@ -26,8 +26,11 @@ certified design is found there, the end of the range farthest from it (nearest 
 once that certifies, bisection between it and the spec's μ (the nearest μ that
 certifies, to the resolution the budget allows).
 
-Deterministic for a fixed seed as long as the time budget is not what stops the search
-(the budget is a safety stop: ``TuneResult.stopped_by_budget`` says when it acted).
+Two budgets: a number of objective evaluations (``max_evaluations``) and a wall-clock
+deadline (``budget``, seconds). With ``max_evaluations`` the μ schedule shares
+evaluations, not seconds, so the search is deterministic for a fixed seed on any machine
+as long as the evaluation count is what stops it; the deadline stays a safety stop.
+``TuneResult.stopped_by`` says which budget acted (None: the search ended by itself).
 """
 
 from __future__ import annotations
@@ -60,6 +63,7 @@ class TuneOptions:
     rho_range: tuple[float, float] | None = None
     budget: float = DEFAULT_BUDGET
     seed: int = 0
+    max_evaluations: int | None = None  # objective evaluations (None: the deadline only)
     # the final (full-grid) certificate: the spec's certify section
     delta_points: int = CERTIFY_DEFAULTS["delta_points"]
     sphere_points: int = CERTIFY_DEFAULTS["sphere_points"]
@@ -93,8 +97,15 @@ class TuneResult:
     evaluations: int = 0
     full_checks: int = 0
     wall_s: float = 0.0
-    stopped_by_budget: bool = False
+    stopped_by: str | None = None  # "evaluations", "time" or None (ended by itself)
     mu_tried: list[dict] = field(default_factory=list)
+    max_evaluations: int | None = None
+
+    @property
+    def stopped_by_budget(self) -> bool:
+        """Whether the wall-clock deadline stopped the search (then the result may depend
+        on the machine's speed)."""
+        return self.stopped_by == "time"
 
     @property
     def kstar(self) -> int | None:
@@ -126,6 +137,8 @@ class TuneResult:
             "evaluations": self.evaluations,
             "full_checks": self.full_checks,
             "wall_s": self.wall_s,
+            "max_evaluations": self.max_evaluations,
+            "stopped_by": self.stopped_by,
             "stopped_by_budget": self.stopped_by_budget,
             "mu_tried": self.mu_tried,
         }
@@ -133,6 +146,10 @@ class TuneResult:
 
 class _Budget(Exception):
     """The time budget is spent."""
+
+
+class _EvaluationBudget(_Budget):
+    """The evaluation budget is spent."""
 
 
 class _MuBudget(Exception):
@@ -209,6 +226,7 @@ class _Search:
         self.cache: dict = {}
         self.phase = "start"
         self.mu_deadline = deadline
+        self.mu_evaluations: int | None = None  # the current μ's share of evaluations ends here
         self.full_s = 0.0  # longest full-grid check so far (the budget keeps room for one)
         self.coarse_s = 0.0  # longest coarse + medium evaluation so far
 
@@ -218,7 +236,14 @@ class _Search:
         ones) would end past the deadline: the budget is a deadline, not a start time.
         ``global_only``: only the whole search's deadline counts (a candidate that passed
         the coarse and medium grids gets its full check even when the share of the
-        current μ is spent)."""
+        current μ is spent). A new evaluation is also refused once the evaluation budget
+        (or the current μ's share of it) is spent."""
+        if not global_only and self.o.max_evaluations is not None:
+            done = len(self.trace)
+            if done >= self.o.max_evaluations:
+                raise _EvaluationBudget
+            if self.mu_evaluations is not None and done >= self.mu_evaluations:
+                raise _MuBudget
         now = time.perf_counter() + ahead
         if now > self.deadline:
             raise _Budget
@@ -372,15 +397,21 @@ class _Search:
 
     def at_mu(self, mu: float, rho: float, maxfev: int, share: float = 1.0) -> bool:
         """Search the family at this μ (ρ too, if a range is given) for at most ``share``
-        of the remaining budget. True if certified."""
+        of the remaining budget (of evaluations when ``max_evaluations`` is set, else of
+        time). True if certified."""
         now = time.perf_counter()
-        self.mu_deadline = now + share * max(self.deadline - now, 0.0)
+        if self.o.max_evaluations is not None:
+            left = max(self.o.max_evaluations - len(self.trace), 0)
+            self.mu_evaluations = len(self.trace) + math.ceil(share * left)
+        else:
+            self.mu_deadline = now + share * max(self.deadline - now, 0.0)
         try:
             self._at_mu(mu, rho, maxfev)
         except (_Done, _MuBudget):
             pass
         finally:
             self.mu_deadline = self.deadline
+            self.mu_evaluations = None
         return self._certified_at(mu)
 
     def _at_mu(self, mu: float, rho: float, maxfev: int) -> None:
@@ -428,6 +459,7 @@ def tune_design(
     rho_range: tuple[float, float] | None = None,
     budget: float = DEFAULT_BUDGET,
     seed: int = 0,
+    max_evaluations: int | None = None,
     reserve_checks: int = 0,
     progress: Callable[[dict], None] | None = None,
     start: dict | None = None,
@@ -464,6 +496,9 @@ def tune_design(
         Wall-clock deadline in seconds, final full-grid checks included.
     seed : int, optional
         Seed of the sphere samples and of the search's random restarts.
+    max_evaluations : int, optional
+        At most this many objective evaluations (None: the deadline alone limits the
+        search). When this count stops the search the result is the same on any machine.
     reserve_checks : int, optional
         Full-grid checks to keep time for at the end.
     progress : callable, optional
@@ -482,8 +517,13 @@ def tune_design(
     if B.shape[1] != 1:
         raise HomdiscError("tune: single input only (multi-input specs are tuned per block)")
     mu, rho = float(mu), float(rho)
+    if max_evaluations is not None and not (isinstance(max_evaluations, int | np.integer)
+                                            and max_evaluations >= 1):
+        raise HomdiscError(f"tune.max_evaluations: must be an integer >= 1 (got "
+                           f"{max_evaluations!r})")
     opts = TuneOptions(mu_range=mu_range, rho_range=rho_range, budget=float(budget),
-                       seed=int(seed), **options)
+                       seed=int(seed), max_evaluations=None if max_evaluations is None
+                       else int(max_evaluations), **options)
     for name, rng in (("tune.mu", mu_range), ("tune.rho", rho_range)):
         if rng is not None:
             lo, hi = map(float, rng)
@@ -518,7 +558,7 @@ def tune_design(
         S.best_cert = ((0.0, s_start), d_start, c_start, design_gamma(d_start), mu, rho)
     S.full_checks = 0
     mu_tried = []
-    stopped = False
+    stopped = None
     try:
         if not c_start.holds:
             ok = S.at_mu(mu, rho, opts.maxfev, 0.5 if mu_range is not None else 1.0)
@@ -539,8 +579,10 @@ def tune_design(
                             okm = S.at_mu(mid, rho, max(opts.maxfev // 2, 10), 0.4)
                             mu_tried.append({"mu": mid, "certified": okm})
                             a, b = (a, mid) if okm else (mid, b)
+    except _EvaluationBudget:
+        stopped = "evaluations"
     except _Budget:
-        stopped = True
+        stopped = "time"
 
     if S.best_cert is not None:
         _, d, cert, g, m_b, r_b = S.best_cert
@@ -550,7 +592,10 @@ def tune_design(
         # the best design reached (coarse score), compared with the start on the full grid
         d, cert, g, m_b, r_b = d_start, c_start, design_gamma(d_start), mu, rho
         room = t0 + opts.budget - reserve_checks * S.full_s - time.perf_counter()
-        if S.best is not None and S.best[0] < s_start and room >= S.full_s:
+        better = S.best is not None and S.best[0] < s_start
+        if better and room < S.full_s and opts.max_evaluations is not None:
+            stopped = "time"  # the deadline, not the evaluation count, decided what follows
+        if better and room >= S.full_s:
             _, d2, g2, m2, r2 = S.best
             c2 = certify_design(d2, delta_points=opts.delta_points,
                                 sphere_points=opts.sphere_points, k_max=opts.k_max,
@@ -563,7 +608,8 @@ def tune_design(
         design=d, certificate=cert, certified=certified, mu=m_b, rho=r_b, gamma=np.asarray(g),
         start=start, nearest_mu=m_b if certified else None, trace=S.trace,
         evaluations=len(S.trace), full_checks=S.full_checks,
-        wall_s=time.perf_counter() - t0, stopped_by_budget=stopped, mu_tried=mu_tried,
+        wall_s=time.perf_counter() - t0, stopped_by=stopped, mu_tried=mu_tried,
+        max_evaluations=opts.max_evaluations,
     )
 
 

@@ -49,7 +49,10 @@ class Reference:
             K = ab.mat(np.asarray(d.K, dtype=float).reshape(1, n))
             P = ab.mat(d.P)
             rho = arb(float(d.rho))
-            At = A + B * K + Gd * rho
+            # the closed-form flow is that of the nominal loop A0 = A + B K0 (nilpotent; A0 = A
+            # for an integrator chain), the sampled plant below is the real one (A, B)
+            K0 = ab.mat(np.asarray(d.K0, dtype=float).reshape(1, n))
+            At = A + B * K0 + B * K + Gd * rho
             h = arb(self.h)
             # e^{hA} and B_h = ∫_0^h e^{tA}dt B from one exponential of [[A, B], [0, 0]]h
             Aug = arb_mat(n + 1, n + 1)

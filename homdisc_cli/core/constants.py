@@ -46,6 +46,9 @@ EXP_SUM_MAX = 700.0
 #: |s|·max|λ(G_d)| below this: d(s) = V diag(e^{λs}) V⁻¹ stays inside the double range,
 #: with room for the state's own scale (up to 1e±300); beyond it the slower scaled paths
 DILATION_EXP_MAX = 600.0
+#: ln(1 − e^a) = log1p(−e^a) below this a, log(−expm1(a)) above (either one alone loses the
+#: relative precision of the result at one end: the standard log1mexp switch at −ln 2)
+LOG1MEXP_SWITCH = -0.6931471805599453
 #: the smallest positive normal double (a floor for divisions and logarithms)
 TINY = float(np.finfo(float).tiny)
 #: a positive floor under a norm or a scale used as a divisor (relative residuals, rank

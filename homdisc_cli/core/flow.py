@@ -39,6 +39,7 @@ __all__ = [
     "QUAD_SINGLE_TRUNC",
     "OM_ZERO_TOL",
     "Flow",
+    "expm1_complex",
     "ClosedLoopQuadrature",
 ]
 
@@ -71,6 +72,29 @@ ROT_DEFECTIVE_TOL = 1e-8
 QUAD_SINGLE_TRUNC = 1e-8
 #: a rotation frequency |ω| ≤ OM_ZERO_TOL·n·eps·max|ω| is the eigensolver's rounding of 0
 OM_ZERO_TOL = 8.0
+
+
+def expm1_complex(w: complex) -> complex:
+    """e^w − 1 for one complex w in relative precision (plain floats): with w = a + ib,
+    e^{ib} − 1 = 2i sin(b/2)e^{ib/2} and e^w − 1 = expm1(a)e^{ib} + (e^{ib} − 1), the
+    formula of the quadrature's mode loop and of the exported C.
+
+    Parameters
+    ----------
+    w : complex
+        The exponent.
+
+    Returns
+    -------
+    complex
+    """
+    a, hb = w.real, 0.5 * w.imag
+    sn = math.sin(hb)
+    er, ei = -2.0 * sn * sn, 2.0 * sn * math.cos(hb)  # e^{ib} − 1
+    if a == 0.0:
+        return complex(er, ei)
+    ea = math.expm1(a)
+    return complex(ea * (1.0 + er) + er, ea * ei + ei)
 
 
 def _om_noise(om) -> float:
@@ -133,7 +157,9 @@ class Flow:
         """ŝ from a = ln(|μ|ρτ r^μ) = ln δ_eff, and the mask where Q_τ(r) ≠ 0.
 
         ŝ = ln(1 + μρτ r^μ)/(ρμ) of Corollary 1, evaluated without overflow or
-        cancellation (``logaddexp`` for μ > 0, ``expm1`` for μ < 0); 0 where Q_τ(r) = 0
+        cancellation (``logaddexp`` for μ > 0; for μ < 0 ln(1 − e^a) by ``log1p(−e^a)``
+        below a = −ln 2 and ``log(−expm1(a))`` above, both ends in relative precision); 0
+        where Q_τ(r) = 0
         (μ < 0 and δ_eff ≥ 1: the origin is reached) or r = 0.
 
         Parameters
@@ -156,7 +182,10 @@ class Flow:
                 lg = np.logaddexp(0.0, a)  # ln(1 + e^a)
             else:
                 alive = (a < 0) & np.isfinite(a)
-                lg = np.log(-np.expm1(np.minimum(a, -_C.SCALE_FLOOR)))
+                am = np.minimum(a, -_C.SCALE_FLOOR)
+                # ln(1 − e^a) in relative precision at both ends (log1mexp)
+                lg = np.where(am < _C.LOG1MEXP_SWITCH, np.log1p(-np.exp(am)),
+                              np.log(-np.expm1(am)))
         return np.where(alive, lg / (rho * mu), 0.0), alive
 
     def shat(self, tau, s):
@@ -203,7 +232,8 @@ class Flow:
             return lg / (rho * mu), True
         if a >= 0:
             return 0.0, False
-        return math.log(-math.expm1(a)) / (rho * mu), True
+        lg = math.log1p(-math.exp(a)) if a < _C.LOG1MEXP_SWITCH else math.log(-math.expm1(a))
+        return lg / (rho * mu), True
 
     def expm_Atilde(self, phi):
         """expm(Ã φ) for scalar phi -> (n, n) or array phi -> (N, n, n).
@@ -218,8 +248,10 @@ class Flow:
         ndarray
         """
         phi = np.asarray(phi, dtype=float)
-        E = np.exp(-1j * np.multiply.outer(phi.reshape(-1), self.om))
-        M = np.einsum("ij,kj,jl->kil", self.left, E, self.right).real
+        # I + left diag(e^{−iωφ} − 1) right: the O(φ) part in relative precision (see
+        # :meth:`rotate`)
+        E1 = np.expm1(-1j * np.multiply.outer(phi.reshape(-1), self.om))
+        M = np.eye(self.design.n) + np.einsum("ij,kj,jl->kil", self.left, E1, self.right).real
         return M[0] if phi.ndim == 0 else M.reshape(phi.shape + M.shape[-2:])
 
     def rotate(self, phi, v):
@@ -237,8 +269,12 @@ class Flow:
         ndarray
             (N, n), complex.
         """
-        E = np.exp(-1j * np.multiply.outer(phi, self.om))
-        return ((v @ self.right.T) * E) @ self.left.T
+        # v + left diag(e^{−iωφ} − 1) right v: the identity part exactly, the rest through
+        # expm1, so that every component keeps its relative precision for small φ (the
+        # dilation d(σ) then multiplies components by factors up to e^{|σ|(λmax − λmin)};
+        # a plain left diag(e^{−iωφ}) right v leaves an absolute error eps·|v| in every one)
+        E1 = np.expm1(-1j * np.multiply.outer(phi, self.om))
+        return v + ((v @ self.right.T) * E1) @ self.left.T
 
     def quad_rows(self, tau, s):
         """Where the quadrature form is used: δ_eff = |μ|ρτe^{μs} ≤ quad.delta_switch (as
@@ -403,7 +439,7 @@ class Flow:
             return np.zeros_like(x)
         if self.quad_rows(tau, s):
             return self._advance_quad(float(tau), np.array([s]), y[None], x[None])[0]
-        w = ((self.right @ y) * np.exp(-1j * self.om * sh)) @ self.left.T
+        w = y + ((self.right @ y) * np.expm1(-1j * self.om * sh)) @ self.left.T  # as rotate
         sigma = s - self.rho * sh
         if dil.eigen_ok and dil.real and abs(sigma) * self._lam_max < _C.DILATION_EXP_MAX:
             return dil.V @ (np.exp(dil.lam * sigma) * (dil.Vinv @ w.real))

@@ -288,10 +288,8 @@ def _comment(text: str, width: int = 88) -> str:
 #: Python core (homdisc_cli.core.constants; Newton constants via tables.newton_constants).
 #: Single: the float counterparts (float eps 1.19e-7, exp overflow above ln(FLT_MAX) = 88.7);
 #: TMAX below -FLT_MAX means every exponential sum is evaluated scaled by its largest term.
-#: margin: relative margin of the switch tests made on the bracket; tiny_angle: |a| below
-#: which cos a = 1 and sin a = a round exactly (about sqrt(eps)/2).
+#: margin: relative margin of the switch tests made on the bracket;.
 _SWITCH_MARGIN = {"double": 1e-9, "single": 1e-4}
-_TINY_ANGLE = {"double": 7.4e-9, "single": 1.2e-4}
 _SINGLE = dict(tol=2.4e-7, accept=3e-4, pad=1e-5, tmax=-3.0e38, clip=88.0, sigmax=80.0,
                tiny=float(np.finfo(np.float32).tiny))
 
@@ -305,7 +303,7 @@ def _precision_constants(single: bool) -> dict:
                  clip=constants.EXP_MAX, sigmax=constants.DILATION_EXP_MAX,
                  tiny=constants.TINY)
     key = "single" if single else "double"
-    c.update(margin=_SWITCH_MARGIN[key], tiny_angle=_TINY_ANGLE[key])
+    c.update(margin=_SWITCH_MARGIN[key], log1mexp=constants.LOG1MEXP_SWITCH)
     out = {k: _lit(v, single) for k, v in c.items()}
     out["acc"] = out.pop("accept")
     # double at the interface (x, u are double whatever the working precision)

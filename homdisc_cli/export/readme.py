@@ -136,10 +136,11 @@ def readme_text(pt: PlantTables, prefix: str, scheme: str, precision: str, sourc
                and b.cond_coordinates == 1.0 else
                f"condition of the coordinates {b.cond_coordinates:.3g}"
                + ("" if b.hnorm_range is None else
-                  f"; the float state determines u to 8 digits beyond κ only for ‖x‖_d in "
-                  f"[{b.hnorm_range[0]:.3g}, {b.hnorm_range[1]:.3g}] (farther out, "
-                  "components along fast directions of G_d fall below the rounding of "
-                  "the others)") if b.cond_coordinates is not None else
+                  f"; u is evaluated to 8 digits beyond κ only for ‖x‖_d in "
+                  f"[{b.hnorm_range[0]:.3g}, {b.hnorm_range[1]:.3g}] (farther out, the "
+                  "evaluation in the eigen-coordinates of G_d loses the components along "
+                  "its fast directions below the rounding of the others)")
+               if b.cond_coordinates is not None else
                "no real eigendecomposition of G_d")
             for i, b in enumerate(pt.blocks)) + ".",
         "",

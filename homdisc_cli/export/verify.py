@@ -178,11 +178,12 @@ def _reference_u(ref, X) -> np.ndarray:
 
 
 def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
-    """Per state, the cancellation factor κ = (|e_nᵀW_h⁻¹Q_{nh}x| + |e_nᵀW_h⁻¹A_hⁿx|)/|u| of
-    the direct consistent formula, for a single-input plant whose A is not nilpotent (None
-    otherwise). There the cancellation-free quadrature form of the chain case does not
-    apply: states far from the time scale of the window nh lose about log10(κ) digits in
-    any double-precision evaluation, the reference's included."""
+    """Per state, the cancellation factor κ = (|e_nᵀW_h⁻¹||Q_{nh}x| + |e_nᵀW_h⁻¹A_hⁿ||x|)/|u|
+    (componentwise absolute values) of the direct consistent formula, for a single-input
+    plant whose A is not nilpotent (None otherwise). There the cancellation-free
+    quadrature form of the chain case does not apply: a state loses about log10(κ) digits
+    in any double-precision evaluation of this formula, the Python reference's
+    included."""
     d = pt.reference
     if pt.multi or scheme != "consistent" or getattr(d, "nilpotent", True):
         return None
@@ -193,14 +194,15 @@ def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
     with np.errstate(all="ignore"):
         for k, x in enumerate(X):
             try:
-                a = abs(float(S.wn @ S.Qx(x)))
-                b = abs(float(S.wnAhn @ x))
+                qx = S.Qx(x)
+                u = abs(float(S.wn @ qx) - float(S.wnAhn @ x))
+                a = float(np.abs(S.wn) @ np.abs(qx))
+                b = float(np.abs(S.wnAhn) @ np.abs(x))
             except (OverflowError, ValueError, HomdiscError):
                 continue
-            u = abs(a - b) if np.isfinite(a) and np.isfinite(b) else np.nan
             if not np.any(x):
                 kap[k] = 1.0
-            elif u > 0 and np.isfinite(u):
+            elif u > 0 and np.isfinite(u) and np.isfinite(a + b):
                 kap[k] = max(1.0, (a + b) / u)
     return kap
 

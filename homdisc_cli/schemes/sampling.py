@@ -12,7 +12,6 @@ Everything that depends only on (design, h) is computed once in :class:`Sampler`
 
 from __future__ import annotations
 
-import cmath
 import math
 import operator
 from dataclasses import fields as dataclass_fields
@@ -21,7 +20,7 @@ import numpy as np
 
 from ..core import constants as _C
 from ..core.control import continuous_control, continuous_control1, gain_matrix
-from ..core.flow import Flow
+from ..core.flow import Flow, expm1_complex
 from ..core.sampled import (  # re-exported (see __all__)
     ClosedLoopMatrices,
     closed_loop_matrices,
@@ -306,11 +305,12 @@ class Sampler:
         sigma = s - fl.rho * sh
         if abs(sigma) * lam_max >= _C.DILATION_EXP_MAX:
             return float(self.wn @ fl.advance1(self.tau, np.array(xl))) - lin, s
-        w = [cmath.exp(kj * sh) * sum(map(operator.mul, Rj, z))
+        # e^{Ãŝ}y = y + left diag(e^{kŝ} − 1) right y (Flow.rotate): in z, Mc·R = I
+        w = [expm1_complex(kj * sh) * sum(map(operator.mul, Rj, z))
              for kj, Rj in zip(k, R, strict=True)]
         q = 0.0
-        for ai, li, Mi in zip(a, lam, Mc, strict=True):
-            q += ai * math.exp(li * sigma) * sum(map(operator.mul, Mi, w)).real
+        for ai, li, Mi, zi in zip(a, lam, Mc, z, strict=True):
+            q += ai * math.exp(li * sigma) * (zi + sum(map(operator.mul, Mi, w)).real)
         return q - lin, s
 
     def full_block1(self, x):

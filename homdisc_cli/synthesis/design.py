@@ -139,8 +139,9 @@ class Design:
         return float(np.max(np.abs(np.linalg.inv(V)) @ np.abs(V) @ np.ones(self.n)))
 
     def conditioned_hnorm_range(self, digits: float = 8.0) -> list[float] | None:
-        """[lo, hi]: the ‖x‖_d range where the float state determines ũ_h (and u) to at
-        least ``digits`` digits beyond its own conditioning: eps·cond·e^{(λmax−λmin)|ln r|}
+        """[lo, hi]: the ‖x‖_d range where homdisc's evaluation of ũ_h (and u), made in the
+        eigen-coordinates of G_d, keeps at least ``digits`` digits beyond the map's own
+        conditioning: eps·cond·e^{(λmax−λmin)|ln r|}
         ≤ 10^−digits for a non-normal G_d (components along fast eigen-directions are then
         below the rounding of the slow ones). None = every scale (G_d diagonal: chain
         coordinates).

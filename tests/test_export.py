@@ -328,3 +328,37 @@ def test_c_matches_high_precision_reference_long_chains(tmp_path, n):
     for x, u in zip(X, U, strict=True):
         r = R.u(x)
         assert abs(u - r) <= tolerance(d, R, x, R.kappa(x)) * abs(r), (n, list(x), u, r)
+
+
+# ----------------------------------------------------------------------- single precision
+#: where ``--precision single --verify`` does not pass, and why (measured; see
+#: docs/outputs.md): no float evaluation of these formulas reaches the flat 1e-3 there
+SINGLE_NOT_PASSING = {
+    "pendulum_ft": "A not nilpotent: far out δ_eff and ŝ fall below the float range, so "
+                   "the O(ŝ) part of the direct formula is lost (errors ~1e4 at 1e250)",
+    "dc_motor_ft": "A not nilpotent and G_d not diagonal: the eigen-coordinates lose the "
+                   "fast components beyond the float range",
+    "dc_motor_fxt": "as dc_motor_ft",
+    "tune_chain6": "n = 6: errors up to 2.2e-3 at states with κ_x ≈ 1e3, within "
+                   "0.11·ε_float·κ_x of the Arb reference, but above the flat 1e-3",
+}
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("scheme", ["consistent", "explicit"])
+@pytest.mark.parametrize("cfg", [c.stem for c in sorted(CONFIGS.glob("*.yaml"))])
+def test_single_precision_verify_on_every_shipped_config(cfg, scheme):
+    """`export --precision single --verify` (float arithmetic throughout) against the
+    double reference on 1e4 states from 1e-300 to 1e300: passes everywhere except where
+    SINGLE_NOT_PASSING says why (strict: a config that starts passing must leave it)."""
+    spec = load_spec(CONFIGS / f"{cfg}.yaml")
+    try:
+        pt = plant_tables(spec, scheme=scheme)
+    except DesignError as e:
+        pytest.skip(f"{cfg}: export does not support it: {e}")
+    rep = verify_export(generate(pt, "ctl", scheme, "single"), pt, spec, timing=False)
+    if scheme == "consistent" and cfg in SINGLE_NOT_PASSING:
+        assert not rep.passed, f"{cfg} passes in single precision now: update the list"
+        pytest.xfail(SINGLE_NOT_PASSING[cfg])
+    assert rep.passed, rep.to_dict()["comparison"]

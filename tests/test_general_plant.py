@@ -19,6 +19,7 @@ from homdisc_cli.certificate.general import certify_general, deadbeat_radius
 from homdisc_cli.core.control import continuous_control1
 from homdisc_cli.core.homogeneity import settling_time
 from homdisc_cli.errors import HomdiscError, SpecError
+from homdisc_cli.export.verify import COND_FACTOR
 from homdisc_cli.schemes.sampling import Sampler, make_scheme, zoh
 from homdisc_cli.simulation.simulate import simulate
 from homdisc_cli.synthesis.design import design_controller
@@ -236,34 +237,34 @@ def test_export_verify_passes(mu, tmp_path):
     rep = run.verify
     assert rep.passed, rep.to_dict()
     c = rep.comparison
-    assert c["max_rel_error"] <= rep.tolerance
-    # the states left out are only those where the direct formula cancels
-    assert c["compared"] + c["overflow_both"] + c["ill_conditioned"] == c["states"]
+    # every state with a finite u is compared, to max(tolerance, COND_FACTOR·ε·κ)
+    assert c["max_error_ratio"] <= 1.0
+    assert c["compared"] + c["overflow_both"] == c["states"]
     assert rep.closed_loop["same"]
 
 
 # ----------------------------------------------------------------- against Arb
-#: multiple of ε·κ_f·(1 + |s|·λ_max) allowed for a general plant (see the test below)
-GENERAL_TOL_FACTOR = 16.0
+#: multiple of ε·κ_f·(1 + |s|·λ_max) allowed for one evaluation of a general plant (see the
+#: test below); export --verify allows twice that between the C and the Python code
+GENERAL_TOL_FACTOR = COND_FACTOR / 2
 
 
 @pytest.mark.parametrize("cfg, lo, hi", [("pendulum_ft", -300, 300),
-                                         ("dc_motor_ft", -7, 7), ("dc_motor_fxt", -18, 18)])
+                                         ("dc_motor_ft", -300, 300),
+                                         ("dc_motor_fxt", -300, 300)])
 def test_consistent_control_of_a_general_plant_against_arb(cfg, lo, hi):
     """ũ_h of a plant whose A is not nilpotent (no quadrature form: the direct formula
     everywhere), single-state and batched paths, against the Arb reference
-    (tests/hp_reference.py) from ‖x‖ = 10^lo to 10^hi (dc_motor: about the range where
-    the evaluation in G_d's eigen-coordinates keeps 8 digits,
-    Design.conditioned_hnorm_range, whose factor the bound includes).
+    (tests/hp_reference.py) from ‖x‖ = 10^lo to 10^hi (the DC motor's G_d is not
+    diagonal: far out, this needs the Taylor form of e^{Ãŝ} with Ã itself).
 
     The direct formula subtracts e_nᵀW_h⁻¹A_hⁿx from e_nᵀW_h⁻¹Q_{nh}x: its cancellation
     factor κ_f = (|e_nᵀW_h⁻¹||Q x| + |e_nᵀW_h⁻¹A_hⁿ||x|)/|ũ| multiplies the rounding
     of both terms, and the double s = ln‖x‖_d carries an absolute error ε|s| that the
     dilation turns into a relative one of up to λ_max·ε|s|: the bound is
-    16·ε·κ_f·(1 + |s|λ_max) (times the eigen-coordinates' factor) on top of the
-    reference's own tolerance. Before the O(ŝ) part
+    16·ε·κ_f·(1 + |s|λ_max) on top of the reference's own tolerance. Before the O(ŝ) part
     of e^{Ãŝ} and ln(1 − δ_eff) were evaluated in relative precision, errors reached 1e35
-    at ‖x‖ = 1e250 on the pendulum."""
+    at ‖x‖ = 1e250 on the pendulum and 1e60 at 1e150 on the DC motor."""
     pytest.importorskip("flint")
     from hp_reference import Reference, tolerance
 
@@ -274,7 +275,6 @@ def test_consistent_control_of_a_general_plant_against_arb(cfg, lo, hi):
     rng = np.random.default_rng(11)
     eps = float(np.finfo(float).eps)
     lam = float(np.max(np.abs(np.real(d.dil.lam))))
-    spread = float(np.ptp(np.real(d.dil.lam)))
     X = []
     for e in np.linspace(lo, hi, 13):
         v = rng.standard_normal(d.n)
@@ -286,10 +286,6 @@ def test_consistent_control_of_a_general_plant_against_arb(cfg, lo, hi):
         qx = S.Qx(x)
         kf = float((np.abs(S.wn) @ np.abs(qx) + np.abs(S.wnAhn) @ np.abs(x)) / abs(r))
         s = abs(float(d.dil.lognorm(x[None])[0]))
-        # a non-diagonal G_d is applied in its eigen-coordinates, which costs a factor
-        # cond·e^{(λmax − λmin)|s|} (Design.conditioned_hnorm_range; 1 in chain coordinates)
-        coord = 1.0 if d.dil.diagonal else d.coordinates_condition * math.exp(spread * s)
-        tol = (tolerance(d, R, x, R.kappa(x))
-               + GENERAL_TOL_FACTOR * eps * kf * (1.0 + s * lam) * coord)
+        tol = tolerance(d, R, x, R.kappa(x)) + GENERAL_TOL_FACTOR * eps * kf * (1.0 + s * lam)
         for u in (S.consistent_u1(x), ub):
             assert abs(u - r) <= tol * abs(r), (cfg, float(np.abs(x).max()), u, r, tol)

@@ -36,6 +36,8 @@ __all__ = [
     "QUAD_DELTA_SINGLE",
     "ROT_EXACT_TOL",
     "ROT_DEFECTIVE_TOL",
+    "TAYLOR_PHI_MAX",
+    "TAYLOR_TERMS",
     "QUAD_SINGLE_TRUNC",
     "OM_ZERO_TOL",
     "Flow",
@@ -68,6 +70,13 @@ QUAD_DELTA_SINGLE = 0.5
 ROT_EXACT_TOL = 64 * 2.0 ** -52
 #: ... and, when Ã's eigenvectors are ill-conditioned (a defective Ã), up to this
 ROT_DEFECTIVE_TOL = 1e-8
+#: plants without the quadrature form (A not nilpotent): where |ŝ|·‖Ã‖_∞ is at most this,
+#: e^{Ãŝ}y is summed as its Taylor series with Ã itself (TAYLOR_TERMS terms), which keeps the
+#: structural zeros of Ã and so the relative precision of components that d(σ) later
+#: scales up by e^{(λmax−λmin)|σ|}; the eigen-form of Ã mixes every component
+TAYLOR_PHI_MAX = 0.125
+#: terms of that series: 0.125^11/11! < eps/4
+TAYLOR_TERMS = 10
 #: truncation error asked of the single-precision exporter's quadrature rule
 QUAD_SINGLE_TRUNC = 1e-8
 #: a rotation frequency |ω| ≤ OM_ZERO_TOL·n·eps·max|ω| is the eigensolver's rounding of 0
@@ -151,6 +160,17 @@ class Flow:
             self.exact_rotation = False
         self.quad = ClosedLoopQuadrature.build(self)
         self._lam_max = float(np.max(np.abs(self.dil.lam)))
+        # the Taylor form of e^{Ãŝ} (plants without the quadrature form): Ã in the plant's
+        # coordinates and in the eigen-coordinates z of G_d, one limit of |ŝ| for both
+        self.taylor_limit = 0.0
+        self.Atilde_z = None
+        if self.quad is None:
+            dil = self.dil
+            norm = float(np.max(np.sum(np.abs(At), axis=1)))
+            if dil.eigen_ok and dil.real:
+                self.Atilde_z = np.asarray(dil.Vinv @ At @ dil.V, dtype=float)
+                norm = max(norm, float(np.max(np.sum(np.abs(self.Atilde_z), axis=1))))
+            self.taylor_limit = TAYLOR_PHI_MAX / max(norm, _C.SCALE_FLOOR)
 
     # ----------------------------------------------------------------- pieces
     def shat_log(self, a):
@@ -274,7 +294,39 @@ class Flow:
         # dilation d(σ) then multiplies components by factors up to e^{|σ|(λmax − λmin)};
         # a plain left diag(e^{−iωφ}) right v leaves an absolute error eps·|v| in every one)
         E1 = np.expm1(-1j * np.multiply.outer(phi, self.om))
-        return v + ((v @ self.right.T) * E1) @ self.left.T
+        out = v + ((v @ self.right.T) * E1) @ self.left.T
+        if self.taylor_limit > 0.0:
+            small = np.abs(phi) <= self.taylor_limit
+            if np.any(small):
+                out[small] = self.taylor(phi[small], v[small])
+        return out
+
+    def taylor(self, phi, v, A=None):
+        """e^{Aφ_k}v_k = Σ_{j ≤ TAYLOR_TERMS} φ_k^j A^j v_k / j! for |φ|·‖A‖_∞ ≤
+        TAYLOR_PHI_MAX (A = Ã by default): (N,), (N, n) -> (N, n), real.
+
+        Parameters
+        ----------
+        phi : ndarray
+            (N,) arguments (within :attr:`taylor_limit`).
+        v : ndarray
+            (N, n) vectors.
+        A : ndarray, optional
+            The matrix (default Ã; :attr:`Atilde_z` for the eigen-coordinates of G_d).
+
+        Returns
+        -------
+        ndarray
+            (N, n).
+        """
+        A = self.Atilde if A is None else A
+        phi = np.asarray(phi, dtype=float)[:, None]
+        acc = np.array(v, dtype=float)
+        term = acc
+        for j in range(1, TAYLOR_TERMS + 1):
+            term = (term @ A.T) * (phi / j)
+            acc = acc + term
+        return acc
 
     def quad_rows(self, tau, s):
         """Where the quadrature form is used: δ_eff = |μ|ρτe^{μs} ≤ quad.delta_switch (as
@@ -439,7 +491,10 @@ class Flow:
             return np.zeros_like(x)
         if self.quad_rows(tau, s):
             return self._advance_quad(float(tau), np.array([s]), y[None], x[None])[0]
-        w = y + ((self.right @ y) * np.expm1(-1j * self.om * sh)) @ self.left.T  # as rotate
+        if abs(sh) <= self.taylor_limit:  # as rotate
+            w = self.taylor(np.array([sh]), y[None])[0]
+        else:
+            w = y + ((self.right @ y) * np.expm1(-1j * self.om * sh)) @ self.left.T
         sigma = s - self.rho * sh
         if dil.eigen_ok and dil.real and abs(sigma) * self._lam_max < _C.DILATION_EXP_MAX:
             return dil.V @ (np.exp(dil.lam * sigma) * (dil.Vinv @ w.real))

@@ -42,6 +42,7 @@ import numpy as np
 
 from .. import registry
 from ..core import constants
+from ..core.flow import TAYLOR_TERMS
 from ..errors import DesignError, SpecError
 from .tables import BlockTables, PlantTables, newton_constants
 
@@ -360,6 +361,9 @@ def _block_c(bt: BlockTables, k: int, single: bool, scheme: str) -> tuple[str, s
         arr("rot_re", [v.real for v in bt.k])
         arr("rot_im", [v.imag for v in bt.k])
         arr("lin_row", bt.wl)
+        val("taylor_limit", L(bt.taylor_limit))
+        if bt.taylor_limit > 0:
+            arr("taylor_az", _flat(bt.taylor_az))
         val("lam_max", L(bt.lam_max))
         val("log_coef", L(bt.log_coef))
         val("rho_mu", L(bt.rho_mu))
@@ -446,6 +450,7 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
     head = template("source_head.c.tmpl").substitute(
         common, real="float" if single else "double", nmax=nmax, pmax=pmax, qmax=qmax,
         real_literal="v##f" if single else "v",
+        taylor_terms=TAYLOR_TERMS,
         fexp=fn("exp"), flog=fn("log"), flog1p=fn("log1p"), fexpm1=fn("expm1"),
         fcos=fn("cos"), fsin=fn("sin"), ffabs=fn("fabs"), fcopysign=fn("copysign"),
         design_line=design_line, single_note=single_note, **_precision_constants(single),

@@ -66,6 +66,8 @@ class BlockTables:
     R: list = field(default_factory=list)  # right V (complex)
     k: list = field(default_factory=list)  # −iω (complex)
     wl: list = field(default_factory=list)  # e_nᵀW_h⁻¹A_hⁿ
+    taylor_limit: float = 0.0  # Flow.taylor_limit (0: no Taylor form)
+    taylor_az: list = field(default_factory=list)  # Flow.Atilde_z
     lam_max: float = 0.0
     cond_coordinates: float | None = None  # Design.coordinates_condition
     hnorm_range: list | None = None  # Design.conditioned_hnorm_range()
@@ -230,6 +232,9 @@ def block_tables(design, h: float, sampler=None, offset: int = 0, index: int = 0
     bt.R = (fl.right @ dil.V).astype(complex).tolist()
     bt.k = [complex(-1j * o) for o in np.asarray(fl.om).tolist()]
     bt.wl = S.wnAhn.tolist()
+    bt.taylor_limit = float(fl.taylor_limit) if fl.Atilde_z is not None else 0.0
+    if bt.taylor_limit > 0:
+        bt.taylor_az = fl.Atilde_z.tolist()
     bt.lam_max = float(np.max(np.abs(dil.lam)))
     bt.cond_coordinates = design.coordinates_condition
     bt.hnorm_range = design.conditioned_hnorm_range()

@@ -35,6 +35,7 @@ __all__ = [
     "flush_subnormal",
     "TOL_DOUBLE",
     "TOL_SINGLE",
+    "COND_FACTOR",
     "find_compiler",
     "compile_c",
     "verification_states",
@@ -53,6 +54,11 @@ TOL_DOUBLE = 1e-12
 #: one nanosecond in seconds
 NS = 1e-9
 TOL_SINGLE = 1e-3
+#: per state the tolerance is at least COND_FACTOR·ε·κ (κ: :func:`cancellation_factors`):
+#: each of the C code and the Python reference is within 16·ε·κ of the exact value (the
+#: bound tests/test_general_plant.py checks against ball arithmetic), so their difference
+#: within twice that
+COND_FACTOR = 32.0
 #: the smallest positive normal double (the C flushes |u_i| below it to 0)
 DBL_MIN = constants.TINY
 #: the flag set the generated C is clean under for every shipped config and both
@@ -178,12 +184,13 @@ def _reference_u(ref, X) -> np.ndarray:
 
 
 def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
-    """Per state, the cancellation factor κ = (|e_nᵀW_h⁻¹||Q_{nh}x| + |e_nᵀW_h⁻¹A_hⁿ||x|)/|u|
-    (componentwise absolute values) of the direct consistent formula, for a single-input
-    plant whose A is not nilpotent (None otherwise). There the cancellation-free
-    quadrature form of the chain case does not apply: a state loses about log10(κ) digits
-    in any double-precision evaluation of this formula, the Python reference's
-    included."""
+    """Per state, the condition factor κ = κ_f·(1 + |s|λ_max) of the direct consistent
+    formula, κ_f = (|e_nᵀW_h⁻¹||Q_{nh}x| + |e_nᵀW_h⁻¹A_hⁿ||x|)/|u| (componentwise absolute
+    values) and s = ln‖x‖_d, for a single-input plant whose A is not nilpotent (None
+    otherwise). There the cancellation-free quadrature form of the chain case does not
+    apply: any double-precision evaluation of this formula, the Python reference's
+    included, is accurate to about ε·κ (κ_f from the subtraction, |s|λ_max from the
+    rounding of s that the dilation turns into relative errors)."""
     d = pt.reference
     if pt.multi or scheme != "consistent" or getattr(d, "nilpotent", True):
         return None
@@ -191,6 +198,7 @@ def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
 
     S = Sampler(d, pt.h)
     kap = np.full(X.shape[0], np.inf)
+    lam = float(np.max(np.abs(np.real(d.dil.lam))))
     with np.errstate(all="ignore"):
         for k, x in enumerate(X):
             try:
@@ -203,7 +211,8 @@ def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
             if not np.any(x):
                 kap[k] = 1.0
             elif u > 0 and np.isfinite(u) and np.isfinite(a + b):
-                kap[k] = max(1.0, (a + b) / u)
+                s = abs(float(d.dil.lognorm(x[None])[0]))
+                kap[k] = max(1.0, (a + b) / u) * (1.0 + s * lam)
     return kap
 
 
@@ -259,14 +268,21 @@ def flush_subnormal(U: np.ndarray) -> np.ndarray:
     return U
 
 
+def _working_eps(precision: str) -> float:
+    """Unit roundoff of the generated code's working precision."""
+    return float(np.finfo(np.float32 if precision == "single" else np.float64).eps)
+
+
 def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | None = None,
-            tol: float = TOL_DOUBLE) -> dict:
+            tol: float = TOL_DOUBLE, eps: float | None = None) -> dict:
     """Element-wise relative error |u_C − u_py| / max(|u_py|, DBL_MIN) over the states where
     the C status is OK and the reference is finite (below the smallest normal double,
     2.2e-308, a result has fewer significant bits: there the error counts relative to
-    DBL_MIN). With ``kappa`` (:func:`cancellation_factors`), states whose u is not
-    determined to ``tol`` in double precision (ε·κ > tol/10) are not compared; they
-    are counted as ``ill_conditioned`` (with the smallest ‖x‖ among them). The C code
+    DBL_MIN). With ``kappa`` (:func:`cancellation_factors`) a state's tolerance is
+    max(tol, COND_FACTOR·ε·κ): the states where that exceeds ``tol`` (the formula is
+    accurate only to its conditioning there) are counted as ``ill_conditioned`` (with the
+    smallest ‖x‖ among them) and compared with their wider tolerance; ``max_error_ratio``
+    is the largest error over its state's tolerance (≤ 1 passes). The C code
     returns a component below the smallest normal double as exactly 0 (flush to zero), so
     the reference is flushed the same way before the comparison.
 
@@ -279,19 +295,24 @@ def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | Non
     X : ndarray
         (N, n) states.
     kappa : ndarray, optional
-        Condition number of u at each state (states where ε·κ exceeds the tolerance are not
-        compared).
+        Condition factor of the evaluation at each state (the tolerance there is at least
+        COND_FACTOR·ε·κ; inf: not compared).
     tol : float, optional
         Relative tolerance.
+    eps : float, optional
+        Unit roundoff of the working precision (default: double's).
     """
     st, U = out["status"], out["u"]
     U_ref = flush_subnormal(U_ref)
     fin_ref = np.all(np.isfinite(U_ref), axis=1)
     ok = (st == 0) & fin_ref
     ill = np.zeros(X.shape[0], dtype=bool)
+    tol_row = np.full(X.shape[0], float(tol))
     if kappa is not None:
-        ill = ok & (np.finfo(float).eps * np.asarray(kappa) > tol / 10.0)
-        ok = ok & ~ill
+        e = float(np.finfo(float).eps) if eps is None else float(eps)
+        tol_row = np.maximum(tol_row, COND_FACTOR * e * np.asarray(kappa, dtype=float))
+        ill = ok & (tol_row > tol)
+        ok = ok & np.isfinite(tol_row)
     with np.errstate(divide="ignore", invalid="ignore"):
         den = np.maximum(np.abs(U_ref), DBL_MIN)
         diff = np.abs(U - U_ref)
@@ -299,7 +320,8 @@ def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | Non
     rel = np.where(np.isnan(rel), np.inf, rel)
     relmax_row = np.max(rel, axis=1)
     relmax_row[~ok] = 0.0
-    worst = int(np.argmax(relmax_row))
+    ratio_row = relmax_row / tol_row
+    worst = int(np.argmax(ratio_row))
     # a C error status is right where the reference itself is not finite
     overflow_ok = int(np.count_nonzero((st == 3) & ~fin_ref))
     mismatch = int(np.count_nonzero((st != 0) & fin_ref)) + int(
@@ -308,6 +330,7 @@ def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | Non
         "states": int(X.shape[0]),
         "compared": int(np.count_nonzero(ok)),
         "max_rel_error": float(relmax_row.max()) if ok.any() else None,
+        "max_error_ratio": float(ratio_row.max()) if ok.any() else None,
         "worst_state": X[worst].tolist(),
         "overflow_both": overflow_ok,
         "status_mismatch": mismatch,
@@ -478,10 +501,11 @@ class VerifyReport:
                          "(status ERR_OVERFLOW)")
         if c.get("ill_conditioned"):
             lines.append(
-                f"verify: {c['ill_conditioned']} states (‖x‖ ≥ "
-                f"{c['ill_conditioned_min_norm']:.3g}) not compared: A is not nilpotent and the "
-                "direct consistent formula cancels there (ε·κ > tolerance/10), so u is not "
-                "determined in double precision, in C or in Python")
+                f"verify: {c['ill_conditioned']} states (‖x‖ from "
+                f"{c['ill_conditioned_min_norm']:.3g}) compared to their conditioning instead "
+                f"({COND_FACTOR:g}·ε·κ, above the tolerance there): A is not nilpotent and the "
+                "direct consistent formula cancels; the largest error is "
+                f"{c['max_error_ratio']:.3g} of its state's tolerance")
         if c["status_mismatch"]:
             lines.append(f"verify: {c['status_mismatch']} states where the C status disagrees "
                          "with the reference")
@@ -538,7 +562,7 @@ def verify_export(gen, pt, spec=None, count: int = 10000, timing: bool = True,
         out = run_harness(built["exe"], X, pt.m)
         U_ref = _reference_u(reference_scheme(pt, gen.scheme), X)
         rep.comparison = compare(out, U_ref, X, cancellation_factors(pt, gen.scheme, X),
-                                 rep.tolerance)
+                                 rep.tolerance, _working_eps(gen.precision))
         if spec is not None and spec.simulation is not None:
             rep.closed_loop = closed_loop(spec, pt, built["lib"], gen.prefix, gen.scheme)
         if timing:
@@ -547,9 +571,9 @@ def verify_export(gen, pt, spec=None, count: int = 10000, timing: bool = True,
                 "full_range": bench_harness(built["exe"], X[:2000], repeats=3),
             }
     c = rep.comparison
-    err = c["max_rel_error"]
+    ratio = c["max_error_ratio"]
     rep.passed = bool(
-        err is not None and err <= rep.tolerance and c["status_mismatch"] == 0
+        ratio is not None and ratio <= 1.0 and c["status_mismatch"] == 0
         and (rep.closed_loop is None or rep.closed_loop["same"] or gen.precision == "single")
     )
     return rep

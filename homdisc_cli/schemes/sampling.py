@@ -20,7 +20,7 @@ import numpy as np
 
 from ..core import constants as _C
 from ..core.control import continuous_control, continuous_control1, gain_matrix
-from ..core.flow import Flow, expm1_complex
+from ..core.flow import TAYLOR_TERMS, Flow, expm1_complex
 from ..core.sampled import (  # re-exported (see __all__)
     ClosedLoopMatrices,
     closed_loop_matrices,
@@ -107,6 +107,7 @@ class Sampler:
         dil, fl = design.dil, self.flow
         self._u1 = None
         self._u1_KV = (np.asarray(design.K, dtype=float)[0] @ dil.V).tolist()  # Ky = KV·z
+        self._u1_Az = None if fl.Atilde_z is None else fl.Atilde_z.tolist()
         if dil.eigen_ok and dil.real:
             self._u1 = (
                 (self.wn @ dil.V).tolist(),
@@ -305,10 +306,19 @@ class Sampler:
         sigma = s - fl.rho * sh
         if abs(sigma) * lam_max >= _C.DILATION_EXP_MAX:
             return float(self.wn @ fl.advance1(self.tau, np.array(xl))) - lin, s
+        q = 0.0
+        if abs(sh) <= fl.taylor_limit:  # Flow.taylor in z: Σ_j ŝ^j Ã_z^j z / j!
+            acc, term = list(z), z
+            for j in range(1, TAYLOR_TERMS + 1):
+                f = sh / j
+                term = [sum(map(operator.mul, Ai, term)) * f for Ai in self._u1_Az]
+                acc = [ac + t for ac, t in zip(acc, term, strict=True)]
+            for ai, li, wi in zip(a, lam, acc, strict=True):
+                q += ai * math.exp(li * sigma) * wi
+            return q - lin, s
         # e^{Ãŝ}y = y + left diag(e^{kŝ} − 1) right y (Flow.rotate): in z, Mc·R = I
         w = [expm1_complex(kj * sh) * sum(map(operator.mul, Rj, z))
              for kj, Rj in zip(k, R, strict=True)]
-        q = 0.0
         for ai, li, Mi, zi in zip(a, lam, Mc, z, strict=True):
             q += ai * math.exp(li * sigma) * (zi + sum(map(operator.mul, Mi, w)).real)
         return q - lin, s

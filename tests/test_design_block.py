@@ -30,9 +30,9 @@ def _balanced_min_eigs(d):
 
 
 def test_methods_agree_with_config():
-    from homdisc_cli.spec import config
+    from homdisc_cli.spec import models
 
-    assert set(config.METHODS) == set(METHODS)
+    assert set(models.METHODS) == set(METHODS)
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 6, 8, 12])

@@ -501,6 +501,14 @@ class ClosedLoopQuadrature:
         self._ab1 = [(k.real, 0.5 * k.imag) for k in self._k1]  # e^{(a+ib)ŝ}: a, b/2
         self._log_coef1 = {}  # τ -> ln(|μ|ρτ), for the single-state loop
         self._inv1, self._ce1 = 1.0 / (self.rho * self.mu), -(1.0 + self.mu) / self.mu
+        # the same kept modes as arrays for the batched integrate_unit: c = y @ _bm_c
+        if keep:
+            self._bm_c = (flow.right[keep].T * np.asarray(self._Kl1)[None, :]).astype(complex)
+            self._bm_ar = np.array([ab[0] for ab in self._ab1])
+            self._bm_hb = np.array([ab[1] for ab in self._ab1])
+            self._bm_gen = bool(np.any(self._bm_ar != 0.0))
+        else:
+            self._bm_c = None
 
     def _set_rule(self, q: int) -> None:
         from numpy.polynomial.legendre import leggauss
@@ -821,95 +829,6 @@ class ClosedLoopQuadrature:
                 out[j] = np.exp((1.0 + self.mu) * (s - self.rho * sh)) * kval(sh)
         return out
 
-    def node_shats(self, a, nodes=None) -> list[np.ndarray]:
-        """ŝ(τc_j) at every node for a = ln δ_eff (any shape): ρμ·ŝ = ln(1 ± δ_eff c_j) by
-        log1p of the product δ_eff·c_j (as the single-state loop and the exported C), 0
-        where the flow has stopped (μ < 0 and δ_eff c_j ≥ 1) or a is not finite (as
-        :meth:`Flow.shat_log`; for μ > 0 and a > 30, ln(1 + e^{a + ln c_j}) in the
-        overflow-free form).
-
-        Parameters
-        ----------
-        a : array_like
-            ln δ_eff = ln(|μ|ρτ‖x‖_d^μ).
-        nodes : sequence of float, optional
-            The nodes on [0, 1] (default: the rule's own).
-
-        Returns
-        -------
-        list of ndarray
-            One array of the shape of ``a`` per node.
-        """
-        if nodes is None:
-            cs, lcs = self._c1, self.lnc.tolist()
-        else:
-            cs = [float(c) for c in nodes]
-            lcs = [math.log(c) for c in cs]
-        mu, inv = self.mu, 1.0 / (self.rho * self.mu)
-        a = np.asarray(a, dtype=float)
-        fin = np.isfinite(a)
-        out = []
-        with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
-            ed = np.exp(np.where(fin, a, -np.inf))  # δ_eff (0 where a is not finite)
-            big = np.flatnonzero(fin & (a > 30.0)) if mu > 0 else None
-            for c, lc in zip(cs, lcs, strict=True):
-                x = ed * c
-                if mu > 0:
-                    lg = np.log1p(x)
-                    if big is not None and big.size:
-                        lg = np.where(fin & (a > 30.0), np.logaddexp(0.0, a + lc), lg)
-                else:
-                    lg = np.where(x < 1.0, np.log1p(-x), 0.0)
-                out.append(lg * inv)
-        return out
-
-    def integrate_unit(self, tau, s, y, G):
-        """:meth:`integrate` for weight rows that sum to 1, as those of the consistent
-        blocks do (∫₀ⁿ W_1⁻¹e^{(n−σ)A}B dσ = W_1⁻¹B_n = (1, …, 1), B_n = Σ_{j<n} A_1^j B_1,
-        integrated exactly by Gauss–Legendre with q ≥ n/2 nodes):
-
-            Σ_j G_j u_j = u_0 + Σ_j G_j (u_j − u_0),
-
-        u_0 = e^{(1+μ)s}Ky the control at the state itself and u_j − u_0 = e^{(1+μ)s}·
-        (expm1(−(1+μ)ρŝ_j)·Ky + e^{−(1+μ)ρŝ_j}·Re Σ_i c_i(e^{−iω_iŝ_j} − 1)), an O(δ_eff)
-        quantity formed without cancellation: the weights' own cancellation (Σ|G_j| ≫ 1
-        for long chains) then multiplies only the small part.
-
-        Parameters
-        ----------
-        tau : float or array_like
-            Window(s), broadcast with ``s``.
-        s : array_like
-            ln‖x‖_d of the states.
-        y : ndarray
-            (N, n) d(−s)x.
-        G : array_like
-            (q,) or (q, m) weights, every column summing to 1.
-
-        Returns
-        -------
-        ndarray
-        """
-        fl = self.flow
-        y = np.asarray(y)
-        ry = y @ fl.right.T
-        ky = y @ self.K
-        s = np.asarray(s, dtype=float)
-        a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
-        e1 = 1.0 + self.mu
-        D = np.empty((self.nodes.size,) + np.broadcast(s, a).shape)
-        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            for j, sh in enumerate(self.node_shats(a)):
-                e = -e1 * self.rho * sh
-                m = ((ry * np.expm1(-1j * sh[..., None] * fl.om)) @ self.Kl).real
-                D[j] = np.expm1(e) * ky + np.exp(e) * m
-            base = np.exp(e1 * s)
-        G = np.asarray(G)
-        acc = np.tensordot(np.moveaxis(D, 0, -1), G, axes=1)
-        if G.ndim == 2:
-            return base[..., None] * (ky[..., None] + acc)
-        return base * (ky + acc)
-
     def integrate(self, tau, s, y, G, kval=None, nodes=None):
         """Σ_j G_j u(x(τc_j)): ``G`` (q,) or (q, m) includes the weights and the interval
         length. Returns s.shape or (*s.shape, m).
@@ -935,6 +854,122 @@ class ClosedLoopQuadrature:
         """
         U = self.inputs(tau, s, y, kval, nodes)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
+
+    def node_logs(self, a, nodes=None) -> np.ndarray:
+        """ρμ·ŝ(τc_j) = ln(1 ± δ_eff c_j) at every node for a = ln δ_eff (any shape), stacked:
+        log1p of the product δ_eff·c_j (as the single-state loop and the exported C), 0
+        where the flow has stopped (μ < 0 and δ_eff c_j ≥ 1) or a is not finite (as
+        :meth:`Flow.shat_log`; for μ > 0 and a > 30, ln(1 + e^{a + ln c_j}) in the
+        overflow-free form).
+
+        Parameters
+        ----------
+        a : array_like
+            ln δ_eff = ln(|μ|ρτ‖x‖_d^μ).
+        nodes : sequence of float, optional
+            The nodes on [0, 1] (default: the rule's own).
+
+        Returns
+        -------
+        ndarray
+            (q, *a.shape).
+        """
+        if nodes is None:
+            cs, lcs = self.nodes, self.lnc
+        else:
+            cs = np.asarray(nodes, dtype=float)
+            lcs = np.log(cs)
+        a = np.asarray(a, dtype=float)
+        cs = cs.reshape((-1,) + (1,) * a.ndim)
+        with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
+            fin = np.isfinite(a)
+            ed = np.exp(np.where(fin, a, -np.inf))  # δ_eff (0 where a is not finite)
+            x = ed * cs
+            if self.mu > 0:
+                lg = np.log1p(x)
+                big = fin & (a > 30.0)
+                if np.any(big):
+                    lg = np.where(big, np.logaddexp(0.0, a + lcs.reshape(cs.shape)), lg)
+            else:
+                lg = np.log1p(-x)
+                stop = ~(x < 1.0)
+                if np.any(stop):
+                    lg[stop] = 0.0
+        return lg
+
+    def node_shats(self, a, nodes=None) -> list[np.ndarray]:
+        """ŝ(τc_j) at every node for a = ln δ_eff (any shape): :meth:`node_logs` / (ρμ).
+
+        Parameters
+        ----------
+        a : array_like
+            ln δ_eff = ln(|μ|ρτ‖x‖_d^μ).
+        nodes : sequence of float, optional
+            The nodes on [0, 1] (default: the rule's own).
+
+        Returns
+        -------
+        list of ndarray
+            One array of the shape of ``a`` per node.
+        """
+        return list(self.node_logs(a, nodes) * (1.0 / (self.rho * self.mu)))
+
+    def integrate_unit(self, tau, s, y, G):
+        """:meth:`integrate` for weight rows that sum to 1, as those of the consistent
+        blocks do (∫₀ⁿ W_1⁻¹e^{(n−σ)A}B dσ = W_1⁻¹B_n = (1, …, 1), B_n = Σ_{j<n} A_1^j B_1,
+        integrated exactly by Gauss–Legendre with q ≥ n/2 nodes):
+
+            Σ_j G_j u_j = u_0 + Σ_j G_j (u_j − u_0),
+
+        u_0 = e^{(1+μ)s}Ky the control at the state itself and u_j − u_0 = e^{(1+μ)s}·d_j,
+        d_j = expm1(e_j)·Ky + e^{e_j}·m_j, e_j = −(1+μ)ρŝ_j, m_j = Re Σ_i c_i(e^{k_iŝ_j} − 1)
+        (k = −iω, c_i = (K·left)_i (right·y)_i), an O(δ_eff) quantity formed without
+        cancellation: the weights' own cancellation (Σ|G_j| ≫ 1 for long chains) then
+        multiplies only the small part. The arithmetic is that of the single-state loop
+        (:meth:`inputs1_unit`): one mode of each conjugate pair (twice), modes with ω = 0
+        left out, e^{ibŝ} − 1 = −2sin²(bŝ/2) + 2i·sin(bŝ/2)cos(bŝ/2); vectorized over the
+        nodes, the modes and the states.
+
+        Parameters
+        ----------
+        tau : float or array_like
+            Window(s), broadcast with ``s``.
+        s : array_like
+            ln‖x‖_d of the states.
+        y : ndarray
+            (N, n) d(−s)x.
+        G : array_like
+            (q,) or (q, m) weights, every column summing to 1.
+
+        Returns
+        -------
+        ndarray
+        """
+        y = np.asarray(y)
+        s = np.asarray(s, dtype=float)
+        ky = y @ self.K
+        a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            lg = self.node_logs(a)  # (q, *S): ρμ·ŝ_j
+            em1 = np.expm1(self._ce1 * lg)  # expm1(e_j)
+            D = em1 * ky
+            if self._bm_c is not None:
+                c = y @ self._bm_c  # (*S, k): fac·(K·left)_i (right·y)_i, kept modes
+                sh = (lg * self._inv1)[..., None]  # (q, *S, 1)
+                sn = np.sin(sh * self._bm_hb)
+                er = -2.0 * sn * sn
+                ei = 2.0 * sn * np.cos(sh * self._bm_hb)
+                if self._bm_gen:  # e^{(a+ib)ŝ} − 1 = expm1(aŝ)(1 + e^{ibŝ} − 1) + e^{ibŝ} − 1
+                    ea = np.expm1(sh * self._bm_ar)
+                    er, ei = ea * (1.0 + er) + er, ea * ei + ei
+                m = (er * c.real).sum(axis=-1) - (ei * c.imag).sum(axis=-1)
+                D += (1.0 + em1) * m
+            base = np.exp((1.0 + self.mu) * s)
+        G = np.asarray(G)
+        acc = np.tensordot(np.moveaxis(D, 0, -1), G, axes=1)
+        if G.ndim == 2:
+            return base[..., None] * (ky[..., None] + acc)
+        return base * (ky + acc)
 
     def inputs1_unit(self, tau: float, s: float, ry, ky: float, g, nodes=None):
         """Single-state form of :meth:`integrate_unit` in plain floats, for weights ``g``

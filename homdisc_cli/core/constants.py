@@ -18,6 +18,7 @@ __all__ = [
     "NEWTON_MAXITER",
     "NEWTON_ACCEPT",
     "BRACKET_PAD",
+    "STOPPED_MARGIN",
     "BALANCE_RATIO",
     "LOG_ZERO",
     "LOG_HUGE",
@@ -80,6 +81,9 @@ NEWTON_MAXITER = 80
 NEWTON_ACCEPT = 1e-8
 #: the bracket [ln‖x‖/α, ln‖x‖/β] of Theorem 1 is widened by this (relative) for rounding
 BRACKET_PAD = 1e-9
+#: a state whose norm bracket lies below the level where the flow stops (μ < 0, δ_eff ≥ 1)
+#: by this much (relative) needs no norm iteration: far above the rounding of μs + ln(|μ|ρτ)
+STOPPED_MARGIN = 1e-9
 #: P with max P_ii / min P_ii above this is evaluated through its unit-diagonal scaling
 BALANCE_RATIO = 1e4
 

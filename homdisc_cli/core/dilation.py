@@ -307,7 +307,7 @@ class Dilation:
         return lo - pad, hi + pad
 
     def lognorm(self, x: npt.ArrayLike, return_projection: bool = False,
-                s0: npt.ArrayLike | None = None):
+                s0: npt.ArrayLike | None = None, below: float | None = None):
         """s = ln‖x‖_d, the root of ‖d(−s)x‖ = 1 (the canonical homogeneous norm); −inf
         for x = 0.
 
@@ -325,7 +325,11 @@ class Dilation:
             Also return y = d(−s)x (unit P-norm; 0 for x = 0).
         s0 : array_like, optional
             Warm start (N,) (e.g. the value at a nearby state), clipped into the
-            bracket; non-finite entries start mid-bracket.
+            bracket; non-finite entries take the Rayleigh-quotient start.
+        below : float, optional
+            Only norms ln‖x‖_d ≥ ``below`` are wanted: a (batched, real-eigenbasis) state
+            whose bracket lies entirely below it is not iterated and gets s = NaN (and
+            y = 0). A caller must accept both NaN and the value there.
 
         Returns
         -------
@@ -347,7 +351,7 @@ class Dilation:
         1.0
         """
         x = np.asarray(x, dtype=float)
-        if x.ndim == 1 and s0 is None and self.eigen_ok and self.real:
+        if x.ndim == 1 and s0 is None and below is None and self.eigen_ok and self.real:
             if return_projection:
                 return self.lognorm1(x)
             return self.lognorm1_z(x)[0]
@@ -370,7 +374,7 @@ class Dilation:
                 g0 = g0[nz]
             if self.eigen_ok and self.real:
                 c = self.Vinv @ Xs
-                s, z = self.lognorm_coords(c / ms, np.log(ms), g0, return_projection)
+                s, z = self.lognorm_coords(c / ms, np.log(ms), g0, return_projection, below)
                 yt = None if z is None else self.V @ z
             else:
                 s, yt = self._lognorm_generic(Xs, ms, g0, return_projection)
@@ -388,7 +392,8 @@ class Dilation:
         return (s_out, y_out) if return_projection else s_out
 
     def lognorm_coords(self, ch: np.ndarray, lm: np.ndarray, s0: np.ndarray | None = None,
-                       return_z: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+                       return_z: bool = True, below: float | None = None
+                       ) -> tuple[np.ndarray, np.ndarray | None]:
         """ln‖x‖_d of states given in eigen-coordinates, x = e^{lm}·V ĉ (all nonzero).
 
         The batched evaluator of the one Newton iteration (see :meth:`lognorm`); for a
@@ -402,9 +407,12 @@ class Dilation:
         lm : ndarray
             (N,) the log-scales.
         s0 : ndarray, optional
-            (N,) warm start; non-finite entries start mid-bracket.
+            (N,) warm start; non-finite entries take the Rayleigh-quotient start.
         return_z : bool
             Also return z = V⁻¹d(−s)x (n, N).
+        below : float, optional
+            States whose bracket lies entirely below ``below`` are not iterated: s = NaN,
+            z = 0 there (see :meth:`lognorm`).
 
         Returns
         -------
@@ -413,10 +421,9 @@ class Dilation:
         z : ndarray or None
             (n, N) eigen-coordinates of d(−s)x (None unless ``return_z``).
         """
-        lam = self.lam[:, None]
         with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
             # ‖x̂‖² and x̂ᵀ(PG_d + G_dᵀP)x̂ (the latter only for the Rayleigh start)
-            if s0 is None:
+            if s0 is None or not np.all(np.isfinite(s0)):
                 f0, g0 = np.einsum("kin,in->kn", (self._HH @ ch).reshape(2, self.n, -1), ch)
             else:
                 f0, g0 = np.einsum("in,in->n", self.H @ ch, ch), None
@@ -427,6 +434,24 @@ class Dilation:
                 if g0 is not None:
                     g0[bad0] = 2.0 * self.beta * f0[bad0]
             ln_p, s, lo, hi = self._start(lm, f0, g0, s0)
+        if below is not None:
+            skip = hi < below
+            if np.any(skip):
+                keep = np.flatnonzero(~skip)
+                s_all = np.full(skip.size, np.nan)
+                z_all = np.zeros_like(ch) if return_z else None
+                if keep.size:
+                    sk, zk = self._iterate_coords(ch[:, keep], lm[keep], ln_p[keep], s[keep],
+                                                  lo[keep], hi[keep], return_z)
+                    s_all[keep] = sk
+                    if return_z:
+                        z_all[:, keep] = zk
+                return s_all, z_all
+        return self._iterate_coords(ch, lm, ln_p, s, lo, hi, return_z)
+
+    def _iterate_coords(self, ch, lm, ln_p, s, lo, hi, return_z):
+        """The Newton iteration of :meth:`lognorm_coords` from its start (s, bracket)."""
+        lam = self.lam[:, None]
         # z_i = ĉ_i e^{lm − λ_i s} = e^{M} z̃_i, M = lm − λ_e s with λ_e the eigenvalue of the
         # largest exponent on the side of 0 where the root lies (λ_min for s > 0, λ_max for
         # s < 0), so that |z̃_i| ≤ |ĉ_i| while the iterate stays on that side

@@ -123,6 +123,13 @@ class Sampler:
         q = self.flow.quad
         self._mus_switch = -math.inf
         self._mu = float(design.mu)
+        # μ < 0: a state with ln‖x‖_d below this has δ_eff ≥ 1 on the window nh (Q = 0, the
+        # origin is reached), by a margin far above the rounding of μs + ln(|μ|ρτ): its
+        # norm is not needed (Dilation.lognorm's ``below``); None for μ > 0
+        self._s_stopped = None
+        if self._mu < 0:
+            sd = math.log(abs(self._mu) * design.rho * self.tau) / abs(self._mu)
+            self._s_stopped = sd - _C.STOPPED_MARGIN * (1.0 + abs(sd))
         self.quad_G = None
         self.quad_delta = 0.0 if q is None else q.delta_switch  # the switching δ_eff
         if q is not None:
@@ -209,12 +216,36 @@ class Sampler:
         float or ndarray
             ũ_h(x), (N,) for a batch.
         """
-        return self._blocks(x, last_only=True)
+        return self._blocks(x, last_only=True)[0]
 
-    def _blocks(self, x, last_only: bool):
+    def consistent_u_s(self, X, s0=None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`consistent_u` of a batch that also returns s = ln‖x‖_d, the norm's Newton
+        iteration started from ``s0`` where finite (a start only: the result is the same to
+        rounding; the batched counterpart of :meth:`consistent_u1_s`).
+
+        Parameters
+        ----------
+        X : array_like
+            (N, n) states.
+        s0 : array_like, optional
+            (N,) guesses of ln‖x‖_d (NaN: the usual start).
+
+        Returns
+        -------
+        u : ndarray
+            (N,) ũ_h(x).
+        s : ndarray
+            (N,) ln‖x‖_d; −inf for x = 0 and NaN where it was not needed (μ < 0 and the
+            bracket of Theorem 1 shows δ_eff ≥ 1: the flow has stopped, ũ_h = −e_nᵀW_h⁻¹A_hⁿx).
+        """
+        return self._blocks(np.atleast_2d(np.asarray(X, dtype=float)), True, s0)
+
+    def _blocks(self, x, last_only: bool, s0=None):
+        """(blocks or their last row, s) for x (n,) or (N, n); see :meth:`consistent_u_s`."""
         x = np.asarray(x, dtype=float)
         X = np.atleast_2d(x)
-        s, y = self.design.dil.lognorm(X, return_projection=True)
+        s, y = self.design.dil.lognorm(X, return_projection=True, s0=s0,
+                                       below=self._s_stopped)
         q = self._quad_rows(s)
         if last_only:
             out = np.empty(X.shape[0])
@@ -231,7 +262,7 @@ class Sampler:
         if np.any(q):
             blk = self._block_quad(s[q], y[q])
             out[q] = blk[:, -1] if last_only else blk
-        return out[0] if x.ndim == 1 else out
+        return (out[0] if x.ndim == 1 else out), s
 
     def consistent_u1(self, x) -> float:
         """Single-state fast path of :meth:`consistent_u`: ũ_h(x) for x (n,) as a float.
@@ -347,7 +378,7 @@ class Sampler:
         ndarray
             The shape of ``x``.
         """
-        return self._blocks(x, last_only=False)
+        return self._blocks(x, last_only=False)[0]
 
     def consistent_gain(self, r):
         """K̃_h(r) = e_nᵀW_h⁻¹(Q_{nh}(r) − A_h^n), the gain of ũ_h(x) = K̃_h(‖x‖_d)x.
@@ -544,6 +575,33 @@ class ConsistentScheme(SingleInputScheme):
 
     def batch(self, X):
         return self.sampler.consistent_u(np.atleast_2d(X))[:, None]
+
+    def batch_stepper(self):
+        """A fresh per-sample input function for N trajectories advanced together: the
+        batched :meth:`control1`, each state's norm iteration started from its previous
+        ln‖x‖_d advanced by the sampling-free loop over h (a start only, see
+        :meth:`Sampler.consistent_u_s`).
+
+        Returns
+        -------
+        callable
+            ``step(X)``: (N, n) measured states at this sample -> (N, 1) inputs.
+        """
+        S, h = self.sampler, self.h
+        state = {"s": None}
+
+        def step(X):
+            X = np.atleast_2d(np.asarray(X, dtype=float))
+            s0 = state["s"]
+            if s0 is not None and s0.shape[0] != X.shape[0]:
+                s0 = None
+            u, s = S.consistent_u_s(X, s0)
+            with np.errstate(all="ignore"):
+                sh, alive = S.flow.shat(h, s)
+                state["s"] = np.where(alive, s - S.flow.rho * sh, np.nan)
+            return u[:, None]
+
+        return step
 
     def control(self, x):
         return np.array([self.sampler.consistent_u1_s(x)[0]])

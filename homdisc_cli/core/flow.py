@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import math
+import threading
 
 import numpy as np
 
@@ -38,6 +39,7 @@ __all__ = [
     "ROT_DEFECTIVE_TOL",
     "QUAD_SINGLE_TRUNC",
     "OM_ZERO_TOL",
+    "QUAD_CHUNK",
     "Flow",
     "ClosedLoopQuadrature",
 ]
@@ -71,6 +73,21 @@ ROT_DEFECTIVE_TOL = 1e-8
 QUAD_SINGLE_TRUNC = 1e-8
 #: a rotation frequency |ω| ≤ OM_ZERO_TOL·n·eps·max|ω| is the eigensolver's rounding of 0
 OM_ZERO_TOL = 8.0
+#: states per chunk of the batched quadrature (its scratch arrays hold q·QUAD_CHUNK numbers)
+QUAD_CHUNK = 1024
+
+_SCRATCH = threading.local()
+
+
+def _scratch(k: int, size: int) -> list[np.ndarray]:
+    """k float arrays of at least ``size`` elements, kept per thread and reused: the batched
+    quadrature's node × state temporaries then touch no fresh memory pages per call (their
+    page faults cost as much as the arithmetic)."""
+    bufs = getattr(_SCRATCH, "bufs", None)
+    if bufs is None or len(bufs) < k or bufs[0].size < size:
+        size = max(size, bufs[0].size if bufs else 0)
+        bufs = _SCRATCH.bufs = [np.empty(size) for _ in range(max(k, len(bufs or ())))]
+    return bufs[:k]
 
 
 def _om_noise(om) -> float:
@@ -361,7 +378,14 @@ class Flow:
         d = alive & ~q
         if np.any(d):
             w = self.rotate(sh[d], y[d]).real
-            out[d] = self.dil.apply(s[d] - self.rho * sh[d], w)
+            sig = s[d] - self.rho * sh[d]
+            dil = self.dil
+            with np.errstate(invalid="ignore"):
+                small = float(np.max(np.abs(sig))) * self._lam_max < _C.DILATION_EXP_MAX
+            if dil.eigen_ok and dil.real and small:  # d(σ)w = V e^{Λσ} V⁻¹w (as advance1)
+                out[d] = ((w @ dil.Vinv.T) * np.exp(np.multiply.outer(sig, dil.lam))) @ dil.V.T
+            else:
+                out[d] = dil.apply(sig, w)
         if np.any(q):
             xq = self.dil.apply(s[q], y[q]) if x is None else x[q]
             out[q] = self._advance_quad(tau, s[q], y[q], xq)
@@ -501,14 +525,15 @@ class ClosedLoopQuadrature:
         self._ab1 = [(k.real, 0.5 * k.imag) for k in self._k1]  # e^{(a+ib)ŝ}: a, b/2
         self._log_coef1 = {}  # τ -> ln(|μ|ρτ), for the single-state loop
         self._inv1, self._ce1 = 1.0 / (self.rho * self.mu), -(1.0 + self.mu) / self.mu
-        # the same kept modes as arrays for the batched integrate_unit: c = y @ _bm_c
-        if keep:
-            self._bm_c = (flow.right[keep].T * np.asarray(self._Kl1)[None, :]).astype(complex)
-            self._bm_ar = np.array([ab[0] for ab in self._ab1])
-            self._bm_hb = np.array([ab[1] for ab in self._ab1])
-            self._bm_gen = bool(np.any(self._bm_ar != 0.0))
-        else:
-            self._bm_c = None
+        # the same kept modes for the batched integrate_unit, one tuple per mode: the columns
+        # of c = Re, Im of fac·(K·left)_i (right·y)_i as y @ col, b/(2ρμ) and a/(ρμ) (the
+        # half angle bŝ/2 and aŝ from ρμ·ŝ)
+        self._modes_batch = []
+        for i, f, (ar, hb) in zip(keep, self._fac1, self._ab1, strict=True):
+            col = f * Kl[i] * np.asarray(flow.right[i])
+            self._modes_batch.append((np.ascontiguousarray(col.real),
+                                      np.ascontiguousarray(col.imag),
+                                      hb * self._inv1, ar * self._inv1, ar != 0.0))
 
     def _set_rule(self, q: int) -> None:
         from numpy.polynomial.legendre import leggauss
@@ -855,7 +880,7 @@ class ClosedLoopQuadrature:
         U = self.inputs(tau, s, y, kval, nodes)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
 
-    def node_logs(self, a, nodes=None) -> np.ndarray:
+    def node_logs(self, a, nodes=None, out=None) -> np.ndarray:
         """ρμ·ŝ(τc_j) = ln(1 ± δ_eff c_j) at every node for a = ln δ_eff (any shape), stacked:
         log1p of the product δ_eff·c_j (as the single-state loop and the exported C), 0
         where the flow has stopped (μ < 0 and δ_eff c_j ≥ 1) or a is not finite (as
@@ -868,6 +893,8 @@ class ClosedLoopQuadrature:
             ln δ_eff = ln(|μ|ρτ‖x‖_d^μ).
         nodes : sequence of float, optional
             The nodes on [0, 1] (default: the rule's own).
+        out : ndarray, optional
+            (q, *a.shape) array to write into.
 
         Returns
         -------
@@ -884,15 +911,16 @@ class ClosedLoopQuadrature:
         with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
             fin = np.isfinite(a)
             ed = np.exp(np.where(fin, a, -np.inf))  # δ_eff (0 where a is not finite)
-            x = ed * cs
+            lg = np.multiply(cs, ed, out=out)  # δ_eff·c_j
             if self.mu > 0:
-                lg = np.log1p(x)
+                np.log1p(lg, out=lg)
                 big = fin & (a > 30.0)
                 if np.any(big):
-                    lg = np.where(big, np.logaddexp(0.0, a + lcs.reshape(cs.shape)), lg)
+                    lg[:] = np.where(big, np.logaddexp(0.0, a + lcs.reshape(cs.shape)), lg)
             else:
-                lg = np.log1p(-x)
-                stop = ~(x < 1.0)
+                stop = ~(lg < 1.0)
+                np.negative(lg, out=lg)
+                np.log1p(lg, out=lg)
                 if np.any(stop):
                     lg[stop] = 0.0
         return lg
@@ -945,31 +973,63 @@ class ClosedLoopQuadrature:
         -------
         ndarray
         """
-        y = np.asarray(y)
         s = np.asarray(s, dtype=float)
-        ky = y @ self.K
         a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
+        shape = a.shape
+        a = a.reshape(-1)
+        s = np.broadcast_to(s, shape).reshape(-1)
+        Y = np.asarray(y, dtype=float).reshape(a.size, self.n)
+        ky = Y @ self.K
+        G = np.asarray(G, dtype=float)
+        G2 = G.reshape(G.shape[0], -1)  # (q, m)
+        N = a.size
+        acc = np.empty((N, G2.shape[1]))
+        # in chunks of states through per-thread scratch arrays (no fresh pages per call)
+        for i in range(0, N, QUAD_CHUNK):
+            j = min(N, i + QUAD_CHUNK)
+            acc[i:j] = (G2.T @ self._unit_terms(a[i:j], Y[i:j], ky[i:j])).T  # Σ_j G_j d_j
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            lg = self.node_logs(a)  # (q, *S): ρμ·ŝ_j
-            em1 = np.expm1(self._ce1 * lg)  # expm1(e_j)
-            D = em1 * ky
-            if self._bm_c is not None:
-                c = y @ self._bm_c  # (*S, k): fac·(K·left)_i (right·y)_i, kept modes
-                sh = (lg * self._inv1)[..., None]  # (q, *S, 1)
-                sn = np.sin(sh * self._bm_hb)
-                er = -2.0 * sn * sn
-                ei = 2.0 * sn * np.cos(sh * self._bm_hb)
-                if self._bm_gen:  # e^{(a+ib)ŝ} − 1 = expm1(aŝ)(1 + e^{ibŝ} − 1) + e^{ibŝ} − 1
-                    ea = np.expm1(sh * self._bm_ar)
-                    er, ei = ea * (1.0 + er) + er, ea * ei + ei
-                m = (er * c.real).sum(axis=-1) - (ei * c.imag).sum(axis=-1)
-                D += (1.0 + em1) * m
-            base = np.exp((1.0 + self.mu) * s)
-        G = np.asarray(G)
-        acc = np.tensordot(np.moveaxis(D, 0, -1), G, axes=1)
-        if G.ndim == 2:
-            return base[..., None] * (ky[..., None] + acc)
-        return base * (ky + acc)
+            out = np.exp((1.0 + self.mu) * s)[:, None] * (ky[:, None] + acc)
+        return out.reshape(shape + G.shape[1:])
+
+    def _unit_terms(self, a, Y, ky):
+        """d_j of :meth:`integrate_unit` at every node for states a = ln δ_eff (N,), y (N, n),
+        Ky (N,): (q, N), a view into this thread's scratch arrays (valid until the next
+        call)."""
+        q, N = self.nodes.size, a.size
+        L, E, T, W, M, X, Z = (b[: q * N].reshape(q, N) for b in _scratch(7, q * N))
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            self.node_logs(a, out=L)  # ρμ·ŝ_j
+            np.multiply(L, self._ce1, out=E)
+            np.expm1(E, out=E)  # expm1(e_j), e_j = −(1+μ)ρŝ_j
+            M.fill(0.0)  # m_j = Re Σ_i c_i(e^{(a_i+ib_i)ŝ_j} − 1)
+            for colr, coli, thc, arc, gen in self._modes_batch:
+                cr, ci = Y @ colr, Y @ coli
+                np.multiply(L, thc, out=T)  # the half angle bŝ/2
+                np.sin(T, out=W)
+                np.cos(T, out=T)
+                np.multiply(T, W, out=T)
+                T *= 2.0  # Im(e^{ibŝ} − 1) = 2 sin cos
+                np.multiply(W, W, out=W)
+                W *= -2.0  # Re(e^{ibŝ} − 1) = −2 sin²
+                if gen:  # e^{(a+ib)ŝ} − 1 = expm1(aŝ)(1 + (e^{ibŝ} − 1)) + (e^{ibŝ} − 1)
+                    np.multiply(L, arc, out=X)
+                    np.expm1(X, out=X)
+                    np.add(W, 1.0, out=Z)
+                    Z *= X
+                    Z += W
+                    W, Z = Z, W
+                    X *= T
+                    T += X
+                W *= cr
+                M += W
+                T *= ci
+                M -= T
+            np.add(E, 1.0, out=T)  # e^{e_j}
+            M *= T
+            E *= ky
+            M += E
+        return M
 
     def inputs1_unit(self, tau: float, s: float, ry, ky: float, g, nodes=None):
         """Single-state form of :meth:`integrate_unit` in plain floats, for weights ``g``

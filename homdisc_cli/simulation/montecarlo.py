@@ -302,13 +302,19 @@ def simulate_runs(
     M = IVP_SUBSTEPS
     stride = max(1, K // 100)
 
+    state = {"all_alive": True, "pending": inside is not None}
+
     def record(k, Xk):
         nonlocal alive
         with np.errstate(over="ignore", invalid="ignore"):
             vv = np.einsum("ij,ij->i", Xk, Xk)
         ok = vv <= bound2  # False for inf / NaN too
-        bad = alive & ~ok
-        if np.any(bad):
+        if state["all_alive"] and ok.all():
+            norms[k] = np.sqrt(vv)
+            bad = None
+        else:
+            bad = alive & ~ok
+        if bad is not None and np.any(bad):
             # exact, overflow-safe look at the few rows that may have left the bound
             from ..core.linalg import norm2
 
@@ -326,13 +332,16 @@ def simulate_runs(
             norms[k, gone[fin]] = exact_n[stop][fin]
             div_at[gone] = t[k]
             alive[gone] = False
-        with np.errstate(invalid="ignore"):
-            norms[k, alive] = np.sqrt(vv[alive])
-        if inside is not None:
+            state["all_alive"] = False
+        if bad is not None:
+            with np.errstate(invalid="ignore"):
+                norms[k, alive] = np.sqrt(vv[alive])
+        if state["pending"]:
             with np.errstate(all="ignore"):
-                q = np.einsum("ij,jk,ik->i", Xk, Pm, Xk)
+                q = ((Xk @ Pm) * Xk).sum(axis=1)
             new = alive & (inside < 0) & (q <= 1.0)
             inside[new] = k
+            state["pending"] = bool(np.any(alive & (inside < 0)))
 
     record(0, X)
     with np.errstate(all="ignore"):
@@ -369,15 +378,22 @@ def simulate_runs(
                 Xn, _ = rk4_interval(rhs, X, t[k], (t[k + 1] - t[k]) / M, M)
             else:
                 U = step(Xm)
-                Ua = np.abs(U).max(axis=1)
-                upd = alive & np.isfinite(Ua)
-                max_u[upd] = np.maximum(max_u[upd], Ua[upd])
+                Ua = np.abs(U).max(axis=1) if U.shape[1] > 1 else np.abs(U[:, 0])
+                if state["all_alive"] and np.isfinite(Ua).all():
+                    np.maximum(max_u, Ua, out=max_u)
+                else:
+                    upd = alive & np.isfinite(Ua)
+                    max_u[upd] = np.maximum(max_u[upd], Ua[upd])
                 Xn = X @ AhT + U @ BhT
                 if pert is not None:
                     Xn += pert.at(k) @ Gh.T if perturbation.held else w_sin[k]
-            Xn[~alive] = X[~alive]
+            if not state["all_alive"]:
+                Xn[~alive] = X[~alive]
             record(k + 1, Xn)
-            X = np.where(alive[:, None], Xn, X)
+            if not state["all_alive"]:
+                X = np.where(alive[:, None], Xn, X)
+            else:
+                X = Xn
     if progress is not None:
         progress(K, K)
     diverged = ~alive

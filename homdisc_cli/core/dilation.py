@@ -53,34 +53,42 @@ def _newton(evaluate, data, s, lo, hi):
     three quarters of it (one gather for the stragglers).
     """
     N = s.size
-    s_out = np.empty(N)
+    s_out = None
     idx = None  # None: every column is still iterating (no gathers)
+    lo = np.array(lo, dtype=float)  # own copies, updated in place
+    hi = np.array(hi, dtype=float)
     with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
         for _ in range(NEWTON_MAXITER):
             lf, ratio = evaluate(data, s)
-            lo = np.where(lf > 0, s, lo)
-            hi = np.where(lf < 0, s, hi)
-            step = lf * ratio
+            np.copyto(lo, s, where=lf > 0)
+            np.copyto(hi, s, where=lf < 0)
+            step = np.multiply(lf, ratio, out=lf)
             s_new = s + step
-            bad = ~((s_new >= lo) & (s_new <= hi))
-            scale = 1.0 + np.abs(s)
-            if bad.any():
+            inside = (s_new >= lo) & (s_new <= hi)  # False for a non-finite step
+            scale = np.abs(s)
+            scale += 1.0
+            if not inside.all():
+                bad = ~inside
                 s_new = np.where(bad, 0.5 * (lo + hi), s_new)
                 # a bisection step ends the iteration only when it is below NEWTON_TOL
                 done = np.abs(s_new - s) <= np.where(bad, NEWTON_TOL, NEWTON_ACCEPT) * scale
             else:
-                done = np.abs(step) <= NEWTON_ACCEPT * scale
+                np.abs(step, out=step)
+                scale *= NEWTON_ACCEPT
+                done = step <= scale
             s = s_new
             nd = int(np.count_nonzero(done))
             if nd == done.size:
                 break
             if 4 * nd >= 3 * done.size:
-                keep = ~done
+                keep = np.flatnonzero(~done)
+                fin = np.flatnonzero(done)
                 if idx is None:
-                    s_out[done] = s[done]
-                    idx = np.flatnonzero(keep)
+                    s_out = np.empty(N)
+                    s_out[fin] = s[fin]
+                    idx = keep
                 else:
-                    s_out[idx[done]] = s[done]
+                    s_out[idx[fin]] = s[fin]
                     idx = idx[keep]
                 s, lo, hi = s[keep], lo[keep], hi[keep]
                 data = tuple(a[..., keep] for a in data)
@@ -462,7 +470,9 @@ class Dilation:
 
         def evaluate(data, s):
             ch, lm, ndl, lext = data
-            z = ch * np.exp(ndl * s)
+            z = np.multiply(ndl, s)
+            np.exp(z, out=z)
+            z *= ch
             f, g = np.einsum("kin,in->kn", (HH @ z).reshape(2, n, -1), z)
             lf = np.log(f)
             ok = np.isfinite(lf)

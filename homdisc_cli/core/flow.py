@@ -40,6 +40,7 @@ __all__ = [
     "QUAD_SINGLE_TRUNC",
     "OM_ZERO_TOL",
     "QUAD_CHUNK",
+    "QUAD_TAN_MAX",
     "Flow",
     "ClosedLoopQuadrature",
 ]
@@ -75,6 +76,9 @@ QUAD_SINGLE_TRUNC = 1e-8
 OM_ZERO_TOL = 8.0
 #: states per chunk of the batched quadrature (its scratch arrays hold q·QUAD_CHUNK numbers)
 QUAD_CHUNK = 1024
+#: the batched quadrature forms e^{ibŝ} − 1 from tan(bŝ/4) where every |bŝ/4| is below this
+#: (away from the pole at π/2), else from sin and cos of bŝ/2
+QUAD_TAN_MAX = 1.5
 
 _SCRATCH = threading.local()
 
@@ -1005,13 +1009,28 @@ class ClosedLoopQuadrature:
             M.fill(0.0)  # m_j = Re Σ_i c_i(e^{(a_i+ib_i)ŝ_j} − 1)
             for colr, coli, thc, arc, gen in self._modes_batch:
                 cr, ci = Y @ colr, Y @ coli
-                np.multiply(L, thc, out=T)  # the half angle bŝ/2
-                np.sin(T, out=W)
-                np.cos(T, out=T)
-                np.multiply(T, W, out=T)
-                T *= 2.0  # Im(e^{ibŝ} − 1) = 2 sin cos
-                np.multiply(W, W, out=W)
-                W *= -2.0  # Re(e^{ibŝ} − 1) = −2 sin²
+                np.multiply(L, 0.5 * thc, out=T)  # the quarter angle φ = bŝ/4
+                if float(np.max(np.abs(T))) <= QUAD_TAN_MAX:
+                    # t = tan φ: e^{ibŝ} − 1 = (−8t² + 4it(1 − t²))/(1 + t²)², one tan for
+                    # the pair (within 3 ulps of |e^{ibŝ} − 1| for |φ| ≤ QUAD_TAN_MAX)
+                    np.tan(T, out=T)
+                    np.multiply(T, T, out=W)
+                    np.subtract(1.0, W, out=X)
+                    np.add(1.0, W, out=Z)
+                    Z *= Z
+                    W *= -8.0
+                    W /= Z  # Re(e^{ibŝ} − 1)
+                    T *= X
+                    T *= 4.0
+                    T /= Z  # Im(e^{ibŝ} − 1)
+                else:
+                    T *= 2.0  # the half angle bŝ/2
+                    np.sin(T, out=W)
+                    np.cos(T, out=T)
+                    np.multiply(T, W, out=T)
+                    T *= 2.0  # Im(e^{ibŝ} − 1) = 2 sin cos
+                    np.multiply(W, W, out=W)
+                    W *= -2.0  # Re(e^{ibŝ} − 1) = −2 sin²
                 if gen:  # e^{(a+ib)ŝ} − 1 = expm1(aŝ)(1 + (e^{ibŝ} − 1)) + (e^{ibŝ} − 1)
                     np.multiply(L, arc, out=X)
                     np.expm1(X, out=X)

@@ -369,31 +369,31 @@ class Dilation:
         # struct-of-arrays layout (n, N): reductions over the n components are row-wise
         Xt = np.ascontiguousarray(X.T)
         m = np.abs(Xt).max(axis=0) if N else np.zeros(0)
-        if not np.all(np.isfinite(m)):
+        if N and not math.isfinite(m.max()):  # (max propagates a NaN)
             raise DesignError("homogeneous norm: state contains NaN or inf")
-        nz = m > 0
-        allnz = bool(np.all(nz))
-        s_out = np.full(N, -np.inf)
-        y_out = np.zeros_like(X) if return_projection else None
-        if N and (allnz or np.any(nz)):
+        allnz = bool(N and m.min() > 0)
+        nz = None if allnz else m > 0
+        if allnz or np.any(nz):
             Xs, ms = (Xt, m) if allnz else (Xt[:, nz], m[nz])
             g0 = None if s0 is None else np.broadcast_to(np.asarray(s0, dtype=float), (N,))
             if g0 is not None and not allnz:
                 g0 = g0[nz]
             if self.eigen_ok and self.real:
                 c = self.Vinv @ Xs
-                s, z = self.lognorm_coords(c / ms, np.log(ms), g0, return_projection, below)
+                c /= ms
+                s, z = self.lognorm_coords(c, np.log(ms), g0, return_projection, below)
                 yt = None if z is None else self.V @ z
             else:
                 s, yt = self._lognorm_generic(Xs, ms, g0, return_projection)
-            if allnz:
-                s_out = s
-            else:
+        if allnz:
+            s_out = s
+            y_out = yt.T if return_projection else None
+        else:
+            s_out = np.full(N, -np.inf)
+            y_out = np.zeros_like(X) if return_projection else None
+            if np.any(nz):
                 s_out[nz] = s
-            if return_projection:
-                if allnz:
-                    y_out = yt.T
-                else:
+                if return_projection:
                     y_out[nz] = yt.T
         if single:
             return (float(s_out[0]), y_out[0]) if return_projection else float(s_out[0])
@@ -469,24 +469,27 @@ class Dilation:
         n = self.n
 
         def evaluate(data, s):
-            ch, lm, ndl, lext = data
+            # lm2, lext2 = 2·lm, 2·lext (exact): 2(lm − s·lext) = lm2 − lext2·s to the bit
+            ch, lm2, ndl, lext2 = data
             z = np.multiply(ndl, s)
             np.exp(z, out=z)
             z *= ch
             f, g = np.einsum("kin,in->kn", (HH @ z).reshape(2, n, -1), z)
             lf = np.log(f)
-            ok = np.isfinite(lf)
-            if not ok.all():  # vanishing or huge leading terms: scale by the largest one
-                t = ~ok
-                E = np.log(np.abs(ch[:, t])) + (lm[t] - lam * s[t])
+            if not math.isfinite(lf.sum()):  # vanishing or huge leading terms somewhere:
+                t = ~np.isfinite(lf)  # scale those by the largest one
+                lm, lext = 0.5 * lm2[t], 0.5 * lext2[t]
+                E = np.log(np.abs(ch[:, t])) + (lm - lam * s[t])
                 Mt = E.max(axis=0)
                 zt = np.sign(ch[:, t]) * np.exp(E - Mt)
                 f[t], g[t] = np.einsum("kin,in->kn", (HH @ zt).reshape(2, n, -1), zt)
-                lf[t] = np.log(np.maximum(f[t], _TINY)) + 2.0 * (Mt - (lm[t] - s[t] * lext[t]))
-            lf += 2.0 * (lm - s * lext)
-            return lf, f / g
+                lf[t] = np.log(np.maximum(f[t], _TINY)) + 2.0 * (Mt - (lm - s[t] * lext))
+            lf += lm2
+            lf -= lext2 * s
+            f /= g
+            return lf, f
 
-        s = _newton(evaluate, (ch, lm, ndl, lext), s, lo, hi)
+        s = _newton(evaluate, (ch, 2.0 * lm, ndl, 2.0 * lext), s, lo, hi)
         if not return_z:
             return s, None
         with np.errstate(divide="ignore", over="ignore", under="ignore", invalid="ignore"):
@@ -501,19 +504,20 @@ class Dilation:
         """(ln‖x‖, s, lo, hi): the bracket and the first iterate of the Newton iteration, the
         warm start ``s0`` where finite, else the Rayleigh-quotient estimate (the Newton step
         from s = 0, ln‖x‖·2xᵀPx/xᵀ(PG_d + G_dᵀP)x; mid-bracket when g0 is None)."""
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            ln_p = lm + 0.5 * np.log(f0)
-            lo, hi = self.bracket(ln_p)
-            s = 0.5 * (lo + hi) if g0 is None else 2.0 * ln_p * (f0 / g0)
-            if s0 is not None:
-                s = np.where(np.isfinite(s0), s0, s)
-            return ln_p, np.minimum(np.maximum(s, lo), hi), lo, hi
+        # (the callers ignore over/invalid/divide: log f0 of a tiny f0, f0/g0)
+        ln_p = lm + 0.5 * np.log(f0)
+        lo, hi = self.bracket(ln_p)
+        s = 0.5 * (lo + hi) if g0 is None else 2.0 * ln_p * (f0 / g0)
+        if s0 is not None:
+            s = np.where(np.isfinite(s0), s0, s)
+        return ln_p, np.minimum(np.maximum(s, lo), hi), lo, hi
 
     def _lognorm_generic(self, Xt, m, s0, want_y):
         """:meth:`lognorm` without a real eigendecomposition: d(−s)x by :meth:`apply`."""
         Xh = Xt / m
         f0 = np.sum((self.P @ Xh) * Xh, axis=0)
-        _, s, lo, hi = self._start(np.log(m), f0, np.sum((self.PG @ Xh) * Xh, axis=0), s0)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            _, s, lo, hi = self._start(np.log(m), f0, np.sum((self.PG @ Xh) * Xh, axis=0), s0)
 
         def evaluate(data, s):
             (X,) = data

@@ -431,30 +431,31 @@ class Dilation:
         """
         with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
             # ‖x̂‖² and x̂ᵀ(PG_d + G_dᵀP)x̂ (the latter only for the Rayleigh start)
-            if s0 is None or not np.all(np.isfinite(s0)):
+            if s0 is None or not math.isfinite(np.sum(s0)):  # (a NaN somewhere)
                 f0, g0 = np.einsum("kin,in->kn", (self._HH @ ch).reshape(2, self.n, -1), ch)
             else:
                 f0, g0 = np.einsum("in,in->n", self.H @ ch, ch), None
-            bad0 = ~(f0 > 0.0)
-            if np.any(bad0):  # rounding in the eigenbasis: the quadratic form directly
+            if not f0.size or not f0.min() > 0.0:
+                bad0 = ~(f0 > 0.0)
+            else:
+                bad0 = None
+            if bad0 is not None and np.any(bad0):  # rounding in the eigenbasis: the form directly
                 Xh = self.V @ ch[:, bad0]
                 f0[bad0] = np.sum((self.P @ Xh) * Xh, axis=0)
                 if g0 is not None:
                     g0[bad0] = 2.0 * self.beta * f0[bad0]
             ln_p, s, lo, hi = self._start(lm, f0, g0, s0)
-        if below is not None:
-            skip = hi < below
-            if np.any(skip):
-                keep = np.flatnonzero(~skip)
-                s_all = np.full(skip.size, np.nan)
-                z_all = np.zeros_like(ch) if return_z else None
-                if keep.size:
-                    sk, zk = self._iterate_coords(ch[:, keep], lm[keep], ln_p[keep], s[keep],
-                                                  lo[keep], hi[keep], return_z)
-                    s_all[keep] = sk
-                    if return_z:
-                        z_all[:, keep] = zk
-                return s_all, z_all
+        if below is not None and hi.size and hi.min() < below:
+            keep = np.flatnonzero(~(hi < below))
+            s_all = np.full(hi.size, np.nan)
+            z_all = np.zeros_like(ch) if return_z else None
+            if keep.size:
+                sk, zk = self._iterate_coords(ch[:, keep], lm[keep], ln_p[keep], s[keep],
+                                              lo[keep], hi[keep], return_z)
+                s_all[keep] = sk
+                if return_z:
+                    z_all[:, keep] = zk
+            return s_all, z_all
         return self._iterate_coords(ch, lm, ln_p, s, lo, hi, return_z)
 
     def _iterate_coords(self, ch, lm, ln_p, s, lo, hi, return_z):
@@ -494,8 +495,9 @@ class Dilation:
             return s, None
         with np.errstate(divide="ignore", over="ignore", under="ignore", invalid="ignore"):
             z = ch * np.exp(lm - lam * s)
-            big = ~np.isfinite(z).all(axis=0)  # e^{lm − λs} overflows where ĉ_i is tiny
-            if np.any(big):
+            # e^{lm − λs} overflows where ĉ_i is tiny (|z| is O(1) elsewhere: the sum is finite)
+            big = None if math.isfinite(np.sum(z)) else ~np.isfinite(z).all(axis=0)
+            if big is not None and np.any(big):
                 cb = ch[:, big]
                 z[:, big] = np.sign(cb) * np.exp(np.log(np.abs(cb)) + (lm[big] - lam * s[big]))
         return s, z

@@ -376,24 +376,56 @@ class Flow:
         """
         s = np.asarray(s, dtype=float)
         y = np.asarray(y, dtype=float)
+        q = self.quad_rows(tau, s)
+        if not np.any(q):
+            return self.advance_direct(tau, s, y)
         sh, alive = self.shat(tau, s)
         out = np.zeros_like(y)
-        q = alive & self.quad_rows(tau, s)
+        q &= alive
         d = alive & ~q
         if np.any(d):
-            w = self.rotate(sh[d], y[d]).real
-            sig = s[d] - self.rho * sh[d]
-            dil = self.dil
-            with np.errstate(invalid="ignore"):
-                small = float(np.max(np.abs(sig))) * self._lam_max < _C.DILATION_EXP_MAX
-            if dil.eigen_ok and dil.real and small:  # d(σ)w = V e^{Λσ} V⁻¹w (as advance1)
-                out[d] = ((w @ dil.Vinv.T) * np.exp(np.multiply.outer(sig, dil.lam))) @ dil.V.T
-            else:
-                out[d] = dil.apply(sig, w)
+            out[d] = self._direct(s[d], sh[d], y[d])
         if np.any(q):
             xq = self.dil.apply(s[q], y[q]) if x is None else x[q]
             out[q] = self._advance_quad(tau, s[q], y[q], xq)
         return out
+
+    def advance_direct(self, tau, s, y):
+        """:meth:`advance_from` for states where :meth:`quad_rows` does not hold (the caller
+        has checked): Q_τ(e^s)x = d(σ)e^{Ãŝ}y, σ = s − ρŝ, zeros where Q_τ = 0.
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        s : ndarray
+            (N,) ln‖x‖_d.
+        y : ndarray
+            (N, n) d(−s)x.
+
+        Returns
+        -------
+        ndarray
+            (N, n) x(t+τ).
+        """
+        sh, alive = self.shat(tau, s)
+        if alive.all():
+            return self._direct(s, sh, y)
+        out = np.zeros_like(y)
+        if np.any(alive):
+            out[alive] = self._direct(s[alive], sh[alive], y[alive])
+        return out
+
+    def _direct(self, s, sh, y):
+        """d(σ)e^{Ãŝ}y, σ = s − ρŝ, for states where the flow has not stopped."""
+        w = self.rotate(sh, y).real
+        sig = s - self.rho * sh
+        dil = self.dil
+        with np.errstate(invalid="ignore"):
+            small = float(np.max(np.abs(sig))) * self._lam_max < _C.DILATION_EXP_MAX
+        if dil.eigen_ok and dil.real and small:  # d(σ)w = V e^{Λσ} V⁻¹w (as advance1)
+            return ((w @ dil.Vinv.T) * np.exp(np.multiply.outer(sig, dil.lam))) @ dil.V.T
+        return dil.apply(sig, w)
 
     # ------------------------------------------------- variation-of-constants form
     def _advance_quad(self, tau, s, y, x):

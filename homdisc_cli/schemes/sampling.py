@@ -138,6 +138,7 @@ class Sampler:
                 raise DesignError("internal: the quadrature weights of W_h⁻¹(Q − A_hⁿ)x do "
                                   "not integrate 1 (too few nodes for n)")
             self._quad_g1 = self.quad_G[:, -1].tolist()
+            self._quad_g_last = np.ascontiguousarray(self.quad_G[:, -1])
             self._quad1, self._e1 = q, 1.0 + float(design.mu)
             if self._u1 is not None:
                 self._u1_Rm = [self._u1[2][j] for j in q.mode_index]
@@ -251,17 +252,27 @@ class Sampler:
             out = np.empty(X.shape[0])
         else:
             out = np.empty_like(X)
-        d = ~q
-        if np.any(d):
-            Qx = self.flow.advance_from(self.tau, s[d], y[d], X[d])
-            out[d] = (
-                Qx @ self.wn - X[d] @ self.wnAhn
-                if last_only
-                else (Qx - X[d] @ self.Ahn.T) @ self.Wh_inv.T
-            )
-        if np.any(q):
-            blk = self._block_quad(s[q], y[q])
-            out[q] = blk[:, -1] if last_only else blk
+        nq = int(np.count_nonzero(q))
+        if nq < q.size:  # the direct formula
+            d = None if nq == 0 else ~q
+            sd, yd, Xd = (s, y, X) if d is None else (s[d], y[d], X[d])
+            Qx = self.flow.advance_direct(self.tau, sd, yd)
+            ud = (Qx @ self.wn - Xd @ self.wnAhn if last_only
+                  else (Qx - Xd @ self.Ahn.T) @ self.Wh_inv.T)
+            if d is None:
+                out = ud
+            else:
+                out[d] = ud
+        if nq:  # the quadrature form (only the last row's weights for ũ_h)
+            sq, yq = (s, y) if nq == q.size else (s[q], y[q])
+            if last_only:
+                blk = self.flow.quad.integrate_unit(self.tau, sq, yq, self._quad_g_last)
+            else:
+                blk = self._block_quad(sq, yq)
+            if nq == q.size:
+                out = blk
+            else:
+                out[q] = blk
         return (out[0] if x.ndim == 1 else out), s
 
     def consistent_u1(self, x) -> float:
@@ -588,6 +599,8 @@ class ConsistentScheme(SingleInputScheme):
             ``step(X)``: (N, n) measured states at this sample -> (N, 1) inputs.
         """
         S, h = self.sampler, self.h
+        mu = float(self.design.mu)
+        lnh = math.log(abs(mu) * self.design.rho * h)
         state = {"s": None}
 
         def step(X):
@@ -597,8 +610,18 @@ class ConsistentScheme(SingleInputScheme):
                 s0 = None
             u, s = S.consistent_u_s(X, s0)
             with np.errstate(all="ignore"):
-                sh, alive = S.flow.shat(h, s)
-                state["s"] = np.where(alive, s - S.flow.rho * sh, np.nan)
+                # s − ρŝ(h, s) = s − ln(1 + μρh e^{μs})/μ (NaN where the flow stops: μ < 0
+                # and μρh e^{μs} ≤ −1; the next start is then the usual one)
+                a = mu * s
+                a += lnh
+                if mu > 0:
+                    state["s"] = s - np.logaddexp(0.0, a) / mu
+                else:
+                    np.expm1(a, out=a)
+                    np.negative(a, out=a)
+                    np.log(a, out=a)
+                    a /= mu
+                    state["s"] = s - a
             return u[:, None]
 
         return step

@@ -945,19 +945,21 @@ class ClosedLoopQuadrature:
         a = np.asarray(a, dtype=float)
         cs = cs.reshape((-1,) + (1,) * a.ndim)
         with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
-            fin = np.isfinite(a)
-            ed = np.exp(np.where(fin, a, -np.inf))  # δ_eff (0 where a is not finite)
+            allfin = bool(a.size and math.isfinite(np.sum(a)))
+            fin = None if allfin else np.isfinite(a)
+            # δ_eff (0 where a is not finite)
+            ed = np.exp(a) if allfin else np.exp(np.where(fin, a, -np.inf))
             lg = np.multiply(cs, ed, out=out)  # δ_eff·c_j
             if self.mu > 0:
                 np.log1p(lg, out=lg)
-                big = fin & (a > 30.0)
+                big = (a > 30.0) if allfin else fin & (a > 30.0)
                 if np.any(big):
                     lg[:] = np.where(big, np.logaddexp(0.0, a + lcs.reshape(cs.shape)), lg)
             else:
-                stop = ~(lg < 1.0)
+                stop = None if (lg.size and lg.max() < 1.0) else ~(lg < 1.0)
                 np.negative(lg, out=lg)
                 np.log1p(lg, out=lg)
-                if np.any(stop):
+                if stop is not None and np.any(stop):
                     lg[stop] = 0.0
         return lg
 
@@ -1010,21 +1012,33 @@ class ClosedLoopQuadrature:
         ndarray
         """
         s = np.asarray(s, dtype=float)
-        a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
+        if np.ndim(tau) == 0:
+            a = self.mu * s + math.log(abs(self.mu) * self.rho * float(tau))
+        else:
+            a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
         shape = a.shape
         a = a.reshape(-1)
-        s = np.broadcast_to(s, shape).reshape(-1)
+        if s.shape != shape:
+            s = np.broadcast_to(s, shape)
+        s = s.reshape(-1)
         Y = np.asarray(y, dtype=float).reshape(a.size, self.n)
         ky = Y @ self.K
         G = np.asarray(G, dtype=float)
-        G2 = G.reshape(G.shape[0], -1)  # (q, m)
         N = a.size
-        acc = np.empty((N, G2.shape[1]))
-        # in chunks of states through per-thread scratch arrays (no fresh pages per call)
-        for i in range(0, N, QUAD_CHUNK):
-            j = min(N, i + QUAD_CHUNK)
-            acc[i:j] = (G2.T @ self._unit_terms(a[i:j], Y[i:j], ky[i:j])).T  # Σ_j G_j d_j
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            if G.ndim == 1 and N <= QUAD_CHUNK:  # one weight row, one chunk
+                acc = G @ self._unit_terms(a, Y, ky)
+                acc += ky
+                base = np.multiply(s, 1.0 + self.mu)
+                np.exp(base, out=base)
+                acc *= base
+                return acc.reshape(shape)
+            G2 = G.reshape(G.shape[0], -1)  # (q, m)
+            acc = np.empty((N, G2.shape[1]))
+            # in chunks of states through per-thread scratch arrays (no fresh pages per call)
+            for i in range(0, N, QUAD_CHUNK):
+                j = min(N, i + QUAD_CHUNK)
+                acc[i:j] = (G2.T @ self._unit_terms(a[i:j], Y[i:j], ky[i:j])).T  # Σ_j G_j d_j
             out = np.exp((1.0 + self.mu) * s)[:, None] * (ky[:, None] + acc)
         return out.reshape(shape + G.shape[1:])
 
@@ -1034,8 +1048,8 @@ class ClosedLoopQuadrature:
         call)."""
         q, N = self.nodes.size, a.size
         L, E, T, W, M, X, Z = (b[: q * N].reshape(q, N) for b in _scratch(7, q * N))
+        self.node_logs(a, out=L)  # ρμ·ŝ_j
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            self.node_logs(a, out=L)  # ρμ·ŝ_j
             np.multiply(L, self._ce1, out=E)
             np.expm1(E, out=E)  # expm1(e_j), e_j = −(1+μ)ρŝ_j
             M.fill(0.0)  # m_j = Re Σ_i c_i(e^{(a_i+ib_i)ŝ_j} − 1)

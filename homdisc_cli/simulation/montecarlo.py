@@ -25,6 +25,7 @@ homogeneous norm is the P-unit sphere).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -283,7 +284,8 @@ def simulate_runs(
     alive = np.ones(N, dtype=bool)
     div_at = np.full(N, np.nan)
     max_u = np.full(N, -np.inf)
-    bound2 = float(divergence_bound) ** 2
+    # (as simulate: the square may be inf for a bound beyond 1e154; then only finiteness)
+    bound2 = float(divergence_bound) * float(divergence_bound)
     meas = None if measurement is None else _Noise(measurement, N, n, K + 1, h)
     p = n if E is None else E.shape[1]
     pert = None if perturbation is None else _Noise(perturbation, N, p, K, h)
@@ -308,7 +310,7 @@ def simulate_runs(
         nonlocal alive
         with np.errstate(over="ignore", invalid="ignore"):
             vv = np.einsum("ij,ij->i", Xk, Xk)
-        ok = vv <= bound2  # False for inf / NaN too
+        ok = vv <= bound2 if bound2 < math.inf else vv < math.inf  # False for inf / NaN
         if state["all_alive"] and ok.all():
             norms[k] = np.sqrt(vv)
             bad = None

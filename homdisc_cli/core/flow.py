@@ -146,6 +146,7 @@ class Flow:
             self.om = 1j * w  # e^{wφ} = e^{-i(iw)φ}
             self.left, self.right = V, np.linalg.inv(V)
             self.exact_rotation = False
+        self._log_tau1 = {}  # τ -> ln(|μ|ρτ), for shat1
         self.quad = ClosedLoopQuadrature.build(self)
         self._lam_max = float(np.max(np.abs(self.dil.lam)))
 
@@ -218,7 +219,12 @@ class Flow:
         mu, rho = self.mu, self.rho
         if not math.isfinite(s):
             return 0.0, False
-        a = mu * s + math.log(abs(mu) * rho * tau)  # ln(|μ|ρτ r^μ)
+        la = self._log_tau1.get(tau)
+        if la is None:
+            la = math.log(abs(mu) * rho * tau)
+            if len(self._log_tau1) < 64:  # the few windows of a simulation
+                self._log_tau1[tau] = la
+        a = mu * s + la  # ln(|μ|ρτ r^μ)
         if mu > 0:
             lg = a + math.log1p(math.exp(-a)) if a > 0 else math.log1p(math.exp(a))
             return lg / (rho * mu), True

@@ -197,8 +197,11 @@ class Flow:
             As :meth:`shat_log`.
         """
         s = np.asarray(s, dtype=float)
-        with np.errstate(over="ignore", invalid="ignore"):
-            return self.shat_log(self.mu * s + np.log(abs(self.mu) * self.rho * tau))
+        c = abs(self.mu) * self.rho
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            la = (math.log(c * tau) if np.ndim(tau) == 0 and c * tau > 0
+                  else np.log(c * np.asarray(tau, dtype=float)))
+            return self.shat_log(self.mu * s + la)
 
     def shat1(self, tau: float, s: float) -> tuple[float, bool]:
         """Scalar :meth:`shat` (one τ, one s = ln r) in plain floats: (ŝ, alive), the same

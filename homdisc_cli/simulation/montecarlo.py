@@ -340,17 +340,20 @@ def simulate_runs(
                 norms[k, alive] = np.sqrt(vv[alive])
         if state["pending"]:
             with np.errstate(all="ignore"):
-                q = ((Xk @ Pm) * Xk).sum(axis=1)
-            new = alive & (inside < 0) & (q <= 1.0)
-            inside[new] = k
-            state["pending"] = bool(np.any(alive & (inside < 0)))
+                q = np.einsum("ij,ij->i", Xk @ Pm, Xk)
+            out = inside < 0
+            if not state["all_alive"]:
+                out &= alive
+            inside[out & (q <= 1.0)] = k
+            out &= ~(q <= 1.0)
+            state["pending"] = bool(out.any())
 
     record(0, X)
     with np.errstate(all="ignore"):
         for k in range(K):
             if progress is not None and k % stride == 0:
                 progress(k, K)
-            if not np.any(alive):
+            if not state["all_alive"] and not np.any(alive):
                 break
             Xm = X if meas is None else X + meas.at(k)
             if exact:  # the recorded input of the sampling-free loop: u(x_k + q_m)
@@ -381,7 +384,8 @@ def simulate_runs(
             else:
                 U = step(Xm)
                 Ua = np.abs(U).max(axis=1) if U.shape[1] > 1 else np.abs(U[:, 0])
-                if state["all_alive"] and np.isfinite(Ua).all():
+                # (a sum that overflows only takes the masked branch)
+                if state["all_alive"] and math.isfinite(Ua.sum()):
                     np.maximum(max_u, Ua, out=max_u)
                 else:
                     upd = alive & np.isfinite(Ua)

@@ -256,9 +256,12 @@ class Sampler:
         if nq < q.size:  # the direct formula
             d = None if nq == 0 else ~q
             sd, yd, Xd = (s, y, X) if d is None else (s[d], y[d], X[d])
-            Qx = self.flow.advance_direct(self.tau, sd, yd)
-            ud = (Qx @ self.wn - Xd @ self.wnAhn if last_only
-                  else (Qx - Xd @ self.Ahn.T) @ self.Wh_inv.T)
+            if last_only and not np.isfinite(sd).any():  # x = 0 or the flow has stopped
+                ud = -(Xd @ self.wnAhn)
+            else:
+                Qx = self.flow.advance_direct(self.tau, sd, yd)
+                ud = (Qx @ self.wn - Xd @ self.wnAhn if last_only
+                      else (Qx - Xd @ self.Ahn.T) @ self.Wh_inv.T)
             if d is None:
                 out = ud
             else:

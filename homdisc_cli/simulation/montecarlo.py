@@ -312,7 +312,7 @@ def simulate_runs(
             vv = np.einsum("ij,ij->i", Xk, Xk)
         ok = vv <= bound2 if bound2 < math.inf else vv < math.inf  # False for inf / NaN
         if state["all_alive"] and ok.all():
-            norms[k] = np.sqrt(vv)
+            np.sqrt(vv, out=norms[k])
             bad = None
         else:
             bad = alive & ~ok
@@ -390,7 +390,8 @@ def simulate_runs(
                 else:
                     upd = alive & np.isfinite(Ua)
                     max_u[upd] = np.maximum(max_u[upd], Ua[upd])
-                Xn = X @ AhT + U @ BhT
+                Xn = X @ AhT
+                Xn += U @ BhT if U.shape[1] > 1 else U * BhT  # (one input: the outer product)
                 if pert is not None:
                     Xn += pert.at(k) @ Gh.T if perturbation.held else w_sin[k]
             if not state["all_alive"]:

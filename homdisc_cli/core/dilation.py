@@ -57,41 +57,41 @@ def _newton(evaluate, data, s, lo, hi):
     idx = None  # None: every column is still iterating (no gathers)
     lo = np.array(lo, dtype=float)  # own copies, updated in place
     hi = np.array(hi, dtype=float)
-    with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
-        for _ in range(NEWTON_MAXITER):
-            lf, ratio = evaluate(data, s)
-            np.copyto(lo, s, where=lf > 0)
-            np.copyto(hi, s, where=lf < 0)
-            step = np.multiply(lf, ratio, out=lf)
-            s_new = s + step
-            inside = (s_new >= lo) & (s_new <= hi)  # False for a non-finite step
-            scale = np.abs(s)
-            scale += 1.0
-            if not inside.all():
-                bad = ~inside
-                s_new = np.where(bad, 0.5 * (lo + hi), s_new)
-                # a bisection step ends the iteration only when it is below NEWTON_TOL
-                done = np.abs(s_new - s) <= np.where(bad, NEWTON_TOL, NEWTON_ACCEPT) * scale
+    # (the callers ignore over/invalid/under/divide)
+    for _ in range(NEWTON_MAXITER):
+        lf, ratio = evaluate(data, s)
+        np.copyto(lo, s, where=lf > 0)
+        np.copyto(hi, s, where=lf < 0)
+        step = np.multiply(lf, ratio, out=lf)
+        s_new = s + step
+        inside = (s_new >= lo) & (s_new <= hi)  # False for a non-finite step
+        scale = np.abs(s)
+        scale += 1.0
+        if not inside.all():
+            bad = ~inside
+            s_new = np.where(bad, 0.5 * (lo + hi), s_new)
+            # a bisection step ends the iteration only when it is below NEWTON_TOL
+            done = np.abs(s_new - s) <= np.where(bad, NEWTON_TOL, NEWTON_ACCEPT) * scale
+        else:
+            np.abs(step, out=step)
+            scale *= NEWTON_ACCEPT
+            done = step <= scale
+        s = s_new
+        nd = int(np.count_nonzero(done))
+        if nd == done.size:
+            break
+        if 4 * nd >= 3 * done.size:
+            keep = np.flatnonzero(~done)
+            fin = np.flatnonzero(done)
+            if idx is None:
+                s_out = np.empty(N)
+                s_out[fin] = s[fin]
+                idx = keep
             else:
-                np.abs(step, out=step)
-                scale *= NEWTON_ACCEPT
-                done = step <= scale
-            s = s_new
-            nd = int(np.count_nonzero(done))
-            if nd == done.size:
-                break
-            if 4 * nd >= 3 * done.size:
-                keep = np.flatnonzero(~done)
-                fin = np.flatnonzero(done)
-                if idx is None:
-                    s_out = np.empty(N)
-                    s_out[fin] = s[fin]
-                    idx = keep
-                else:
-                    s_out[idx[fin]] = s[fin]
-                    idx = idx[keep]
-                s, lo, hi = s[keep], lo[keep], hi[keep]
-                data = tuple(a[..., keep] for a in data)
+                s_out[idx[fin]] = s[fin]
+                idx = idx[keep]
+            s, lo, hi = s[keep], lo[keep], hi[keep]
+            data = tuple(a[..., keep] for a in data)
     if idx is None:
         return s
     s_out[idx] = s
@@ -490,10 +490,10 @@ class Dilation:
             f /= g
             return lf, f
 
-        s = _newton(evaluate, (ch, 2.0 * lm, ndl, 2.0 * lext), s, lo, hi)
-        if not return_z:
-            return s, None
         with np.errstate(divide="ignore", over="ignore", under="ignore", invalid="ignore"):
+            s = _newton(evaluate, (ch, 2.0 * lm, ndl, 2.0 * lext), s, lo, hi)
+            if not return_z:
+                return s, None
             z = ch * np.exp(lm - lam * s)
             # e^{lm − λs} overflows where ĉ_i is tiny (|z| is O(1) elsewhere: the sum is finite)
             big = None if math.isfinite(np.sum(z)) else ~np.isfinite(z).all(axis=0)
@@ -530,7 +530,8 @@ class Dilation:
             lf = np.where(np.isfinite(f), np.log(np.maximum(f, _TINY)), np.inf)
             return lf, f / np.maximum(g, _TINY)
 
-        s = _newton(evaluate, (Xt,), s, lo, hi)
+        with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
+            s = _newton(evaluate, (Xt,), s, lo, hi)
         return s, (self.apply(-s, Xt.T).T if want_y else None)
 
     def lognorm1(self, x: npt.ArrayLike) -> tuple[float, np.ndarray]:

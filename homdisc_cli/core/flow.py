@@ -1058,51 +1058,51 @@ class ClosedLoopQuadrature:
         q, N = self.nodes.size, a.size
         L, E, T, W, M, X, Z = (b[: q * N].reshape(q, N) for b in _scratch(7, q * N))
         self.node_logs(a, out=L)  # ρμ·ŝ_j
-        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            np.multiply(L, self._ce1, out=E)
-            np.expm1(E, out=E)  # expm1(e_j), e_j = −(1+μ)ρŝ_j
-            M.fill(0.0)  # m_j = Re Σ_i c_i(e^{(a_i+ib_i)ŝ_j} − 1)
-            for colr, coli, thc, arc, gen in self._modes_batch:
-                cr, ci = Y @ colr, Y @ coli
-                np.multiply(L, 0.5 * thc, out=T)  # the quarter angle φ = bŝ/4
-                if float(np.max(np.abs(T))) <= QUAD_TAN_MAX:
-                    # t = tan φ: e^{ibŝ} − 1 = (−8t² + 4it(1 − t²))/(1 + t²)², one tan for
-                    # the pair (within 3 ulps of |e^{ibŝ} − 1| for |φ| ≤ QUAD_TAN_MAX)
-                    np.tan(T, out=T)
-                    np.multiply(T, T, out=W)
-                    np.subtract(1.0, W, out=X)
-                    np.add(1.0, W, out=Z)
-                    Z *= Z
-                    W *= -8.0
-                    W /= Z  # Re(e^{ibŝ} − 1)
-                    T *= X
-                    T *= 4.0
-                    T /= Z  # Im(e^{ibŝ} − 1)
-                else:
-                    T *= 2.0  # the half angle bŝ/2
-                    np.sin(T, out=W)
-                    np.cos(T, out=T)
-                    np.multiply(T, W, out=T)
-                    T *= 2.0  # Im(e^{ibŝ} − 1) = 2 sin cos
-                    np.multiply(W, W, out=W)
-                    W *= -2.0  # Re(e^{ibŝ} − 1) = −2 sin²
-                if gen:  # e^{(a+ib)ŝ} − 1 = expm1(aŝ)(1 + (e^{ibŝ} − 1)) + (e^{ibŝ} − 1)
-                    np.multiply(L, arc, out=X)
-                    np.expm1(X, out=X)
-                    np.add(W, 1.0, out=Z)
-                    Z *= X
-                    Z += W
-                    W, Z = Z, W
-                    X *= T
-                    T += X
-                W *= cr
-                M += W
-                T *= ci
-                M -= T
-            np.add(E, 1.0, out=T)  # e^{e_j}
-            M *= T
-            E *= ky
-            M += E
+        # (the caller, integrate_unit, ignores over/under/invalid)
+        np.multiply(L, self._ce1, out=E)
+        np.expm1(E, out=E)  # expm1(e_j), e_j = −(1+μ)ρŝ_j
+        M.fill(0.0)  # m_j = Re Σ_i c_i(e^{(a_i+ib_i)ŝ_j} − 1)
+        for colr, coli, thc, arc, gen in self._modes_batch:
+            cr, ci = Y @ colr, Y @ coli
+            np.multiply(L, 0.5 * thc, out=T)  # the quarter angle φ = bŝ/4
+            if float(np.max(np.abs(T))) <= QUAD_TAN_MAX:
+                # t = tan φ: e^{ibŝ} − 1 = (−8t² + 4it(1 − t²))/(1 + t²)², one tan for
+                # the pair (within 3 ulps of |e^{ibŝ} − 1| for |φ| ≤ QUAD_TAN_MAX)
+                np.tan(T, out=T)
+                np.multiply(T, T, out=W)
+                np.subtract(1.0, W, out=X)
+                np.add(1.0, W, out=Z)
+                Z *= Z
+                W *= -8.0
+                W /= Z  # Re(e^{ibŝ} − 1)
+                T *= X
+                T *= 4.0
+                T /= Z  # Im(e^{ibŝ} − 1)
+            else:
+                T *= 2.0  # the half angle bŝ/2
+                np.sin(T, out=W)
+                np.cos(T, out=T)
+                np.multiply(T, W, out=T)
+                T *= 2.0  # Im(e^{ibŝ} − 1) = 2 sin cos
+                np.multiply(W, W, out=W)
+                W *= -2.0  # Re(e^{ibŝ} − 1) = −2 sin²
+            if gen:  # e^{(a+ib)ŝ} − 1 = expm1(aŝ)(1 + (e^{ibŝ} − 1)) + (e^{ibŝ} − 1)
+                np.multiply(L, arc, out=X)
+                np.expm1(X, out=X)
+                np.add(W, 1.0, out=Z)
+                Z *= X
+                Z += W
+                W, Z = Z, W
+                X *= T
+                T += X
+            W *= cr
+            M += W
+            T *= ci
+            M -= T
+        np.add(E, 1.0, out=T)  # e^{e_j}
+        M *= T
+        E *= ky
+        M += E
         return M
 
     def inputs1_unit(self, tau: float, s: float, ry, ky: float, g, nodes=None):

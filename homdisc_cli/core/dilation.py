@@ -43,6 +43,44 @@ __all__ = [
 ]
 
 
+def _pick(cond, a, b):
+    """The scalar ``where`` of :func:`_newton_update` (one state: plain floats)."""
+    return a if cond else b
+
+
+def _newton_update(s, lf, step, lo, hi, where=np.where):
+    """One update of the safeguarded Newton iteration on ln f(s) (f decreasing in s): the
+    rule of both iterations of this module, written once.
+
+    The bracket [lo, hi] is kept around the root (lf > 0: the root is right of s); a
+    Newton step s + step that leaves it (or is not finite) is replaced by bisection. The
+    iteration is done when the move is at most :data:`NEWTON_ACCEPT`·(1 + |s|) for a Newton
+    step, :data:`NEWTON_TOL`·(1 + |s|) for a bisection step.
+
+    Parameters
+    ----------
+    s, lf, step, lo, hi : float or ndarray
+        The iterate, ln f(s), the Newton step on ln f, and the bracket.
+    where : callable, optional
+        ``np.where`` for arrays (the batched iteration); :func:`_pick` for floats (the
+        single-state one), so that the same lines serve both.
+
+    Returns
+    -------
+    s_new, lo, hi : float or ndarray
+    done : bool or ndarray
+    """
+    lo = where(lf > 0, s, lo)
+    hi = where(lf < 0, s, hi)
+    s_new = s + step
+    ok = (s_new >= lo) & (s_new <= hi)
+    if where is np.where and ok.all():  # every step a Newton step: the same, fewer calls
+        return s_new, lo, hi, abs(s_new - s) <= NEWTON_ACCEPT * (1.0 + abs(s))
+    s_new = where(ok, s_new, 0.5 * (lo + hi))
+    done = abs(s_new - s) <= where(ok, NEWTON_ACCEPT, NEWTON_TOL) * (1.0 + abs(s))
+    return s_new, lo, hi, done
+
+
 def _newton(evaluate, data, s, lo, hi):
     """The safeguarded Newton iteration on ln f(s), batched over the last axis of ``data``.
 
@@ -55,28 +93,10 @@ def _newton(evaluate, data, s, lo, hi):
     N = s.size
     s_out = None
     idx = None  # None: every column is still iterating (no gathers)
-    lo = np.array(lo, dtype=float)  # own copies, updated in place
-    hi = np.array(hi, dtype=float)
     # (the callers ignore over/invalid/under/divide)
     for _ in range(NEWTON_MAXITER):
         lf, ratio = evaluate(data, s)
-        np.copyto(lo, s, where=lf > 0)
-        np.copyto(hi, s, where=lf < 0)
-        step = np.multiply(lf, ratio, out=lf)
-        s_new = s + step
-        inside = (s_new >= lo) & (s_new <= hi)  # False for a non-finite step
-        scale = np.abs(s)
-        scale += 1.0
-        if not inside.all():
-            bad = ~inside
-            s_new = np.where(bad, 0.5 * (lo + hi), s_new)
-            # a bisection step ends the iteration only when it is below NEWTON_TOL
-            done = np.abs(s_new - s) <= np.where(bad, NEWTON_TOL, NEWTON_ACCEPT) * scale
-        else:
-            np.abs(step, out=step)
-            scale *= NEWTON_ACCEPT
-            done = step <= scale
-        s = s_new
+        s, lo, hi, done = _newton_update(s, lf, lf * ratio, lo, hi)
         nd = int(np.count_nonzero(done))
         if nd == done.size:
             break
@@ -633,7 +653,7 @@ class Dilation:
             s = 2.0 * ln_p * f0 / g0 if g0 > 0.0 else 0.5 * (lo + hi)
             if not lo <= s <= hi:
                 s = 0.5 * (lo + hi)
-        tiny, acc, tol = _TINY, NEWTON_ACCEPT, NEWTON_TOL
+        tiny, update, pick = _TINY, _newton_update, _pick
         for _ in range(NEWTON_MAXITER):
             f = g = 0.0
             M = 0.0
@@ -654,18 +674,7 @@ class Dilation:
                     f += a * w
                     g += ap * w
             lf = M + log(f if f > tiny else tiny)
-            step = lf * f / (g if g > tiny else tiny)
-            if lf > 0:
-                lo = s
-            elif lf < 0:
-                hi = s
-            s_new = s + step
-            bad = not (lo <= s_new <= hi)
-            if bad:
-                s_new = 0.5 * (lo + hi)
-            sc = 1.0 + abs(s)
-            done = abs(s_new - s) <= tol * sc or lf == 0 or (not bad and abs(step) <= acc * sc)
-            s = s_new
+            s, lo, hi, done = update(s, lf, lf * f / (g if g > tiny else tiny), lo, hi, pick)
             if done:
                 break
         z = [math.copysign(_exp_clip(lci + lm - s * li), ci) if ci != 0.0 else 0.0

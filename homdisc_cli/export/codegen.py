@@ -240,7 +240,8 @@ def _flat(M) -> list:
 # ----------------------------------------------------------------------------- C text
 #: the C text lives in ``templates/`` (package data), one file per section; codegen fills
 #: the ``${name}`` fields with :class:`string.Template` (no template engine dependency)
-TEMPLATES = ("header.h.tmpl", "source_head.c.tmpl", "norm.c.tmpl", "consistent.c.tmpl",
+TEMPLATES = ("header.h.tmpl", "source_head.c.tmpl", "wide_double.c.tmpl",
+             "wide_single.c.tmpl", "norm.c.tmpl", "consistent.c.tmpl",
              "explicit.c.tmpl", "entry.c.tmpl", "harness.c.tmpl")
 
 
@@ -250,6 +251,19 @@ def template(name: str) -> Template:
     if name not in TEMPLATES:
         raise ValueError(f"unknown export template {name!r}")
     return Template(_template_text(name))
+
+
+#: the line of ``wide_*.c.tmpl`` after which only the consistent scheme's helpers follow
+WIDE_CONSISTENT_ONLY = "/* --- consistent scheme only"
+
+
+def _wide_section(precision: str, scheme: str) -> str:
+    """The numbers of the double interface in the working precision (``wide_*.c.tmpl``);
+    the explicit scheme gets only the helpers it calls (no unused static function)."""
+    text = template(f"wide_{precision}.c.tmpl").template
+    if scheme != "consistent":
+        text = text[:text.index(WIDE_CONSISTENT_ONLY)].rstrip("\n") + "\n"
+    return text
 
 
 @functools.cache
@@ -274,10 +288,8 @@ def _comment(text: str, width: int = 88) -> str:
 #: Python core (homdisc_cli.core.constants; Newton constants via tables.newton_constants).
 #: Single: the float counterparts (float eps 1.19e-7, exp overflow above ln(FLT_MAX) = 88.7);
 #: TMAX below -FLT_MAX means every exponential sum is evaluated scaled by its largest term.
-#: margin: relative margin of the switch tests made on the bracket; tiny_angle: |a| below
-#: which cos a = 1 and sin a = a round exactly (about sqrt(eps)/2).
+#: margin: relative margin of the switch tests made on the bracket;.
 _SWITCH_MARGIN = {"double": 1e-9, "single": 1e-4}
-_TINY_ANGLE = {"double": 7.4e-9, "single": 1.2e-4}
 _SINGLE = dict(tol=2.4e-7, accept=3e-4, pad=1e-5, tmax=-3.0e38, clip=88.0, sigmax=80.0,
                tiny=float(np.finfo(np.float32).tiny))
 
@@ -291,7 +303,7 @@ def _precision_constants(single: bool) -> dict:
                  clip=constants.EXP_MAX, sigmax=constants.DILATION_EXP_MAX,
                  tiny=constants.TINY)
     key = "single" if single else "double"
-    c.update(margin=_SWITCH_MARGIN[key], tiny_angle=_TINY_ANGLE[key])
+    c.update(margin=_SWITCH_MARGIN[key], log1mexp=constants.LOG1MEXP_SWITCH)
     out = {k: _lit(v, single) for k, v in c.items()}
     out["acc"] = out.pop("accept")
     # double at the interface (x, u are double whatever the working precision)
@@ -419,10 +431,11 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
     pmax = max(b.npairs for b in pt.blocks)
     qmax = max([len(b.tq) for b in pt.blocks if b.has_quad] + [1])
     fn = (lambda nm: nm + "f") if single else (lambda nm: nm)
-    single_note = (" (float tables, literals, math functions and arithmetic; double only "
-                   "where the interface needs its range, by explicit conversion: the input "
-                   "scaling max|x_i| and ln max|x_i|, the linear term, the final "
-                   "exponential scale of u)") if single else ""
+    single_note = (" (float tables, literals, math functions and arithmetic throughout; "
+                   "the double interface is met by exact power-of-two scalings: x is "
+                   "scaled by 2^-k before its conversion to float, and u is carried as a "
+                   "float and a binary exponent until its conversion to double)"
+                   ) if single else ""
     if pt.multi:
         design_line = ("Multi-input plant in the block form of Assumption 2: blocks of sizes "
                        + ", ".join(str(b.n) for b in pt.blocks)
@@ -450,6 +463,7 @@ def generate(pt: PlantTables, prefix: str, scheme: str = "consistent",
         head,
         path_macros + "\n",
         blocks_c,
+        _wide_section(precision, scheme),
         template("norm.c.tmpl").substitute(common),
         template(f"{scheme}.c.tmpl").substitute(common),
         template("entry.c.tmpl").substitute(common),

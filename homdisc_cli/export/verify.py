@@ -178,11 +178,12 @@ def _reference_u(ref, X) -> np.ndarray:
 
 
 def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
-    """Per state, the cancellation factor κ = (|e_nᵀW_h⁻¹Q_{nh}x| + |e_nᵀW_h⁻¹A_hⁿx|)/|u| of
-    the direct consistent formula, for a single-input plant whose A is not nilpotent (None
-    otherwise). There the cancellation-free quadrature form of the chain case does not
-    apply: states far from the time scale of the window nh lose about log10(κ) digits in
-    any double-precision evaluation, the reference's included."""
+    """Per state, the cancellation factor κ = (|e_nᵀW_h⁻¹||Q_{nh}x| + |e_nᵀW_h⁻¹A_hⁿ||x|)/|u|
+    (componentwise absolute values) of the direct consistent formula, for a single-input
+    plant whose A is not nilpotent (None otherwise). There the cancellation-free
+    quadrature form of the chain case does not apply: a state loses about log10(κ) digits
+    in any double-precision evaluation of this formula, the Python reference's
+    included."""
     d = pt.reference
     if pt.multi or scheme != "consistent" or getattr(d, "nilpotent", True):
         return None
@@ -193,14 +194,15 @@ def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
     with np.errstate(all="ignore"):
         for k, x in enumerate(X):
             try:
-                a = abs(float(S.wn @ S.Qx(x)))
-                b = abs(float(S.wnAhn @ x))
+                qx = S.Qx(x)
+                u = abs(float(S.wn @ qx) - float(S.wnAhn @ x))
+                a = float(np.abs(S.wn) @ np.abs(qx))
+                b = float(np.abs(S.wnAhn) @ np.abs(x))
             except (OverflowError, ValueError, HomdiscError):
                 continue
-            u = abs(a - b) if np.isfinite(a) and np.isfinite(b) else np.nan
             if not np.any(x):
                 kap[k] = 1.0
-            elif u > 0 and np.isfinite(u):
+            elif u > 0 and np.isfinite(u) and np.isfinite(a + b):
                 kap[k] = max(1.0, (a + b) / u)
     return kap
 
@@ -208,6 +210,15 @@ def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
 def ref_m(ref) -> int:
     md = getattr(ref, "md", None)
     return md.m if md is not None else ref.design.m
+
+
+def _states_file(X: np.ndarray) -> str:
+    """A temporary file with one state per line (exact decimal text of each double), for
+    the harness; the caller removes it."""
+    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
+        for x in X:
+            f.write(" ".join(repr(float(v)) for v in x) + "\n")
+        return f.name
 
 
 def run_harness(exe: Path, X: np.ndarray, m: int) -> dict:
@@ -222,10 +233,7 @@ def run_harness(exe: Path, X: np.ndarray, m: int) -> dict:
     m : int
         Number of inputs.
     """
-    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
-        for x in X:
-            f.write(" ".join(repr(float(v)) for v in x) + "\n")
-        name = f.name
+    name = _states_file(X)
     try:
         r = subprocess.run([str(exe), name], capture_output=True, text=True, check=True)
     finally:
@@ -408,10 +416,7 @@ def bench_harness(exe: Path, X: np.ndarray, seconds: float = 0.3, repeats: int =
     repeats : int, optional
         Number of repeats.
     """
-    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
-        for x in X:
-            f.write(" ".join(repr(float(v)) for v in x) + "\n")
-        name = f.name
+    name = _states_file(X)
     try:
         def run(reps):
             r = subprocess.run([str(exe), "--bench", name, str(reps)], capture_output=True,

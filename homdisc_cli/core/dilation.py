@@ -74,6 +74,8 @@ def _newton_update(s, lf, step, lo, hi, where=np.where):
     hi = where(lf < 0, s, hi)
     s_new = s + step
     ok = (s_new >= lo) & (s_new <= hi)
+    if where is np.where and ok.all():  # every step a Newton step: the same, fewer calls
+        return s_new, lo, hi, abs(s_new - s) <= NEWTON_ACCEPT * (1.0 + abs(s))
     s_new = where(ok, s_new, 0.5 * (lo + hi))
     done = abs(s_new - s) <= where(ok, NEWTON_ACCEPT, NEWTON_TOL) * (1.0 + abs(s))
     return s_new, lo, hi, done
@@ -89,25 +91,27 @@ def _newton(evaluate, data, s, lo, hi):
     three quarters of it (one gather for the stragglers).
     """
     N = s.size
-    s_out = np.empty(N)
+    s_out = None
     idx = None  # None: every column is still iterating (no gathers)
-    with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
-        for _ in range(NEWTON_MAXITER):
-            lf, ratio = evaluate(data, s)
-            s, lo, hi, done = _newton_update(s, lf, lf * ratio, lo, hi)
-            nd = int(np.count_nonzero(done))
-            if nd == done.size:
-                break
-            if 4 * nd >= 3 * done.size:
-                keep = ~done
-                if idx is None:
-                    s_out[done] = s[done]
-                    idx = np.flatnonzero(keep)
-                else:
-                    s_out[idx[done]] = s[done]
-                    idx = idx[keep]
-                s, lo, hi = s[keep], lo[keep], hi[keep]
-                data = tuple(a[..., keep] for a in data)
+    # (the callers ignore over/invalid/under/divide)
+    for _ in range(NEWTON_MAXITER):
+        lf, ratio = evaluate(data, s)
+        s, lo, hi, done = _newton_update(s, lf, lf * ratio, lo, hi)
+        nd = int(np.count_nonzero(done))
+        if nd == done.size:
+            break
+        if 4 * nd >= 3 * done.size:
+            keep = np.flatnonzero(~done)
+            fin = np.flatnonzero(done)
+            if idx is None:
+                s_out = np.empty(N)
+                s_out[fin] = s[fin]
+                idx = keep
+            else:
+                s_out[idx[fin]] = s[fin]
+                idx = idx[keep]
+            s, lo, hi = s[keep], lo[keep], hi[keep]
+            data = tuple(a[..., keep] for a in data)
     if idx is None:
         return s
     s_out[idx] = s
@@ -331,7 +335,7 @@ class Dilation:
         return lo - pad, hi + pad
 
     def lognorm(self, x: npt.ArrayLike, return_projection: bool = False,
-                s0: npt.ArrayLike | None = None):
+                s0: npt.ArrayLike | None = None, below: float | None = None):
         """s = ln‖x‖_d, the root of ‖d(−s)x‖ = 1 (the canonical homogeneous norm); −inf
         for x = 0.
 
@@ -349,7 +353,11 @@ class Dilation:
             Also return y = d(−s)x (unit P-norm; 0 for x = 0).
         s0 : array_like, optional
             Warm start (N,) (e.g. the value at a nearby state), clipped into the
-            bracket; non-finite entries start mid-bracket.
+            bracket; non-finite entries take the Rayleigh-quotient start.
+        below : float, optional
+            Only norms ln‖x‖_d ≥ ``below`` are wanted: a (batched, real-eigenbasis) state
+            whose bracket lies entirely below it is not iterated and gets s = NaN (and
+            y = 0). A caller must accept both NaN and the value there.
 
         Returns
         -------
@@ -371,7 +379,7 @@ class Dilation:
         1.0
         """
         x = np.asarray(x, dtype=float)
-        if x.ndim == 1 and s0 is None and self.eigen_ok and self.real:
+        if x.ndim == 1 and s0 is None and below is None and self.eigen_ok and self.real:
             if return_projection:
                 return self.lognorm1(x)
             return self.lognorm1_z(x)[0]
@@ -381,38 +389,39 @@ class Dilation:
         # struct-of-arrays layout (n, N): reductions over the n components are row-wise
         Xt = np.ascontiguousarray(X.T)
         m = np.abs(Xt).max(axis=0) if N else np.zeros(0)
-        if not np.all(np.isfinite(m)):
+        if N and not math.isfinite(m.max()):  # (max propagates a NaN)
             raise DesignError("homogeneous norm: state contains NaN or inf")
-        nz = m > 0
-        allnz = bool(np.all(nz))
-        s_out = np.full(N, -np.inf)
-        y_out = np.zeros_like(X) if return_projection else None
-        if N and (allnz or np.any(nz)):
+        allnz = bool(N and m.min() > 0)
+        nz = None if allnz else m > 0
+        if allnz or np.any(nz):
             Xs, ms = (Xt, m) if allnz else (Xt[:, nz], m[nz])
             g0 = None if s0 is None else np.broadcast_to(np.asarray(s0, dtype=float), (N,))
             if g0 is not None and not allnz:
                 g0 = g0[nz]
             if self.eigen_ok and self.real:
                 c = self.Vinv @ Xs
-                s, z = self.lognorm_coords(c / ms, np.log(ms), g0, return_projection)
+                c /= ms
+                s, z = self.lognorm_coords(c, np.log(ms), g0, return_projection, below)
                 yt = None if z is None else self.V @ z
             else:
                 s, yt = self._lognorm_generic(Xs, ms, g0, return_projection)
-            if allnz:
-                s_out = s
-            else:
+        if allnz:
+            s_out = s
+            y_out = yt.T if return_projection else None
+        else:
+            s_out = np.full(N, -np.inf)
+            y_out = np.zeros_like(X) if return_projection else None
+            if np.any(nz):
                 s_out[nz] = s
-            if return_projection:
-                if allnz:
-                    y_out = yt.T
-                else:
+                if return_projection:
                     y_out[nz] = yt.T
         if single:
             return (float(s_out[0]), y_out[0]) if return_projection else float(s_out[0])
         return (s_out, y_out) if return_projection else s_out
 
     def lognorm_coords(self, ch: np.ndarray, lm: np.ndarray, s0: np.ndarray | None = None,
-                       return_z: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+                       return_z: bool = True, below: float | None = None
+                       ) -> tuple[np.ndarray, np.ndarray | None]:
         """ln‖x‖_d of states given in eigen-coordinates, x = e^{lm}·V ĉ (all nonzero).
 
         The batched evaluator of the one Newton iteration (see :meth:`lognorm`); for a
@@ -426,9 +435,12 @@ class Dilation:
         lm : ndarray
             (N,) the log-scales.
         s0 : ndarray, optional
-            (N,) warm start; non-finite entries start mid-bracket.
+            (N,) warm start; non-finite entries take the Rayleigh-quotient start.
         return_z : bool
             Also return z = V⁻¹d(−s)x (n, N).
+        below : float, optional
+            States whose bracket lies entirely below ``below`` are not iterated: s = NaN,
+            z = 0 there (see :meth:`lognorm`).
 
         Returns
         -------
@@ -437,20 +449,38 @@ class Dilation:
         z : ndarray or None
             (n, N) eigen-coordinates of d(−s)x (None unless ``return_z``).
         """
-        lam = self.lam[:, None]
         with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
             # ‖x̂‖² and x̂ᵀ(PG_d + G_dᵀP)x̂ (the latter only for the Rayleigh start)
-            if s0 is None:
+            if s0 is None or not math.isfinite(np.sum(s0)):  # (a NaN somewhere)
                 f0, g0 = np.einsum("kin,in->kn", (self._HH @ ch).reshape(2, self.n, -1), ch)
             else:
                 f0, g0 = np.einsum("in,in->n", self.H @ ch, ch), None
-            bad0 = ~(f0 > 0.0)
-            if np.any(bad0):  # rounding in the eigenbasis: the quadratic form directly
+            if not f0.size or not f0.min() > 0.0:
+                bad0 = ~(f0 > 0.0)
+            else:
+                bad0 = None
+            if bad0 is not None and np.any(bad0):  # rounding in the eigenbasis: the form directly
                 Xh = self.V @ ch[:, bad0]
                 f0[bad0] = np.sum((self.P @ Xh) * Xh, axis=0)
                 if g0 is not None:
                     g0[bad0] = 2.0 * self.beta * f0[bad0]
             ln_p, s, lo, hi = self._start(lm, f0, g0, s0)
+        if below is not None and hi.size and hi.min() < below:
+            keep = np.flatnonzero(~(hi < below))
+            s_all = np.full(hi.size, np.nan)
+            z_all = np.zeros_like(ch) if return_z else None
+            if keep.size:
+                sk, zk = self._iterate_coords(ch[:, keep], lm[keep], ln_p[keep], s[keep],
+                                              lo[keep], hi[keep], return_z)
+                s_all[keep] = sk
+                if return_z:
+                    z_all[:, keep] = zk
+            return s_all, z_all
+        return self._iterate_coords(ch, lm, ln_p, s, lo, hi, return_z)
+
+    def _iterate_coords(self, ch, lm, ln_p, s, lo, hi, return_z):
+        """The Newton iteration of :meth:`lognorm_coords` from its start (s, bracket)."""
+        lam = self.lam[:, None]
         # z_i = ĉ_i e^{lm − λ_i s} = e^{M} z̃_i, M = lm − λ_e s with λ_e the eigenvalue of the
         # largest exponent on the side of 0 where the root lies (λ_min for s > 0, λ_max for
         # s < 0), so that |z̃_i| ≤ |ĉ_i| while the iterate stays on that side
@@ -460,28 +490,34 @@ class Dilation:
         n = self.n
 
         def evaluate(data, s):
-            ch, lm, ndl, lext = data
-            z = ch * np.exp(ndl * s)
+            # lm2, lext2 = 2·lm, 2·lext (exact): 2(lm − s·lext) = lm2 − lext2·s to the bit
+            ch, lm2, ndl, lext2 = data
+            z = np.multiply(ndl, s)
+            np.exp(z, out=z)
+            z *= ch
             f, g = np.einsum("kin,in->kn", (HH @ z).reshape(2, n, -1), z)
             lf = np.log(f)
-            ok = np.isfinite(lf)
-            if not ok.all():  # vanishing or huge leading terms: scale by the largest one
-                t = ~ok
-                E = np.log(np.abs(ch[:, t])) + (lm[t] - lam * s[t])
+            if not math.isfinite(lf.sum()):  # vanishing or huge leading terms somewhere:
+                t = ~np.isfinite(lf)  # scale those by the largest one
+                lm, lext = 0.5 * lm2[t], 0.5 * lext2[t]
+                E = np.log(np.abs(ch[:, t])) + (lm - lam * s[t])
                 Mt = E.max(axis=0)
                 zt = np.sign(ch[:, t]) * np.exp(E - Mt)
                 f[t], g[t] = np.einsum("kin,in->kn", (HH @ zt).reshape(2, n, -1), zt)
-                lf[t] = np.log(np.maximum(f[t], _TINY)) + 2.0 * (Mt - (lm[t] - s[t] * lext[t]))
-            lf += 2.0 * (lm - s * lext)
-            return lf, f / g
+                lf[t] = np.log(np.maximum(f[t], _TINY)) + 2.0 * (Mt - (lm - s[t] * lext))
+            lf += lm2
+            lf -= lext2 * s
+            f /= g
+            return lf, f
 
-        s = _newton(evaluate, (ch, lm, ndl, lext), s, lo, hi)
-        if not return_z:
-            return s, None
         with np.errstate(divide="ignore", over="ignore", under="ignore", invalid="ignore"):
+            s = _newton(evaluate, (ch, 2.0 * lm, ndl, 2.0 * lext), s, lo, hi)
+            if not return_z:
+                return s, None
             z = ch * np.exp(lm - lam * s)
-            big = ~np.isfinite(z).all(axis=0)  # e^{lm − λs} overflows where ĉ_i is tiny
-            if np.any(big):
+            # e^{lm − λs} overflows where ĉ_i is tiny (|z| is O(1) elsewhere: the sum is finite)
+            big = None if math.isfinite(np.sum(z)) else ~np.isfinite(z).all(axis=0)
+            if big is not None and np.any(big):
                 cb = ch[:, big]
                 z[:, big] = np.sign(cb) * np.exp(np.log(np.abs(cb)) + (lm[big] - lam * s[big]))
         return s, z
@@ -490,19 +526,20 @@ class Dilation:
         """(ln‖x‖, s, lo, hi): the bracket and the first iterate of the Newton iteration, the
         warm start ``s0`` where finite, else the Rayleigh-quotient estimate (the Newton step
         from s = 0, ln‖x‖·2xᵀPx/xᵀ(PG_d + G_dᵀP)x; mid-bracket when g0 is None)."""
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            ln_p = lm + 0.5 * np.log(f0)
-            lo, hi = self.bracket(ln_p)
-            s = 0.5 * (lo + hi) if g0 is None else 2.0 * ln_p * (f0 / g0)
-            if s0 is not None:
-                s = np.where(np.isfinite(s0), s0, s)
-            return ln_p, np.minimum(np.maximum(s, lo), hi), lo, hi
+        # (the callers ignore over/invalid/divide: log f0 of a tiny f0, f0/g0)
+        ln_p = lm + 0.5 * np.log(f0)
+        lo, hi = self.bracket(ln_p)
+        s = 0.5 * (lo + hi) if g0 is None else 2.0 * ln_p * (f0 / g0)
+        if s0 is not None:
+            s = np.where(np.isfinite(s0), s0, s)
+        return ln_p, np.minimum(np.maximum(s, lo), hi), lo, hi
 
     def _lognorm_generic(self, Xt, m, s0, want_y):
         """:meth:`lognorm` without a real eigendecomposition: d(−s)x by :meth:`apply`."""
         Xh = Xt / m
         f0 = np.sum((self.P @ Xh) * Xh, axis=0)
-        _, s, lo, hi = self._start(np.log(m), f0, np.sum((self.PG @ Xh) * Xh, axis=0), s0)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            _, s, lo, hi = self._start(np.log(m), f0, np.sum((self.PG @ Xh) * Xh, axis=0), s0)
 
         def evaluate(data, s):
             (X,) = data
@@ -513,7 +550,8 @@ class Dilation:
             lf = np.where(np.isfinite(f), np.log(np.maximum(f, _TINY)), np.inf)
             return lf, f / np.maximum(g, _TINY)
 
-        s = _newton(evaluate, (Xt,), s, lo, hi)
+        with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
+            s = _newton(evaluate, (Xt,), s, lo, hi)
         return s, (self.apply(-s, Xt.T).T if want_y else None)
 
     def lognorm1(self, x: npt.ArrayLike) -> tuple[float, np.ndarray]:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import math
+import threading
 
 import numpy as np
 
@@ -40,6 +41,8 @@ __all__ = [
     "TAYLOR_TERMS",
     "QUAD_SINGLE_TRUNC",
     "OM_ZERO_TOL",
+    "QUAD_CHUNK",
+    "QUAD_TAN_MAX",
     "Flow",
     "expm1_complex",
     "ClosedLoopQuadrature",
@@ -81,6 +84,24 @@ TAYLOR_TERMS = 10
 QUAD_SINGLE_TRUNC = 1e-8
 #: a rotation frequency |ω| ≤ OM_ZERO_TOL·n·eps·max|ω| is the eigensolver's rounding of 0
 OM_ZERO_TOL = 8.0
+#: states per chunk of the batched quadrature (its scratch arrays hold q·QUAD_CHUNK numbers)
+QUAD_CHUNK = 1024
+#: the batched quadrature forms e^{ibŝ} − 1 from tan(bŝ/4) where every |bŝ/4| is below this
+#: (away from the pole at π/2), else from sin and cos of bŝ/2
+QUAD_TAN_MAX = 1.5
+
+_SCRATCH = threading.local()
+
+
+def _scratch(k: int, size: int) -> list[np.ndarray]:
+    """k float arrays of at least ``size`` elements, kept per thread and reused: the batched
+    quadrature's node × state temporaries then touch no fresh memory pages per call (their
+    page faults cost as much as the arithmetic)."""
+    bufs = getattr(_SCRATCH, "bufs", None)
+    if bufs is None or len(bufs) < k or bufs[0].size < size:
+        size = max(size, bufs[0].size if bufs else 0)
+        bufs = _SCRATCH.bufs = [np.empty(size) for _ in range(max(k, len(bufs or ())))]
+    return bufs[:k]
 
 
 def expm1_complex(w: complex) -> complex:
@@ -158,6 +179,7 @@ class Flow:
             self.om = 1j * w  # e^{wφ} = e^{-i(iw)φ}
             self.left, self.right = V, np.linalg.inv(V)
             self.exact_rotation = False
+        self._log_tau1 = {}  # τ -> ln(|μ|ρτ), for shat1
         self.quad = ClosedLoopQuadrature.build(self)
         self._lam_max = float(np.max(np.abs(self.dil.lam)))
         # the Taylor form of e^{Ãŝ} (plants without the quadrature form): Ã in the plant's
@@ -224,8 +246,11 @@ class Flow:
             As :meth:`shat_log`.
         """
         s = np.asarray(s, dtype=float)
-        with np.errstate(over="ignore", invalid="ignore"):
-            return self.shat_log(self.mu * s + np.log(abs(self.mu) * self.rho * tau))
+        c = abs(self.mu) * self.rho
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            la = (math.log(c * tau) if np.ndim(tau) == 0 and c * tau > 0
+                  else np.log(c * np.asarray(tau, dtype=float)))
+            return self.shat_log(self.mu * s + la)
 
     def shat1(self, tau: float, s: float) -> tuple[float, bool]:
         """Scalar :meth:`shat` (one τ, one s = ln r) in plain floats: (ŝ, alive), the same
@@ -246,7 +271,12 @@ class Flow:
         mu, rho = self.mu, self.rho
         if not math.isfinite(s):
             return 0.0, False
-        a = mu * s + math.log(abs(mu) * rho * tau)  # ln(|μ|ρτ r^μ)
+        la = self._log_tau1.get(tau)
+        if la is None:
+            la = math.log(abs(mu) * rho * tau)
+            if len(self._log_tau1) < 64:  # the few windows of a simulation
+                self._log_tau1[tau] = la
+        a = mu * s + la  # ln(|μ|ρτ r^μ)
         if mu > 0:
             lg = a + math.log1p(math.exp(-a)) if a > 0 else math.log1p(math.exp(a))
             return lg / (rho * mu), True
@@ -443,17 +473,56 @@ class Flow:
         """
         s = np.asarray(s, dtype=float)
         y = np.asarray(y, dtype=float)
+        q = self.quad_rows(tau, s)
+        if not np.any(q):
+            return self.advance_direct(tau, s, y)
         sh, alive = self.shat(tau, s)
         out = np.zeros_like(y)
-        q = alive & self.quad_rows(tau, s)
+        q &= alive
         d = alive & ~q
         if np.any(d):
-            w = self.rotate(sh[d], y[d]).real
-            out[d] = self.dil.apply(s[d] - self.rho * sh[d], w)
+            out[d] = self._direct(s[d], sh[d], y[d])
         if np.any(q):
             xq = self.dil.apply(s[q], y[q]) if x is None else x[q]
             out[q] = self._advance_quad(tau, s[q], y[q], xq)
         return out
+
+    def advance_direct(self, tau, s, y):
+        """:meth:`advance_from` for states where :meth:`quad_rows` does not hold (the caller
+        has checked): Q_τ(e^s)x = d(σ)e^{Ãŝ}y, σ = s − ρŝ, zeros where Q_τ = 0.
+
+        Parameters
+        ----------
+        tau : float
+            Window length τ > 0.
+        s : ndarray
+            (N,) ln‖x‖_d.
+        y : ndarray
+            (N, n) d(−s)x.
+
+        Returns
+        -------
+        ndarray
+            (N, n) x(t+τ).
+        """
+        sh, alive = self.shat(tau, s)
+        if alive.all():
+            return self._direct(s, sh, y)
+        out = np.zeros_like(y)
+        if np.any(alive):
+            out[alive] = self._direct(s[alive], sh[alive], y[alive])
+        return out
+
+    def _direct(self, s, sh, y):
+        """d(σ)e^{Ãŝ}y, σ = s − ρŝ, for states where the flow has not stopped."""
+        w = self.rotate(sh, y).real
+        sig = s - self.rho * sh
+        dil = self.dil
+        with np.errstate(invalid="ignore"):
+            small = float(np.max(np.abs(sig))) * self._lam_max < _C.DILATION_EXP_MAX
+        if dil.eigen_ok and dil.real and small:  # d(σ)w = V e^{Λσ} V⁻¹w (as advance1)
+            return ((w @ dil.Vinv.T) * np.exp(np.multiply.outer(sig, dil.lam))) @ dil.V.T
+        return dil.apply(sig, w)
 
     # ------------------------------------------------- variation-of-constants form
     def _advance_quad(self, tau, s, y, x):
@@ -592,6 +661,15 @@ class ClosedLoopQuadrature:
         self._ab1 = [(k.real, 0.5 * k.imag) for k in self._k1]  # e^{(a+ib)ŝ}: a, b/2
         self._log_coef1 = {}  # τ -> ln(|μ|ρτ), for the single-state loop
         self._inv1, self._ce1 = 1.0 / (self.rho * self.mu), -(1.0 + self.mu) / self.mu
+        # the same kept modes for the batched integrate_unit, one tuple per mode: the columns
+        # of c = Re, Im of fac·(K·left)_i (right·y)_i as y @ col, b/(2ρμ) and a/(ρμ) (the
+        # half angle bŝ/2 and aŝ from ρμ·ŝ)
+        self._modes_batch = []
+        for i, f, (ar, hb) in zip(keep, self._fac1, self._ab1, strict=True):
+            col = f * Kl[i] * np.asarray(flow.right[i])
+            self._modes_batch.append((np.ascontiguousarray(col.real),
+                                      np.ascontiguousarray(col.imag),
+                                      hb * self._inv1, ar * self._inv1, ar != 0.0))
 
     def _set_rule(self, q: int) -> None:
         from numpy.polynomial.legendre import leggauss
@@ -912,95 +990,6 @@ class ClosedLoopQuadrature:
                 out[j] = np.exp((1.0 + self.mu) * (s - self.rho * sh)) * kval(sh)
         return out
 
-    def node_shats(self, a, nodes=None) -> list[np.ndarray]:
-        """ŝ(τc_j) at every node for a = ln δ_eff (any shape): ρμ·ŝ = ln(1 ± δ_eff c_j) by
-        log1p of the product δ_eff·c_j (as the single-state loop and the exported C), 0
-        where the flow has stopped (μ < 0 and δ_eff c_j ≥ 1) or a is not finite (as
-        :meth:`Flow.shat_log`; for μ > 0 and a > 30, ln(1 + e^{a + ln c_j}) in the
-        overflow-free form).
-
-        Parameters
-        ----------
-        a : array_like
-            ln δ_eff = ln(|μ|ρτ‖x‖_d^μ).
-        nodes : sequence of float, optional
-            The nodes on [0, 1] (default: the rule's own).
-
-        Returns
-        -------
-        list of ndarray
-            One array of the shape of ``a`` per node.
-        """
-        if nodes is None:
-            cs, lcs = self._c1, self.lnc.tolist()
-        else:
-            cs = [float(c) for c in nodes]
-            lcs = [math.log(c) for c in cs]
-        mu, inv = self.mu, 1.0 / (self.rho * self.mu)
-        a = np.asarray(a, dtype=float)
-        fin = np.isfinite(a)
-        out = []
-        with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
-            ed = np.exp(np.where(fin, a, -np.inf))  # δ_eff (0 where a is not finite)
-            big = np.flatnonzero(fin & (a > 30.0)) if mu > 0 else None
-            for c, lc in zip(cs, lcs, strict=True):
-                x = ed * c
-                if mu > 0:
-                    lg = np.log1p(x)
-                    if big is not None and big.size:
-                        lg = np.where(fin & (a > 30.0), np.logaddexp(0.0, a + lc), lg)
-                else:
-                    lg = np.where(x < 1.0, np.log1p(-x), 0.0)
-                out.append(lg * inv)
-        return out
-
-    def integrate_unit(self, tau, s, y, G):
-        """:meth:`integrate` for weight rows that sum to 1, as those of the consistent
-        blocks do (∫₀ⁿ W_1⁻¹e^{(n−σ)A}B dσ = W_1⁻¹B_n = (1, …, 1), B_n = Σ_{j<n} A_1^j B_1,
-        integrated exactly by Gauss–Legendre with q ≥ n/2 nodes):
-
-            Σ_j G_j u_j = u_0 + Σ_j G_j (u_j − u_0),
-
-        u_0 = e^{(1+μ)s}Ky the control at the state itself and u_j − u_0 = e^{(1+μ)s}·
-        (expm1(−(1+μ)ρŝ_j)·Ky + e^{−(1+μ)ρŝ_j}·Re Σ_i c_i(e^{−iω_iŝ_j} − 1)), an O(δ_eff)
-        quantity formed without cancellation: the weights' own cancellation (Σ|G_j| ≫ 1
-        for long chains) then multiplies only the small part.
-
-        Parameters
-        ----------
-        tau : float or array_like
-            Window(s), broadcast with ``s``.
-        s : array_like
-            ln‖x‖_d of the states.
-        y : ndarray
-            (N, n) d(−s)x.
-        G : array_like
-            (q,) or (q, m) weights, every column summing to 1.
-
-        Returns
-        -------
-        ndarray
-        """
-        fl = self.flow
-        y = np.asarray(y)
-        ry = y @ fl.right.T
-        ky = y @ self.K
-        s = np.asarray(s, dtype=float)
-        a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
-        e1 = 1.0 + self.mu
-        D = np.empty((self.nodes.size,) + np.broadcast(s, a).shape)
-        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            for j, sh in enumerate(self.node_shats(a)):
-                e = -e1 * self.rho * sh
-                m = ((ry * np.expm1(-1j * sh[..., None] * fl.om)) @ self.Kl).real
-                D[j] = np.expm1(e) * ky + np.exp(e) * m
-            base = np.exp(e1 * s)
-        G = np.asarray(G)
-        acc = np.tensordot(np.moveaxis(D, 0, -1), G, axes=1)
-        if G.ndim == 2:
-            return base[..., None] * (ky[..., None] + acc)
-        return base * (ky + acc)
-
     def integrate(self, tau, s, y, G, kval=None, nodes=None):
         """Σ_j G_j u(x(τc_j)): ``G`` (q,) or (q, m) includes the weights and the interval
         length. Returns s.shape or (*s.shape, m).
@@ -1026,6 +1015,186 @@ class ClosedLoopQuadrature:
         """
         U = self.inputs(tau, s, y, kval, nodes)
         return np.tensordot(np.moveaxis(U, 0, -1), np.asarray(G), axes=1)
+
+    def node_logs(self, a, nodes=None, out=None) -> np.ndarray:
+        """ρμ·ŝ(τc_j) = ln(1 ± δ_eff c_j) at every node for a = ln δ_eff (any shape), stacked:
+        log1p of the product δ_eff·c_j (as the single-state loop and the exported C), 0
+        where the flow has stopped (μ < 0 and δ_eff c_j ≥ 1) or a is not finite (as
+        :meth:`Flow.shat_log`; for μ > 0 and a > 30, ln(1 + e^{a + ln c_j}) in the
+        overflow-free form).
+
+        Parameters
+        ----------
+        a : array_like
+            ln δ_eff = ln(|μ|ρτ‖x‖_d^μ).
+        nodes : sequence of float, optional
+            The nodes on [0, 1] (default: the rule's own).
+        out : ndarray, optional
+            (q, *a.shape) array to write into.
+
+        Returns
+        -------
+        ndarray
+            (q, *a.shape).
+        """
+        if nodes is None:
+            cs, lcs = self.nodes, self.lnc
+        else:
+            cs = np.asarray(nodes, dtype=float)
+            lcs = np.log(cs)
+        a = np.asarray(a, dtype=float)
+        cs = cs.reshape((-1,) + (1,) * a.ndim)
+        with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
+            allfin = bool(a.size and math.isfinite(np.sum(a)))
+            fin = None if allfin else np.isfinite(a)
+            # δ_eff (0 where a is not finite)
+            ed = np.exp(a) if allfin else np.exp(np.where(fin, a, -np.inf))
+            lg = np.multiply(cs, ed, out=out)  # δ_eff·c_j
+            if self.mu > 0:
+                np.log1p(lg, out=lg)
+                big = (a > 30.0) if allfin else fin & (a > 30.0)
+                if np.any(big):
+                    lg[:] = np.where(big, np.logaddexp(0.0, a + lcs.reshape(cs.shape)), lg)
+            else:
+                stop = None if (lg.size and lg.max() < 1.0) else ~(lg < 1.0)
+                np.negative(lg, out=lg)
+                np.log1p(lg, out=lg)
+                if stop is not None and np.any(stop):
+                    lg[stop] = 0.0
+        return lg
+
+    def node_shats(self, a, nodes=None) -> list[np.ndarray]:
+        """ŝ(τc_j) at every node for a = ln δ_eff (any shape): :meth:`node_logs` / (ρμ).
+
+        Parameters
+        ----------
+        a : array_like
+            ln δ_eff = ln(|μ|ρτ‖x‖_d^μ).
+        nodes : sequence of float, optional
+            The nodes on [0, 1] (default: the rule's own).
+
+        Returns
+        -------
+        list of ndarray
+            One array of the shape of ``a`` per node.
+        """
+        return list(self.node_logs(a, nodes) * (1.0 / (self.rho * self.mu)))
+
+    def integrate_unit(self, tau, s, y, G):
+        """:meth:`integrate` for weight rows that sum to 1, as those of the consistent
+        blocks do (∫₀ⁿ W_1⁻¹e^{(n−σ)A}B dσ = W_1⁻¹B_n = (1, …, 1), B_n = Σ_{j<n} A_1^j B_1,
+        integrated exactly by Gauss–Legendre with q ≥ n/2 nodes):
+
+            Σ_j G_j u_j = u_0 + Σ_j G_j (u_j − u_0),
+
+        u_0 = e^{(1+μ)s}Ky the control at the state itself and u_j − u_0 = e^{(1+μ)s}·d_j,
+        d_j = expm1(e_j)·Ky + e^{e_j}·m_j, e_j = −(1+μ)ρŝ_j, m_j = Re Σ_i c_i(e^{k_iŝ_j} − 1)
+        (k = −iω, c_i = (K·left)_i (right·y)_i), an O(δ_eff) quantity formed without
+        cancellation: the weights' own cancellation (Σ|G_j| ≫ 1 for long chains) then
+        multiplies only the small part. The arithmetic is that of the single-state loop
+        (:meth:`inputs1_unit`): one mode of each conjugate pair (twice), modes with ω = 0
+        left out, e^{ibŝ} − 1 = −2sin²(bŝ/2) + 2i·sin(bŝ/2)cos(bŝ/2); vectorized over the
+        nodes, the modes and the states.
+
+        Parameters
+        ----------
+        tau : float or array_like
+            Window(s), broadcast with ``s``.
+        s : array_like
+            ln‖x‖_d of the states.
+        y : ndarray
+            (N, n) d(−s)x.
+        G : array_like
+            (q,) or (q, m) weights, every column summing to 1.
+
+        Returns
+        -------
+        ndarray
+        """
+        s = np.asarray(s, dtype=float)
+        if np.ndim(tau) == 0:
+            a = self.mu * s + math.log(abs(self.mu) * self.rho * float(tau))
+        else:
+            a = self.mu * s + np.log(abs(self.mu) * self.rho * np.asarray(tau, dtype=float))
+        shape = a.shape
+        a = a.reshape(-1)
+        if s.shape != shape:
+            s = np.broadcast_to(s, shape)
+        s = s.reshape(-1)
+        Y = np.asarray(y, dtype=float).reshape(a.size, self.n)
+        ky = Y @ self.K
+        G = np.asarray(G, dtype=float)
+        N = a.size
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            if G.ndim == 1 and N <= QUAD_CHUNK:  # one weight row, one chunk
+                acc = G @ self._unit_terms(a, Y, ky)
+                acc += ky
+                base = np.multiply(s, 1.0 + self.mu)
+                np.exp(base, out=base)
+                acc *= base
+                return acc.reshape(shape)
+            G2 = G.reshape(G.shape[0], -1)  # (q, m)
+            acc = np.empty((N, G2.shape[1]))
+            # in chunks of states through per-thread scratch arrays (no fresh pages per call)
+            for i in range(0, N, QUAD_CHUNK):
+                j = min(N, i + QUAD_CHUNK)
+                acc[i:j] = (G2.T @ self._unit_terms(a[i:j], Y[i:j], ky[i:j])).T  # Σ_j G_j d_j
+            out = np.exp((1.0 + self.mu) * s)[:, None] * (ky[:, None] + acc)
+        return out.reshape(shape + G.shape[1:])
+
+    def _unit_terms(self, a, Y, ky):
+        """d_j of :meth:`integrate_unit` at every node for states a = ln δ_eff (N,), y (N, n),
+        Ky (N,): (q, N), a view into this thread's scratch arrays (valid until the next
+        call)."""
+        q, N = self.nodes.size, a.size
+        L, E, T, W, M, X, Z = (b[: q * N].reshape(q, N) for b in _scratch(7, q * N))
+        self.node_logs(a, out=L)  # ρμ·ŝ_j
+        # (the caller, integrate_unit, ignores over/under/invalid)
+        np.multiply(L, self._ce1, out=E)
+        np.expm1(E, out=E)  # expm1(e_j), e_j = −(1+μ)ρŝ_j
+        M.fill(0.0)  # m_j = Re Σ_i c_i(e^{(a_i+ib_i)ŝ_j} − 1)
+        for colr, coli, thc, arc, gen in self._modes_batch:
+            cr, ci = Y @ colr, Y @ coli
+            np.multiply(L, 0.5 * thc, out=T)  # the quarter angle φ = bŝ/4
+            if float(np.max(np.abs(T))) <= QUAD_TAN_MAX:
+                # t = tan φ: e^{ibŝ} − 1 = (−8t² + 4it(1 − t²))/(1 + t²)², one tan for
+                # the pair (within 3 ulps of |e^{ibŝ} − 1| for |φ| ≤ QUAD_TAN_MAX)
+                np.tan(T, out=T)
+                np.multiply(T, T, out=W)
+                np.subtract(1.0, W, out=X)
+                np.add(1.0, W, out=Z)
+                Z *= Z
+                W *= -8.0
+                W /= Z  # Re(e^{ibŝ} − 1)
+                T *= X
+                T *= 4.0
+                T /= Z  # Im(e^{ibŝ} − 1)
+            else:
+                T *= 2.0  # the half angle bŝ/2
+                np.sin(T, out=W)
+                np.cos(T, out=T)
+                np.multiply(T, W, out=T)
+                T *= 2.0  # Im(e^{ibŝ} − 1) = 2 sin cos
+                np.multiply(W, W, out=W)
+                W *= -2.0  # Re(e^{ibŝ} − 1) = −2 sin²
+            if gen:  # e^{(a+ib)ŝ} − 1 = expm1(aŝ)(1 + (e^{ibŝ} − 1)) + (e^{ibŝ} − 1)
+                np.multiply(L, arc, out=X)
+                np.expm1(X, out=X)
+                np.add(W, 1.0, out=Z)
+                Z *= X
+                Z += W
+                W, Z = Z, W
+                X *= T
+                T += X
+            W *= cr
+            M += W
+            T *= ci
+            M -= T
+        np.add(E, 1.0, out=T)  # e^{e_j}
+        M *= T
+        E *= ky
+        M += E
+        return M
 
     def inputs1_unit(self, tau: float, s: float, ry, ky: float, g, nodes=None):
         """Single-state form of :meth:`integrate_unit` in plain floats, for weights ``g``

@@ -123,6 +123,13 @@ class Sampler:
         q = self.flow.quad
         self._mus_switch = -math.inf
         self._mu = float(design.mu)
+        # μ < 0: a state with ln‖x‖_d below this has δ_eff ≥ 1 on the window nh (Q = 0, the
+        # origin is reached), by a margin far above the rounding of μs + ln(|μ|ρτ): its
+        # norm is not needed (Dilation.lognorm's ``below``); None for μ > 0
+        self._s_stopped = None
+        if self._mu < 0:
+            sd = math.log(abs(self._mu) * design.rho * self.tau) / abs(self._mu)
+            self._s_stopped = sd - _C.STOPPED_MARGIN * (1.0 + abs(sd))
         self.quad_G = None
         self.quad_delta = 0.0 if q is None else q.delta_switch  # the switching δ_eff
         if q is not None:
@@ -131,6 +138,7 @@ class Sampler:
                 raise DesignError("internal: the quadrature weights of W_h⁻¹(Q − A_hⁿ)x do "
                                   "not integrate 1 (too few nodes for n)")
             self._quad_g1 = self.quad_G[:, -1].tolist()
+            self._quad_g_last = np.ascontiguousarray(self.quad_G[:, -1])
             self._quad1, self._e1 = q, 1.0 + float(design.mu)
             if self._u1 is not None:
                 self._u1_Rm = [self._u1[2][j] for j in q.mode_index]
@@ -209,29 +217,66 @@ class Sampler:
         float or ndarray
             ũ_h(x), (N,) for a batch.
         """
-        return self._blocks(x, last_only=True)
+        return self._blocks(x, last_only=True)[0]
 
-    def _blocks(self, x, last_only: bool):
+    def consistent_u_s(self, X, s0=None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`consistent_u` of a batch that also returns s = ln‖x‖_d, the norm's Newton
+        iteration started from ``s0`` where finite (a start only: the result is the same to
+        rounding; the batched counterpart of :meth:`consistent_u1_s`).
+
+        Parameters
+        ----------
+        X : array_like
+            (N, n) states.
+        s0 : array_like, optional
+            (N,) guesses of ln‖x‖_d (NaN: the usual start).
+
+        Returns
+        -------
+        u : ndarray
+            (N,) ũ_h(x).
+        s : ndarray
+            (N,) ln‖x‖_d; −inf for x = 0 and NaN where it was not needed (μ < 0 and the
+            bracket of Theorem 1 shows δ_eff ≥ 1: the flow has stopped, ũ_h = −e_nᵀW_h⁻¹A_hⁿx).
+        """
+        return self._blocks(np.atleast_2d(np.asarray(X, dtype=float)), True, s0)
+
+    def _blocks(self, x, last_only: bool, s0=None):
+        """(blocks or their last row, s) for x (n,) or (N, n); see :meth:`consistent_u_s`."""
         x = np.asarray(x, dtype=float)
         X = np.atleast_2d(x)
-        s, y = self.design.dil.lognorm(X, return_projection=True)
+        s, y = self.design.dil.lognorm(X, return_projection=True, s0=s0,
+                                       below=self._s_stopped)
         q = self._quad_rows(s)
         if last_only:
             out = np.empty(X.shape[0])
         else:
             out = np.empty_like(X)
-        d = ~q
-        if np.any(d):
-            Qx = self.flow.advance_from(self.tau, s[d], y[d], X[d])
-            out[d] = (
-                Qx @ self.wn - X[d] @ self.wnAhn
-                if last_only
-                else (Qx - X[d] @ self.Ahn.T) @ self.Wh_inv.T
-            )
-        if np.any(q):
-            blk = self._block_quad(s[q], y[q])
-            out[q] = blk[:, -1] if last_only else blk
-        return out[0] if x.ndim == 1 else out
+        nq = int(np.count_nonzero(q))
+        if nq < q.size:  # the direct formula
+            d = None if nq == 0 else ~q
+            sd, yd, Xd = (s, y, X) if d is None else (s[d], y[d], X[d])
+            if last_only and not np.isfinite(sd).any():  # x = 0 or the flow has stopped
+                ud = -(Xd @ self.wnAhn)
+            else:
+                Qx = self.flow.advance_direct(self.tau, sd, yd)
+                ud = (Qx @ self.wn - Xd @ self.wnAhn if last_only
+                      else (Qx - Xd @ self.Ahn.T) @ self.Wh_inv.T)
+            if d is None:
+                out = ud
+            else:
+                out[d] = ud
+        if nq:  # the quadrature form (only the last row's weights for ũ_h)
+            sq, yq = (s, y) if nq == q.size else (s[q], y[q])
+            if last_only:
+                blk = self.flow.quad.integrate_unit(self.tau, sq, yq, self._quad_g_last)
+            else:
+                blk = self._block_quad(sq, yq)
+            if nq == q.size:
+                out = blk
+            else:
+                out[q] = blk
+        return (out[0] if x.ndim == 1 else out), s
 
     def consistent_u1(self, x) -> float:
         """Single-state fast path of :meth:`consistent_u`: ũ_h(x) for x (n,) as a float.
@@ -357,7 +402,7 @@ class Sampler:
         ndarray
             The shape of ``x``.
         """
-        return self._blocks(x, last_only=False)
+        return self._blocks(x, last_only=False)[0]
 
     def consistent_gain(self, r):
         """K̃_h(r) = e_nᵀW_h⁻¹(Q_{nh}(r) − A_h^n), the gain of ũ_h(x) = K̃_h(‖x‖_d)x.
@@ -554,6 +599,45 @@ class ConsistentScheme(SingleInputScheme):
 
     def batch(self, X):
         return self.sampler.consistent_u(np.atleast_2d(X))[:, None]
+
+    def batch_stepper(self):
+        """A fresh per-sample input function for N trajectories advanced together: the
+        batched :meth:`control1`, each state's norm iteration started from its previous
+        ln‖x‖_d advanced by the sampling-free loop over h (a start only, see
+        :meth:`Sampler.consistent_u_s`).
+
+        Returns
+        -------
+        callable
+            ``step(X)``: (N, n) measured states at this sample -> (N, 1) inputs.
+        """
+        S, h = self.sampler, self.h
+        mu = float(self.design.mu)
+        lnh = math.log(abs(mu) * self.design.rho * h)
+        state = {"s": None}
+
+        def step(X):
+            X = np.atleast_2d(np.asarray(X, dtype=float))
+            s0 = state["s"]
+            if s0 is not None and s0.shape[0] != X.shape[0]:
+                s0 = None
+            u, s = S.consistent_u_s(X, s0)
+            with np.errstate(all="ignore"):
+                # s − ρŝ(h, s) = s − ln(1 + μρh e^{μs})/μ (NaN where the flow stops: μ < 0
+                # and μρh e^{μs} ≤ −1; the next start is then the usual one)
+                a = mu * s
+                a += lnh
+                if mu > 0:
+                    state["s"] = s - np.logaddexp(0.0, a) / mu
+                else:
+                    np.expm1(a, out=a)
+                    np.negative(a, out=a)
+                    np.log(a, out=a)
+                    a /= mu
+                    state["s"] = s - a
+            return u[:, None]
+
+        return step
 
     def control(self, x):
         return np.array([self.sampler.consistent_u1_s(x)[0]])

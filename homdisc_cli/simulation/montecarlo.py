@@ -25,6 +25,7 @@ homogeneous norm is the P-unit sphere).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -283,7 +284,8 @@ def simulate_runs(
     alive = np.ones(N, dtype=bool)
     div_at = np.full(N, np.nan)
     max_u = np.full(N, -np.inf)
-    bound2 = float(divergence_bound) ** 2
+    # (as simulate: the square may be inf for a bound beyond 1e154; then only finiteness)
+    bound2 = float(divergence_bound) * float(divergence_bound)
     meas = None if measurement is None else _Noise(measurement, N, n, K + 1, h)
     p = n if E is None else E.shape[1]
     pert = None if perturbation is None else _Noise(perturbation, N, p, K, h)
@@ -302,13 +304,19 @@ def simulate_runs(
     M = IVP_SUBSTEPS
     stride = max(1, K // 100)
 
+    state = {"all_alive": True, "pending": inside is not None}
+
     def record(k, Xk):
         nonlocal alive
         with np.errstate(over="ignore", invalid="ignore"):
             vv = np.einsum("ij,ij->i", Xk, Xk)
-        ok = vv <= bound2  # False for inf / NaN too
-        bad = alive & ~ok
-        if np.any(bad):
+        ok = vv <= bound2 if bound2 < math.inf else vv < math.inf  # False for inf / NaN
+        if state["all_alive"] and ok.all():
+            np.sqrt(vv, out=norms[k])
+            bad = None
+        else:
+            bad = alive & ~ok
+        if bad is not None and np.any(bad):
             # exact, overflow-safe look at the few rows that may have left the bound
             from ..core.linalg import norm2
 
@@ -326,20 +334,26 @@ def simulate_runs(
             norms[k, gone[fin]] = exact_n[stop][fin]
             div_at[gone] = t[k]
             alive[gone] = False
-        with np.errstate(invalid="ignore"):
-            norms[k, alive] = np.sqrt(vv[alive])
-        if inside is not None:
+            state["all_alive"] = False
+        if bad is not None:
+            with np.errstate(invalid="ignore"):
+                norms[k, alive] = np.sqrt(vv[alive])
+        if state["pending"]:
             with np.errstate(all="ignore"):
-                q = np.einsum("ij,jk,ik->i", Xk, Pm, Xk)
-            new = alive & (inside < 0) & (q <= 1.0)
-            inside[new] = k
+                q = np.einsum("ij,ij->i", Xk @ Pm, Xk)
+            out = inside < 0
+            if not state["all_alive"]:
+                out &= alive
+            inside[out & (q <= 1.0)] = k
+            out &= ~(q <= 1.0)
+            state["pending"] = bool(out.any())
 
     record(0, X)
     with np.errstate(all="ignore"):
         for k in range(K):
             if progress is not None and k % stride == 0:
                 progress(k, K)
-            if not np.any(alive):
+            if not state["all_alive"] and not np.any(alive):
                 break
             Xm = X if meas is None else X + meas.at(k)
             if exact:  # the recorded input of the sampling-free loop: u(x_k + q_m)
@@ -369,15 +383,24 @@ def simulate_runs(
                 Xn, _ = rk4_interval(rhs, X, t[k], (t[k + 1] - t[k]) / M, M)
             else:
                 U = step(Xm)
-                Ua = np.abs(U).max(axis=1)
-                upd = alive & np.isfinite(Ua)
-                max_u[upd] = np.maximum(max_u[upd], Ua[upd])
-                Xn = X @ AhT + U @ BhT
+                Ua = np.abs(U).max(axis=1) if U.shape[1] > 1 else np.abs(U[:, 0])
+                # (a sum that overflows only takes the masked branch)
+                if state["all_alive"] and math.isfinite(Ua.sum()):
+                    np.maximum(max_u, Ua, out=max_u)
+                else:
+                    upd = alive & np.isfinite(Ua)
+                    max_u[upd] = np.maximum(max_u[upd], Ua[upd])
+                Xn = X @ AhT
+                Xn += U @ BhT if U.shape[1] > 1 else U * BhT  # (one input: the outer product)
                 if pert is not None:
                     Xn += pert.at(k) @ Gh.T if perturbation.held else w_sin[k]
-            Xn[~alive] = X[~alive]
+            if not state["all_alive"]:
+                Xn[~alive] = X[~alive]
             record(k + 1, Xn)
-            X = np.where(alive[:, None], Xn, X)
+            if not state["all_alive"]:
+                X = np.where(alive[:, None], Xn, X)
+            else:
+                X = Xn
     if progress is not None:
         progress(K, K)
     diverged = ~alive

@@ -46,6 +46,7 @@ import numpy as np
 from flint import arb, arb_mat
 
 from . import arb as ab
+from . import tm2
 
 #: δ-widths below this are not split again (the box stays open)
 MIN_WIDTH = 1e-9
@@ -1050,21 +1051,37 @@ def enclose_box(frame: Frame, box: Box, k: int) -> arb | None:
 
 
 def enclose_box_split(frame: Frame, box: Box, k: int):
-    """(enclosure as in :func:`enclose_box`, preferred split dimension or None)."""
-    aff = affine_theta_log(frame, box, k)
+    """(enclosure as in :func:`enclose_box`, preferred split dimension or None): the
+    second-order Taylor model (:func:`tm_theta_log`) first; where it does not decide the
+    box, the first-order centred form (where the Taylor model fails) and the plain ball
+    evaluation (where neither gives a bound), each intersected with what is known (all
+    are valid enclosures)."""
     best, dim = None, None
-    if aff is not None:
-        best, Lf, _ = aff
-        if Lf is not None:
-            # the dimension of the largest linear contribution |∂f/∂p_j|·width_j
-            dim = int(np.argmax([ab.upper(abs(Lf[0, j])) * (b - a) for j, (a, b) in
-                                 enumerate([box.d] + list(box.x))]))
+    tm = tm_theta_log(frame, box, k)
+    if tm is not None:
+        best = tm[0]
+        dim = int(np.argmax(tm[1]))
+        if _decided(best):
+            return best, dim
+    else:
+        aff = affine_theta_log(frame, box, k)
+        if aff is not None:
+            best, Lf, _ = aff
+            if Lf is not None:
+                # the dimension of the largest linear contribution |∂f/∂p_j|·width_j
+                dim = int(np.argmax([ab.upper(abs(Lf[0, j])) * (b - a) for j, (a, b) in
+                                     enumerate([box.d] + list(box.x))]))
+            if _decided(best):
+                return best, dim
     u = face_vector(frame, box.face, [tuple(x) for x in box.x])
     plain = theta_log(frame, box.d[0], box.d[1], u, k) if u is not None else None
     if plain is not None:
-        pl = plain[-1]
-        best = meet(best, pl)  # both contain the value
+        best = meet(best, plain[-1])  # both contain the value
     return best, dim
+
+
+def _decided(L: arb | None) -> bool:
+    return L is not None and (bool(L < 0) or (bool(L >= 0) and not is_upper_only(L)))
 
 
 def _evaluate(frame, box: Box, k: int):
@@ -1260,3 +1277,181 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
         if boxes_total >= max_boxes or time.time() > deadline:
             break
     return last
+
+
+# ------------------------------------------------------------------ second-order models
+def _tm_dil(frame: Frame, s, v: list) -> list | None:
+    """T⁻¹d(s)T v̂ for Taylor models s (scalar) and v̂ (vector): d(s) = diag(e^{s g_i})
+    (G_d diagonal)."""
+    y = tm2.matvec(frame.T, v)
+    out = []
+    for i, gi in enumerate(frame.model.gd_eigs):
+        e = s.scale(gi).exp()
+        if e is None:
+            return None
+        out.append(y[i] * e)
+    return tm2.matvec(frame.Tinv, out)
+
+
+def _tm_mid(t: tm2.TM) -> tm2.TM:
+    """The polynomial of ``t`` with its coefficients' midpoints (no remainder): a fixed
+    real polynomial."""
+    return tm2.TM(arb(t.c.mid()), [arb(x.mid()) for x in t.g], [arb(x.mid()) for x in t.H],
+                  arb(0))
+
+
+def _tm_lognorm(frame: Frame, w: list):
+    """Taylor model of s = ln‖w‖_d (w = Tŵ, ŵ the Taylor-model vector ``w``): a real
+    polynomial s̃ from two Newton steps on ½ln‖d(−s)w‖²_P = 0 in Taylor-model arithmetic
+    (its accuracy does not matter for the proof), then the enclosure
+    s ∈ s̃ + ln‖d(−s̃)w‖_P · hull(1/β̄, 1/β) (module docstring: valid for every real s̃),
+    in which ln‖d(−s̃)w‖_P is small of third order. None where the norm cannot be
+    enclosed (the state may be 0)."""
+    model = frame.model
+    n = frame.n
+    m = w[0].m
+    wc = arb_mat([[w[i].c] for i in range(n)])
+    s0 = log_dnorm(frame, wc, hat=True)
+    if s0 is None or not s0.is_finite():
+        return None
+    st = tm2.TM.const(arb(s0.mid()), m)
+    for _ in range(2):
+        z = _tm_dil(frame, -st, w)
+        if z is None:
+            return None
+        q = tm2.quad_form(frame.P, z)
+        lq = q.log()
+        if lq is None:
+            return None
+        zc = arb_mat([[arb(z[i].c.mid())] for i in range(n)])
+        num = (zc.transpose() * frame.Sg * zc)[0, 0]
+        den = (zc.transpose() * frame.P * zc)[0, 0]
+        if not (num > 0 and den > 0):
+            return None
+        th = arb((num / den * arb(0.5)).mid())  # φ'(s) at the centre
+        st = _tm_mid(st + lq.scale(arb(0.5) / th))
+    z = _tm_dil(frame, -st, w)
+    if z is None:
+        return None
+    lq = tm2.quad_form(frame.P, z).log()
+    if lq is None:
+        return None
+    phi = lq.scale(arb(0.5))
+    lo, hi = arb(1) / model.beta_up, arb(1) / model.beta
+    thm = arb(((lo + hi) / 2).mid())
+    thr = max(ab.upper(hi - thm), ab.upper(thm - lo))
+    s = st + phi.scale(thm)
+    s.r = s.r + arb(0, ab.upper(abs(phi.range())) * thr)
+    return s
+
+
+def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER):
+    """Ê(δ') = T⁻¹E(δ')T for the Taylor model δ' as (C_0, C_1, C_2, t, R): E(c + t) =
+    C_0 + C_1 t + C_2 t² + R, C_j the Taylor coefficients at the point c (the midpoint of
+    δ'), t = δ' − c, |R_rc| ≤ Σ_{3≤j<N} |C_j|_rc ρ^j + |C_N(range)|_rc ρ^N (ρ ≥ |t|,
+    Lagrange remainder with the coefficients over the range of δ'). None where the Taylor
+    model of E fails (:func:`taylor_E`)."""
+    model = frame.model
+    rng = dl.range()
+    if not ab.lower(rng) > 0:
+        return None
+    c = arb(dl.c.mid())
+    Cc = taylor_E(model, c, N)
+    Ci = taylor_E(model, rng, N) if Cc is not None else None
+    if Cc is None or Ci is None:
+        return None
+    Cc = [frame.Tinv * C * frame.T for C in Cc]
+    CN = frame.Tinv * Ci[N] * frame.T
+    t = dl - c
+    rho = arb(ab.upper(abs(t.range())))
+    n = frame.n
+    R = arb_mat(n, n)
+    for r_ in range(n):
+        for c_ in range(n):
+            acc = abs(CN[r_, c_]) * rho ** N
+            for j in range(3, N):
+                acc += abs(Cc[j][r_, c_]) * rho ** j
+            R[r_, c_] = arb(0, ab.upper(acc))
+    return Cc[0], Cc[1], Cc[2], t, R
+
+
+def tm_theta_log(frame: Frame, box: Box, k: int):
+    """The second-order Taylor-model enclosure of f(δ, p) = ln‖Θ_k(δ, v(p))v(p)‖_d over the
+    box (the variables: δ and the face coordinates, normalized to [−1, 1]): the sphere
+    map, each step w = (I + E(δ_i))u with δ_i = δe^{μ ln r_i}, the log-norm
+    (:func:`_tm_lognorm`) and u = d(−s)w, and the last step's q = ‖y_k‖_P² as Taylor
+    models (:mod:`.tm2`); then ln‖y_k‖_d ∈ ½ln q · hull(1/β̄, 1/β) as in
+    :func:`_last_step`. Returns (ball ⊇ f(box) or upper_only(U), per-dimension weights of
+    q for the split, q at the centre) or None (an enclosure fails; G_d not diagonal)."""
+    model = frame.model
+    n = frame.n
+    if not model.gd_diag or model.beta is None or model.beta_up is None:
+        return None
+    m = n
+
+    def var(a, b, j):
+        c = 0.5 * (a + b)
+        half = max(ab.upper(arb(b) - arb(c)), ab.upper(arb(c) - arb(a)))
+        return tm2.TM.var(arb(c), arb(half), j, m)
+    delta = var(box.d[0], box.d[1], 0)
+    jf, sgn = box.face // 2, (1.0 if box.face % 2 == 0 else -1.0)
+    x, col = [], 1
+    for i in range(n):
+        if i == jf:
+            x.append(tm2.TM.const(arb(sgn), m))
+        else:
+            a, b = box.x[col - 1]
+            x.append(var(a, b, col))
+            col += 1
+    rq = tm2.quad_form(frame.P, x).rsqrt()
+    if rq is None:
+        return None
+    u = [xi * rq for xi in x]
+    logr = None
+    for i in range(k):
+        if logr is None:
+            dl = delta
+        else:
+            e = logr.scale(model.mu).exp()
+            if e is None:
+                return None
+            dl = delta * e
+        Et = _tm_E(frame, dl)
+        if Et is None:
+            return None
+        C0, C1, C2, t, R = Et
+        t2 = t.sq()
+        a0 = tm2.matvec(model.I + C0, u)
+        a1 = tm2.matvec(C1, u)
+        a2 = tm2.matvec(C2, u)
+        ur = [ui.range() for ui in u]
+        w = []
+        for r_ in range(n):
+            wi = a0[r_] + a1[r_] * t + a2[r_] * t2
+            extra = arb(0)
+            for c_ in range(n):
+                extra += R[r_, c_] * ur[c_]
+            wi.r = wi.r + extra
+            w.append(wi)
+        if i == k - 1:
+            y = w if logr is None else _tm_dil(frame, logr, w)
+            if y is None:
+                return None
+            q = tm2.quad_form(frame.P, y)
+            Q = q.range()
+            inv = (arb(1) / model.beta_up).union(arb(1) / model.beta)
+            if Q > 0:
+                return Q.log() * arb(0.5) * inv, q.weights(), q.c
+            qu = ab.upper(Q)
+            if not 0 < qu < 1:
+                return None
+            return (upper_only(ab.upper(arb(qu).log() * arb(0.5) / model.beta_up)),
+                    q.weights(), q.c)
+        s = _tm_lognorm(frame, w)
+        if s is None:
+            return None
+        u = _tm_dil(frame, -s, w)
+        if u is None:
+            return None
+        logr = s if logr is None else logr + s
+    raise AssertionError("unreachable")

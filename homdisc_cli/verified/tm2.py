@@ -1,0 +1,202 @@
+"""Second-order Taylor models over a box, in ball arithmetic (no I/O).
+
+A :class:`TM` stands for a real function f on the box τ ∈ [−1, 1]^m (the box's
+normalized offsets from its centre): f(τ) ∈ p(τ) + r for every τ, with
+p(τ) = c + Σ_j g_j τ_j + Σ_{i≤j} H_ij τ_i τ_j (coefficients are balls: the value lies in the
+ball evaluation of p at τ) and r a ball (the remainder, usually around 0). Sums, products
+and the few elementary functions the k > 1 prover needs (exp, log, x^{−1/2}) keep the
+terms of degree ≤ 2 exactly and move the rest into r, bounded over the box: the excess
+width of an enclosure over a box of width w is O(w³) instead of the first-order model's
+O(w²). Every operation is an enclosure (the class docstring's inclusion is preserved).
+"""
+
+from __future__ import annotations
+
+from flint import arb
+
+_UNIT = arb(0, 1)  # [−1, 1]
+_HALF_UNIT = arb(0.5, 0.5)  # [0, 1]
+
+
+def _idx(m: int):
+    return [(i, j) for i in range(m) for j in range(i, m)]
+
+
+class TM:
+    __slots__ = ("c", "g", "H", "r")
+
+    def __init__(self, c: arb, g: list, H: list, r: arb):
+        self.c, self.g, self.H, self.r = c, g, H, r
+
+    # ---------------------------------------------------------------- construction
+    @staticmethod
+    def const(x: arb, m: int) -> TM:
+        return TM(arb(x), [arb(0)] * m, [arb(0)] * (m * (m + 1) // 2), arb(0))
+
+    @staticmethod
+    def var(c: arb, half: arb, j: int, m: int) -> TM:
+        """c + half·τ_j."""
+        g = [arb(0)] * m
+        g[j] = arb(half)
+        return TM(arb(c), g, [arb(0)] * (m * (m + 1) // 2), arb(0))
+
+    @property
+    def m(self) -> int:
+        return len(self.g)
+
+    # ---------------------------------------------------------------- bounds
+    def lin_range(self) -> arb:
+        acc = arb(0)
+        for x in self.g:
+            acc += x * _UNIT
+        return acc
+
+    def quad_range(self) -> arb:
+        acc = arb(0)
+        for (i, j), x in zip(_idx(self.m), self.H, strict=True):
+            acc += x * (_HALF_UNIT if i == j else _UNIT)
+        return acc
+
+    def poly_range(self) -> arb:
+        return self.c + self.lin_range() + self.quad_range()
+
+    def range(self) -> arb:
+        """A ball containing f over the whole box."""
+        return self.poly_range() + self.r
+
+    def dev(self) -> TM:
+        """f − c (the model without its constant term)."""
+        return TM(arb(0), self.g, self.H, self.r)
+
+    # ---------------------------------------------------------------- arithmetic
+    def __add__(self, o):
+        if isinstance(o, TM):
+            return TM(self.c + o.c, [a + b for a, b in zip(self.g, o.g, strict=True)],
+                      [a + b for a, b in zip(self.H, o.H, strict=True)], self.r + o.r)
+        return TM(self.c + o, self.g, self.H, self.r)
+
+    __radd__ = __add__
+
+    def __neg__(self):
+        return TM(-self.c, [-a for a in self.g], [-a for a in self.H], -self.r)
+
+    def __sub__(self, o):
+        return self + (-o)
+
+    def __rsub__(self, o):
+        return (-self) + o
+
+    def scale(self, a: arb) -> TM:
+        """a·f for a number a (a ball: every member)."""
+        return TM(self.c * a, [x * a for x in self.g], [x * a for x in self.H], self.r * a)
+
+    def __mul__(self, o):
+        if not isinstance(o, TM):
+            return self.scale(o)
+        m = self.m
+        c1, g1, H1, c2, g2, H2 = self.c, self.g, self.H, o.c, o.g, o.H
+        c = c1 * c2
+        g = [c1 * b + c2 * a for a, b in zip(g1, g2, strict=True)]
+        H = []
+        for k, (i, j) in enumerate(_idx(m)):
+            h = c1 * H2[k] + c2 * H1[k] + g1[i] * g2[j]
+            if i != j:
+                h += g1[j] * g2[i]
+            H.append(h)
+        L1, Q1 = self.lin_range(), self.quad_range()
+        L2, Q2 = o.lin_range(), o.quad_range()
+        high = L1 * Q2 + Q1 * L2 + Q1 * Q2  # the degree 3 and 4 terms over the box
+        P1, P2 = c1 + L1 + Q1, c2 + L2 + Q2
+        r = high + P1 * o.r + P2 * self.r + self.r * o.r
+        return TM(c, g, H, r)
+
+    __rmul__ = __mul__
+
+    def sq(self) -> TM:
+        return self * self
+
+    # ---------------------------------------------------------------- functions
+    def apply(self, f, d3_range) -> TM | None:
+        """φ(self) by Taylor's theorem at the midpoint c_m of the constant term with the
+        Lagrange remainder, φ(c_m + d) = φ(c_m) + φ'(c_m)d + φ''(c_m)d²/2 + φ‴(ξ)d³/6
+        (d = self − c_m, ξ in c_m + the range of d): ``f(c_m)`` returns the balls
+        (φ, φ', φ'') at the point, ``d3_range(ball)`` a ball ⊇ φ‴ over a ball (or None)."""
+        cm = arb(self.c.mid())
+        d = TM(self.c - cm, self.g, self.H, self.r)
+        D = d.range()
+        d3 = d3_range(cm + D)
+        if d3 is None or not d3.is_finite():
+            return None
+        d0, d1, d2 = f(cm)
+        out = d.scale(d1) + d.sq().scale(d2 * arb(0.5)) + d0
+        out.r = out.r + d3 * D * D * D / 6
+        return out
+
+    def exp(self) -> TM | None:
+        def f(x):
+            e = x.exp()
+            return e, e, e
+        return self.apply(f, lambda b: b.exp())
+
+    def log(self) -> TM | None:
+        def f(x):
+            i = arb(1) / x
+            return x.log(), i, -i * i
+
+        def d3(b):
+            return (arb(2) / (b * b * b)) if b > 0 else None
+        if not arb(self.c.mid()) > 0:
+            return None
+        return self.apply(f, d3)
+
+    def rsqrt(self) -> TM | None:
+        """self^{−1/2}."""
+        def f(x):
+            s = x.rsqrt()
+            i = arb(1) / x
+            return s, s * i * arb(-0.5), s * i * i * arb(0.75)
+
+        def d3(b):
+            if not b > 0:
+                return None
+            i = arb(1) / b
+            return b.rsqrt() * i * i * i * arb(-1.875)
+        if not arb(self.c.mid()) > 0:
+            return None
+        return self.apply(f, d3)
+
+    def weights(self) -> list[float]:
+        """|∂f/∂τ_j| + the quadratic terms in τ_j (over the box, upper bounds): how much of
+        the spread of f comes from each dimension (to choose a split)."""
+        m = self.m
+        w = [float(abs(x).upper()) for x in self.g]
+        for (i, j), x in zip(_idx(m), self.H, strict=True):
+            a = float(abs(x).upper())
+            w[i] += a
+            if j != i:
+                w[j] += a
+        return w
+
+
+def matvec(M, v: list) -> list:
+    """A fixed matrix (arb_mat, balls) times a vector of TMs."""
+    out = []
+    for i in range(M.nrows()):
+        acc = None
+        for j in range(M.ncols()):
+            t = v[j].scale(M[i, j])
+            acc = t if acc is None else acc + t
+        out.append(acc)
+    return out
+
+
+def dot(a: list, b: list) -> TM:
+    acc = a[0] * b[0]
+    for x, y in zip(a[1:], b[1:], strict=True):
+        acc = acc + x * y
+    return acc
+
+
+def quad_form(P, v: list) -> TM:
+    """vᵀPv for a fixed symmetric matrix P."""
+    return dot(v, matvec(P, v))

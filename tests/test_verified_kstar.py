@@ -405,3 +405,118 @@ def test_the_proof_reports_its_k_gt_1_progress(tmp_path):
     k_msgs = [s for s in seen if s and "boxes decided" in s]
     assert k_msgs and all("open" in s for s in k_msgs)
     assert any("of (0, R] settled" in s for s in seen if s)
+
+
+# ------------------------------------------------------------------ second-order models
+def test_second_order_taylor_models_contain_the_function():
+    """tm2.TM arithmetic (products, exp, log, x^{−1/2}) over a box: at random points the
+    model's value ball contains the function computed independently by mpmath (50
+    digits), and the model's range over the box contains it too. The remainder must be of
+    third order: halving the box divides it by about 8 (at least 4 here)."""
+    import mpmath
+
+    from homdisc_cli.verified import tm2
+
+    mpmath.mp.dps = 50
+    rng = np.random.default_rng(31)
+
+    def build(c, h):
+        x = tm2.TM.var(arb(c[0]), arb(h), 0, 3)
+        y = tm2.TM.var(arb(c[1]), arb(h), 1, 3)
+        z = tm2.TM.var(arb(c[2]), arb(h), 2, 3)
+        f = (x * y - z).exp() + (x * x + y * z.exp() + 2).log() * (z * z + x + 3).rsqrt()
+        return f
+
+    def ref(p):
+        x, y, z = (mpmath.mpf(float(v)) for v in p)
+        return (mpmath.exp(x * y - z) + mpmath.log(x * x + y * mpmath.exp(z) + 2)
+                / mpmath.sqrt(z * z + x + 3))
+    with ab.precision(128):
+        for _ in range(5):
+            c = rng.uniform(-0.8, 0.8, 3)
+            rads = []
+            for h in (0.1, 0.05):
+                f = build(c, h)
+                rads.append(ab.upper(abs(f.r)))
+                for _ in range(10):
+                    tau = rng.uniform(-1, 1, 3)
+                    p = c + h * tau
+                    val = f.eval([arb(float(t)) for t in tau])
+                    r = ref(p)
+                    # |float p − exact c + hτ| ≤ 1e-16: the value moves by ≲ 1e-15
+                    lo, hi = ab.lower(val) - 1e-14, ab.upper(val) + 1e-14
+                    assert lo <= float(r) <= hi
+                    rng_ = f.range()
+                    assert ab.lower(rng_) - 1e-14 <= float(r) <= ab.upper(rng_) + 1e-14
+            assert rads[1] <= rads[0] / 4
+
+
+def test_flow_term_split_and_the_settled_step(model):
+    """The identities the second-order box enclosure uses for μ < 0: E = E_0 + L_hQ
+    (E_0 = taylor_E(with_Q=False), the flow term from _LQ_range) against the direct form;
+    E = E_0 for δ ≥ 1; and the settled step d(l)(I + E(δe^{μl}))d(−l) = I + E_0(δ) where
+    δe^{μl} ≥ 1 (by homogeneity it does not depend on l)."""
+    d, m = model
+    with ab.precision(128):
+        for x in (0.3, 0.97, 1.2):
+            E0 = ks.taylor_E(m, arb(x), 3, with_Q=False)[0]
+            Ed = m.E_direct(x, x)
+            if m.mu_f < 0 and x >= 1:
+                assert np.all(np.abs(ab.mid(E0) - ab.mid(Ed)) <= ab.rad(Ed) + ab.rad(E0) + 1e-25)
+                continue
+            LQ = ks._LQ_range(m, arb(x))
+            tot = E0 + LQ
+            assert np.all(np.abs(ab.mid(tot) - ab.mid(Ed)) <= ab.rad(Ed) + ab.rad(tot) + 1e-25)
+        if m.mu_f < 0:
+            delta = 0.7
+            E0 = ks.taylor_E(m, arb(delta), 3, with_Q=False)[0]
+            for l in (-2.0, -5.0):  # δe^{μl} = 0.7e^{|μ|·|l|}·… ≥ 1
+                dp = delta * math.exp(float(m.mu_f) * l)
+                assert dp >= 1
+                M = m.dil(arb(l)) * (m.I + m.E_direct(dp, dp)) * m.dil(arb(-l))
+                ref = m.I + E0
+                # dp is δe^{μl} rounded to a double (relative 2e-16); |dE/dδ| ≲ 1e2 here,
+                # so the two sides differ by ≲ 1e-13
+                assert np.allclose(ab.mid(M), ab.mid(ref), rtol=0, atol=1e-12)
+
+
+def test_second_order_box_enclosure_contains_point_trajectories(model):
+    """The second-order (Taylor-model) enclosure of a box contains ln‖Θ_3 v‖_d at random
+    points of the box (thin 128-bit ball recursion and the float kernel), for boxes as
+    wide as the prover uses (up to 3e-2), including δ near and above 1 (μ < 0: the flow
+    term split and the settled steps)."""
+    d, m = model
+    fr = ks.Frame(m)
+    rng = np.random.default_rng(17)
+    checked = 0
+    boxes = list(_random_boxes(19, 10, [1e-3, 1e-2, 3e-2]))
+    boxes += [ks.Box(f, (dc - 5e-3, dc + 5e-3), ((0.1, 0.12), (-0.3, -0.28)))
+              for dc in (0.98, 1.3, 1.43) for f in (0, 3)]
+    with ab.precision(128):
+        for box in boxes:
+            res = ks.tm_theta_log(fr, box, 3)
+            if res is None:
+                continue
+            F = res[0]
+            pts = [[rng.uniform(*box.d)] + [rng.uniform(a, b) for a, b in box.x]
+                   for _ in range(5)]
+            V = np.array([[float(u[i, 0].mid()) for i in range(d.n)] for u in
+                          (ks.face_vector(fr, box.face, [(t, t) for t in p[1:]]) for p in pts)])
+            fl = theta_norms(d, [p[0] for p in pts], V, 3)[2]
+            for i, p in enumerate(pts):
+                ref = _point_log(fr, d, box.face, p)
+                if ks.is_upper_only(ref):
+                    assert ab.upper(ref) <= ab.upper(F) or ks.is_upper_only(F) or (
+                        ab.upper(ref) < -10)
+                    continue
+                if ks.is_upper_only(F):
+                    assert ab.upper(ref) <= ab.upper(F)
+                else:
+                    assert F.overlaps(ref)
+                if fl[i, i] > 0:
+                    lf = math.log(fl[i, i])
+                    assert lf <= ab.upper(F) + FLOAT_TOL * 10
+                    if not ks.is_upper_only(F):
+                        assert ab.lower(F) - FLOAT_TOL * 10 <= lf
+                checked += 1
+    assert checked >= 30

@@ -59,6 +59,9 @@ PROVEN, DISPROVEN, OPEN = "proven", "disproven", "open"
 UPPER_ONLY_SPAN = 1e3
 #: order of the Taylor model of E(δ) in the centred box enclosure
 TAYLOR_ORDER = 8
+#: μ < 0: for δ'-ranges reaching above 1 − this, the second-order model of E is also
+#: tried as E_0 (analytic) plus the range of the flow term L_hQ (≈ (1 − δ')^{β/|μ|})
+FLOW_SPLIT_NEAR_1 = 0.05
 
 
 # ------------------------------------------------------------------ enclosures
@@ -357,18 +360,20 @@ def W1_of(model):
     return c
 
 
-def taylor_E(model, base: arb, N: int) -> list | None:
+def taylor_E(model, base: arb, N: int, with_Q: bool = True) -> list | None:
     """Taylor coefficients C_0..C_N (arb_mat) of E(base + t) = M_{(base+t)ĥ}(1) − I in t,
     direct form, for every point of the ball ``base`` (so C_N over an interval gives the
     Lagrange remainder). None where Q is not smooth on the ball (μ < 0, 1 in it) or G_d is
-    not diagonal or the homogeneity identities are not exact."""
+    not diagonal or the homogeneity identities are not exact. ``with_Q=False``: of
+    E_0 = (A_h − I) − L_hA_hⁿ (the flow term Q_{nh}(1) left out; E = E_0 for μ < 0 and
+    δ ≥ 1), analytic for every δ > 0."""
     from flint import arb_series, ctx
 
     n = model.n
     # W_h = d_*(ln h)W_1 needs the homogeneity identities exactly (ArbModel.identities)
     if not model.gd_diag or not model.exact_homogeneity or not base > 0:
         return None
-    if model.sgn < 0 and not (base < 1 or base > 1):
+    if with_Q and model.sgn < 0 and not (base < 1 or base > 1):
         return None
     old = ctx.cap
     ctx.cap = N + 1
@@ -409,7 +414,7 @@ def taylor_E(model, base: arb, N: int) -> list | None:
         Ahn = [model.I] + [model.I * arb(0) for _ in range(N)]
         for _ in range(n):
             Ahn = _cauchy(Ahn, Ah, N)
-        if model.sgn < 0 and base > 1:
+        if not with_Q or (model.sgn < 0 and base > 1):
             Q = [model.I * arb(0) for _ in range(N + 1)]
         else:
             sg = arb(model.sgn)
@@ -1280,9 +1285,9 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
 
 
 # ------------------------------------------------------------------ second-order models
-def _tm_dil(frame: Frame, s, v: list) -> list | None:
-    """T⁻¹d(s)T v̂ for Taylor models s (scalar) and v̂ (vector): d(s) = diag(e^{s g_i})
-    (G_d diagonal)."""
+def _tm_dil_fast(frame: Frame, s, v: list) -> list | None:
+    """d̂(s)v̂ as T⁻¹(d(s)(Tv̂)): the same polynomial as :func:`_tm_dil`, but the remainder
+    inflated by |T⁻¹|·|T| (for the approximate Newton steps only)."""
     y = tm2.matvec(frame.T, v)
     out = []
     for i, gi in enumerate(frame.model.gd_eigs):
@@ -1291,6 +1296,32 @@ def _tm_dil(frame: Frame, s, v: list) -> list | None:
             return None
         out.append(y[i] * e)
     return tm2.matvec(frame.Tinv, out)
+
+
+def _tm_dil(frame: Frame, s, v: list) -> list | None:
+    """d̂(s)v̂ = T⁻¹d(s)T v̂ for Taylor models s (scalar) and v̂ (vector), d(s) = diag(e^{s g_i})
+    (G_d diagonal). The matrix d̂(s) is formed first (entries Σ_k (T⁻¹)_{ik}T_{kj}e^{s g_k}):
+    the remainder of v̂ is then multiplied by the moderate entries of d̂(s), not by
+    |T⁻¹|·|T| (which would inflate it by the conditioning of P)."""
+    n = frame.n
+    es = []
+    for gi in frame.model.gd_eigs:
+        e = s.scale(gi).exp()
+        if e is None:
+            return None
+        es.append(e)
+    out = []
+    for i in range(n):
+        acc = None
+        for j in range(n):
+            dij = None
+            for k_ in range(n):
+                t = es[k_].scale(frame.Tinv[i, k_] * frame.T[k_, j])
+                dij = t if dij is None else dij + t
+            t = dij * v[j]
+            acc = t if acc is None else acc + t
+        out.append(acc)
+    return out
 
 
 def _tm_mid(t: tm2.TM) -> tm2.TM:
@@ -1316,11 +1347,10 @@ def _tm_lognorm(frame: Frame, w: list):
         return None
     st = tm2.TM.const(arb(s0.mid()), m)
     for _ in range(2):
-        z = _tm_dil(frame, -st, w)
+        z = _tm_dil_fast(frame, -st, w)
         if z is None:
             return None
-        q = tm2.quad_form(frame.P, z)
-        lq = q.log()
+        lq = tm2.quad_form(frame.P, z).log_approx()
         if lq is None:
             return None
         zc = arb_mat([[arb(z[i].c.mid())] for i in range(n)])
@@ -1345,34 +1375,142 @@ def _tm_lognorm(frame: Frame, w: list):
     return s
 
 
-def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER):
+def _LQ_range(model, rng: arb) -> arb_mat | None:
+    """L_hQ_{nh}(1) = B_h e_nᵀW_h⁻¹Q for every δ of the ball ``rng`` (h = δĥ), the flow
+    term of E = E_0 + L_hQ: W_h⁻¹ = W_1⁻¹d_*(−ln h) (no inverse of a ball matrix), Q by
+    ArbModel.Q1 (for μ < 0 near δ = 1 the proven bound ‖Q‖_P ≤ e^{−(ρβ−ε)ŝ}, 0 for δ ≥ 1)."""
+    n = model.n
+    lo, hi = ab.lower(rng), ab.upper(rng)
+    if not lo > 0 or not model.gd_diag:
+        return None
+    Q = model.Q1(rng, lo, hi)
+    W1inv = W1_of(model)
+    if Q is None or W1inv is None:
+        return None
+    h = rng * model.hhat
+    _, _, Bh, _ = model.zoh(h)
+    lh = h.log()
+    ds = arb_mat(n, n)
+    for i in range(n):
+        ds[i, i] = (lh * ((model.gd_eigs[i] - 1) / model.mu - 1)).exp()
+    V = W1inv * ds
+    wn = arb_mat([[V[n - 1, j] for j in range(n)]])
+    out = Bh * (wn * Q)
+    return out if ab.finite(out) else None
+
+
+def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER, with_Q: bool = True):
     """Ê(δ') = T⁻¹E(δ')T for the Taylor model δ' as (C_0, C_1, C_2, t, R): E(c + t) =
     C_0 + C_1 t + C_2 t² + R, C_j the Taylor coefficients at the point c (the midpoint of
     δ'), t = δ' − c, |R_rc| ≤ Σ_{3≤j<N} |C_j|_rc ρ^j + |C_N(range)|_rc ρ^N (ρ ≥ |t|,
-    Lagrange remainder with the coefficients over the range of δ'). None where the Taylor
-    model of E fails (:func:`taylor_E`)."""
+    Lagrange remainder with the coefficients over the range of δ'). Where that fails
+    (μ < 0 and δ' = 1 in the range: E is not analytic there) and for ranges reaching
+    near 1: the Taylor model of the analytic E_0 (``with_Q=False``) with the flow term
+    L_hQ over the range (:func:`_LQ_range`, small near δ' = 1) added to R.
+    ``with_Q=False``: E_0 only. None where every way fails."""
     model = frame.model
     rng = dl.range()
     if not ab.lower(rng) > 0:
         return None
     c = arb(dl.c.mid())
-    Cc = taylor_E(model, c, N)
-    Ci = taylor_E(model, rng, N) if Cc is not None else None
-    if Cc is None or Ci is None:
-        return None
-    Cc = [frame.Tinv * C * frame.T for C in Cc]
-    CN = frame.Tinv * Ci[N] * frame.T
     t = dl - c
     rho = arb(ab.upper(abs(t.range())))
     n = frame.n
-    R = arb_mat(n, n)
+
+    def build(wq):
+        Cc = taylor_E(model, c, N, with_Q=wq)
+        Ci = taylor_E(model, rng, N, with_Q=wq) if Cc is not None else None
+        if Cc is None or Ci is None:
+            return None
+        Cc = [frame.Tinv * C * frame.T for C in Cc]
+        CN = frame.Tinv * Ci[N] * frame.T
+        R = arb_mat(n, n)
+        for r_ in range(n):
+            for c_ in range(n):
+                acc = abs(CN[r_, c_]) * rho ** N
+                for j in range(3, N):
+                    acc += abs(Cc[j][r_, c_]) * rho ** j
+                R[r_, c_] = arb(0, ab.upper(acc))
+        return Cc[0], Cc[1], Cc[2], t, R
+
+    if not with_Q:
+        return build(False)
+    full = build(True)
+    if model.sgn > 0 or ab.upper(rng) < 1 - FLOW_SPLIT_NEAR_1 or ab.lower(rng) > 1:
+        return full
+    alt = build(False)
+    LQ = _LQ_range(model, rng) if alt is not None else None
+    if LQ is not None:
+        LQ = frame.Tinv * LQ * frame.T
+        R = alt[4]
+        for r_ in range(n):
+            for c_ in range(n):
+                R[r_, c_] = arb(0, ab.upper(abs(R[r_, c_]) + abs(LQ[r_, c_])))
+    if LQ is None:
+        return full
+    if full is None:
+        return alt
+    size = [max(ab.upper(abs(x[4][r_, c_])) for r_ in range(n) for c_ in range(n))
+            for x in (full, alt)]
+    return full if size[0] <= size[1] else alt
+
+
+def _tm_apply_E(model, Et, u: list) -> list:
+    """w = (I + E)u for the Taylor model of E of :func:`_tm_E` and a vector u."""
+    C0, C1, C2, t, R = Et
+    n = len(u)
+    t2 = t.sq()
+    a0 = tm2.matvec(model.I + C0, u)
+    a1 = tm2.matvec(C1, u)
+    a2 = tm2.matvec(C2, u)
+    ur = [ui.range() for ui in u]
+    w = []
     for r_ in range(n):
+        wi = a0[r_] + a1[r_] * t + a2[r_] * t2
+        extra = arb(0)
         for c_ in range(n):
-            acc = abs(CN[r_, c_]) * rho ** N
-            for j in range(3, N):
-                acc += abs(Cc[j][r_, c_]) * rho ** j
-            R[r_, c_] = arb(0, ab.upper(acc))
-    return Cc[0], Cc[1], Cc[2], t, R
+            extra += R[r_, c_] * ur[c_]
+        wi.r = wi.r + extra
+        w.append(wi)
+    return w
+
+
+def _tm_final(model, frame: Frame, y: list):
+    """The last step's output from ŷ = T⁻¹y_k (:func:`tm_theta_log`)."""
+    q = tm2.quad_form(frame.P, y)
+    Q = q.range()
+    inv = (arb(1) / model.beta_up).union(arb(1) / model.beta)
+    if Q > 0:
+        return Q.log() * arb(0.5) * inv, q.weights(), q.c
+    qu = ab.upper(Q)
+    if not 0 < qu < 1:
+        return None
+    return upper_only(ab.upper(arb(qu).log() * arb(0.5) / model.beta_up)), q.weights(), q.c
+
+
+def _tm_settled(frame: Frame, delta: tm2.TM, y: list, steps: int):
+    """μ < 0, the state y (frame coordinates, a Taylor model) too small for its log-norm to
+    be enclosed: where ‖y‖_P² ≤ q̄ < 1, ln‖y‖_d ≤ ½ln q̄/β̄ =: l̄, and δe^{μl̄} ≥ 1 for
+    every δ of the box, the step from y is the settled one M_{δĥ}(r) = A_h − L_hA_hⁿ =
+    I + E_0(δ) (Q_{nh}(r) = 0 once δr^μ ≥ 1; by homogeneity it does not depend on r):
+    linear in y, no log-norm. Applied ``steps`` times (the condition checked before each),
+    then the last step's output (:func:`_tm_final`); None where a check fails."""
+    model = frame.model
+    E0 = None
+    dlo = arb(ab.lower(delta.range()))
+    for _ in range(steps):
+        qu = ab.upper(tm2.quad_form(frame.P, y).range())
+        if not 0 < qu < 1:
+            return None
+        lu = arb(qu).log() * arb(0.5) / model.beta_up
+        if not dlo * (model.mu * lu).exp() >= 1:
+            return None
+        if E0 is None:
+            E0 = _tm_E(frame, delta, with_Q=False)
+            if E0 is None:
+                return None
+        y = _tm_apply_E(model, E0, y)
+    return _tm_final(model, frame, y)
 
 
 def tm_theta_log(frame: Frame, box: Box, k: int):
@@ -1381,8 +1519,10 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
     map, each step w = (I + E(δ_i))u with δ_i = δe^{μ ln r_i}, the log-norm
     (:func:`_tm_lognorm`) and u = d(−s)w, and the last step's q = ‖y_k‖_P² as Taylor
     models (:mod:`.tm2`); then ln‖y_k‖_d ∈ ½ln q · hull(1/β̄, 1/β) as in
-    :func:`_last_step`. Returns (ball ⊇ f(box) or upper_only(U), per-dimension weights of
-    q for the split, q at the centre) or None (an enclosure fails; G_d not diagonal)."""
+    :func:`_last_step`. For μ < 0, where a state is too small for its log-norm, the rest
+    of the steps are the settled linear ones if that is proven (:func:`_tm_settled`).
+    Returns (ball ⊇ f(box) or upper_only(U), per-dimension weights of q for the split,
+    q at the centre) or None (an enclosure fails; G_d not diagonal)."""
     model = frame.model
     n = frame.n
     if not model.gd_diag or model.beta is None or model.beta_up is None:
@@ -1419,37 +1559,16 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
         Et = _tm_E(frame, dl)
         if Et is None:
             return None
-        C0, C1, C2, t, R = Et
-        t2 = t.sq()
-        a0 = tm2.matvec(model.I + C0, u)
-        a1 = tm2.matvec(C1, u)
-        a2 = tm2.matvec(C2, u)
-        ur = [ui.range() for ui in u]
-        w = []
-        for r_ in range(n):
-            wi = a0[r_] + a1[r_] * t + a2[r_] * t2
-            extra = arb(0)
-            for c_ in range(n):
-                extra += R[r_, c_] * ur[c_]
-            wi.r = wi.r + extra
-            w.append(wi)
+        w = _tm_apply_E(model, Et, u)
         if i == k - 1:
             y = w if logr is None else _tm_dil(frame, logr, w)
-            if y is None:
-                return None
-            q = tm2.quad_form(frame.P, y)
-            Q = q.range()
-            inv = (arb(1) / model.beta_up).union(arb(1) / model.beta)
-            if Q > 0:
-                return Q.log() * arb(0.5) * inv, q.weights(), q.c
-            qu = ab.upper(Q)
-            if not 0 < qu < 1:
-                return None
-            return (upper_only(ab.upper(arb(qu).log() * arb(0.5) / model.beta_up)),
-                    q.weights(), q.c)
+            return None if y is None else _tm_final(model, frame, y)
         s = _tm_lognorm(frame, w)
         if s is None:
-            return None
+            if model.sgn > 0:
+                return None
+            y = w if logr is None else _tm_dil(frame, logr, w)
+            return None if y is None else _tm_settled(frame, delta, y, k - 1 - i)
         u = _tm_dil(frame, -s, w)
         if u is None:
             return None

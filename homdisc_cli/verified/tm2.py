@@ -18,8 +18,17 @@ _UNIT = arb(0, 1)  # [−1, 1]
 _HALF_UNIT = arb(0.5, 0.5)  # [0, 1]
 
 
+_IDX: dict = {}
+_QW: dict = {}
+
+
 def _idx(m: int):
-    return [(i, j) for i in range(m) for j in range(i, m)]
+    """The monomials τ_iτ_j, i ≤ j, in the order of TM.H."""
+    out = _IDX.get(m)
+    if out is None:
+        out = _IDX[m] = [(i, j) for i in range(m) for j in range(i, m)]
+        _QW[m] = [_HALF_UNIT if i == j else _UNIT for i, j in out]
+    return out
 
 
 class TM:
@@ -52,9 +61,12 @@ class TM:
         return acc
 
     def quad_range(self) -> arb:
+        m = self.m
+        if m not in _QW:
+            _idx(m)
         acc = arb(0)
-        for (i, j), x in zip(_idx(self.m), self.H, strict=True):
-            acc += x * (_HALF_UNIT if i == j else _UNIT)
+        for x, wt in zip(self.H, _QW[m], strict=True):
+            acc += x * wt
         return acc
 
     def poly_range(self) -> arb:
@@ -63,6 +75,15 @@ class TM:
     def range(self) -> arb:
         """A ball containing f over the whole box."""
         return self.poly_range() + self.r
+
+    def eval(self, tau: list) -> arb:
+        """A ball containing f(τ) at one point τ of the box (balls or numbers in [−1, 1])."""
+        acc = self.c + self.r
+        for x, t in zip(self.g, tau, strict=True):
+            acc += x * t
+        for (i, j), x in zip(_idx(self.m), self.H, strict=True):
+            acc += x * tau[i] * tau[j]
+        return acc
 
     def dev(self) -> TM:
         """f − c (the model without its constant term)."""
@@ -148,6 +169,19 @@ class TM:
         if not arb(self.c.mid()) > 0:
             return None
         return self.apply(f, d3)
+
+    def log_approx(self) -> TM | None:
+        """The degree-2 Taylor polynomial of ln at the midpoint of the constant term, of
+        the polynomial part, no remainder: an approximation only (for the Newton steps of
+        an estimate whose accuracy the proof does not use)."""
+        cm = arb(self.c.mid())
+        if not cm > 0:
+            return None
+        i = arb(1) / cm
+        d = TM(self.c - cm, self.g, self.H, arb(0))
+        out = d.scale(i) + d.sq().scale(-i * i * arb(0.5)) + cm.log()
+        out.r = arb(0)
+        return out
 
     def rsqrt(self) -> TM | None:
         """self^{−1/2}."""

@@ -62,6 +62,8 @@ TAYLOR_ORDER = 8
 #: μ < 0: for δ'-ranges reaching above 1 − this, the second-order model of E is also
 #: tried as E_0 (analytic) plus the range of the flow term L_hQ (≈ (1 − δ')^{β/|μ|})
 FLOW_SPLIT_NEAR_1 = 0.05
+#: entries of Frame.coef_cache before it is emptied
+COEF_CACHE_SIZE = 20000
 
 
 # ------------------------------------------------------------------ enclosures
@@ -105,6 +107,9 @@ class Frame:
         self.I = model.I
 
         self.Ghat = self.Tinv * model.Gd * self.T  # T⁻¹G_dT
+        # Taylor coefficients of E at a point and over a range, by (point, range): the
+        # boxes of one δ-interval share their first step's (:func:`_tm_E`)
+        self.coef_cache: dict = {}
 
     def dil(self, s: arb) -> arb_mat:
         """T⁻¹ d(s) T for every s of the ball ``s``: T⁻¹d(s_m)T · e^{(s − s_m)T⁻¹G_dT}
@@ -1418,12 +1423,21 @@ def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER, with_Q: bool = True):
     n = frame.n
 
     def build(wq):
-        Cc = taylor_E(model, c, N, with_Q=wq)
-        Ci = taylor_E(model, rng, N, with_Q=wq) if Cc is not None else None
-        if Cc is None or Ci is None:
+        key = (c.mid().man_exp(), rng.mid().man_exp(), rng.rad().man_exp(), N, wq)  # exact
+        hit = frame.coef_cache.get(key)
+        if hit is None:
+            Cc = taylor_E(model, c, N, with_Q=wq)
+            Ci = taylor_E(model, rng, N, with_Q=wq) if Cc is not None else None
+            if Cc is None or Ci is None:
+                hit = (None, None)
+            else:
+                hit = ([frame.Tinv * C * frame.T for C in Cc], frame.Tinv * Ci[N] * frame.T)
+            if len(frame.coef_cache) > COEF_CACHE_SIZE:
+                frame.coef_cache.clear()
+            frame.coef_cache[key] = hit
+        Cc, CN = hit
+        if Cc is None:
             return None
-        Cc = [frame.Tinv * C * frame.T for C in Cc]
-        CN = frame.Tinv * Ci[N] * frame.T
         R = arb_mat(n, n)
         for r_ in range(n):
             for c_ in range(n):

@@ -470,10 +470,10 @@ def test_flow_term_split_and_the_settled_step(model):
         if m.mu_f < 0:
             delta = 0.7
             E0 = ks.taylor_E(m, arb(delta), 3, with_Q=False)[0]
-            for l in (-2.0, -5.0):  # δe^{μl} = 0.7e^{|μ|·|l|}·… ≥ 1
-                dp = delta * math.exp(float(m.mu_f) * l)
+            for lr in (-2.0, -5.0):  # ln r: δe^{μ ln r} = 0.7e^{|μ|·|ln r|} ≥ 1
+                dp = delta * math.exp(float(m.mu_f) * lr)
                 assert dp >= 1
-                M = m.dil(arb(l)) * (m.I + m.E_direct(dp, dp)) * m.dil(arb(-l))
+                M = m.dil(arb(lr)) * (m.I + m.E_direct(dp, dp)) * m.dil(arb(-lr))
                 ref = m.I + E0
                 # dp is δe^{μl} rounded to a double (relative 2e-16); |dE/dδ| ≲ 1e2 here,
                 # so the two sides differ by ≲ 1e-13

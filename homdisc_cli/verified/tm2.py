@@ -40,11 +40,32 @@ class TM:
     # ---------------------------------------------------------------- construction
     @staticmethod
     def const(x: arb, m: int) -> TM:
+        """The constant x.
+
+        Parameters
+        ----------
+        x : arb
+            The value (a ball).
+        m : int
+            Number of box variables.
+        """
         return TM(arb(x), [arb(0)] * m, [arb(0)] * (m * (m + 1) // 2), arb(0))
 
     @staticmethod
     def var(c: arb, half: arb, j: int, m: int) -> TM:
-        """c + half·τ_j."""
+        """c + half·τ_j: a box coordinate with centre c and half-width ``half``.
+
+        Parameters
+        ----------
+        c : arb
+            Centre.
+        half : arb
+            Half-width (the coordinate ranges over c ± half as τ_j ranges over [−1, 1]).
+        j : int
+            Index of the variable.
+        m : int
+            Number of box variables.
+        """
         g = [arb(0)] * m
         g[j] = arb(half)
         return TM(arb(c), g, [arb(0)] * (m * (m + 1) // 2), arb(0))
@@ -77,7 +98,13 @@ class TM:
         return self.poly_range() + self.r
 
     def eval(self, tau: list) -> arb:
-        """A ball containing f(τ) at one point τ of the box (balls or numbers in [−1, 1])."""
+        """A ball containing f(τ) at one point τ of the box.
+
+        Parameters
+        ----------
+        tau : list of arb
+            The point (balls or numbers in [−1, 1]).
+        """
         acc = self.c + self.r
         for x, t in zip(self.g, tau, strict=True):
             acc += x * t
@@ -108,7 +135,13 @@ class TM:
         return (-self) + o
 
     def scale(self, a: arb) -> TM:
-        """a·f for a number a (a ball: every member)."""
+        """a·f for a number a.
+
+        Parameters
+        ----------
+        a : arb
+            The factor (a ball: the result holds for every member).
+        """
         return TM(self.c * a, [x * a for x in self.g], [x * a for x in self.H], self.r * a)
 
     def __mul__(self, o):
@@ -140,8 +173,15 @@ class TM:
     def apply(self, f, d3_range) -> TM | None:
         """φ(self) by Taylor's theorem at the midpoint c_m of the constant term with the
         Lagrange remainder, φ(c_m + d) = φ(c_m) + φ'(c_m)d + φ''(c_m)d²/2 + φ‴(ξ)d³/6
-        (d = self − c_m, ξ in c_m + the range of d): ``f(c_m)`` returns the balls
-        (φ, φ', φ'') at the point, ``d3_range(ball)`` a ball ⊇ φ‴ over a ball (or None)."""
+        (d = self − c_m, ξ in c_m + the range of d).
+
+        Parameters
+        ----------
+        f : callable
+            ``f(c_m)`` returns the balls (φ, φ', φ'') at the point c_m.
+        d3_range : callable
+            ``d3_range(ball)`` returns a ball ⊇ φ‴ over the ball, or None.
+        """
         cm = arb(self.c.mid())
         d = TM(self.c - cm, self.g, self.H, self.r)
         D = d.range()
@@ -213,7 +253,15 @@ class TM:
 
 
 def matvec(M, v: list) -> list:
-    """A fixed matrix (arb_mat, balls) times a vector of TMs."""
+    """A fixed matrix times a vector of Taylor models.
+
+    Parameters
+    ----------
+    M : arb_mat
+        The matrix (balls).
+    v : list of TM
+        The vector.
+    """
     out = []
     for i in range(M.nrows()):
         acc = None
@@ -225,6 +273,13 @@ def matvec(M, v: list) -> list:
 
 
 def dot(a: list, b: list) -> TM:
+    """Σ_i a_i b_i for vectors of Taylor models.
+
+    Parameters
+    ----------
+    a, b : list of TM
+        The vectors (same length).
+    """
     acc = a[0] * b[0]
     for x, y in zip(a[1:], b[1:], strict=True):
         acc = acc + x * y
@@ -232,5 +287,13 @@ def dot(a: list, b: list) -> TM:
 
 
 def quad_form(P, v: list) -> TM:
-    """vᵀPv for a fixed symmetric matrix P."""
+    """vᵀPv.
+
+    Parameters
+    ----------
+    P : arb_mat
+        A fixed symmetric matrix (balls).
+    v : list of TM
+        The vector.
+    """
     return dot(v, matvec(P, v))

@@ -1386,7 +1386,8 @@ def _LQ_range(model, rng: arb) -> arb_mat | None:
     ArbModel.Q1 (for μ < 0 near δ = 1 the proven bound ‖Q‖_P ≤ e^{−(ρβ−ε)ŝ}, 0 for δ ≥ 1)."""
     n = model.n
     lo, hi = ab.lower(rng), ab.upper(rng)
-    if not lo > 0 or not model.gd_diag:
+    # W_h = d_*(ln h)W_1 needs the homogeneity identities exactly (as taylor_E)
+    if not lo > 0 or not model.gd_diag or not model.exact_homogeneity:
         return None
     Q = model.Q1(rng, lo, hi)
     W1inv = W1_of(model)
@@ -1414,10 +1415,11 @@ def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER, with_Q: bool = True):
     L_hQ over the range (:func:`_LQ_range`, small near δ' = 1) added to R.
     ``with_Q=False``: E_0 only. None where every way fails."""
     model = frame.model
-    rng = dl.range()
+    c = arb(dl.c.mid())
+    # the Lagrange point lies between c and δ'(τ): the range is taken with c in it
+    rng = dl.range().union(c)
     if not ab.lower(rng) > 0:
         return None
-    c = arb(dl.c.mid())
     t = dl - c
     rho = arb(ab.upper(abs(t.range())))
     n = frame.n

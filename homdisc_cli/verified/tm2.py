@@ -184,7 +184,7 @@ class TM:
         """
         cm = arb(self.c.mid())
         d = TM(self.c - cm, self.g, self.H, self.r)
-        D = d.range()
+        D = d.range().union(arb(0))  # ∋ d(τ) and 0, so cm + D ∋ ξ
         d3 = d3_range(cm + D)
         if d3 is None or not d3.is_finite():
             return None

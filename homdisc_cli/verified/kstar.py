@@ -1062,16 +1062,17 @@ def enclose_box(frame: Frame, box: Box, k: int) -> arb | None:
 
 def enclose_box_split(frame: Frame, box: Box, k: int):
     """(enclosure as in :func:`enclose_box`, preferred split dimension or None): the
-    second-order Taylor model (:func:`tm_theta_log`) first; where it does not decide the
-    box, the first-order centred form (where the Taylor model fails) and the plain ball
-    evaluation (where neither gives a bound), each intersected with what is known (all
-    are valid enclosures)."""
+    second-order Taylor model (:func:`tm_theta_log`) first (kept when it gives a proper
+    ball); where it fails, the first-order centred form, and where neither decides, the
+    plain ball evaluation, intersected with what is known (all are valid enclosures)."""
     best, dim = None, None
     tm = tm_theta_log(frame, box, k)
     if tm is not None:
         best = tm[0]
         dim = int(np.argmax(tm[1]))
-        if _decided(best):
+        if _decided(best) or not is_upper_only(best):
+            # undecided but a proper ball: the plain evaluation (which wraps over the
+            # box) is not narrower at the sizes where this happens, and costs a third
             return best, dim
     else:
         aff = affine_theta_log(frame, box, k)

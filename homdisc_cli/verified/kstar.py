@@ -46,6 +46,7 @@ import numpy as np
 from flint import arb, arb_mat
 
 from . import arb as ab
+from . import tm2
 
 #: δ-widths below this are not split again (the box stays open)
 MIN_WIDTH = 1e-9
@@ -58,6 +59,11 @@ PROVEN, DISPROVEN, OPEN = "proven", "disproven", "open"
 UPPER_ONLY_SPAN = 1e3
 #: order of the Taylor model of E(δ) in the centred box enclosure
 TAYLOR_ORDER = 8
+#: μ < 0: for δ'-ranges reaching above 1 − this, the second-order model of E is also
+#: tried as E_0 (analytic) plus the range of the flow term L_hQ (≈ (1 − δ')^{β/|μ|})
+FLOW_SPLIT_NEAR_1 = 0.05
+#: entries of Frame.coef_cache before it is emptied
+COEF_CACHE_SIZE = 20000
 
 
 # ------------------------------------------------------------------ enclosures
@@ -101,6 +107,9 @@ class Frame:
         self.I = model.I
 
         self.Ghat = self.Tinv * model.Gd * self.T  # T⁻¹G_dT
+        # Taylor coefficients of E at a point and over a range, by (point, range): the
+        # boxes of one δ-interval share their first step's (:func:`_tm_E`)
+        self.coef_cache: dict = {}
 
     def dil(self, s: arb) -> arb_mat:
         """T⁻¹ d(s) T for every s of the ball ``s``: T⁻¹d(s_m)T · e^{(s − s_m)T⁻¹G_dT}
@@ -356,18 +365,20 @@ def W1_of(model):
     return c
 
 
-def taylor_E(model, base: arb, N: int) -> list | None:
+def taylor_E(model, base: arb, N: int, with_Q: bool = True) -> list | None:
     """Taylor coefficients C_0..C_N (arb_mat) of E(base + t) = M_{(base+t)ĥ}(1) − I in t,
     direct form, for every point of the ball ``base`` (so C_N over an interval gives the
     Lagrange remainder). None where Q is not smooth on the ball (μ < 0, 1 in it) or G_d is
-    not diagonal or the homogeneity identities are not exact."""
+    not diagonal or the homogeneity identities are not exact. ``with_Q=False``: of
+    E_0 = (A_h − I) − L_hA_hⁿ (the flow term Q_{nh}(1) left out; E = E_0 for μ < 0 and
+    δ ≥ 1), analytic for every δ > 0."""
     from flint import arb_series, ctx
 
     n = model.n
     # W_h = d_*(ln h)W_1 needs the homogeneity identities exactly (ArbModel.identities)
     if not model.gd_diag or not model.exact_homogeneity or not base > 0:
         return None
-    if model.sgn < 0 and not (base < 1 or base > 1):
+    if with_Q and model.sgn < 0 and not (base < 1 or base > 1):
         return None
     old = ctx.cap
     ctx.cap = N + 1
@@ -408,7 +419,7 @@ def taylor_E(model, base: arb, N: int) -> list | None:
         Ahn = [model.I] + [model.I * arb(0) for _ in range(N)]
         for _ in range(n):
             Ahn = _cauchy(Ahn, Ah, N)
-        if model.sgn < 0 and base > 1:
+        if not with_Q or (model.sgn < 0 and base > 1):
             Q = [model.I * arb(0) for _ in range(N + 1)]
         else:
             sg = arb(model.sgn)
@@ -1050,21 +1061,38 @@ def enclose_box(frame: Frame, box: Box, k: int) -> arb | None:
 
 
 def enclose_box_split(frame: Frame, box: Box, k: int):
-    """(enclosure as in :func:`enclose_box`, preferred split dimension or None)."""
-    aff = affine_theta_log(frame, box, k)
+    """(enclosure as in :func:`enclose_box`, preferred split dimension or None): the
+    second-order Taylor model (:func:`tm_theta_log`) first (kept when it gives a proper
+    ball); where it fails, the first-order centred form, and where neither decides, the
+    plain ball evaluation, intersected with what is known (all are valid enclosures)."""
     best, dim = None, None
-    if aff is not None:
-        best, Lf, _ = aff
-        if Lf is not None:
-            # the dimension of the largest linear contribution |∂f/∂p_j|·width_j
-            dim = int(np.argmax([ab.upper(abs(Lf[0, j])) * (b - a) for j, (a, b) in
-                                 enumerate([box.d] + list(box.x))]))
+    tm = tm_theta_log(frame, box, k)
+    if tm is not None:
+        best = tm[0]
+        dim = int(np.argmax(tm[1]))
+        if _decided(best) or not is_upper_only(best):
+            # undecided but a proper ball: the plain evaluation (which wraps over the
+            # box) is not narrower at the sizes where this happens, and costs a third
+            return best, dim
+    else:
+        aff = affine_theta_log(frame, box, k)
+        if aff is not None:
+            best, Lf, _ = aff
+            if Lf is not None:
+                # the dimension of the largest linear contribution |∂f/∂p_j|·width_j
+                dim = int(np.argmax([ab.upper(abs(Lf[0, j])) * (b - a) for j, (a, b) in
+                                     enumerate([box.d] + list(box.x))]))
+            if _decided(best):
+                return best, dim
     u = face_vector(frame, box.face, [tuple(x) for x in box.x])
     plain = theta_log(frame, box.d[0], box.d[1], u, k) if u is not None else None
     if plain is not None:
-        pl = plain[-1]
-        best = meet(best, pl)  # both contain the value
+        best = meet(best, plain[-1])  # both contain the value
     return best, dim
+
+
+def _decided(L: arb | None) -> bool:
+    return L is not None and (bool(L < 0) or (bool(L >= 0) and not is_upper_only(L)))
 
 
 def _evaluate(frame, box: Box, k: int):
@@ -1260,3 +1288,306 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
         if boxes_total >= max_boxes or time.time() > deadline:
             break
     return last
+
+
+# ------------------------------------------------------------------ second-order models
+def _tm_dil_fast(frame: Frame, s, v: list) -> list | None:
+    """d̂(s)v̂ as T⁻¹(d(s)(Tv̂)): the same polynomial as :func:`_tm_dil`, but the remainder
+    inflated by |T⁻¹|·|T| (for the approximate Newton steps only)."""
+    y = tm2.matvec(frame.T, v)
+    out = []
+    for i, gi in enumerate(frame.model.gd_eigs):
+        e = s.scale(gi).exp()
+        if e is None:
+            return None
+        out.append(y[i] * e)
+    return tm2.matvec(frame.Tinv, out)
+
+
+def _tm_dil(frame: Frame, s, v: list) -> list | None:
+    """d̂(s)v̂ = T⁻¹d(s)T v̂ for Taylor models s (scalar) and v̂ (vector), d(s) = diag(e^{s g_i})
+    (G_d diagonal). The matrix d̂(s) is formed first (entries Σ_k (T⁻¹)_{ik}T_{kj}e^{s g_k}):
+    the remainder of v̂ is then multiplied by the moderate entries of d̂(s), not by
+    |T⁻¹|·|T| (which would inflate it by the conditioning of P)."""
+    n = frame.n
+    es = []
+    for gi in frame.model.gd_eigs:
+        e = s.scale(gi).exp()
+        if e is None:
+            return None
+        es.append(e)
+    out = []
+    for i in range(n):
+        acc = None
+        for j in range(n):
+            dij = None
+            for k_ in range(n):
+                t = es[k_].scale(frame.Tinv[i, k_] * frame.T[k_, j])
+                dij = t if dij is None else dij + t
+            t = dij * v[j]
+            acc = t if acc is None else acc + t
+        out.append(acc)
+    return out
+
+
+def _tm_mid(t: tm2.TM) -> tm2.TM:
+    """The polynomial of ``t`` with its coefficients' midpoints (no remainder): a fixed
+    real polynomial."""
+    return tm2.TM(arb(t.c.mid()), [arb(x.mid()) for x in t.g], [arb(x.mid()) for x in t.H],
+                  arb(0))
+
+
+def _tm_lognorm(frame: Frame, w: list):
+    """Taylor model of s = ln‖w‖_d (w = Tŵ, ŵ the Taylor-model vector ``w``): a real
+    polynomial s̃ from two Newton steps on ½ln‖d(−s)w‖²_P = 0 in Taylor-model arithmetic
+    (its accuracy does not matter for the proof), then the enclosure
+    s ∈ s̃ + ln‖d(−s̃)w‖_P · hull(1/β̄, 1/β) (module docstring: valid for every real s̃),
+    in which ln‖d(−s̃)w‖_P is small of third order. None where the norm cannot be
+    enclosed (the state may be 0)."""
+    model = frame.model
+    n = frame.n
+    m = w[0].m
+    wc = arb_mat([[w[i].c] for i in range(n)])
+    s0 = log_dnorm(frame, wc, hat=True)
+    if s0 is None or not s0.is_finite():
+        return None
+    st = tm2.TM.const(arb(s0.mid()), m)
+    for _ in range(2):
+        z = _tm_dil_fast(frame, -st, w)
+        if z is None:
+            return None
+        lq = tm2.quad_form(frame.P, z).log_approx()
+        if lq is None:
+            return None
+        zc = arb_mat([[arb(z[i].c.mid())] for i in range(n)])
+        num = (zc.transpose() * frame.Sg * zc)[0, 0]
+        den = (zc.transpose() * frame.P * zc)[0, 0]
+        if not (num > 0 and den > 0):
+            return None
+        th = arb((num / den * arb(0.5)).mid())  # φ'(s) at the centre
+        st = _tm_mid(st + lq.scale(arb(0.5) / th))
+    z = _tm_dil(frame, -st, w)
+    if z is None:
+        return None
+    lq = tm2.quad_form(frame.P, z).log()
+    if lq is None:
+        return None
+    phi = lq.scale(arb(0.5))
+    lo, hi = arb(1) / model.beta_up, arb(1) / model.beta
+    thm = arb(((lo + hi) / 2).mid())
+    thr = max(ab.upper(hi - thm), ab.upper(thm - lo))
+    s = st + phi.scale(thm)
+    s.r = s.r + arb(0, ab.upper(abs(phi.range())) * thr)
+    return s
+
+
+def _LQ_range(model, rng: arb) -> arb_mat | None:
+    """L_hQ_{nh}(1) = B_h e_nᵀW_h⁻¹Q for every δ of the ball ``rng`` (h = δĥ), the flow
+    term of E = E_0 + L_hQ: W_h⁻¹ = W_1⁻¹d_*(−ln h) (no inverse of a ball matrix), Q by
+    ArbModel.Q1 (for μ < 0 near δ = 1 the proven bound ‖Q‖_P ≤ e^{−(ρβ−ε)ŝ}, 0 for δ ≥ 1)."""
+    n = model.n
+    lo, hi = ab.lower(rng), ab.upper(rng)
+    # W_h = d_*(ln h)W_1 needs the homogeneity identities exactly (as taylor_E)
+    if not lo > 0 or not model.gd_diag or not model.exact_homogeneity:
+        return None
+    Q = model.Q1(rng, lo, hi)
+    W1inv = W1_of(model)
+    if Q is None or W1inv is None:
+        return None
+    h = rng * model.hhat
+    _, _, Bh, _ = model.zoh(h)
+    lh = h.log()
+    ds = arb_mat(n, n)
+    for i in range(n):
+        ds[i, i] = (lh * ((model.gd_eigs[i] - 1) / model.mu - 1)).exp()
+    V = W1inv * ds
+    wn = arb_mat([[V[n - 1, j] for j in range(n)]])
+    out = Bh * (wn * Q)
+    return out if ab.finite(out) else None
+
+
+def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER, with_Q: bool = True):
+    """Ê(δ') = T⁻¹E(δ')T for the Taylor model δ' as (C_0, C_1, C_2, t, R): E(c + t) =
+    C_0 + C_1 t + C_2 t² + R, C_j the Taylor coefficients at the point c (the midpoint of
+    δ'), t = δ' − c, |R_rc| ≤ Σ_{3≤j<N} |C_j|_rc ρ^j + |C_N(range)|_rc ρ^N (ρ ≥ |t|,
+    Lagrange remainder with the coefficients over the range of δ'). Where that fails
+    (μ < 0 and δ' = 1 in the range: E is not analytic there) and for ranges reaching
+    near 1: the Taylor model of the analytic E_0 (``with_Q=False``) with the flow term
+    L_hQ over the range (:func:`_LQ_range`, small near δ' = 1) added to R.
+    ``with_Q=False``: E_0 only. None where every way fails."""
+    model = frame.model
+    c = arb(dl.c.mid())
+    # the Lagrange point lies between c and δ'(τ): the range is taken with c in it
+    rng = dl.range().union(c)
+    if not ab.lower(rng) > 0:
+        return None
+    t = dl - c
+    rho = arb(ab.upper(abs(t.range())))
+    n = frame.n
+
+    def build(wq):
+        key = (c.mid().man_exp(), rng.mid().man_exp(), rng.rad().man_exp(), N, wq)  # exact
+        hit = frame.coef_cache.get(key)
+        if hit is None:
+            Cc = taylor_E(model, c, N, with_Q=wq)
+            Ci = taylor_E(model, rng, N, with_Q=wq) if Cc is not None else None
+            if Cc is None or Ci is None:
+                hit = (None, None)
+            else:
+                hit = ([frame.Tinv * C * frame.T for C in Cc], frame.Tinv * Ci[N] * frame.T)
+            if len(frame.coef_cache) > COEF_CACHE_SIZE:
+                frame.coef_cache.clear()
+            frame.coef_cache[key] = hit
+        Cc, CN = hit
+        if Cc is None:
+            return None
+        R = arb_mat(n, n)
+        for r_ in range(n):
+            for c_ in range(n):
+                acc = abs(CN[r_, c_]) * rho ** N
+                for j in range(3, N):
+                    acc += abs(Cc[j][r_, c_]) * rho ** j
+                R[r_, c_] = arb(0, ab.upper(acc))
+        return Cc[0], Cc[1], Cc[2], t, R
+
+    if not with_Q:
+        return build(False)
+    full = build(True)
+    if model.sgn > 0 or ab.upper(rng) < 1 - FLOW_SPLIT_NEAR_1 or ab.lower(rng) > 1:
+        return full
+    alt = build(False)
+    LQ = _LQ_range(model, rng) if alt is not None else None
+    if LQ is not None:
+        LQ = frame.Tinv * LQ * frame.T
+        R = alt[4]
+        for r_ in range(n):
+            for c_ in range(n):
+                R[r_, c_] = arb(0, ab.upper(abs(R[r_, c_]) + abs(LQ[r_, c_])))
+    if LQ is None:
+        return full
+    if full is None:
+        return alt
+    size = [max(ab.upper(abs(x[4][r_, c_])) for r_ in range(n) for c_ in range(n))
+            for x in (full, alt)]
+    return full if size[0] <= size[1] else alt
+
+
+def _tm_apply_E(model, Et, u: list) -> list:
+    """w = (I + E)u for the Taylor model of E of :func:`_tm_E` and a vector u."""
+    C0, C1, C2, t, R = Et
+    n = len(u)
+    t2 = t.sq()
+    a0 = tm2.matvec(model.I + C0, u)
+    a1 = tm2.matvec(C1, u)
+    a2 = tm2.matvec(C2, u)
+    ur = [ui.range() for ui in u]
+    w = []
+    for r_ in range(n):
+        wi = a0[r_] + a1[r_] * t + a2[r_] * t2
+        extra = arb(0)
+        for c_ in range(n):
+            extra += R[r_, c_] * ur[c_]
+        wi.r = wi.r + extra
+        w.append(wi)
+    return w
+
+
+def _tm_final(model, frame: Frame, y: list):
+    """The last step's output from ŷ = T⁻¹y_k (:func:`tm_theta_log`)."""
+    q = tm2.quad_form(frame.P, y)
+    Q = q.range()
+    inv = (arb(1) / model.beta_up).union(arb(1) / model.beta)
+    if Q > 0:
+        return Q.log() * arb(0.5) * inv, q.weights(), q.c
+    qu = ab.upper(Q)
+    if not 0 < qu < 1:
+        return None
+    return upper_only(ab.upper(arb(qu).log() * arb(0.5) / model.beta_up)), q.weights(), q.c
+
+
+def _tm_settled(frame: Frame, delta: tm2.TM, y: list, steps: int):
+    """μ < 0, the state y (frame coordinates, a Taylor model) too small for its log-norm to
+    be enclosed: where ‖y‖_P² ≤ q̄ < 1, ln‖y‖_d ≤ ½ln q̄/β̄ =: l̄, and δe^{μl̄} ≥ 1 for
+    every δ of the box, the step from y is the settled one M_{δĥ}(r) = A_h − L_hA_hⁿ =
+    I + E_0(δ) (Q_{nh}(r) = 0 once δr^μ ≥ 1; by homogeneity it does not depend on r):
+    linear in y, no log-norm. Applied ``steps`` times (the condition checked before each),
+    then the last step's output (:func:`_tm_final`); None where a check fails."""
+    model = frame.model
+    E0 = None
+    dlo = arb(ab.lower(delta.range()))
+    for _ in range(steps):
+        qu = ab.upper(tm2.quad_form(frame.P, y).range())
+        if not 0 < qu < 1:
+            return None
+        lu = arb(qu).log() * arb(0.5) / model.beta_up
+        if not dlo * (model.mu * lu).exp() >= 1:
+            return None
+        if E0 is None:
+            E0 = _tm_E(frame, delta, with_Q=False)
+            if E0 is None:
+                return None
+        y = _tm_apply_E(model, E0, y)
+    return _tm_final(model, frame, y)
+
+
+def tm_theta_log(frame: Frame, box: Box, k: int):
+    """The second-order Taylor-model enclosure of f(δ, p) = ln‖Θ_k(δ, v(p))v(p)‖_d over the
+    box (the variables: δ and the face coordinates, normalized to [−1, 1]): the sphere
+    map, each step w = (I + E(δ_i))u with δ_i = δe^{μ ln r_i}, the log-norm
+    (:func:`_tm_lognorm`) and u = d(−s)w, and the last step's q = ‖y_k‖_P² as Taylor
+    models (:mod:`.tm2`); then ln‖y_k‖_d ∈ ½ln q · hull(1/β̄, 1/β) as in
+    :func:`_last_step`. For μ < 0, where a state is too small for its log-norm, the rest
+    of the steps are the settled linear ones if that is proven (:func:`_tm_settled`).
+    Returns (ball ⊇ f(box) or upper_only(U), per-dimension weights of q for the split,
+    q at the centre) or None (an enclosure fails; G_d not diagonal)."""
+    model = frame.model
+    n = frame.n
+    if not model.gd_diag or model.beta is None or model.beta_up is None:
+        return None
+    m = n
+
+    def var(a, b, j):
+        c = 0.5 * (a + b)
+        half = max(ab.upper(arb(b) - arb(c)), ab.upper(arb(c) - arb(a)))
+        return tm2.TM.var(arb(c), arb(half), j, m)
+    delta = var(box.d[0], box.d[1], 0)
+    jf, sgn = box.face // 2, (1.0 if box.face % 2 == 0 else -1.0)
+    x, col = [], 1
+    for i in range(n):
+        if i == jf:
+            x.append(tm2.TM.const(arb(sgn), m))
+        else:
+            a, b = box.x[col - 1]
+            x.append(var(a, b, col))
+            col += 1
+    rq = tm2.quad_form(frame.P, x).rsqrt()
+    if rq is None:
+        return None
+    u = [xi * rq for xi in x]
+    logr = None
+    for i in range(k):
+        if logr is None:
+            dl = delta
+        else:
+            e = logr.scale(model.mu).exp()
+            if e is None:
+                return None
+            dl = delta * e
+        Et = _tm_E(frame, dl)
+        if Et is None:
+            return None
+        w = _tm_apply_E(model, Et, u)
+        if i == k - 1:
+            y = w if logr is None else _tm_dil(frame, logr, w)
+            return None if y is None else _tm_final(model, frame, y)
+        s = _tm_lognorm(frame, w)
+        if s is None:
+            if model.sgn > 0:
+                return None
+            y = w if logr is None else _tm_dil(frame, logr, w)
+            return None if y is None else _tm_settled(frame, delta, y, k - 1 - i)
+        u = _tm_dil(frame, -s, w)
+        if u is None:
+            return None
+        logr = s if logr is None else logr + s
+    raise AssertionError("unreachable")

@@ -21,7 +21,7 @@ docscrape = pytest.importorskip("numpydoc.docscrape", reason="numpydoc (extra de
 
 #: modules whose public functions do not all document their parameters yet (each entry is
 #: a known gap: remove it once the module passes; the test fails if a listed module passes)
-PENDING = {"homdisc_cli.verified.kstar"}
+PENDING: set[str] = set()
 
 
 def _module_names():

@@ -68,17 +68,56 @@ COEF_CACHE_SIZE = 20000
 
 # ------------------------------------------------------------------ enclosures
 def upper_only(U: float) -> arb:
-    """The ball standing for "≤ U" (see :data:`UPPER_ONLY_SPAN`)."""
+    """The ball standing for "≤ U" (see :data:`UPPER_ONLY_SPAN`).
+
+    Parameters
+    ----------
+    U : float
+        The upper bound (in this module: of a log-norm ln‖·‖_d).
+
+    Returns
+    -------
+    arb
+        The ball [U − UPPER_ONLY_SPAN, U]; only its upper end U carries information
+        (:func:`is_upper_only` recognizes such a ball).
+    """
     return ab.interval(U - UPPER_ONLY_SPAN, U)
 
 
 def is_upper_only(x: arb) -> bool:
+    """Whether ``x`` stands for an upper bound only (a ball of :func:`upper_only`).
+
+    Parameters
+    ----------
+    x : arb
+        An enclosure.
+
+    Returns
+    -------
+    bool
+        True when the radius of ``x`` is at least UPPER_ONLY_SPAN / 4; only the upper end
+        of such a ball is used (a proper enclosure that wide is treated the same way).
+    """
     return bool(x.rad() >= UPPER_ONLY_SPAN / 4)
 
 
 def meet(a: arb | None, b: arb | None) -> arb | None:
     """The intersection of two enclosures of the same number, either of which may be an
-    upper bound only (:func:`upper_only`)."""
+    upper bound only (:func:`upper_only`).
+
+    Parameters
+    ----------
+    a, b : arb or None
+        Two enclosures of the same number (None: no enclosure).
+
+    Returns
+    -------
+    arb or None
+        None if both are None; the other one if one of them is None; the upper-only ball
+        of the smaller upper end if both are upper-only; else the proper ball (the
+        intersection of both if both are proper) with its upper end lowered to the
+        smaller of the two upper ends.
+    """
     if a is None or b is None:
         return a if b is None else b
     U = min(ab.upper(a), ab.upper(b))
@@ -93,7 +132,14 @@ class Frame:
     """The coordinates ŷ = T⁻¹y in which the enclosures are computed: T (exact doubles,
     :func:`sphere_T`) ≈ P^{−1/2}, so P̂ = TᵀPT ≈ I and the ball vectors of the recursion
     are not inflated by the conditioning of P. Every object is the exact one transformed
-    (T⁻¹ enclosed), so the enclosures are of the same exact quantities."""
+    (T⁻¹ enclosed), so the enclosures are of the same exact quantities.
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data (:class:`~homdisc_cli.verified.model.ArbModel`); its
+        proven bounds β, β̄ (``beta``, ``beta_up``) are used by the log-norm enclosures.
+    """
 
     def __init__(self, model):
         self.model = model
@@ -113,7 +159,18 @@ class Frame:
 
     def dil(self, s: arb) -> arb_mat:
         """T⁻¹ d(s) T for every s of the ball ``s``: T⁻¹d(s_m)T · e^{(s − s_m)T⁻¹G_dT}
-        (s_m the midpoint; the wide part is not multiplied by |T⁻¹|, |T|)."""
+        (s_m the midpoint; the wide part is not multiplied by |T⁻¹|, |T|).
+
+        Parameters
+        ----------
+        s : arb
+            The exponent of the dilation d(s) = e^{sG_d} (a ball).
+
+        Returns
+        -------
+        arb_mat
+            n × n, containing T⁻¹d(s)T for every s in the ball.
+        """
         sm = arb(s.mid())
         out = self.Tinv * self.model.dil(sm) * self.T
         if s.rad() > 0:
@@ -121,6 +178,19 @@ class Frame:
         return out
 
     def E(self, dlo: float, dhi: float) -> arb_mat | None:
+        """Ê = T⁻¹E(δ')T, E(δ') = M_{δ'ĥ}(1) − I, for every δ' ∈ [dlo, dhi]: the
+        enclosure of :func:`E_enclosure` in the frame coordinates.
+
+        Parameters
+        ----------
+        dlo, dhi : float
+            The range of δ' (units of ĥ: the sampling step is δ'ĥ), 0 < dlo ≤ dhi.
+
+        Returns
+        -------
+        arb_mat or None
+            n × n; None where :func:`E_enclosure` fails or is not finite.
+        """
         E = E_enclosure(self.model, dlo, dhi)
         if E is None or not ab.finite(E):
             return None
@@ -136,7 +206,24 @@ def log_dnorm(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
     original coordinates; with ``hat`` the frame coordinates ŷ = T⁻¹y), or None (the ball
     contains 0, or β, β̄ are not proven). The dilation is applied in the original
     coordinates (diagonal: no wrapping; with ``hat`` the thin T⁻¹d(−s)T), the P-norm in
-    the frame coordinates (P̂ ≈ I)."""
+    the frame coordinates (P̂ ≈ I).
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame coordinates and the model with its proven β, β̄.
+    y : arb_mat
+        n × 1 ball vector (original coordinates; frame coordinates with ``hat``).
+    hat : bool, optional
+        ``y`` is given in the frame coordinates ŷ = T⁻¹y.
+
+    Returns
+    -------
+    arb or None
+        A ball containing ln‖y‖_d (natural logarithm of the canonical homogeneous norm of
+        equation (6)) for every y in the ball; None if the ball may contain 0 (or its
+        midpoint is 0), β or β̄ is not proven, or the estimate is not finite.
+    """
     model = frame.model
     beta, beta_up = model.beta, getattr(model, "beta_up", None)
     if beta is None or beta_up is None or not beta > 0:
@@ -213,7 +300,23 @@ def log_dnorm_upper(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
     with δ' ≥ 1): the ball :func:`upper_only` (U) with U ≥ ln‖y‖_d for every y in it,
     from ‖y‖_P² ≤ q < 1 and ln‖y‖_d ≤ ln‖y‖_P / β̄ (module docstring); ‖y‖_d may be 0,
     so only the upper end may be used (a proof of < 1, never ≥ 1).
-    None if q ≥ 1. ``hat``: ``y`` in the frame coordinates."""
+    None if q ≥ 1. ``hat``: ``y`` in the frame coordinates.
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame coordinates and the model with its proven β̄.
+    y : arb_mat
+        n × 1 ball vector (original coordinates; frame coordinates with ``hat``).
+    hat : bool, optional
+        ``y`` is given in the frame coordinates ŷ = T⁻¹y.
+
+    Returns
+    -------
+    arb or None
+        upper_only(U) with U ≥ ln‖y‖_d for every y in the ball; None unless the proven
+        upper bound q of ‖y‖_P² satisfies 0 < q < 1.
+    """
     yh = y if hat else frame.Tinv * y
     q = (yh.transpose() * frame.P * yh)[0, 0]
     qu = ab.upper(q)
@@ -225,7 +328,21 @@ def log_dnorm_upper(frame: Frame, y: arb_mat, hat: bool = False) -> arb | None:
 
 def E_enclosure(model, dlo: float, dhi: float) -> arb_mat | None:
     """E(δ') = M_{δ'ĥ}(1) − I for every δ' ∈ [dlo, dhi] (dlo > 0): the scaled series form
-    below δ_s, the direct form above (ArbModel)."""
+    below δ_s, the direct form above (ArbModel).
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data.
+    dlo, dhi : float
+        The range of δ' (units of ĥ: the sampling step is δ'ĥ), 0 < dlo ≤ dhi < ∞.
+
+    Returns
+    -------
+    arb_mat or None
+        n × n (original coordinates); a range across δ_s (``model.series_delta``) gives
+        the hull of both forms. None for an invalid range or where an enclosure fails.
+    """
     if not (dlo > 0 and dhi >= dlo and math.isfinite(dhi)):
         return None
     if model.series is not None and dhi <= model.series_delta:
@@ -252,7 +369,26 @@ def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[
     unit vector v in the ball ``u`` (original coordinates; the unit-sphere
     recursion of the module docstring), or None where an enclosure fails (undecided).
     Where the last step may reach the origin its ball is upper_only(U) (only U is used,
-    see :func:`log_dnorm_upper`)."""
+    see :func:`log_dnorm_upper`).
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame coordinates and the model.
+    dlo, dhi : float
+        The range of δ (units of ĥ: the sampling step is δĥ), 0 < dlo ≤ dhi.
+    u : arb_mat
+        n × 1 ball of unit vectors v (‖v‖_d = ‖v‖_P = 1), original coordinates.
+    k : int
+        Number of steps, k ≥ 1.
+
+    Returns
+    -------
+    list of arb or None
+        k balls, the i-th (i = 1..k) containing ln‖Θ_i(δ, v)v‖_d = ln r_i (Θ_i of
+        equation (30)); the last may be upper-only (:func:`is_upper_only`). None where a
+        step cannot be enclosed.
+    """
     model = frame.model
     delta = ab.interval(dlo, dhi)
     logr = arb(0)
@@ -284,7 +420,21 @@ def E_dE_direct(model, lo: float, hi: float) -> tuple[arb_mat, arb_mat] | None:
     dA_h/dδ = ĥAA_h, dB_h/dδ = ĥA_hB, dW_h⁻¹ = −W_h⁻¹ dW_h W_h⁻¹,
     dQ/dδ = ŝ'(δ)(QÃ − ρG_dQ) with ŝ' = sgn/(ρμ(1 + sgn·δ)) (Q = d(−ρŝ)e^{Ãŝ} of
     Corollary 1; μ < 0 and δ ≥ 1: Q = 0, dQ = 0). None where Q is not smooth on the
-    interval (μ < 0 and 1 ∈ [lo, hi]) or an enclosure fails."""
+    interval (μ < 0 and 1 ∈ [lo, hi]) or an enclosure fails.
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data.
+    lo, hi : float
+        The range of δ (units of ĥ: the sampling step is h = δĥ), 0 < lo ≤ hi.
+
+    Returns
+    -------
+    tuple of arb_mat or None
+        (E, E'), each n × n (original coordinates); E' is the derivative with respect to
+        δ (not h).
+    """
     n = model.n
     if not lo > 0:
         return None
@@ -354,7 +504,19 @@ def _sseries(x, N: int) -> list:
 
 
 def W1_of(model):
-    """W_1⁻¹ (W_1 = [B_1, A_1B_1, …, A_1^{n−1}B_1], h = 1), cached on the model."""
+    """W_1⁻¹ (W_1 = [B_1, A_1B_1, …, A_1^{n−1}B_1], h = 1), cached on the model.
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data (the inverse is stored on it as ``_W1inv``).
+
+    Returns
+    -------
+    arb_mat or None
+        n × n, containing the inverse of W_1 (the matrix W_h of equation (20) at h = 1);
+        None if the ball matrix W_1 cannot be inverted (then nothing is cached).
+    """
     c = getattr(model, "_W1inv", None)
     if c is None:
         W1 = model.wh(arb(1))[3]
@@ -371,7 +533,27 @@ def taylor_E(model, base: arb, N: int, with_Q: bool = True) -> list | None:
     Lagrange remainder). None where Q is not smooth on the ball (μ < 0, 1 in it) or G_d is
     not diagonal or the homogeneity identities are not exact. ``with_Q=False``: of
     E_0 = (A_h − I) − L_hA_hⁿ (the flow term Q_{nh}(1) left out; E = E_0 for μ < 0 and
-    δ ≥ 1), analytic for every δ > 0."""
+    δ ≥ 1), analytic for every δ > 0.
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data (G_d diagonal, homogeneity identities exact).
+    base : arb
+        The expansion point δ (units of ĥ), a ball > 0: the coefficients hold for every
+        point of it.
+    N : int
+        The highest order (N + 1 coefficients).
+    with_Q : bool, optional
+        Include the flow term Q_{nh}(1) (default); False: the coefficients of E_0.
+
+    Returns
+    -------
+    list of arb_mat or None
+        [C_0, …, C_N], each n × n (original coordinates), C_j = E^{(j)}(δ)/j! (the
+        coefficient of t^j, derivatives with respect to δ); None in the cases above or
+        where a coefficient is not finite.
+    """
     from flint import arb_series, ctx
 
     n = model.n
@@ -465,7 +647,28 @@ def E_dE_taylor(model, dl: arb, N: int = 4, center: arb | None = None, frame=Non
     coefficients) is returned as well: ((E, E') over dl, (E, E') over center). With
     ``frame`` everything is of Ê = T⁻¹ET (the coefficients are transformed before the
     polynomial is evaluated, so the wide parts are not multiplied by |T⁻¹|, |T|). None if
-    an enclosure fails."""
+    an enclosure fails.
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data (as :func:`taylor_E` needs it).
+    dl : arb
+        The ball of δ (units of ĥ), lower end > 0.
+    N : int, optional
+        The order of the Lagrange term (coefficients C_0..C_{N−1} at the centre, C_N over
+        ``dl``).
+    center : arb, optional
+        The expansion point(s), a ball inside ``dl``; default the midpoint of ``dl``.
+    frame : Frame, optional
+        Enclose Ê = T⁻¹ET and Ê' in the frame coordinates instead of E, E'.
+
+    Returns
+    -------
+    tuple or None
+        (E, E') over ``dl``, each n × n arb_mat; with ``center`` the pair
+        ((E, E') over ``dl``, (E, E') over ``center``); None if :func:`taylor_E` fails.
+    """
     c = arb(dl.mid()) if center is None else center
     Cc = taylor_E(model, c, N)
     if Cc is None:
@@ -542,14 +745,49 @@ class Aff:
     L: arb_mat  # m × (columns so far); missing trailing columns are 0
 
     def dev(self, tau: list) -> arb_mat:
-        """The ball vector L·τ ∋ value − centre value (``tau``: the balls 𝐓, [−1, 1]…)."""
+        """The ball vector L·τ ∋ value − centre value (``tau``: the balls 𝐓, [−1, 1]…).
+
+        Parameters
+        ----------
+        tau : list of arb
+            The balls of τ: the box offsets 𝐓, then [−1, 1] per remainder symbol; only
+            the first L.ncols() entries are used (the form has no later symbols).
+
+        Returns
+        -------
+        arb_mat
+            m × 1.
+        """
         q = self.L.ncols()
         return self.L * arb_mat([[x] for x in tau[:q]])
 
     def range(self, tau: list) -> arb_mat:
+        """The ball vector c + L·τ, containing the quantity at every point of the box.
+
+        Parameters
+        ----------
+        tau : list of arb
+            The balls of τ, as in :meth:`dev`.
+
+        Returns
+        -------
+        arb_mat
+            m × 1.
+        """
         return self.c + self.dev(tau)
 
     def rows(self, i0: int, i1: int) -> Aff:
+        """Components i0, …, i1 − 1 of the quantity as an affine form on the same symbols.
+
+        Parameters
+        ----------
+        i0, i1 : int
+            The first row and one past the last (as a Python slice).
+
+        Returns
+        -------
+        Aff
+        """
         return Aff(_rows(self.c, i0, i1), _rows(self.L, i0, i1))
 
     def __add__(self, o: Aff) -> Aff:
@@ -697,7 +935,25 @@ def affine_theta_log(frame: Frame, box: Box, k: int) -> tuple[arb, arb_mat, arb]
     (:func:`_last_step`). Returns (ball ⊇ f(box), the linear part of q (1 × columns; the
     first p are ∂q/∂(δ, face coordinates) at the centre, used to choose a split), q at the
     centre) or None (an enclosure fails: the plain enclosure is what remains). Where the
-    final state may be 0, the ball is upper_only(U) (only U is used)."""
+    final state may be 0, the ball is upper_only(U) (only U is used).
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame coordinates and the model.
+    box : Box
+        The box of δ (units of ĥ) × face coordinates.
+    k : int
+        Number of steps, k ≥ 1.
+
+    Returns
+    -------
+    tuple or None
+        (ball, Lf, q_c): the arb ball ⊇ {ln‖Θ_k(δ, v)v‖_d : (δ, v) in the box} (or
+        upper_only(U)); Lf the 1 × q arb_mat of the linear part of q (the first n entries
+        with respect to the offsets of δ and of the n − 1 face coordinates, in their own
+        units); q_c the arb ball of q at the centre.
+    """
     model = frame.model
     n = frame.n
     pc, T0, xc, Dx = _box_frame(box, n)
@@ -800,7 +1056,23 @@ def _last_step(frame: Frame, lform: Aff | None, wform: Aff, T: list):
 def sphere_T(model) -> arb_mat:
     """The fixed matrix T of the sphere parameterization x ↦ Tx/‖Tx‖_P: model.T ≈ P^{−1/2}
     rounded to multiples of 2⁻²⁰ of its largest entry (so that the boxes, hence the
-    verdict, do not depend on the last bits of a machine's eigensolver)."""
+    verdict, do not depend on the last bits of a machine's eigensolver).
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data (its float P^{−1/2} as ``model.T``).
+
+    Returns
+    -------
+    arb_mat
+        n × n, exact doubles.
+
+    Raises
+    ------
+    ValueError
+        If the rounded T is nearly singular (|det T| < FRAME_DET_MIN · max|T|ⁿ).
+    """
     Tm = ab.mid(model.T)
     s = 2.0 ** (math.floor(math.log2(float(np.abs(Tm).max()))) - 20)
     Tq = np.round(Tm / s) * s
@@ -812,7 +1084,25 @@ def sphere_T(model) -> arb_mat:
 def face_vector(frame: Frame, face: int, box: list[tuple[float, float]]) -> arb_mat | None:
     """The ball (original coordinates) of the unit vectors v = Tx/‖Tx‖_P
     (= T·x/‖x‖_P̂) for x on the face ``face`` (coordinate face // 2 fixed at ±1) with the other
-    coordinates in ``box``."""
+    coordinates in ``box``.
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame: its T (:func:`sphere_T`) and P̂ = TᵀPT.
+    face : int
+        The face, 0 … 2n − 1: coordinate face // 2 is +1 for an even, −1 for an odd
+        ``face``.
+    box : list of tuple of float
+        The n − 1 intervals (lo, hi) of the other coordinates, in increasing coordinate
+        order (lo = hi: a point).
+
+    Returns
+    -------
+    arb_mat or None
+        n × 1 ball (original coordinates) containing every such v (‖v‖_P = 1, hence
+        ‖v‖_d = 1); None if xᵀP̂x is not proven positive.
+    """
     n = frame.n
     j, sgn = face // 2, (1.0 if face % 2 == 0 else -1.0)
     xs = []
@@ -832,7 +1122,23 @@ def one_step_ratio_lower(model, d0: float, pieces: int = 64) -> float | None:
     with ‖u‖_P = 1. On a piece [a, b] of [0, d0]: MᵀPM = P − δ'ĥD(δ') (scaled form,
     ArbModel.D_series) and ΛP − D ⪰ 0 proven give MᵀPM ⪰ (1 − bĥΛ)P, so
     ‖Mu‖_P ≥ c_P = √(1 − bĥΛ); above the series range MᵀPM − c_P²P ⪰ 0 is proven from the
-    direct form of Δ. Then ln‖w‖_d ≥ ln‖w‖_P / β for ‖w‖_P ≤ 1 (module docstring)."""
+    direct form of Δ. Then ln‖w‖_d ≥ ln‖w‖_P / β for ‖w‖_P ≤ 1 (module docstring).
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data (β, β̄ proven).
+    d0 : float
+        The upper end of the δ'-range (units of ĥ), > 0.
+    pieces : int, optional
+        Number of equal pieces [a, b] of [0, d0] on which the bounds are proven.
+
+    Returns
+    -------
+    float or None
+        c; None if β or β̄ is not proven or a bound fails on some piece (also when the
+        first piece, starting at 0, lies outside the series range).
+    """
     if model.beta is None or not model.beta > 0 or model.beta_up is None:
         return None
     worst = 1.0
@@ -886,7 +1192,26 @@ def one_step_ratio_lower(model, d0: float, pieces: int = 64) -> float | None:
 
 def small_delta_end(model, d0: float, k: int, c: float | None) -> float | None:
     """δ₁ with ‖Θ_k v‖_d < 1 proven on (0, δ₁] from k = 1 proven on (0, d0] (module
-    docstring); None if nothing follows (μ < 0 and no proven c)."""
+    docstring); None if nothing follows (μ < 0 and no proven c).
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data (its μ).
+    d0 : float
+        k = 1 is proven on (0, d0] (units of ĥ).
+    k : int
+        Number of steps, k ≥ 1.
+    c : float or None
+        A proven lower bound of the one-step ratio (:func:`one_step_ratio_lower`), used
+        only for μ < 0 and k > 1.
+
+    Returns
+    -------
+    float or None
+        δ₁ = d0 for μ > 0 or k = 1; for μ < 0 a proven lower bound of
+        d0 · c^{|μ|(k−1)}; None if d0 ≤ 0, or μ < 0, k > 1 and c is None or not positive.
+    """
     if d0 <= 0:
         return None
     if model.mu_f > 0 or k == 1:
@@ -900,18 +1225,64 @@ def small_delta_end(model, d0: float, k: int, c: float | None) -> float | None:
 # ------------------------------------------------------------------ branch and bound
 @dataclass
 class Box:
+    """A box of the branch and bound: an interval of δ (units of ĥ) times a box of the
+    face coordinates of one face of the cube [−1, 1]ⁿ (see :func:`face_vector`).
+
+    Attributes
+    ----------
+    face : int
+        0 … 2n − 1: coordinate face // 2 is +1 for an even, −1 for an odd ``face``.
+    d : tuple of float
+        The δ-interval (lo, hi).
+    x : tuple of tuple of float
+        The n − 1 intervals (lo, hi) of the other coordinates.
+    """
+
     face: int
     d: tuple[float, float]
     x: tuple[tuple[float, float], ...]
 
     def key(self):
+        """The hashable identity (face, d, x) of the box.
+
+        Returns
+        -------
+        tuple
+        """
         return (self.face, self.d, self.x)
 
     def widths(self, dspan: float) -> list[float]:
+        """The normalized widths in the order of :meth:`halves`: the δ-width relative to
+        the δ-range times 2 (the whole range counts as the width 2 of a face
+        coordinate's [−1, 1]), then the widths of the face coordinates.
+
+        Parameters
+        ----------
+        dspan : float
+            The width R − d1 of the whole δ-range of the branch and bound.
+
+        Returns
+        -------
+        list of float
+            n entries, δ first.
+        """
         # δ measured relative to the δ-range, the face coordinates relative to [−1, 1]
         return [(self.d[1] - self.d[0]) / dspan * 2.0] + [b - a for a, b in self.x]
 
     def halves(self, dim: int) -> tuple[Box, Box]:
+        """The two halves of the box split at the midpoint of one dimension (both share the
+        same split point, so they tile the box exactly).
+
+        Parameters
+        ----------
+        dim : int
+            0: δ; j ≥ 1: the face coordinate x[j − 1].
+
+        Returns
+        -------
+        tuple of Box
+            (lower half, upper half).
+        """
         if dim == 0:
             a, b = self.d
             m = 0.5 * (a + b)
@@ -923,6 +1294,12 @@ class Box:
         return Box(self.face, self.d, tuple(xl)), Box(self.face, self.d, tuple(xr))
 
     def volume(self) -> Fraction:
+        """The exact volume: the δ-width times the widths of the face coordinates.
+
+        Returns
+        -------
+        Fraction
+        """
         v = Fraction(self.d[1]) - Fraction(self.d[0])
         for a, b in self.x:
             v *= Fraction(b) - Fraction(a)
@@ -948,7 +1325,12 @@ class KstarResult:
     tried: list = field(default_factory=list)  # per k: (k, verdict, boxes)
 
     def statement(self) -> str:
-        """What this k > 1 proof establishes, in one sentence."""
+        """What this k > 1 proof establishes, in one sentence.
+
+        Returns
+        -------
+        str
+        """
         k = self.k
         if self.verdict == PROVEN:
             head = (f"for all δ ∈ (0, {self.R:.17g}] and all v with ‖v‖_P = 1: "
@@ -977,6 +1359,12 @@ class KstarResult:
         return f"k > 1 tried: {done}{part}; nothing is proven for all of (0, R] with k > 1"
 
     def to_dict(self) -> dict:
+        """The result as a plain (JSON-ready) dict, with :meth:`statement`.
+
+        Returns
+        -------
+        dict
+        """
         cov = {
             "R": self.R,
             "small_delta": None if self.delta1 is None else {
@@ -1018,7 +1406,26 @@ def check_boxes(roots: list[Box], splits: list[tuple], final: list[Box], n: int,
                 d1: float, R: float) -> None:
     """Raise HomdiscError unless the final boxes tile [d1, R] × (every face) exactly:
     the roots tile it (per face, consecutive δ-pieces from d1 to R, full faces), and
-    every split replaced one current box by its two exact halves."""
+    every split replaced one current box by its two exact halves.
+
+    Parameters
+    ----------
+    roots : list of Box
+        The initial boxes.
+    splits : list of tuple
+        (parent, dim, left, right) for every split, in the order made.
+    final : list of Box
+        The final boxes (the leaves).
+    n : int
+        The state dimension (2n faces, n − 1 face coordinates).
+    d1, R : float
+        The δ-range [d1, R] (units of ĥ).
+
+    Raises
+    ------
+    HomdiscError
+        If the boxes do not tile the domain (an internal error).
+    """
     from ..errors import HomdiscError
 
     def fail(msg):
@@ -1054,9 +1461,26 @@ def check_boxes(roots: list[Box], splits: list[tuple], final: list[Box], n: int,
 
 
 def enclose_box(frame: Frame, box: Box, k: int) -> arb | None:
-    """A ball containing ln‖Θ_k(δ, v)v‖_d for every (δ, v) of the box: the centred
-    (affine) enclosure of :func:`affine_theta_log` intersected with the plain ball
-    evaluation of :func:`theta_log` (both are valid enclosures)."""
+    """A ball containing ln‖Θ_k(δ, v)v‖_d for every (δ, v) of the box: the enclosure of
+    :func:`enclose_box_split` (the second-order Taylor model, the first-order centred form
+    of :func:`affine_theta_log` and the plain ball evaluation of :func:`theta_log`, as far
+    as needed; all are valid enclosures).
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame coordinates and the model.
+    box : Box
+        The box of δ (units of ĥ) × face coordinates.
+    k : int
+        Number of steps, k ≥ 1.
+
+    Returns
+    -------
+    arb or None
+        The ball, possibly upper-only (:func:`is_upper_only`); None where every enclosure
+        fails.
+    """
     return enclose_box_split(frame, box, k)[0]
 
 
@@ -1064,7 +1488,23 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
     """(enclosure as in :func:`enclose_box`, preferred split dimension or None): the
     second-order Taylor model (:func:`tm_theta_log`) first (kept when it gives a proper
     ball); where it fails, the first-order centred form, and where neither decides, the
-    plain ball evaluation, intersected with what is known (all are valid enclosures)."""
+    plain ball evaluation, intersected with what is known (all are valid enclosures).
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame coordinates and the model.
+    box : Box
+        The box of δ (units of ĥ) × face coordinates.
+    k : int
+        Number of steps, k ≥ 1.
+
+    Returns
+    -------
+    tuple
+        (arb or None, int or None): the enclosure as in :func:`enclose_box`, and the
+        preferred split dimension (numbered as in :meth:`Box.halves`) or None.
+    """
     best, dim = None, None
     tm = tm_theta_log(frame, box, k)
     if tm is not None:
@@ -1113,7 +1553,32 @@ def probe_points(model, k: int, d1: float, R: float, nd: int = 12, nx: int = 5,
     grid (δ = d1 + (R − d1)i/nd, the face coordinates on an nx-point grid of [−1, 1]),
     largest δ first; the first point whose enclosure is certainly ≥ 0 is returned as
     (Box of zero width, ball), else None. Points evaluated are counted as boxes (at most
-    ``max_points``)."""
+    ``max_points``).
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data.
+    k : int
+        Number of steps, k ≥ 1.
+    d1, R : float
+        The δ-range [d1, R] (units of ĥ); points with δ ≤ 0 are skipped.
+    nd : int, optional
+        Number of δ-intervals of the grid (nd + 1 values of δ, from R down to d1).
+    nx : int, optional
+        Grid points per face coordinate (nx > 1: evenly spaced over [−1, 1] with both
+        ends; otherwise only 0).
+    deadline : float, optional
+        Wall-clock time (``time.time()``, seconds) after which the search stops.
+    max_points : int, optional
+        The largest number of points evaluated.
+
+    Returns
+    -------
+    tuple
+        (hit, count): hit is (Box, arb), the point as a box of zero width and the ball
+        (≥ 0) of ln‖Θ_k(δ, v)v‖_d, or None; count is the number of points evaluated.
+    """
     frame = Frame(model)
     n = model.n
     ds = [d1 + (R - d1) * i / nd for i in range(nd, -1, -1)]
@@ -1145,9 +1610,43 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
                      initial_delta_pieces: int = 16, min_width: float = MIN_WIDTH,
                      progress: Callable[[int, int, int], None] | None = None,
                      stop_on_disproof: bool = True):
-    """Boxes of [d1, R] × faces classified for this k (widest first, bisected along the
-    widest normalized dimension while open). Returns (final boxes with status and
-    bounds, splits, roots, boxes evaluated, stopped_by, first disproven box)."""
+    """Boxes of [d1, R] × faces classified for this k (widest first, bisected while open
+    along the dimension the enclosure prefers, else the widest normalized one). Returns
+    (final boxes with status and bounds, splits, roots, boxes evaluated, stopped_by,
+    first disproven box).
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data.
+    k : int
+        Number of steps, k ≥ 1.
+    d1, R : float
+        The δ-range [d1, R] (units of ĥ), d1 < R.
+    max_boxes : int
+        The largest number of box evaluations.
+    deadline : float
+        Wall-clock time (``time.time()``, seconds) after which no box is evaluated.
+    initial_delta_pieces : int, optional
+        Number of equal δ-pieces of the root boxes (per face).
+    min_width : float, optional
+        A box is not split along a dimension whose width is below this (for δ: twice
+        the δ-width, units of ĥ); a box too small along every dimension stays open.
+    progress : callable, optional
+        ``progress(evaluated, final boxes, boxes waiting)``, called at most every 0.5 s.
+    stop_on_disproof : bool, optional
+        Stop at the first disproven box (default); False: go on classifying.
+
+    Returns
+    -------
+    tuple
+        (done, splits, roots, evaluated, stopped, disproof): done the list of
+        (Box, status, arb or None) of all final boxes (the ones never evaluated are
+        open with None); splits the (parent, dim, left, right) tuples for
+        :func:`check_boxes`; roots the initial boxes; evaluated the number of box
+        evaluations; stopped None, "boxes" or "time"; disproof (Box, arb) of the first
+        disproven box or None.
+    """
     n = model.n
     frame = Frame(model)
     roots = _initial_boxes(n, d1, R, initial_delta_pieces)
@@ -1213,7 +1712,41 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
     open by the budget ends the search (verdict open). ``k1_cover``: the k = 1 cover
     (its proven range starting at 0 is δ₀). ``k_grid``: the float certificate's k*; a
     k below it gets at most ``probe_boxes`` boxes (enough to find a failure proof where
-    the grid fails) and, left open, the search goes on with k + 1."""
+    the grid fails) and, left open, the search goes on with k + 1.
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data.
+    R : float
+        The proven radius: the δ-range is (0, R] (units of ĥ).
+    k1_cover : Cover
+        The k = 1 cover of :func:`~homdisc_cli.verified.cover.prove_k1`.
+    k_max : int
+        The largest k tried.
+    max_boxes : int
+        Budget of boxes over all k (probe points and branch-and-bound evaluations).
+    deadline : float
+        Wall-clock time (``time.time()``, seconds) after which the search stops.
+    k_min : int, optional
+        The smallest k tried (values below 1 count as 1).
+    k_grid : int, optional
+        The float certificate's k*.
+    probe_boxes : int, optional
+        The budget of a k below ``k_grid``.
+    r_star_min : float, optional
+        The smallest admissible r*: a witness records whether its δ-interval lies in
+        (0, r_star_min].
+    progress : callable, optional
+        ``progress(k, boxes so far, final boxes, boxes waiting)`` during the branch and
+        bound.
+
+    Returns
+    -------
+    KstarResult or None
+        The result of the last k tried (verdict proven, disproven or open, with the
+        earlier k in ``tried``); None if no k was tried (k_max < max(1, k_min)).
+    """
     t0 = time.time()
     pr = k1_cover.covered("proven")
     d0 = pr[0][1] if pr and pr[0][0] == 0.0 else 0.0
@@ -1539,7 +2072,25 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
     :func:`_last_step`. For μ < 0, where a state is too small for its log-norm, the rest
     of the steps are the settled linear ones if that is proven (:func:`_tm_settled`).
     Returns (ball ⊇ f(box) or upper_only(U), per-dimension weights of q for the split,
-    q at the centre) or None (an enclosure fails; G_d not diagonal)."""
+    q at the centre) or None (an enclosure fails; G_d not diagonal).
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame coordinates and the model (G_d diagonal, β and β̄ proven).
+    box : Box
+        The box of δ (units of ĥ) × face coordinates.
+    k : int
+        Number of steps, k ≥ 1.
+
+    Returns
+    -------
+    tuple or None
+        (ball, weights, q_c): the arb ball; the list of n floats, one per dimension
+        numbered as in :meth:`Box.halves` (from
+        :meth:`~homdisc_cli.verified.tm2.TM.weights`); q_c the arb ball of q at the
+        centre.
+    """
     model = frame.model
     n = frame.n
     if not model.gd_diag or model.beta is None or model.beta_up is None:

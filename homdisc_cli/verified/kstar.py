@@ -45,6 +45,7 @@ from fractions import Fraction
 import numpy as np
 from flint import arb, arb_mat
 
+from ..errors import DesignError
 from . import arb as ab
 from . import tm2
 
@@ -1070,14 +1071,14 @@ def sphere_T(model) -> arb_mat:
 
     Raises
     ------
-    ValueError
+    DesignError
         If the rounded T is nearly singular (|det T| < FRAME_DET_MIN · max|T|ⁿ).
     """
     Tm = ab.mid(model.T)
     s = 2.0 ** (math.floor(math.log2(float(np.abs(Tm).max()))) - 20)
     Tq = np.round(Tm / s) * s
     if abs(np.linalg.det(Tq)) < FRAME_DET_MIN * float(np.abs(Tq).max()) ** model.n:
-        raise ValueError("sphere parameterization: T is singular")
+        raise DesignError("sphere parameterization: T is singular")
     return ab.mat(Tq)
 
 

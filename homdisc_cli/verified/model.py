@@ -73,7 +73,7 @@ class ArbModel:
         self.mu_f, self.rho_f = float(design.mu), float(design.rho)
         self.mu, self.rho = arb(self.mu_f), arb(self.rho_f)
         self.sgn = 1 if self.mu_f > 0 else -1
-        self.hhat = arb(1) / (abs(self.mu) * self.rho * n)  # ĥ = 1/(|μ|ρn), equation (21)
+        self.hhat = arb(1) / (abs(self.mu) * self.rho * n)  # ĥ = 1/(|μ|ρn)
         self.A = ab.mat(design.A)
         self.B = ab.mat(np.asarray(design.B, dtype=float).reshape(n, 1))
         # G_d = I + μ G0 with G0 the exact solution of the design equations (Theorem 3,

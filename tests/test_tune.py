@@ -170,3 +170,19 @@ def test_multi_input_tunes_each_block(cli, write_spec, tmp_path):
     cert = json.loads((out / "certificate.json").read_text())
     assert len(cert["tune"]["blocks"]) == 2
     assert cert["holds"] == (r.exit_code == 0)
+
+
+@pytest.mark.slow
+def test_eight_chain_at_mu_minus_0_2_is_tuned_to_a_certificate():
+    """The 8-integrator chain at μ = −0.2, ρ = 1 (h-free certificate, default grid 200 δ ×
+    2000 sphere points, k_max = 10): the default design has no k* ≤ 10; tune finds a
+    member of the family with one (k* = 9 measured, about 60 s), counted in evaluations so
+    that the result does not depend on the machine."""
+    A, B = chain(8)
+    r = tune_design(A, B, -0.2, 1.0, budget=1800, max_evaluations=60)
+    assert r.start["kstar"] is None
+    assert r.certified and r.stopped_by is None, (r.stopped_by, r.evaluations)
+    assert r.certificate.holds and r.kstar is not None and r.kstar <= 10
+    # recomputed independently of the search: the full-grid certificate holds
+    c = certify_design(r.design)
+    assert c.holds and c.kstar == r.kstar

@@ -321,7 +321,9 @@ def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | Non
     relmax_row = np.max(rel, axis=1)
     relmax_row[~ok] = 0.0
     ratio_row = relmax_row / tol_row
-    worst = int(np.argmax(ratio_row))
+    flat = ok & ~ill  # compared at the flat tolerance
+    worst = int(np.argmax(np.where(flat, relmax_row, 0.0))) if flat.any() else int(
+        np.argmax(ratio_row))
     # a C error status is right where the reference itself is not finite
     overflow_ok = int(np.count_nonzero((st == 3) & ~fin_ref))
     mismatch = int(np.count_nonzero((st != 0) & fin_ref)) + int(
@@ -329,8 +331,10 @@ def compare(out: dict, U_ref: np.ndarray, X: np.ndarray, kappa: np.ndarray | Non
     return {
         "states": int(X.shape[0]),
         "compared": int(np.count_nonzero(ok)),
-        "max_rel_error": float(relmax_row.max()) if ok.any() else None,
+        "max_rel_error": float(relmax_row[flat].max()) if flat.any() else None,
         "max_error_ratio": float(ratio_row.max()) if ok.any() else None,
+        "max_rel_error_ill_conditioned": (float(relmax_row[ill].max()) if ill.any()
+                                          else None),
         "worst_state": X[worst].tolist(),
         "overflow_both": overflow_ok,
         "status_mismatch": mismatch,
@@ -490,21 +494,26 @@ class VerifyReport:
         if self.skipped:
             return [f"verify: skipped: {self.skipped}"]
         c = self.comparison
+        ill = c.get("ill_conditioned") or 0
+        err = "-" if c["max_rel_error"] is None else f"{c['max_rel_error']:.3g}"
         lines = [
             f"verify: {c['compared']} of {c['states']} states (‖x‖ from "
             f"{c['norm_range'][0]:.3g} to {c['norm_range'][1]:.3g}, and 0): max relative error "
-            f"{c['max_rel_error']:.3g} (tolerance {self.tolerance:g}, {self.precision}); "
+            f"{err}" + (f" over the {c['compared'] - ill} compared at the tolerance" if ill
+                        else "")
+            + f" (tolerance {self.tolerance:g}, {self.precision}); "
             f"worst-case Newton iterations {c['max_newton_iters']}",
         ]
         if c["overflow_both"]:
             lines.append(f"verify: {c['overflow_both']} states where u overflows in both "
                          "(status ERR_OVERFLOW)")
-        if c.get("ill_conditioned"):
+        if ill:
             lines.append(
-                f"verify: {c['ill_conditioned']} states (‖x‖ from "
-                f"{c['ill_conditioned_min_norm']:.3g}) compared to their conditioning instead "
-                f"({COND_FACTOR:g}·ε·κ, above the tolerance there): A is not nilpotent and the "
-                "direct consistent formula cancels; the largest error is "
+                f"verify: {ill} states (‖x‖ from {c['ill_conditioned_min_norm']:.3g}) compared "
+                f"to their conditioning instead, {COND_FACTOR:g}·ε·κ with κ = κ_f·(1 + "
+                "|s|λ_max) above the tolerance (A is not nilpotent: the direct consistent "
+                "formula's cancellation κ_f and the rounding of s = ln‖x‖_d, which no "
+                "double-precision evaluation avoids); the largest error is "
                 f"{c['max_error_ratio']:.3g} of its state's tolerance")
         if c["status_mismatch"]:
             lines.append(f"verify: {c['status_mismatch']} states where the C status disagrees "

@@ -264,7 +264,7 @@ def test_consistent_control_of_a_general_plant_against_arb(cfg, lo, hi):
     dilation turns into a relative one of up to λ_max·ε|s|: the bound is
     16·ε·κ_f·(1 + |s|λ_max) on top of the reference's own tolerance. Before the O(ŝ) part
     of e^{Ãŝ} and ln(1 − δ_eff) were evaluated in relative precision, errors reached 1e35
-    at ‖x‖ = 1e250 on the pendulum and 1e60 at 1e150 on the DC motor."""
+    at ‖x‖ = 1e250 on the pendulum and 1e135 at 1e150 on the DC motor (1.6e-7 already at 1e6)."""
     pytest.importorskip("flint")
     from hp_reference import Reference, tolerance
 

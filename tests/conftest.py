@@ -7,6 +7,7 @@ used by test_config.py (load_spec level) and test_cli_design.py (exit 2).
 from __future__ import annotations
 
 import copy
+import functools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -70,6 +71,23 @@ simulation:
   t_final: 1.0
 certify: {delta_points: 8, sphere_points: 40, k_max: 3}
 """
+
+
+#: the shipped designs both fast-path test files compare their paths on
+FAST_PATH_CONFIGS = ("paper_si_ft", "paper_si_fxt", "paper_remark_n2", "sdp_nilpotent_rotated",
+                     "tune_chain6")
+
+
+@functools.cache
+def design_and_sampler(name: str):
+    """(spec, design, Sampler at the spec's h) of a shipped config, built once per run."""
+    from homdisc_cli.schemes.sampling import Sampler
+    from homdisc_cli.spec.config import load_spec
+    from homdisc_cli.synthesis.design import design_controller
+
+    sp = load_spec(CONFIGS / f"{name}.yaml")
+    d = design_controller(**sp.design_kwargs())
+    return sp, d, Sampler(d, sp.h)
 
 
 def chain3(**changes: Any) -> dict[str, Any]:

@@ -14,31 +14,21 @@
 
 from __future__ import annotations
 
-import functools
 import math
 import operator
 
 import numpy as np
 import pytest
-from conftest import CONFIGS
+from conftest import FAST_PATH_CONFIGS, design_and_sampler
 
 from homdisc_cli.errors import DesignError
 from homdisc_cli.schemes.sampling import Sampler, make_scheme
 from homdisc_cli.simulation.noise import Signal
 from homdisc_cli.simulation.simulate import sample_times, simulate
-from homdisc_cli.spec.config import load_spec
-from homdisc_cli.synthesis.design import design_controller
 
 EPS = float(np.finfo(float).eps)
-NAMES = ("paper_si_ft", "paper_si_fxt", "paper_remark_n2", "sdp_nilpotent_rotated",
-         "tune_chain6")
-
-
-@functools.cache
-def _setup(name: str):
-    sp = load_spec(CONFIGS / f"{name}.yaml")
-    d = design_controller(**sp.design_kwargs())
-    return sp, d, Sampler(d, sp.h)
+NAMES = FAST_PATH_CONFIGS
+_setup = design_and_sampler
 
 
 class NoFloatPath:

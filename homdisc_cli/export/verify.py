@@ -197,22 +197,17 @@ def cancellation_factors(pt, scheme: str, X: np.ndarray) -> np.ndarray | None:
     from ..schemes.sampling import Sampler
 
     S = Sampler(d, pt.h)
-    kap = np.full(X.shape[0], np.inf)
     lam = float(np.max(np.abs(np.real(d.dil.lam))))
+    X = np.asarray(X, dtype=float)
     with np.errstate(all="ignore"):
-        for k, x in enumerate(X):
-            try:
-                qx = S.Qx(x)
-                u = abs(float(S.wn @ qx) - float(S.wnAhn @ x))
-                a = float(np.abs(S.wn) @ np.abs(qx))
-                b = float(np.abs(S.wnAhn) @ np.abs(x))
-            except (OverflowError, ValueError, HomdiscError):
-                continue
-            if not np.any(x):
-                kap[k] = 1.0
-            elif u > 0 and np.isfinite(u) and np.isfinite(a + b):
-                s = abs(float(d.dil.lognorm(x[None])[0]))
-                kap[k] = max(1.0, (a + b) / u) * (1.0 + s * lam)
+        s, y = d.dil.lognorm(X, return_projection=True)  # once for the flow and for κ
+        qx = S.flow.advance_from(S.tau, s, y, X)  # Q_{nh}(‖x‖_d)x, batched (Sampler.Qx)
+        u = np.abs(qx @ S.wn - X @ S.wnAhn)
+        ab = np.abs(qx) @ np.abs(S.wn) + np.abs(X) @ np.abs(S.wnAhn)
+        ok = (u > 0) & np.isfinite(u) & np.isfinite(ab)
+        kap = np.where(ok, np.maximum(1.0, ab / np.where(ok, u, 1.0))
+                       * (1.0 + np.abs(s) * lam), np.inf)
+    kap[~np.any(X, axis=1)] = 1.0
     return kap
 
 

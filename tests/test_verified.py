@@ -92,7 +92,8 @@ def test_small_proof_remark_mu_half_and_margin_below_samples():
     assert rep.covered[PROVEN] == [[0.0, rep.covered["R"]]]
     with ab.precision(128):
         m = ArbModel(d)
-        cov = prove_k1(m, 0.3, time_budget=60, refine=0.5)  # margins refined on (0, 0.3]
+        # margins refined on (0, 0.3]; bounded by boxes, not by time
+        cov = prove_k1(m, 0.3, time_budget=600, max_boxes=1000, refine=0.5)
     check_cover(cov)
     assert cov.proven and cov.margin is not None and cov.margin > 0
     for p in cov.pieces:
@@ -109,7 +110,7 @@ def test_perturbed_gain_is_not_proven():
     deltas = np.linspace(0.05, 1.0, 20)
     lam = np.array([np.linalg.eigvalsh(_float_delta(bad, x))[0] for x in deltas])
     assert np.any(lam < 0)  # the test design really is bad
-    rep = verify_design(bad, 1.0, 1.0, time_budget=5, max_boxes=100, refine=0.0)
+    rep = verify_design(bad, 1.0, 1.0, time_budget=60, max_boxes=100, refine=0.0)
     assert not rep.proven
     assert rep.failure is not None
     lo, hi = rep.failure["delta_interval"]
@@ -166,7 +167,7 @@ def test_statement_consistent_with_covered():
     covered.failed, or a point in covered.failed_points)."""
     d = _design("paper_si_ft")
     cert = certify_design(d, delta_points=40, sphere_points=10, k_max=1)
-    rep = verify_design(d, cert.radius.value, cert.r_star, time_budget=5, max_boxes=100,
+    rep = verify_design(d, cert.radius.value, cert.r_star, time_budget=60, max_boxes=100,
                         refine=0.0)
     s, cov = rep.statement, rep.covered
     assert "disproven" in s
@@ -185,7 +186,7 @@ def test_failure_proof_paper_n3_k1():
     separate point enclosure and against the float λ_min."""
     d = _design("paper_si_ft")
     cert = certify_design(d, delta_points=40, sphere_points=10, k_max=1)
-    rep = verify_design(d, cert.radius.value, cert.r_star, time_budget=5, max_boxes=100,
+    rep = verify_design(d, cert.radius.value, cert.r_star, time_budget=60, max_boxes=100,
                         refine=0.0)
     assert not rep.proven and rep.failure is not None
     f = rep.failure

@@ -393,7 +393,10 @@ def test_cli_proves_kstar_2_for_an_n2_chain(cli, tmp_path):
 
 def test_the_proof_reports_its_k_gt_1_progress(tmp_path):
     """certify --verified's progress callback also hears from the k > 1 branch and bound:
-    the boxes decided and open (the CLI shows them in its bar)."""
+    the boxes decided and open (the CLI shows them in its bar). Bounded by boxes, not by
+    time, so a slower machine sees the same messages: the k = 1 cover of this design takes
+    about 9,900 boxes, the rest of the budget goes to k = 2, which needs about 1,500 more
+    (so it ends open, stopped by the box budget)."""
     from homdisc_cli.app.certify import run_certify
     from homdisc_cli.verified.app import verified_options
 
@@ -401,7 +404,7 @@ def test_the_proof_reports_its_k_gt_1_progress(tmp_path):
     spec_path.write_text(CHAIN2_K2)
     seen = []
     run_certify(load_spec(spec_path), None, progress=lambda d, t, desc=None: seen.append(desc),
-                verified=verified_options(time_budget=4.0))
+                verified=verified_options(time_budget=600.0, max_boxes=10_600))
     k_msgs = [s for s in seen if s and "boxes decided" in s]
     assert k_msgs and all("open" in s for s in k_msgs)
     assert any("of (0, R] settled" in s for s in seen if s)

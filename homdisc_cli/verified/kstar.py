@@ -1700,6 +1700,8 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
         if progress is not None and time.time() - last > 0.5:
             progress(evaluated, len(done), len(heap))
             last = time.time()
+    if progress is not None:  # the final count, however short the search was
+        progress(evaluated, len(done), len(heap))
     for _, _, b in heap:
         done.append((b, OPEN, None))
     return done, splits, roots, evaluated, stopped, disproof

@@ -129,3 +129,31 @@ def test_every_tolerance_is_a_named_constant(layer):
                 if isinstance(node, ast.Constant) and _is_tolerance(node.value)
                 and id(node) not in named and mod not in TOLERANCES_PENDING]
     assert not bad, "\n".join(bad)
+
+
+#: the test driver's template: its large numbers are counts and buffer sizes, not guards
+C_TEMPLATE_COUNTS_ONLY = {"harness.c.tmpl"}
+
+
+def test_no_guard_or_tolerance_literal_in_the_c_templates():
+    """The generated controller's C takes its range guards and tolerances from the Python
+    constants (through the exporter's substitutions), like the Python core: no number of
+    magnitude ≥ 100 or in (0, 1e-5] is written in the code of a template (comments and
+    strings aside)."""
+    import re
+    from importlib import resources
+
+    root = resources.files("homdisc_cli.export") / "templates"
+    bad = []
+    names = sorted(p.name for p in root.iterdir() if p.name.endswith(".tmpl"))
+    assert "wide_single.c.tmpl" in names
+    for name in names:
+        if name in C_TEMPLATE_COUNTS_ONLY:
+            continue
+        code = re.sub(r"/\*.*?\*/", "", (root / name).read_text(encoding="ascii"), flags=re.S)
+        code = re.sub(r'"[^"\n]*"', '""', code)
+        for m in re.finditer(r"(?<![\w.$])(\d+\.?\d*(?:[eE][-+]?\d+)?)[fFuUlL]?(?![\w.])", code):
+            v = float(m.group(1))
+            if v >= 100 or 0 < v <= 1e-5:
+                bad.append(f"{name}: {m.group(0)}")
+    assert not bad, "\n".join(bad)

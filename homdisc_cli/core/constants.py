@@ -37,6 +37,8 @@ __all__ = [
     "REL_SLACK",
     "SYM_RTOL",
     "EIGEN_COND_MAX",
+    "WIDE_EXP_LIMIT",
+    "WIDE_EXP2_BEYOND",
 ]
 
 #: exp(x) is evaluated only below this (above: +inf, by definition, without a warning)
@@ -47,6 +49,13 @@ EXP_SUM_MAX = 700.0
 #: |s|·max|λ(G_d)| below this: d(s) = V diag(e^{λs}) V⁻¹ stays inside the double range,
 #: with room for the state's own scale (up to 1e±300); beyond it the slower scaled paths
 DILATION_EXP_MAX = 600.0
+#: |E| above which e^E lies outside the double range at both ends (ln of the largest double
+#: is 709.8, ln of the smallest subnormal −744.4): the float-arithmetic numbers of the
+#: exported single-precision code map such E to 0 or to an infinite double
+WIDE_EXP_LIMIT = 800.0
+#: a binary exponent k beyond the double range: m·2^k with |m| ≥ 1/2 overflows for k > 1024,
+#: and k = 2100 stays beyond it after any scaling by a double's exponent (≥ −1074)
+WIDE_EXP2_BEYOND = 2100
 #: ln(1 − e^a) = log1p(−e^a) below this a, log(−expm1(a)) above (either one alone loses the
 #: relative precision of the result at one end: the standard log1mexp switch at −ln 2)
 LOG1MEXP_SWITCH = -0.6931471805599453

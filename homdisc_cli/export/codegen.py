@@ -264,7 +264,9 @@ def _wide_section(precision: str, scheme: str) -> str:
     text = template(f"wide_{precision}.c.tmpl").template
     if scheme != "consistent":
         text = text[:text.index(WIDE_CONSISTENT_ONLY)].rstrip("\n") + "\n"
-    return text
+    # the range guards of the float numbers come from the Python constants, as every guard
+    return Template(text).substitute(wide_exp_limit=repr(float(constants.WIDE_EXP_LIMIT)),
+                                     wide_exp2_beyond=str(int(constants.WIDE_EXP2_BEYOND)))
 
 
 @functools.cache

@@ -183,6 +183,34 @@ def test_bookkeeping_replay_catches_gaps(model):
         ks.check_boxes(roots[1:], splits, final, d.n, 0.2, 0.4)  # a root missing
 
 
+def test_the_searched_faces_and_their_negatives_cover_the_sphere_with_equal_norms(model):
+    """The branch and bound searches only the faces x_i = +1 (``search_faces``); that is a
+    proof for the whole sphere only if the closed loop is odd. Checked two ways that could
+    fail: the float kernel gives ‖Θ_k(δ, −v)(−v)‖_d = ‖Θ_k(δ, v)v‖_d to rounding, and the
+    ball recursion at the point x of an odd face and at −x on the even face gives
+    overlapping thin balls."""
+    d, m = model
+    n = d.n
+    faces = list(ks.search_faces(n))
+    assert faces == list(range(0, 2 * n, 2))
+    V = _unit_samples(d, 64, 3)
+    deltas = np.array([0.3, 0.9, 1.5])
+    a, b = theta_norms(d, deltas, V, 3), theta_norms(d, deltas, -V, 3)
+    fin = np.isfinite(a) & (a > 0)
+    assert fin.any() and np.allclose(a[fin], b[fin], rtol=1e-10, atol=0)
+    rng = np.random.default_rng(4)
+    with ab.precision(128):
+        fr = ks.Frame(m)
+        for _ in range(4):
+            f = 2 * int(rng.integers(0, n)) + 1  # an odd face: coordinate f // 2 is −1
+            p = rng.uniform(-0.9, 0.9, n - 1)
+            dd = float(rng.uniform(0.2, 1.2))
+            L_odd = _point_log(fr, dd, f, [dd, *p], k=2)
+            L_even = _point_log(fr, dd, f - 1, [dd, *(-p)], k=2)
+            assert L_odd.rad() < 1e-20 and L_even.rad() < 1e-20
+            assert L_odd.overlaps(L_even)
+
+
 def test_a_k_the_grid_rejects_is_disproven_never_proven():
     """paper_si_ft: the grid's k* is 3 and k = 2 fails (max ‖Θ_2 v‖_d ≈ 1.22 at δ = R);
     the prover must end k = 2 with a failure proof whose point the float kernel confirms."""

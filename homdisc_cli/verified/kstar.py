@@ -27,7 +27,7 @@ by induction r_i ≥ c^i and δ_i ≤ δ c^{−|μ| i} ≤ δ₀ for i ≤ k −
 
 **Branch and bound** (:func:`prove_kstar`) over [δ₁, R] × (the unit sphere as the image
 of the 2n faces of the cube [−1, 1]ⁿ under x ↦ Tx/‖Tx‖_P, T a fixed invertible matrix of
-exact doubles): boxes are evaluated widest first and bisected while undecided. A box is
+exact doubles; only the n faces x_i = +1 are searched, :func:`search_faces`): boxes are evaluated widest first and bisected while undecided. A box is
 *proven* (upper bound of ln‖Θ_k v‖_d < 0), *disproven* (lower bound ≥ 0: every (δ, v)
 of the box has ‖Θ_k v‖_d ≥ 1, a failure proof for this k) or *open*. Every split is
 recorded and :func:`check_boxes` replays them: the final boxes tile the domain exactly.
@@ -1378,7 +1378,9 @@ class KstarResult:
             },
             "branch_and_bound": {
                 "delta_range": [self.delta1, self.R] if self.delta1 is not None else None,
-                "sphere": "image of the 2n faces of [−1, 1]^n under x ↦ Tx/‖Tx‖_P",
+                "sphere": ("image of the n faces x_i = +1 of [−1, 1]^n under "
+                           "x ↦ Tx/‖Tx‖_P; the other half of the sphere is their negative, "
+                           "where the norms are the same (the closed loop is odd)"),
                 "boxes_final": self.counts,
                 "measure_fraction": self.measure,
             },
@@ -1392,12 +1394,32 @@ class KstarResult:
                 "statement": self.statement()}
 
 
+def search_faces(n: int) -> range:
+    """The faces the branch and bound covers: the n faces x_i = +1 (even numbers). The
+    other n are their negatives, and the closed loop is odd: M_h(r) depends on the state
+    only through r = ‖y‖_d and ‖−y‖_d = ‖y‖_d, so by induction on the steps
+    Θ_k(δ, −v)(−v) = −Θ_k(δ, v)v and the two norms are equal. A proof on the faces
+    x_i = +1 is a proof on the whole sphere.
+
+    Parameters
+    ----------
+    n : int
+        The state dimension.
+
+    Returns
+    -------
+    range
+        The face numbers 0, 2, …, 2n − 2 (face f has coordinate f // 2 equal to +1).
+    """
+    return range(0, 2 * n, 2)
+
+
 def _initial_boxes(n: int, d1: float, R: float, nd: int) -> list[Box]:
     # plain IEEE arithmetic (no libm): the same edges on every machine
     dedges = [d1 + (R - d1) * i / nd for i in range(nd + 1)]
     dedges[0], dedges[-1] = d1, R
     out = []
-    for face in range(2 * n):
+    for face in search_faces(n):
         for a, b in zip(dedges, dedges[1:], strict=False):
             out.append(Box(face, (a, b), tuple((-1.0, 1.0) for _ in range(n - 1))))
     return out
@@ -1405,8 +1427,8 @@ def _initial_boxes(n: int, d1: float, R: float, nd: int) -> list[Box]:
 
 def check_boxes(roots: list[Box], splits: list[tuple], final: list[Box], n: int,
                 d1: float, R: float) -> None:
-    """Raise HomdiscError unless the final boxes tile [d1, R] × (every face) exactly:
-    the roots tile it (per face, consecutive δ-pieces from d1 to R, full faces), and
+    """Raise HomdiscError unless the final boxes tile [d1, R] × (every face of
+    :func:`search_faces`) exactly: the roots tile it (per face, consecutive δ-pieces from d1 to R, full faces), and
     every split replaced one current box by its two exact halves.
 
     Parameters
@@ -1418,7 +1440,7 @@ def check_boxes(roots: list[Box], splits: list[tuple], final: list[Box], n: int,
     final : list of Box
         The final boxes (the leaves).
     n : int
-        The state dimension (2n faces, n − 1 face coordinates).
+        The state dimension (the faces of :func:`search_faces`, n − 1 face coordinates).
     d1, R : float
         The δ-range [d1, R] (units of ĥ).
 
@@ -1433,7 +1455,7 @@ def check_boxes(roots: list[Box], splits: list[tuple], final: list[Box], n: int,
         raise HomdiscError(f"certify --verified (k*): internal error: {msg}")
 
     full = tuple((-1.0, 1.0) for _ in range(n - 1))
-    for face in range(2 * n):
+    for face in search_faces(n):
         rs = sorted((b for b in roots if b.face == face), key=lambda b: b.d)
         if not rs or rs[0].d[0] != d1 or rs[-1].d[1] != R:
             fail(f"face {face}: the δ-pieces do not span [{d1}, {R}]")
@@ -1442,8 +1464,8 @@ def check_boxes(roots: list[Box], splits: list[tuple], final: list[Box], n: int,
                 fail(f"face {face}: gap or overlap at δ = {a.d[1]}")
         if any(b.x != full or not b.d[0] < b.d[1] for b in rs):
             fail(f"face {face}: a root box is not the full face")
-    if len(roots) != sum(1 for face in range(2 * n) for b in roots if b.face == face):
-        fail("a root box on no face")
+    if len(roots) != sum(1 for face in search_faces(n) for b in roots if b.face == face):
+        fail("a root box on no searched face")
     cur = {b.key() for b in roots}
     if len(cur) != len(roots):
         fail("duplicate root boxes")
@@ -1589,7 +1611,7 @@ def probe_points(model, k: int, d1: float, R: float, nd: int = 12, nx: int = 5,
     for d in ds:
         if not d > 0:
             continue
-        for face in range(2 * n):
+        for face in search_faces(n):
             for idx in np.ndindex(*([len(xs)] * (n - 1))):
                 if deadline is not None and time.time() > deadline:
                     return None, count

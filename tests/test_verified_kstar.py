@@ -423,7 +423,7 @@ def test_the_proof_reports_its_k_gt_1_progress(tmp_path):
     """certify --verified's progress callback also hears from the k > 1 branch and bound:
     the boxes decided and open (the CLI shows them in its bar). Bounded by boxes, not by
     time, so a slower machine sees the same messages: the k = 1 cover of this design takes
-    about 9,900 boxes, the rest of the budget goes to k = 2, which needs about 1,500 more
+    about 9,900 boxes, the rest of the budget goes to k = 2, which needs about 800 more
     (so it ends open, stopped by the box budget)."""
     from homdisc_cli.app.certify import run_certify
     from homdisc_cli.verified.app import verified_options

@@ -485,6 +485,11 @@ def main(argv=None) -> int:
         print("certify ...", file=sys.stderr, flush=True)
         cer = bench_certify(d3, spec_ft.h, *cert, repeats=3 if not q else 1,
                             naive_step_s=ctrl[0]["naive_per_call_s"])
+        if "time_s" in cer:  # how pessimistic the refusal estimate of spec/budget.py is
+            from homdisc_cli.spec import budget as _budget
+            est = _budget.certify_estimate(spec_ft, *cert).time_s
+            cer["budget_estimate_s"] = est
+            cer["budget_estimate_ratio"] = est / cer["time_s"]
         print("design ...", file=sys.stderr, flush=True)
         des = bench_design(ns, -0.2, 3 if not q else 1)
         print("verified ...", file=sys.stderr, flush=True)
@@ -579,6 +584,10 @@ def print_table(r: dict) -> None:
         rows.append((f"certify {c['delta_points']}δ × {c['sphere_points']}v × k_max "
                      f"{c['k_max']}", _mmm(c["time"]),
                      fmt_t(c["naive_extrapolated_s"]) + " (extrap.)", f"{c['speedup']:.0f}×"))
+        if "budget_estimate_s" in c:
+            rows.append(("  budget estimate of that certify (refusals)",
+                         fmt_t(c["budget_estimate_s"]), "-",
+                         f"{c['budget_estimate_ratio']:.2f}× measured"))
     else:
         rows.append(("certify", c.get("skipped", "-"), "-", "-"))
     for d in r["design"]:

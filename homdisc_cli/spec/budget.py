@@ -54,7 +54,10 @@ _DENSE_POINT_S = 1e-5  # one recorded intersample point
 _BYTES_PER_VALUE = 120  # a recorded number: float arrays + CSV text + staged bytes + plot
 _CSV_BYTES_PER_VALUE = 25
 _FLOP_S = 1e-9  # one dense linear-algebra flop (LAPACK, one core), pessimistic
-_THETA_S = 1e-6  # one (δ, v, k, state component) of the certify trajectories
+_THETA_S = 5e-7  # one (δ, v, k, state component) of the certify trajectories. Measured
+# (200 × 2000 × 10, one process, first certificate): 4.9e-7 at n = 3 (5.9 s), 4.1e-7 at
+# n = 6 (9.8 s); 2.4e-7 warm in `make bench`, which writes estimate / measured
+# (budget_estimate_ratio). It was 1e-6: tune refused budgets 2–4× too large
 _PLOT_POINTS_S = 2e-6  # matplotlib, per plotted point
 _RUN_STEP_S = 5e-6  # one state-step of a Monte Carlo array step (pessimistic: ~1 µs measured)
 

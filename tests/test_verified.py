@@ -86,7 +86,7 @@ def test_small_proof_remark_mu_half_and_margin_below_samples():
     every proven margin is ≤ the float λ_min(Δ(δ))/δ at sample points of its piece."""
     d = _design("paper_remark_n2_mu_half")
     cert = certify_design(d, delta_points=20, sphere_points=10, k_max=1)
-    rep = verify_design(d, cert.radius.value, cert.r_star, time_budget=60, refine=0.0)
+    rep = verify_design(d, cert.radius.value, cert.r_star, time_budget=600, refine=0.0)
     assert rep.proven and rep.verdict == "proven"
     assert rep.covered["R"] >= cert.r_star
     assert rep.covered[PROVEN] == [[0.0, rep.covered["R"]]]

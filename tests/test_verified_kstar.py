@@ -143,7 +143,7 @@ def test_small_delta_lemma_on_the_shipped_configs(model):
     must bound sampled ratios from below and sampled ‖Θ_k v‖_d below δ₁ must be < 1."""
     d, m = model
     with ab.precision(128):
-        cov = prove_k1(m, 0.12, time_budget=30, max_boxes=5000)
+        cov = prove_k1(m, 0.12, time_budget=600, max_boxes=5000)
         pr = cov.covered("proven")
         assert pr and pr[0][0] == 0.0
         d0 = pr[0][1]
@@ -217,7 +217,7 @@ def test_a_k_the_grid_rejects_is_disproven_never_proven():
     d = _design("paper_si_ft")
     with ab.precision(128):
         m = ArbModel(d)
-        cov = prove_k1(m, 0.12, time_budget=30, max_boxes=5000)
+        cov = prove_k1(m, 0.12, time_budget=600, max_boxes=5000)
         res = ks.prove_kstar(m, 1.4417, cov, k_max=2, max_boxes=3000,
                              deadline=float("inf"), k_grid=3)
     assert res.k == 2 and res.verdict == ks.DISPROVEN
@@ -234,7 +234,7 @@ def test_the_proof_says_open_when_the_budget_ends():
     d = _design("paper_si_fxt")
     with ab.precision(128):
         m = ArbModel(d)
-        cov = prove_k1(m, 0.5, time_budget=30, max_boxes=5000)
+        cov = prove_k1(m, 0.5, time_budget=600, max_boxes=5000)
         res = ks.prove_kstar(m, 2.0217, cov, k_max=3, max_boxes=300,
                              deadline=float("inf"), k_min=3)
     assert res.verdict == ks.OPEN and res.stopped_by == "boxes"

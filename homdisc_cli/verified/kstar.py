@@ -27,7 +27,8 @@ by induction r_i ≥ c^i and δ_i ≤ δ c^{−|μ| i} ≤ δ₀ for i ≤ k −
 
 **Branch and bound** (:func:`prove_kstar`) over [δ₁, R] × (the unit sphere as the image
 of the 2n faces of the cube [−1, 1]ⁿ under x ↦ Tx/‖Tx‖_P, T a fixed invertible matrix of
-exact doubles; only the n faces x_i = +1 are searched, :func:`search_faces`): boxes are evaluated widest first and bisected while undecided. A box is
+exact doubles; only the n faces x_i = +1 are searched, :func:`search_faces`): boxes are
+evaluated widest first and bisected while undecided. A box is
 *proven* (upper bound of ln‖Θ_k v‖_d < 0), *disproven* (lower bound ≥ 0: every (δ, v)
 of the box has ‖Θ_k v‖_d ≥ 1, a failure proof for this k) or *open*. Every split is
 recorded and :func:`check_boxes` replays them: the final boxes tile the domain exactly.
@@ -1428,8 +1429,9 @@ def _initial_boxes(n: int, d1: float, R: float, nd: int) -> list[Box]:
 def check_boxes(roots: list[Box], splits: list[tuple], final: list[Box], n: int,
                 d1: float, R: float) -> None:
     """Raise HomdiscError unless the final boxes tile [d1, R] × (every face of
-    :func:`search_faces`) exactly: the roots tile it (per face, consecutive δ-pieces from d1 to R, full faces), and
-    every split replaced one current box by its two exact halves.
+    :func:`search_faces`) exactly: the roots tile it (per face, consecutive δ-pieces from
+    d1 to R, full faces), and every split replaced one current box by its two exact
+    halves.
 
     Parameters
     ----------

@@ -186,7 +186,8 @@ def test_bookkeeping_replay_catches_gaps(model):
 def test_the_searched_faces_and_their_negatives_cover_the_sphere_with_equal_norms(model):
     """The branch and bound searches only the faces x_i = +1 (``search_faces``); that is a
     proof for the whole sphere only if the closed loop is odd. Checked two ways that could
-    fail: the float kernel gives ‖Θ_k(δ, −v)(−v)‖_d = ‖Θ_k(δ, v)v‖_d to rounding, and the
+    fail: the float kernel gives ‖Θ_k(δ, −v)(−v)‖_d = ‖Θ_k(δ, v)v‖_d exactly (IEEE rounding
+    is symmetric under negation, so every operation maps −y to minus its value), and the
     ball recursion at the point x of an odd face and at −x on the even face gives
     overlapping thin balls."""
     d, m = model
@@ -197,7 +198,8 @@ def test_the_searched_faces_and_their_negatives_cover_the_sphere_with_equal_norm
     deltas = np.array([0.3, 0.9, 1.5])
     a, b = theta_norms(d, deltas, V, 3), theta_norms(d, deltas, -V, 3)
     fin = np.isfinite(a) & (a > 0)
-    assert fin.any() and np.allclose(a[fin], b[fin], rtol=1e-10, atol=0)
+    assert fin.any()
+    np.testing.assert_array_equal(a, b)
     rng = np.random.default_rng(4)
     with ab.precision(128):
         fr = ks.Frame(m)

@@ -261,12 +261,13 @@ WIDE_CONSISTENT_ONLY = "/* --- consistent scheme only"
 def _wide_section(precision: str, scheme: str) -> str:
     """The numbers of the double interface in the working precision (``wide_*.c.tmpl``);
     the explicit scheme gets only the helpers it calls (no unused static function)."""
-    text = template(f"wide_{precision}.c.tmpl").template
+    # the range guards of the float numbers come from the Python constants, as every guard
+    text = template(f"wide_{precision}.c.tmpl").substitute(
+        wide_exp_limit=repr(float(constants.WIDE_EXP_LIMIT)),
+        wide_exp2_beyond=str(int(constants.WIDE_EXP2_BEYOND)))
     if scheme != "consistent":
         text = text[:text.index(WIDE_CONSISTENT_ONLY)].rstrip("\n") + "\n"
-    # the range guards of the float numbers come from the Python constants, as every guard
-    return Template(text).substitute(wide_exp_limit=repr(float(constants.WIDE_EXP_LIMIT)),
-                                     wide_exp2_beyond=str(int(constants.WIDE_EXP2_BEYOND)))
+    return text
 
 
 @functools.cache

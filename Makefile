@@ -4,7 +4,7 @@ HOMDISC ?= homdisc
 PAPER_CONFIGS ?= $(basename $(notdir $(wildcard configs/paper_*.yaml)))
 PAPER_OUT ?= out/paper
 
-.PHONY: install test test-all lint bench paper docs-outputs clean
+.PHONY: install test test-all lint bench bench-kstar paper docs-outputs clean
 
 install:
 	$(PYTHON) -m pip install -e ".[dev]"
@@ -22,6 +22,11 @@ lint:
 bench:
 	$(PYTHON) benchmarks/bench.py
 	$(PYTHON) benchmarks/bench_export.py
+
+# the k > 1 proof's branch and bound on a paper_si_fxt sub-box, 1 and 2 workers, and the
+# proven share of the whole domain in 8 000 boxes (about 5 minutes)
+bench-kstar:
+	$(PYTHON) benchmarks/kstar_subbox.py
 
 # the paper's examples (configs/paper_*.yaml): design, certify, simulate each into
 # $(PAPER_OUT)/<config>/; stops at the first failing command (exit 1 = a certificate

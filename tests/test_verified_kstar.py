@@ -553,3 +553,76 @@ def test_second_order_box_enclosure_contains_point_trajectories(model):
                         assert ab.lower(F) - FLOAT_TOL * 10 <= lf
                 checked += 1
     assert checked >= 30
+
+
+# ------------------------------------------------------------------ mid-trajectory settling
+@pytest.fixture(scope="module")
+def settle_thresholds(model):
+    """δ₁(m) for m = 1, 2 from k = 1 proven on (0, δ₀] (δ₀ from a cover of (0, 0.12])."""
+    d, m = model
+    with ab.precision(128):
+        cov = prove_k1(m, 0.12, time_budget=600, max_boxes=5000)
+        pr = cov.covered("proven")
+        assert pr and pr[0][0] == 0.0
+        d0 = pr[0][1]
+        c = ks.one_step_ratio_lower(m, d0) if m.mu_f < 0 else None
+        return d0, {j: ks.small_delta_end(m, d0, j, c) for j in (1, 2)}
+
+
+def test_a_box_settled_mid_trajectory_bounds_its_points(model, settle_thresholds):
+    """The small-δ argument applied after a step (a state with ln r_i < 0 and effective δ
+    at most δ₁(m) for its m remaining steps decreases in each of them): boxes decided
+    that way (decided with the thresholds, not without them) must bound ln‖Θ_3 v‖_d from
+    above at random points of the box (thin ball recursion and float kernel); and the
+    argument must decide some boxes just above δ₀ that the plain enclosure leaves open
+    or bounds less well."""
+    d, m = model
+    d0, thr = settle_thresholds
+    plain, fr = ks.Frame(m), ks.Frame(m)
+    fr.settle = thr
+    rng = np.random.default_rng(23)
+    lo, hi = (d0 * 1.02, d0 * 1.2) if m.mu_f > 0 else (d0 * 0.82, d0 * 0.82 + 0.02)
+    settled = 0
+    with ab.precision(128):
+        for _ in range(40):
+            dc = float(rng.uniform(lo, hi))
+            xc = rng.uniform(-0.9, 0.9, 2)
+            box = ks.Box(int(rng.integers(0, 3)) * 2, (dc - 2e-3, dc + 2e-3),
+                         tuple((float(x - 0.05), float(x + 0.05)) for x in xc))
+            a, b = ks.tm_theta_log(plain, box, 3), ks.tm_theta_log(fr, box, 3)
+            if b is None or not (ks.is_upper_only(b[0]) and b[0] < 0):
+                continue
+            if a is not None and ab.upper(a[0]) <= ab.upper(b[0]):
+                continue  # not the argument's doing
+            settled += 1
+            U = ab.upper(b[0])
+            pts = [[rng.uniform(*box.d)] + [rng.uniform(p, q) for p, q in box.x]
+                   for _ in range(4)]
+            V = np.array([[float(u[i, 0].mid()) for i in range(d.n)] for u in
+                          (ks.face_vector(fr, box.face, [(t, t) for t in p[1:]]) for p in pts)])
+            fl = theta_norms(d, [p[0] for p in pts], V, 3)[2]
+            for i, p in enumerate(pts):
+                assert ab.upper(_point_log(fr, d, box.face, p)) <= U
+                assert math.log(fl[i, i]) <= U + FLOAT_TOL
+    assert settled >= 3
+
+
+def test_the_box_search_gives_the_same_result_with_two_workers(tmp_path):
+    """The branch and bound takes its boxes in fixed rounds, so two worker processes give
+    the same final boxes, statuses, enclosures and counts as one (here on an n = 2 chain
+    whose k = 2 boxes are partly proven within the budget)."""
+    spec = tmp_path / "chain2.yaml"
+    spec.write_text(CHAIN2_K2)
+    d = design_controller(**load_spec(spec).design_kwargs())
+    runs = []
+    with ab.precision(128):
+        m = ArbModel(d)
+        for w in (1, 2):
+            done, splits, roots, ev, stopped, disp = ks.branch_and_bound(
+                m, 2, 1.3, 2.1, 400, deadline=float("inf"), workers=w)
+            runs.append((ev, stopped, disp is None, len(splits),
+                         [(b.key(), st, None if L is None else L.str(radius=True, more=True))
+                          for b, st, L in done]))
+    assert runs[0] == runs[1]
+    assert any(st == ks.PROVEN for _, st, _ in runs[0][4])
+    assert any(st == ks.OPEN for _, st, _ in runs[0][4])

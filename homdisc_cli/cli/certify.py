@@ -57,6 +57,11 @@ def certify(
         help="--verified: once everything is decided, spend the rest of the time budget "
         "sharpening the proven margin (without it the proof stops when decided).",
     ),
+    workers: int | None = typer.Option(
+        None, "--workers", min=0, metavar="N", show_default=False,
+        help="--verified: processes evaluating the k > 1 boxes (default 0: one per CPU); "
+        "the verdict and the box counts do not depend on it.",
+    ),
     gains: Path | None = opt.GAINS_OPT,
     sets: list[str] | None = opt.SET_OPT,
     quiet: bool = opt.QUIET_OPT,
@@ -88,7 +93,7 @@ def certify(
         from ..verified.app import verified_options
 
         bits = precision if precision is not None else precision_old
-        vopts = verified_options(bits, time_budget, max_boxes, refine_margin or None)
+        vopts = verified_options(bits, time_budget, max_boxes, refine_margin or None, workers)
     rep = opt.Report(quiet, as_json, no_progress)
     s = opt.load(spec, sets, gains, allow_large=allow_large)
     run = run_certify(

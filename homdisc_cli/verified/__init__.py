@@ -24,6 +24,7 @@ from that exact one by the round-off of a float solve: ``Gd_deviation_from_store
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -36,7 +37,8 @@ __all__ = ["VerifiedReport", "verify_design", "require_flint", "MISSING_EXTRA", 
 #: options of ``--verified`` (precision in bits, time budget in s, most boxes, and whether
 #: to go on refining the proven margin once everything is decided); the CLI and the API
 #: read them here
-DEFAULTS = dict(precision=128, time_budget=60.0, max_boxes=200_000, refine_margin=False)
+DEFAULTS = dict(precision=128, time_budget=60.0, max_boxes=200_000, refine_margin=False,
+                workers=0)
 #: with refine_margin: proven pieces whose margin is below this fraction of the float
 #: estimate are bisected again while the budget lasts
 REFINE_FACTOR = 0.5
@@ -170,6 +172,23 @@ METHOD = (
 )
 
 
+def resolve_workers(workers: int) -> int:
+    """The number of worker processes: ``workers``, or one per CPU for 0.
+
+    Parameters
+    ----------
+    workers : int
+        ≥ 0.
+    """
+    workers = int(workers)
+    if workers < 0:
+        raise HomdiscError(f"certify --verified: workers must be >= 0 (got {workers})")
+    if workers > 0:
+        return workers
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    return max(1, len(cpus) if cpus else (os.cpu_count() or 1))
+
+
 def verify_design(design, r_float: float, r_star_float: float,
                   precision: int = DEFAULTS["precision"],
                   time_budget: float = DEFAULTS["time_budget"],
@@ -177,8 +196,8 @@ def verify_design(design, r_float: float, r_star_float: float,
                   series_order: int | None = None, refine: float = 0.0,
                   progress: Callable[[float, float], None] | None = None,
                   k_max: int = 1, k_grid: int | None = None,
-                  kstar_progress: Callable[[int, int, int, int], None] | None = None
-                  ) -> VerifiedReport:
+                  kstar_progress: Callable[[int, int, int, int], None] | None = None,
+                  workers: int = 1) -> VerifiedReport:
     """Prove (or disprove) the k* = 1 condition of Theorem 5 on (0, R] for one
     Assumption-1 design (see the package docstring). ``r_float``, ``r_star_float``: the
     float certificate's radius and r* (the proven radius starts from them). The search
@@ -218,6 +237,9 @@ def verify_design(design, r_float: float, r_star_float: float,
     kstar_progress : callable, optional
         Called as ``kstar_progress(k, boxes evaluated, decided, open)`` by the k > 1
         branch and bound.
+    workers : int, optional
+        Processes evaluating the k > 1 boxes (0: one per CPU). The verdict, the boxes
+        and the counts do not depend on it.
     """
     require_flint()
     from . import arb as ab
@@ -231,6 +253,7 @@ def verify_design(design, r_float: float, r_star_float: float,
         raise HomdiscError(f"certify --verified: time budget must be > 0 (got {time_budget})")
     if int(max_boxes) < 1:
         raise HomdiscError(f"certify --verified: max boxes must be >= 1 (got {max_boxes})")
+    workers = resolve_workers(workers)
     t0 = time.perf_counter()
     with ab.precision(int(precision)):
         model = ArbModel(design, series_order=series_order)
@@ -261,7 +284,7 @@ def verify_design(design, r_float: float, r_star_float: float,
                                deadline=time.time() + max(0.0, time_budget
                                                           - (time.perf_counter() - t0)),
                                k_grid=k_grid, r_star_min=rad.r_star_min,
-                               progress=kstar_progress)
+                               progress=kstar_progress, workers=workers)
     wall = time.perf_counter() - t0
     covered = {
         "R": rad.R,

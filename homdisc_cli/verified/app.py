@@ -17,7 +17,7 @@ from . import DEFAULTS, REFINE_FACTOR, VerifiedReport, require_flint, verify_des
 
 
 def verified_options(precision=None, time_budget=None, max_boxes=None,
-                     refine_margin=None) -> dict[str, Any]:
+                     refine_margin=None, workers=None) -> dict[str, Any]:
     """The options of ``--verified``: :data:`DEFAULTS` with the given ones.
 
     Parameters
@@ -30,10 +30,13 @@ def verified_options(precision=None, time_budget=None, max_boxes=None,
         Most boxes.
     refine_margin : bool, optional
         Sharpen the proven margin once decided.
+    workers : int, optional
+        Processes for the k > 1 boxes (0: one per CPU).
     """
     out = dict(DEFAULTS)
     for k, v in (("precision", precision), ("time_budget", time_budget),
-                 ("max_boxes", max_boxes), ("refine_margin", refine_margin)):
+                 ("max_boxes", max_boxes), ("refine_margin", refine_margin),
+                 ("workers", workers)):
         if v is not None:
             out[k] = v
     return out
@@ -78,7 +81,8 @@ def attach_verified(run, designs: list, options: dict[str, Any], progress=None) 
                             max_boxes=int(options["max_boxes"]),
                             refine=REFINE_FACTOR if options.get("refine_margin") else 0.0,
                             progress=cb, k_max=int(getattr(cert, "k_max", 1) or 1),
-                            k_grid=getattr(cert, "kstar", None), kstar_progress=kcb)
+                            k_grid=getattr(cert, "kstar", None), kstar_progress=kcb,
+                            workers=int(options.get("workers", 0)))
         reports.append(rep)
     c = run.certificate
     if nb == 1:

@@ -66,6 +66,9 @@ TAYLOR_ORDER = 8
 FLOW_SPLIT_NEAR_1 = 0.05
 #: entries of Frame.coef_cache before it is emptied
 COEF_CACHE_SIZE = 20000
+#: boxes taken from the queue per round of the branch and bound (fixed, so the order of
+#: the boxes and the verdict do not depend on the number of worker processes)
+BATCH_BOXES = 256
 
 
 # ------------------------------------------------------------------ enclosures
@@ -158,6 +161,10 @@ class Frame:
         # Taylor coefficients of E at a point and over a range, by (point, range): the
         # boxes of one δ-interval share their first step's (:func:`_tm_E`)
         self.coef_cache: dict = {}
+        # m ↦ δ₁(m) of :func:`small_delta_end` (k = 1 proven on (0, δ₀]): a state reached
+        # with ln r < 0 and effective δ ≤ δ₁(m) stays below r for its m remaining steps
+        # (:func:`_settled_early`); empty: not used
+        self.settle: dict[int, float] = {}
 
     def dil(self, s: arb) -> arb_mat:
         """T⁻¹ d(s) T for every s of the ball ``s``: T⁻¹d(s_m)T · e^{(s − s_m)T⁻¹G_dT}
@@ -1512,7 +1519,9 @@ def enclose_box(frame: Frame, box: Box, k: int) -> arb | None:
 def enclose_box_split(frame: Frame, box: Box, k: int):
     """(enclosure as in :func:`enclose_box`, preferred split dimension or None): the
     second-order Taylor model (:func:`tm_theta_log`) first (kept when it gives a proper
-    ball); where it fails, the first-order centred form, and where neither decides, the
+    ball; where it applies but fails, the box gets no enclosure: the forms below are less
+    tight and do not decide such boxes); where it does not apply (G_d not diagonal, β or
+    β̄ not proven), the first-order centred form, and where that does not decide, the
     plain ball evaluation, intersected with what is known (all are valid enclosures).
 
     Parameters
@@ -1532,6 +1541,11 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
     """
     best, dim = None, None
     tm = tm_theta_log(frame, box, k)
+    if tm is None and _tm_applies(frame.model):
+        # the second-order model applies but fails on this box (a state too spread for
+        # its log-norm): the centred and plain forms, less tight, do not decide there
+        # either (measured: never over the paper configs' and an n = 2 chain's searches)
+        return None, None
     if tm is not None:
         best = tm[0]
         dim = int(np.argmax(tm[1]))
@@ -1554,6 +1568,49 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
     if plain is not None:
         best = meet(best, plain[-1])  # both contain the value
     return best, dim
+
+
+def _pack(L: arb | None):
+    """An enclosure as exact integers (midpoint and radius as mantissa, exponent) for the
+    way between processes (python-flint balls do not pickle)."""
+    if L is None:
+        return None
+    return L.mid().man_exp(), L.rad().man_exp()
+
+
+def _unpack(t) -> arb | None:
+    """The ball of :func:`_pack`: the same midpoint, the radius rounded up (at most by a
+    relative 2⁻²⁹; the serial path goes through the same, so results do not depend on
+    the number of workers)."""
+    if t is None:
+        return None
+    (mm, me), (rm, re_) = t
+    mid = arb(int(mm)) * arb(2) ** int(me)
+    rad = math.ldexp(int(rm), int(re_))
+    return mid + arb(0, rad) if rad else mid
+
+
+#: the frame and k of the worker processes of :func:`branch_and_bound` (set before the
+#: fork, inherited by the children)
+_WORKER: dict = {}
+
+
+def _worker_evaluate(box: Box):
+    st, L, dim = _evaluate(_WORKER["frame"], box, _WORKER["k"])
+    return st, _pack(L), dim
+
+
+def _worker_pool(workers: int):
+    """A pool of ``workers`` forked processes sharing :data:`_WORKER`, or None (one
+    worker, or no fork on this platform: the boxes are evaluated here)."""
+    if workers <= 1:
+        return None
+    import multiprocessing as mp
+    try:
+        ctx = mp.get_context("fork")
+    except ValueError:
+        return None
+    return ctx.Pool(workers)
 
 
 def _decided(L: arb | None) -> bool:
@@ -1634,7 +1691,8 @@ def probe_points(model, k: int, d1: float, R: float, nd: int = 12, nx: int = 5,
 def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadline: float,
                      initial_delta_pieces: int = 16, min_width: float = MIN_WIDTH,
                      progress: Callable[[int, int, int], None] | None = None,
-                     stop_on_disproof: bool = True):
+                     stop_on_disproof: bool = True, settle: dict[int, float] | None = None,
+                     workers: int = 1):
     """Boxes of [d1, R] × faces classified for this k (widest first, bisected while open
     along the dimension the enclosure prefers, else the widest normalized one). Returns
     (final boxes with status and bounds, splits, roots, boxes evaluated, stopped_by,
@@ -1661,6 +1719,15 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
         ``progress(evaluated, final boxes, boxes waiting)``, called at most every 0.5 s.
     stop_on_disproof : bool, optional
         Stop at the first disproven box (default); False: go on classifying.
+    settle : dict, optional
+        m ↦ δ₁(m) (:func:`small_delta_end` for m steps, from k = 1 proven on (0, δ₀]):
+        a box whose states reach ln r < 0 with effective δ ≤ δ₁(m) before their last m
+        steps is proven there (:func:`_settled_early`). None: not used.
+    workers : int, optional
+        Processes that evaluate the boxes (forked; 1: this process). The boxes are taken
+        from the queue in rounds of :data:`BATCH_BOXES` and their results applied in
+        queue order, so the boxes, the verdict and the counts are the same for every
+        number of workers.
 
     Returns
     -------
@@ -1674,6 +1741,7 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
     """
     n = model.n
     frame = Frame(model)
+    frame.settle = {int(m): float(t) for m, t in (settle or {}).items() if t and t > 0}
     roots = _initial_boxes(n, d1, R, initial_delta_pieces)
     dspan = R - d1
     heap = []
@@ -1686,44 +1754,66 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
     stopped = None
     disproof = None
     last = 0.0
-    while heap:
-        if evaluated >= max_boxes:
-            stopped = "boxes"
-            break
-        if time.time() > deadline:
-            stopped = "time"
-            break
-        _, _, box = heapq.heappop(heap)
-        st, L, pdim = _evaluate(frame, box, k)
-        evaluated += 1
-        if st == DISPROVEN:
-            done.append((box, st, L))
-            if disproof is None:
-                disproof = (box, L)
-            if stop_on_disproof:
-                stopped = None
+    _WORKER.clear()
+    _WORKER.update(frame=frame, k=k)
+    pool = _worker_pool(int(workers))
+    halt = False
+    try:
+        while heap and not halt:
+            if evaluated >= max_boxes:
+                stopped = "boxes"
                 break
-            continue
-        if st == PROVEN:
-            done.append((box, st, L))
-        else:
-            w = box.widths(dspan)
-            # the dimension of the largest linear contribution of the centred form
-            # (where it exists), else the widest (normalized) one
-            dim = int(np.argmax(w)) if pdim is None else pdim
-            if w[dim] * (dspan if dim == 0 else 1.0) < min_width:
-                dim = int(np.argmax(w))
-            if w[dim] * (dspan if dim == 0 else 1.0) < min_width:
-                done.append((box, OPEN, L))
-                continue
-            left, right = box.halves(dim)
-            splits.append((box, dim, left, right))
-            for c in (left, right):
-                heapq.heappush(heap, (-max(c.widths(dspan)), seq, c))
-                seq += 1
-        if progress is not None and time.time() - last > 0.5:
-            progress(evaluated, len(done), len(heap))
-            last = time.time()
+            if time.time() > deadline:
+                stopped = "time"
+                break
+            batch = [heapq.heappop(heap)
+                     for _ in range(min(BATCH_BOXES, max_boxes - evaluated, len(heap)))]
+            boxes = [b for _, _, b in batch]
+            if pool is None:
+                results = [_worker_evaluate(b) for b in boxes]
+            else:
+                results = pool.map(_worker_evaluate, boxes,
+                                   chunksize=1)
+            for j, (box, (st, L, pdim)) in enumerate(zip(boxes, results, strict=True)):
+                L = _unpack(L)
+                evaluated += 1
+                if st == DISPROVEN:
+                    done.append((box, st, L))
+                    if disproof is None:
+                        disproof = (box, L)
+                    if stop_on_disproof:
+                        stopped = None
+                        halt = True
+                        # the rest of the round counts as not evaluated
+                        for entry in batch[j + 1:]:
+                            heapq.heappush(heap, entry)
+                        break
+                    continue
+                if st == PROVEN:
+                    done.append((box, st, L))
+                    continue
+                w = box.widths(dspan)
+                # the dimension of the largest linear contribution of the centred form
+                # (where it exists), else the widest (normalized) one
+                dim = int(np.argmax(w)) if pdim is None else pdim
+                if w[dim] * (dspan if dim == 0 else 1.0) < min_width:
+                    dim = int(np.argmax(w))
+                if w[dim] * (dspan if dim == 0 else 1.0) < min_width:
+                    done.append((box, OPEN, L))
+                    continue
+                left, right = box.halves(dim)
+                splits.append((box, dim, left, right))
+                for c in (left, right):
+                    heapq.heappush(heap, (-max(c.widths(dspan)), seq, c))
+                    seq += 1
+            if progress is not None and time.time() - last > 0.5:
+                progress(evaluated, len(done), len(heap))
+                last = time.time()
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+        _WORKER.clear()
     if progress is not None:  # the final count, however short the search was
         progress(evaluated, len(done), len(heap))
     for _, _, b in heap:
@@ -1733,7 +1823,8 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
 
 def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline: float,
                 k_min: int = 2, k_grid: int | None = None, probe_boxes: int = 2000,
-                r_star_min: float | None = None, progress=None) -> KstarResult:
+                r_star_min: float | None = None, progress=None,
+                workers: int = 1) -> KstarResult:
     """The smallest k in [k_min, k_max] proven for all of (0, R] and every v, trying k in
     increasing order; a k with a disproven box is abandoned (its witness kept), a k left
     open by the budget ends the search (verdict open). ``k1_cover``: the k = 1 cover
@@ -1767,6 +1858,9 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
     progress : callable, optional
         ``progress(k, boxes so far, final boxes, boxes waiting)`` during the branch and
         bound.
+    workers : int, optional
+        Processes of the branch and bound (:func:`branch_and_bound`; the result does not
+        depend on it).
 
     Returns
     -------
@@ -1805,8 +1899,10 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
             def cb(ev, nd, no, k=k, before=boxes_total):
                 if progress is not None:
                     progress(k, before + ev, nd, no)
+            settle = {m: small_delta_end(model, d0, m, c) for m in range(1, k)}
             done, splits, roots, ev, stopped, disp = branch_and_bound(
-                model, k, d1, R, budget, deadline, progress=cb)
+                model, k, d1, R, budget, deadline, progress=cb, settle=settle,
+                workers=workers)
             if disp is None:  # bookkeeping only matters when it is used for a proof
                 check_boxes(roots, splits, [b for b, _, _ in done], model.n, d1, R)
         boxes_total += ev
@@ -2090,6 +2186,52 @@ def _tm_settled(frame: Frame, delta: tm2.TM, y: list, steps: int):
     return _tm_final(model, frame, y)
 
 
+def _tm_applies(model) -> bool:
+    """Whether :func:`tm_theta_log` can be used for the model (G_d diagonal, β and β̄
+    proven)."""
+    return bool(model.gd_diag) and model.beta is not None and model.beta_up is not None
+
+
+def _settled_early(frame: Frame, delta: tm2.TM, logr: tm2.TM, m: int):
+    """The small-δ argument in the middle of a trajectory: after a step with
+    ln r_i ≤ U < 0 and effective δ_i = δe^{μ ln r_i} ≤ δ₁(m) (``frame.settle``, the
+    δ₁ of :func:`small_delta_end` for the m steps still to come), each of those m steps
+    starts from the unit sphere with an effective δ in (0, δ₀], where k = 1 is proven, so
+    it strictly decreases the norm: ln r_k < ln r_i ≤ U < 0. Returns
+    (upper_only(U), weights of ln r_i, None) or None where this does not apply."""
+    thr = frame.settle.get(m)
+    if thr is None or m < 1:
+        return None
+    U = ab.upper(logr.range())
+    if not U < 0:
+        return None
+    e = logr.scale(frame.model.mu).exp()
+    if e is None:
+        return None
+    if not ab.upper((delta * e).range()) <= thr:
+        return None
+    return upper_only(U), logr.weights(), None
+
+
+def _settled_small(frame: Frame, delta: tm2.TM, y: list, m: int):
+    """μ > 0, the state y (frame coordinates, a Taylor model) too small for its log-norm
+    to be enclosed: where ‖y‖_P² ≤ q̄ < 1, ln‖y‖_d ≤ l̄ = ½ln q̄/β̄ < 0 and δe^{μl̄} ≤ δ₁(m)
+    for every δ of the box, the m remaining steps decrease the norm
+    (:func:`_settled_early`): upper_only(l̄). None otherwise."""
+    model = frame.model
+    thr = frame.settle.get(m)
+    if thr is None or m < 1 or model.sgn < 0:
+        return None
+    q = tm2.quad_form(frame.P, y)
+    qu = ab.upper(q.range())
+    if not 0 < qu < 1:
+        return None
+    lu = arb(qu).log() * arb(0.5) / model.beta_up
+    if not ab.upper(arb(ab.upper(delta.range())) * (model.mu * lu).exp()) <= thr:
+        return None
+    return upper_only(ab.upper(lu)), q.weights(), q.c
+
+
 def tm_theta_log(frame: Frame, box: Box, k: int):
     """The second-order Taylor-model enclosure of f(δ, p) = ln‖Θ_k(δ, v(p))v(p)‖_d over the
     box (the variables: δ and the face coordinates, normalized to [−1, 1]): the sphere
@@ -2120,7 +2262,7 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
     """
     model = frame.model
     n = frame.n
-    if not model.gd_diag or model.beta is None or model.beta_up is None:
+    if not _tm_applies(model):
         return None
     m = n
 
@@ -2160,12 +2302,15 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
             return None if y is None else _tm_final(model, frame, y)
         s = _tm_lognorm(frame, w)
         if s is None:
-            if model.sgn > 0:
-                return None
             y = w if logr is None else _tm_dil(frame, logr, w)
+            if model.sgn > 0:
+                return None if y is None else _settled_small(frame, delta, y, k - 1 - i)
             return None if y is None else _tm_settled(frame, delta, y, k - 1 - i)
         u = _tm_dil(frame, -s, w)
         if u is None:
             return None
         logr = s if logr is None else logr + s
+        early = _settled_early(frame, delta, logr, k - 1 - i)
+        if early is not None:
+            return early
     raise AssertionError("unreachable")

@@ -32,10 +32,11 @@ def _idx(m: int):
 
 
 class TM:
-    __slots__ = ("c", "g", "H", "r")
+    __slots__ = ("c", "g", "H", "r", "_lq")
 
     def __init__(self, c: arb, g: list, H: list, r: arb):
         self.c, self.g, self.H, self.r = c, g, H, r
+        self._lq = None  # (lin_range, quad_range) once computed (c, g, H never change)
 
     # ---------------------------------------------------------------- construction
     @staticmethod
@@ -90,8 +91,14 @@ class TM:
             acc += x * wt
         return acc
 
+    def _ranges(self) -> tuple[arb, arb]:
+        if self._lq is None:
+            self._lq = (self.lin_range(), self.quad_range())
+        return self._lq
+
     def poly_range(self) -> arb:
-        return self.c + self.lin_range() + self.quad_range()
+        L, Q = self._ranges()
+        return self.c + L + Q
 
     def range(self) -> arb:
         """A ball containing f over the whole box."""
@@ -157,8 +164,8 @@ class TM:
             if i != j:
                 h += g1[j] * g2[i]
             H.append(h)
-        L1, Q1 = self.lin_range(), self.quad_range()
-        L2, Q2 = o.lin_range(), o.quad_range()
+        L1, Q1 = self._ranges()
+        L2, Q2 = o._ranges()
         high = L1 * Q2 + Q1 * L2 + Q1 * Q2  # the degree 3 and 4 terms over the box
         P1, P2 = c1 + L1 + Q1, c2 + L2 + Q2
         r = high + P1 * o.r + P2 * self.r + self.r * o.r

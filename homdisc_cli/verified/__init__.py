@@ -34,9 +34,9 @@ from ..errors import HomdiscError, MissingExtraError
 
 __all__ = ["VerifiedReport", "verify_design", "require_flint", "MISSING_EXTRA", "DEFAULTS"]
 
-#: options of ``--verified`` (precision in bits, time budget in s, most boxes, and whether
-#: to go on refining the proven margin once everything is decided); the CLI and the API
-#: read them here
+#: options of ``--verified`` (precision in bits, time budget in s, most boxes, whether
+#: to go on refining the proven margin once everything is decided, and the worker
+#: processes of the k > 1 boxes, 0: one per CPU); the CLI and the API read them here
 DEFAULTS = dict(precision=128, time_budget=60.0, max_boxes=200_000, refine_margin=False,
                 workers=0)
 #: with refine_margin: proven pieces whose margin is below this fraction of the float
@@ -197,7 +197,7 @@ def verify_design(design, r_float: float, r_star_float: float,
                   progress: Callable[[float, float], None] | None = None,
                   k_max: int = 1, k_grid: int | None = None,
                   kstar_progress: Callable[[int, int, int, int], None] | None = None,
-                  workers: int = 1) -> VerifiedReport:
+                  workers: int = DEFAULTS["workers"]) -> VerifiedReport:
     """Prove (or disprove) the k* = 1 condition of Theorem 5 on (0, R] for one
     Assumption-1 design (see the package docstring). ``r_float``, ``r_star_float``: the
     float certificate's radius and r* (the proven radius starts from them). The search

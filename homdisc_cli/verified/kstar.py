@@ -165,6 +165,16 @@ class Frame:
         # with ln r < 0 and effective δ ≤ δ₁(m) stays below r for its m remaining steps
         # (:func:`_settled_early`); empty: not used
         self.settle: dict[int, float] = {}
+        self._dil_w = None
+
+    def dil_weights(self) -> arb_mat:
+        """The n² × n matrix of (T⁻¹)_{ik}T_{kj} (row i·n + j, column k): d̂(s) = T⁻¹d(s)T
+        has the entries Σ_k (T⁻¹)_{ik}T_{kj}e^{s g_k} (G_d diagonal)."""
+        if self._dil_w is None:
+            n = self.n
+            self._dil_w = arb_mat([[self.Tinv[i, k] * self.T[k, j] for k in range(n)]
+                                   for i in range(n) for j in range(n)])
+        return self._dil_w
 
     def dil(self, s: arb) -> arb_mat:
         """T⁻¹ d(s) T for every s of the ball ``s``: T⁻¹d(s_m)T · e^{(s − s_m)T⁻¹G_dT}
@@ -583,13 +593,18 @@ def taylor_E(model, base: arb, N: int, with_Q: bool = True) -> list | None:
         fact = [math.factorial(j) for j in range(n + 2)]
         Ah = [model.I * arb(0) for _ in range(N + 1)]
         Bh = [arb_mat(n, 1) for _ in range(N + 1)]
+        # A_hⁿ = e^{nhA} = Σ_j (nh)^j A^j/j! (A_h = e^{hA}, A nilpotent): the same finite
+        # sum, no products of series
+        Ahn = [model.I * arb(0) for _ in range(N + 1)]
         for j in range(n):
             cA = _sseries(hp[j], N)
             cB = _sseries(hp[j + 1], N)
             AjB = model.Apow[j] * model.B
+            nj = arb(n) ** j
             for m in range(N + 1):
                 Ah[m] = Ah[m] + model.Apow[j] * (cA[m] / fact[j])
                 Bh[m] = Bh[m] + AjB * (cB[m] / fact[j + 1])
+                Ahn[m] = Ahn[m] + model.Apow[j] * (cA[m] * nj / fact[j])
         AhmI = [Ah[0] - model.I] + Ah[1:]
         # W_h⁻¹ = W_1⁻¹ d_*(−ln h), d_*(s) = e^{s(I − G0)} (the appendix lemma; G0 =
         # (G_d − I)/μ diagonal, exact): no inverse of a ball matrix series (its wrapping
@@ -607,9 +622,6 @@ def taylor_E(model, base: arb, N: int, with_Q: bool = True) -> list | None:
                 dstar[m][i, i] = e[m]
         V = [W1inv * c for c in dstar]
         wn = [arb_mat([[Vm[n - 1, j] for j in range(n)]]) for Vm in V]
-        Ahn = [model.I] + [model.I * arb(0) for _ in range(N)]
-        for _ in range(n):
-            Ahn = _cauchy(Ahn, Ah, N)
         if not with_Q or (model.sgn < 0 and base > 1):
             Q = [model.I * arb(0) for _ in range(N + 1)]
         else:
@@ -1602,10 +1614,13 @@ def _worker_evaluate(box: Box):
 
 def _worker_pool(workers: int):
     """A pool of ``workers`` forked processes sharing :data:`_WORKER`, or None (one
-    worker, or no fork on this platform: the boxes are evaluated here)."""
+    worker, no fork on this platform, or this is a daemon process, which may not have
+    children: the boxes are evaluated here)."""
     if workers <= 1:
         return None
     import multiprocessing as mp
+    if mp.current_process().daemon:
+        return None
     try:
         ctx = mp.get_context("fork")
     except ValueError:
@@ -1972,15 +1987,15 @@ def _tm_dil(frame: Frame, s, v: list) -> list | None:
         if e is None:
             return None
         es.append(e)
+    # the n² entries d̂_ij = Σ_k (T⁻¹)_{ik}T_{kj} e_k as one ball-matrix product: rows
+    # (i, j), columns the coefficients (c, g, H, r) of the models e_k
+    W = frame.dil_weights()
+    D = tm2.matvec(W, es)
     out = []
     for i in range(n):
         acc = None
         for j in range(n):
-            dij = None
-            for k_ in range(n):
-                t = es[k_].scale(frame.Tinv[i, k_] * frame.T[k_, j])
-                dij = t if dij is None else dij + t
-            t = dij * v[j]
+            t = D[i * n + j] * v[j]
             acc = t if acc is None else acc + t
         out.append(acc)
     return out
@@ -2098,11 +2113,12 @@ def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER, with_Q: bool = True):
         if Cc is None:
             return None
         R = arb_mat(n, n)
+        rp = [rho ** j for j in range(N + 1)]
         for r_ in range(n):
             for c_ in range(n):
-                acc = abs(CN[r_, c_]) * rho ** N
+                acc = abs(CN[r_, c_]) * rp[N]
                 for j in range(3, N):
-                    acc += abs(Cc[j][r_, c_]) * rho ** j
+                    acc += abs(Cc[j][r_, c_]) * rp[j]
                 R[r_, c_] = arb(0, ab.upper(acc))
         return Cc[0], Cc[1], Cc[2], t, R
 

@@ -12,7 +12,7 @@ O(w²). Every operation is an enclosure (the class docstring's inclusion is pres
 
 from __future__ import annotations
 
-from flint import arb
+from flint import arb, arb_mat
 
 _UNIT = arb(0, 1)  # [−1, 1]
 _HALF_UNIT = arb(0.5, 0.5)  # [0, 1]
@@ -269,13 +269,17 @@ def matvec(M, v: list) -> list:
     v : list of TM
         The vector.
     """
+    # one ball-matrix product for all coefficients (rows: the models of v; columns:
+    # c, g, H, r) instead of n² scalings and sums of models: the same enclosure
+    m = v[0].m
+    rows = [[x.c, *x.g, *x.H, x.r] for x in v]
+    C = M * arb_mat(rows)
+    K = C.ncols()
+    q = m * (m + 1) // 2
     out = []
     for i in range(M.nrows()):
-        acc = None
-        for j in range(M.ncols()):
-            t = v[j].scale(M[i, j])
-            acc = t if acc is None else acc + t
-        out.append(acc)
+        e = [C[i, j] for j in range(K)]
+        out.append(TM(e[0], e[1:1 + m], e[1 + m:1 + m + q], e[K - 1]))
     return out
 
 

@@ -138,16 +138,25 @@ def test_box_enclosure_contains_sampled_trajectories(model):
                 float(L.mid()) - math.log(ref)) <= float(L.rad()) + 1e-8
 
 
-def test_small_delta_lemma_on_the_shipped_configs(model):
-    """k = 1 proven on (0, δ₀] gives k on (0, δ₁]; the proven one-step ratio c (μ < 0)
-    must bound sampled ratios from below and sampled ‖Θ_k v‖_d below δ₁ must be < 1."""
+@pytest.fixture(scope="module")
+def small_delta(model):
+    """(δ₀, c): k = 1 proven on (0, δ₀] by a cover of (0, 0.12], and for μ < 0 the proven
+    lower bound c of the one-step ratio there (None for μ > 0)."""
     d, m = model
     with ab.precision(128):
         cov = prove_k1(m, 0.12, time_budget=600, max_boxes=5000)
         pr = cov.covered("proven")
         assert pr and pr[0][0] == 0.0
         d0 = pr[0][1]
-        c = ks.one_step_ratio_lower(m, d0) if m.mu_f < 0 else None
+        return d0, (ks.one_step_ratio_lower(m, d0) if m.mu_f < 0 else None)
+
+
+def test_small_delta_lemma_on_the_shipped_configs(model, small_delta):
+    """k = 1 proven on (0, δ₀] gives k on (0, δ₁]; the proven one-step ratio c (μ < 0)
+    must bound sampled ratios from below and sampled ‖Θ_k v‖_d below δ₁ must be < 1."""
+    d, m = model
+    d0, c = small_delta
+    with ab.precision(128):
         d1 = ks.small_delta_end(m, d0, 3, c)
     assert d1 is not None and 0 < d1 <= d0
     V = _unit_samples(d, 200, 5)
@@ -557,15 +566,11 @@ def test_second_order_box_enclosure_contains_point_trajectories(model):
 
 # ------------------------------------------------------------------ mid-trajectory settling
 @pytest.fixture(scope="module")
-def settle_thresholds(model):
-    """δ₁(m) for m = 1, 2 from k = 1 proven on (0, δ₀] (δ₀ from a cover of (0, 0.12])."""
+def settle_thresholds(model, small_delta):
+    """δ₁(m) for m = 1, 2 from k = 1 proven on (0, δ₀] (the ``small_delta`` fixture)."""
     d, m = model
+    d0, c = small_delta
     with ab.precision(128):
-        cov = prove_k1(m, 0.12, time_budget=600, max_boxes=5000)
-        pr = cov.covered("proven")
-        assert pr and pr[0][0] == 0.0
-        d0 = pr[0][1]
-        c = ks.one_step_ratio_lower(m, d0) if m.mu_f < 0 else None
         return d0, {j: ks.small_delta_end(m, d0, j, c) for j in (1, 2)}
 
 

@@ -222,6 +222,23 @@ def test_the_searched_faces_and_their_negatives_cover_the_sphere_with_equal_norm
             assert L_odd.overlaps(L_even)
 
 
+def test_the_k1_cover_for_k_gt_1_stops_above_its_first_proven_range():
+    """Where k > 1 follows, the k = 1 cover is wanted only for its first proven range
+    (0, δ₀]: taken from the left, it must end with the same δ₀ as the full cover, with
+    fewer pieces evaluated, and classify nothing above it as proven."""
+    d = _design("paper_si_ft")
+    with ab.precision(128):
+        m = ArbModel(d)
+        full = prove_k1(m, 0.25, time_budget=600, max_boxes=20000)
+        short = prove_k1(m, 0.25, time_budget=600, max_boxes=20000, prefix_only=True)
+    first = full.covered("proven")[0]
+    assert first[0] == 0.0 and first[1] < 0.25  # k = 1 fails above δ₀ here
+    assert short.covered("proven") == [first]
+    assert short.boxes < full.boxes
+    for lo, _hi in short.covered("open") + short.covered("failed"):
+        assert lo >= first[1]
+
+
 def test_a_k_the_grid_rejects_is_disproven_never_proven():
     """paper_si_ft: the grid's k* is 3 and k = 2 fails (max ‖Θ_2 v‖_d ≈ 1.22 at δ = R);
     the prover must end k = 2 with a failure proof whose point the float kernel confirms."""
@@ -493,6 +510,48 @@ def test_second_order_taylor_models_contain_the_function():
             assert rads[1] <= rads[0] / 4
 
 
+def test_noise_terms_keep_the_enclosure_and_its_cancellations():
+    """tm2.absorb turns remainders into noise terms: models computed on from absorbed ones
+    still contain the function at random points (mpmath, 50 digits; the noise terms
+    count over their whole range there), an absorbed error cancels in a difference where
+    the interval remainder does not, and a noise index is never reused."""
+    import mpmath
+
+    from homdisc_cli.verified import tm2
+
+    mpmath.mp.dps = 50
+    rng = np.random.default_rng(37)
+    with ab.precision(128):
+        for _ in range(5):
+            c = rng.uniform(-0.8, 0.8, 3)
+            h = 0.08
+            x, y, z = (tm2.TM.var(arb(c[j]), arb(h), j, 3) for j in range(3))
+            f = (x * y - z).exp() + (x * x + 2).log()
+            (fa,), nxt = tm2.absorb([f], 0)
+            assert nxt == 1 and fa.r == 0 and len(fa.e) == 1
+            g = (fa * fa + x + 1).rsqrt() + fa.exp() * y
+            (ga, za), nxt = tm2.absorb([g, z * fa], nxt)
+            out = tm2.matvec(arb_mat([[1, -2], [0.5, 3]]), [ga, za])
+            for _ in range(10):
+                tau = rng.uniform(-1, 1, 3)
+                p_ = [mpmath.mpf(float(v)) for v in c + h * tau]
+                fv = mpmath.exp(p_[0] * p_[1] - p_[2]) + mpmath.log(p_[0] ** 2 + 2)
+                gv = 1 / mpmath.sqrt(fv * fv + p_[0] + 1) + mpmath.exp(fv) * p_[1]
+                zv = p_[2] * fv
+                refs = [gv - 2 * zv, gv / 2 + 3 * zv]
+                for mdl, r in zip(out, refs, strict=True):
+                    val = mdl.eval([arb(float(t)) for t in tau])
+                    # 1e-14: float(r) rounds the 50-digit value, error ≤ eps·|r| < 1e-15
+                    # for these |r| < 5 (a margin of ten)
+                    assert ab.lower(val) - 1e-14 <= float(r) <= ab.upper(val) + 1e-14
+                    rg = mdl.range()
+                    assert ab.lower(rg) - 1e-14 <= float(r) <= ab.upper(rg) + 1e-14
+            # f − f: the interval remainder doubles; the absorbed error cancels
+            assert float((fa - fa).range().rad()) < float((f - f).range().rad()) / 100
+            with pytest.raises(ValueError):
+                tm2.absorb([fa], 0)
+
+
 def test_flow_term_split_and_the_settled_step(model):
     """The identities the second-order box enclosure uses for μ < 0: E = E_0 + L_hQ
     (E_0 = taylor_E(with_Q=False), the flow term from _LQ_range) against the direct form;
@@ -576,40 +635,47 @@ def settle_thresholds(model, small_delta):
 
 def test_a_box_settled_mid_trajectory_bounds_its_points(model, settle_thresholds):
     """The small-δ argument applied after a step (a state with ln r_i < 0 and effective δ
-    at most δ₁(m) for its m remaining steps decreases in each of them): boxes decided
-    that way (decided with the thresholds, not without them) must bound ln‖Θ_3 v‖_d from
-    above at random points of the box (thin ball recursion and float kernel); and the
-    argument must decide some boxes just above δ₀ that the plain enclosure leaves open
-    or bounds less well."""
+    at most δ₁(m) for its m remaining steps decreases in each of them): boxes just above
+    the small-δ part that are proven by the argument and not by the enclosure without it
+    must bound ln‖Θ_3 v‖_d from above at random points of the
+    box (thin ball recursion and float kernel); and the argument must decide some."""
     d, m = model
     d0, thr = settle_thresholds
-    plain, fr = ks.Frame(m), ks.Frame(m)
-    fr.settle = thr
+    plain = ks.Frame(m)
     rng = np.random.default_rng(23)
-    lo, hi = (d0 * 1.02, d0 * 1.2) if m.mu_f > 0 else (d0 * 0.82, d0 * 0.82 + 0.02)
-    settled = 0
     with ab.precision(128):
-        for _ in range(40):
-            dc = float(rng.uniform(lo, hi))
-            xc = rng.uniform(-0.9, 0.9, 2)
-            box = ks.Box(int(rng.integers(0, 3)) * 2, (dc - 2e-3, dc + 2e-3),
-                         tuple((float(x - 0.05), float(x + 0.05)) for x in xc))
-            a, b = ks.tm_theta_log(plain, box, 3), ks.tm_theta_log(fr, box, 3)
-            if b is None or not (ks.is_upper_only(b[0]) and b[0] < 0):
-                continue
-            if a is not None and ab.upper(a[0]) <= ab.upper(b[0]):
-                continue  # not the argument's doing
-            settled += 1
-            U = ab.upper(b[0])
+        d1 = ks.small_delta_end(m, d0, 3, ks.one_step_ratio_lower(m, d0)
+                                if m.mu_f < 0 else None)
+        fr = ks.Frame(m)
+        fr.settle = thr
+        # boxes of the sizes a search reaches first here: 4e-3 to 5e-3 in δ from δ₁ up,
+        # an eighth to a half of a face's side
+        wd, ga, gb = (4.1e-3, 0.25, 0.5) if m.mu_f < 0 else (5e-3, 0.5, 0.125)
+        by_argument = []
+        for j in range(2):
+            for face in (0, 2, 4):
+                for a0 in np.arange(-1.0, 1.0, ga):
+                    for b0 in np.arange(-1.0, 1.0, gb):
+                        box = ks.Box(face, (d1 + j * wd, d1 + (j + 1) * wd),
+                                     ((float(a0), float(a0 + ga)),
+                                      (float(b0), float(b0 + gb))))
+                        b = ks.tm_theta_log(fr, box, 3)
+                        if b is None or not (ks.is_upper_only(b[0]) and b[0] < 0):
+                            continue
+                        a = ks.tm_theta_log(plain, box, 3)
+                        if a is None or not a[0] < 0:
+                            by_argument.append((box, ab.upper(b[0])))
+        assert len(by_argument) >= 2
+        for box, U in by_argument[:8]:
             pts = [[rng.uniform(*box.d)] + [rng.uniform(p, q) for p, q in box.x]
                    for _ in range(4)]
             V = np.array([[float(u[i, 0].mid()) for i in range(d.n)] for u in
-                          (ks.face_vector(fr, box.face, [(t, t) for t in p[1:]]) for p in pts)])
+                          (ks.face_vector(plain, box.face, [(t, t) for t in p[1:]])
+                           for p in pts)])
             fl = theta_norms(d, [p[0] for p in pts], V, 3)[2]
             for i, p in enumerate(pts):
-                assert ab.upper(_point_log(fr, d, box.face, p)) <= U
+                assert ab.upper(_point_log(plain, d, box.face, p)) <= U
                 assert math.log(fl[i, i]) <= U + FLOAT_TOL
-    assert settled >= 3
 
 
 def test_the_box_search_gives_the_same_result_with_two_workers(tmp_path):
@@ -631,3 +697,83 @@ def test_the_box_search_gives_the_same_result_with_two_workers(tmp_path):
     assert runs[0] == runs[1]
     assert any(st == ks.PROVEN for _, st, _ in runs[0][4])
     assert any(st == ks.OPEN for _, st, _ in runs[0][4])
+
+
+def _certainly_le(a, b) -> bool:
+    """a ≤ b for certain, a and b arb balls or mpmath numbers (the latter as balls from
+    their 40-digit decimal strings, at the working precision; −inf is below everything)."""
+    import mpmath
+
+    if not isinstance(a, arb):
+        if mpmath.isinf(a):
+            return a < 0
+        a = arb(mpmath.nstr(a, 40))
+    if not isinstance(b, arb):
+        if mpmath.isinf(b):
+            return b > 0
+        b = arb(mpmath.nstr(b, 40))
+    return bool(a <= b)
+
+
+def test_box_enclosures_contain_independent_mpmath_trajectories(model):
+    """The enclosures the proof decides boxes with contain ln‖Θ_k(δ, v)v‖_d computed by an
+    independent mpmath implementation of the closed loop (tests/mp_reference.py: 40
+    digits, none of homdisc's code) at random (δ, v): the second-order Taylor model of
+    random boxes as wide as the prover uses (k = 3) and the thin ball recursion at the
+    points (every k ≤ 3). Compared in 128-bit ball arithmetic (not through doubles).
+    Tolerance: the mpmath value's own error, ≲ κ·10⁻⁴⁰ with the 3-step map's condition
+    number κ ≲ 10¹⁰ for these designs, so 10⁻²⁵; the thin balls are ~10⁻³⁴ wide."""
+    from mp_reference import MpLoop
+
+    d, m = model
+    fr = ks.Frame(m)
+    loop = MpLoop(d)
+    T = ab.mid(fr.T)
+    rng = np.random.default_rng(29)
+    boxes = list(_random_boxes(31, 5, [1e-3, 1e-2, 3e-2]))
+    boxes += [ks.Box(f, (dc - 5e-3, dc + 5e-3), ((0.3, 0.32), (-0.5, -0.48)))
+              for dc, f in ((1.3, 2), (1.43, 4), (1.9, 0))]
+    decided = 0
+    with ab.precision(128):
+        tol = arb(1e-25)
+        for box in boxes:
+            res = ks.tm_theta_log(fr, box, 3)
+            F = None if res is None else res[0]
+            for _ in range(3):
+                p = [float(rng.uniform(*box.d))] + [float(rng.uniform(a, b)) for a, b in box.x]
+                ref = loop.theta_logs(p[0], loop.face_point(T, box.face, p[1:]), 3)
+                thin = ks.theta_log(fr, p[0], p[0], ks.face_vector(fr, box.face,
+                                                                   [(t, t) for t in p[1:]]), 3)
+                assert thin is not None
+                for k, L in enumerate(thin):
+                    assert _certainly_le(ref[k], L.upper() + tol), (box, p, k)
+                    if not ks.is_upper_only(L):
+                        assert _certainly_le(L.lower() - tol, ref[k]), (box, p, k)
+                if F is not None:
+                    assert _certainly_le(ref[2], F.upper() + tol), (box, p)
+                    if not ks.is_upper_only(F):
+                        assert _certainly_le(F.lower() - tol, ref[2]), (box, p)
+            decided += F is not None
+    assert decided >= 4  # the Taylor model encloses most of these boxes (not vacuous)
+
+
+def test_the_one_step_ratio_bound_bisects_where_a_piece_is_too_wide(monkeypatch):
+    """sdp_chain4_ft (n = 4, μ = −½): D(δ') varies fast, so on the 64 fixed pieces of
+    (0, δ₀] its balls are too wide for MᵀPM ⪰ c²P (no c without bisection); with the
+    bisection a c is proven, and it bounds sampled one-step ratios ‖Θ_1(δ, v)v‖_d from
+    below (float kernel, 200 random v, 12 δ)."""
+    d = _design("sdp_chain4_ft")
+    with ab.precision(128):
+        m = ArbModel(d)
+        cov = prove_k1(m, 0.3, time_budget=600, max_boxes=20000)
+        pr = cov.covered("proven")
+        assert pr and pr[0][0] == 0.0
+        d0 = pr[0][1]
+        monkeypatch.setattr(ks, "RATIO_SPLIT_DEPTH", 0)
+        assert ks.one_step_ratio_lower(m, d0) is None
+        monkeypatch.undo()
+        c = ks.one_step_ratio_lower(m, d0)
+    assert c is not None and 0 < c < 1
+    V = _unit_samples(d, 200, 9)
+    ratio = theta_norms(d, np.linspace(d0 / 50, d0, 12), V, 1)[0]
+    assert ratio.min() >= c

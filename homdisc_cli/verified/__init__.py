@@ -272,8 +272,11 @@ def verify_design(design, r_float: float, r_star_float: float,
                 int(precision), None, wall, None, model.identities, model.Gd_source,
                 model.Gd_deviation, None, False, None)
         budget = max(0.0, time_budget - (time.perf_counter() - t0))
+        # where k > 1 follows, only the first proven range (0, δ₀] of the k = 1 cover is
+        # used: the cover stops above it
         cover = prove_k1(model, rad.R, time_budget=budget, max_boxes=int(max_boxes),
-                         refine=refine, progress=progress)
+                         refine=refine, progress=progress,
+                         prefix_only=int(k_max) > 1 and model.n >= 2)
         check_cover(cover)
         kres = None
         if not cover.proven and int(k_max) > 1 and model.n >= 2:

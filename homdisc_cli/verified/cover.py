@@ -20,6 +20,7 @@ The intervals are disjoint and their union is [0, R] (checked by :func:`check_co
 from __future__ import annotations
 
 import heapq
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -125,6 +126,36 @@ def check_cover(cover: Cover) -> None:
                                f"[{p.lo}, {p.hi}]")
 
 
+def delta_direct(model, lo: float, hi: float, precond: bool = False):
+    """Δ over [lo, hi] (direct form side; the one enclosure of it for the k = 1 cover and
+    the one-step ratio bound of :mod:`.kstar`): from the Taylor model of E (coefficients at
+    the midpoint of the piece, Lagrange remainder; :func:`.kstar.E_ball`) where it
+    applies, whose width is about |E'|·(hi − lo), else from the direct form with δ as a
+    ball (:meth:`ArbModel.Delta_direct`, which wraps: its pieces must be some 1000 times
+    narrower where Δ is near singular, e.g. paper_si_fxt just below δ₀).
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data.
+    lo, hi : float
+        The δ range (units of ĥ); the Taylor model needs lo > 0.
+    precond : bool, optional
+        Enclose TᵀΔT (T ≈ P^{−1/2}) instead, as :meth:`ArbModel.Delta_direct`.
+
+    Returns
+    -------
+    arb_mat or None
+        n × n, containing Δ(δ) for every δ of [lo, hi]; None where every form fails.
+    """
+    from .kstar import E_ball
+
+    E = E_ball(model, ab.interval(lo, hi)) if lo > 0 else None
+    if E is None:
+        return model.Delta_direct(lo, hi, precond=precond)
+    return ab.sym(model.Delta_from_E(E, precond))
+
+
 def _evaluate(model, lo: float, hi: float, use_series: bool) -> Piece:
     """Classify one piece. Positive definiteness is proven in the preconditioned
     coordinates TᵀΔT (ArbModel.Delta_direct), failure in the original ones."""
@@ -133,7 +164,7 @@ def _evaluate(model, lo: float, hi: float, use_series: bool) -> Piece:
         S = model.D_series(lo, hi, precond=pre)
         form = "scaled series"  # D = Δ/(δĥ): λ_min(Δ)/δ ≥ ĥ·λ_min(D)
     else:
-        S = model.Delta_direct(lo, hi, precond=pre)
+        S = delta_direct(model, lo, hi, precond=pre)
         form = "direct"
     if S is None or not ab.finite(S):
         return Piece(lo, hi, OPEN, form)
@@ -151,7 +182,7 @@ def _evaluate(model, lo: float, hi: float, use_series: bool) -> Piece:
     if lo == 0 and use_series:
         return Piece(lo, hi, OPEN, form)
     if pre:  # the witness in the original coordinates
-        S = model.D_series(lo, hi) if use_series else model.Delta_direct(lo, hi)
+        S = model.D_series(lo, hi) if use_series else delta_direct(model, lo, hi)
         if S is None or not ab.finite(S):
             return Piece(lo, hi, OPEN, form)
     neg = ab.neg_direction(S)
@@ -216,7 +247,8 @@ DIRECT_FROM = 1e-6
 def prove_k1(model, R: float, delta_split: float | None = None, time_budget: float = 60.0,
              max_boxes: int = 200_000, initial_pieces: int = 64,
              min_rel_width: float = MIN_REL_WIDTH, refine: float = 0.5,
-             progress: Callable[[float, float], None] | None = None) -> Cover:
+             progress: Callable[[float, float], None] | None = None,
+             prefix_only: bool = False) -> Cover:
     """Cover [0, R] (units of ĥ) and classify each piece (see the module docstring).
 
     Once every piece is decided and all are proven, pieces whose proven margin is below
@@ -248,6 +280,12 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
         Margin fraction below which proven pieces are refined.
     progress : callable, optional
         Called as ``progress(decided measure, R)`` now and then.
+    prefix_only : bool, optional
+        Only the first proven range (0, δ₀] is wanted (all the k > 1 proof uses): the
+        pieces are taken from the left instead of widest first, and those above the
+        first piece that ends failed or open (too narrow to split) are left open without
+        being evaluated. The pieces below are split exactly as in the full cover, so δ₀
+        is the same; the rest of a cover where k = 1 fails is not classified.
     """
     t0 = time.perf_counter()
     R = float(R)
@@ -275,13 +313,16 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
     # to be refined for a better margin (its piece stays valid if the budget runs out)
     heap: list = []
     done: list[Piece] = []
+    def key(a, b):  # heap order of undecided pieces: widest first, or leftmost first
+        return a if prefix_only else -(b - a)
     for a, b in zip(edges, edges[1:], strict=False):
-        heapq.heappush(heap, (0, -(b - a), a, b, None))
+        heapq.heappush(heap, (0, key(a, b), a, b, None))
     boxes = 0
     exhausted = None
     settled = 0.0
     last_cb = 0.0
     decided = None
+    first_stuck = math.inf  # lo of the lowest piece that ended failed or open
     while heap:
         if boxes >= max_boxes:
             exhausted = "boxes"
@@ -309,6 +350,9 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
                 done.append(old)
             continue
         series = use_series_ok and b <= ds
+        if prefix_only and a >= first_stuck:
+            done.append(Piece(a, b, OPEN, "scaled series" if series else "direct"))
+            continue
         if a == 0.0 and not series:
             piece = Piece(a, b, OPEN, "direct")  # the direct form is singular at δ = 0
         else:
@@ -316,11 +360,13 @@ def prove_k1(model, R: float, delta_split: float | None = None, time_budget: flo
         boxes += 1
         wide = (b - a) > min_rel_width * max(b, _C.SCALE_FLOOR)
         if piece.status == OPEN and wide and a < m < b:
-            heapq.heappush(heap, (0, -(m - a), a, m, None))
-            heapq.heappush(heap, (0, -(b - m), m, b, None))
+            heapq.heappush(heap, (0, key(a, m), a, m, None))
+            heapq.heappush(heap, (0, key(m, b), m, b, None))
             continue
         if piece.status != OPEN:
             settled += b - a
+        if piece.status != PROVEN:  # failed, or open and too narrow to split
+            first_stuck = min(first_stuck, a)
         _push_or_keep(heap, done, piece, refine, min_rel_width)
         if progress is not None and time.perf_counter() - last_cb > 0.2:
             progress(settled, R)

@@ -46,6 +46,7 @@ from fractions import Fraction
 import numpy as np
 from flint import arb, arb_mat
 
+from ..core import constants as _C
 from ..errors import DesignError
 from . import arb as ab
 from . import tm2
@@ -59,6 +60,9 @@ PROVEN, DISPROVEN, OPEN = "proven", "disproven", "open"
 #: ball [U − UPPER_ONLY_SPAN, U]; only its upper end is used. (A lower end like −1e300
 #: would lose U: a ball's radius is stored to ~30 bits, i.e. to ±1e291 there.)
 UPPER_ONLY_SPAN = 1e3
+#: bisections of a piece of (0, δ₀] where the one-step ratio bound fails on it
+#: (one_step_ratio_lower)
+RATIO_SPLIT_DEPTH = 6
 #: order of the Taylor model of E(δ) in the centred box enclosure
 TAYLOR_ORDER = 8
 #: μ < 0: for δ'-ranges reaching above 1 − this, the second-order model of E is also
@@ -165,6 +169,14 @@ class Frame:
         # with ln r < 0 and effective δ ≤ δ₁(m) stays below r for its m remaining steps
         # (:func:`_settled_early`); empty: not used
         self.settle: dict[int, float] = {}
+        # the remainders of the states and log-norms of :func:`tm_theta_log` become noise
+        # terms (tm2.absorb), so later steps keep their cancellations; False: interval
+        # remainders only (the earlier enclosure, kept to measure the difference)
+        self.noise_terms = True
+        # after a failed :func:`tm_theta_log`: the split weights of the state whose
+        # log-norm failed (:func:`_fail_weights`), else None
+        self.fail_weights: list[float] | None = None
+        self._nz = 0  # the next free noise term of the box being enclosed
         self._dil_w = None
 
     def dil_weights(self) -> arb_mat:
@@ -414,7 +426,7 @@ def theta_log(frame: Frame, dlo: float, dhi: float, u: arb_mat, k: int) -> list[
     out = []
     for i in range(k):
         dl = delta * (model.mu * logr).exp()  # δ_i = δ r_i^μ
-        E = _E_ball(model, dl)  # the Taylor model, else the series / direct form
+        E = E_ball(model, dl)  # the Taylor model, else the series / direct form
         if E is None:
             return None
         w = u + E * u
@@ -716,9 +728,23 @@ def E_dE_taylor(model, dl: arb, N: int = 4, center: arb | None = None, frame=Non
     return E, dE
 
 
-def _E_ball(model, dl: arb) -> arb_mat | None:
-    """E(δ) for every δ of the ball ``dl``: the Taylor model where it applies, else the
-    scaled series / direct form (:func:`E_enclosure`)."""
+def E_ball(model, dl: arb) -> arb_mat | None:
+    """E(δ) for every δ of the ball ``dl``: the Taylor model where it applies (the
+    coefficients at the midpoint and a Lagrange remainder, :func:`E_dE_taylor`: about
+    |E'|·width wide), else the scaled series / direct form (:func:`E_enclosure`).
+
+    Parameters
+    ----------
+    model : ArbModel
+        The design's exact-ball data.
+    dl : arb
+        The ball of δ (units of ĥ), lower end > 0.
+
+    Returns
+    -------
+    arb_mat or None
+        n × n, containing E(δ) for every δ of the ball; None where every form fails.
+    """
     lo, hi = ab.lower(dl), ab.upper(dl)
     if not lo > 0:
         return None
@@ -1016,7 +1042,7 @@ def affine_theta_log(frame: Frame, box: Box, k: int) -> tuple[arb, arb_mat, arb]
         else:
             # E is not differentiable on the range (μ < 0 and δ_i = 1 in it: the origin is
             # reached) or its Taylor model fails: this step only by its range
-            Ec, Er = _E_ball(model, dlf.c[0, 0]), _E_ball(model, DL)
+            Ec, Er = E_ball(model, dlf.c[0, 0]), E_ball(model, DL)
             if Ec is None or Er is None:
                 return None
             Ec, Er = frame.Tinv * Ec * frame.T, frame.Tinv * Er * frame.T
@@ -1138,6 +1164,36 @@ def face_vector(frame: Frame, face: int, box: list[tuple[float, float]]) -> arb_
 
 
 # ------------------------------------------------------------------ small-δ end
+def _ratio_sq_piece(model, P, Pm, a: float, b: float, pre: bool) -> float | None:
+    """A proven c_P² ∈ (0, 1] with MᵀPM ⪰ c_P²P on the δ'-piece [a, b]
+    (:func:`one_step_ratio_lower`), or None where the bound fails on the piece."""
+    if model.series is not None and b <= model.series_delta:
+        D = model.D_series(a, b, precond=pre)
+        if D is None or not ab.finite(D):
+            return None
+        m = ab.mid(D)
+        lam = float(np.max(np.linalg.eigvals(np.linalg.solve(Pm, 0.5 * (m + m.T))).real))
+        for f in (1.001, 1.01, 1.1, 1.5, 3.0):
+            t_ = arb(max(lam, 0.0) * f + ab.SLACK_LADDER[0])
+            if ab.is_pd(P * t_ - D):
+                c2 = arb(1) - arb(b) * model.hhat * t_
+                return ab.lower(c2) if c2 > 0 else None
+        return None
+    from .cover import delta_direct
+
+    S0 = delta_direct(model, a, b, precond=pre) if a > 0 else None
+    if S0 is None or not ab.finite(S0):
+        return None
+    S = P - S0  # TᵀMᵀPMT
+    m = ab.mid(S)
+    lam = float(np.min(np.linalg.eigvals(np.linalg.solve(Pm, 0.5 * (m + m.T))).real))
+    for f in (0.999, 0.99, 0.9, 0.5, 0.1):
+        c2 = min(lam * f, 1.0)
+        if c2 > 0 and ab.is_pd(S - P * arb(c2)):
+            return c2
+    return None
+
+
 def one_step_ratio_lower(model, d0: float, pieces: int = 64) -> float | None:
     """A proven c ∈ (0, 1] with ‖M_{δ'ĥ}(1)u‖_d ≥ c for every δ' ∈ (0, d0] and every u
     with ‖u‖_P = 1. On a piece [a, b] of [0, d0]: MᵀPM = P − δ'ĥD(δ') (scaled form,
@@ -1170,41 +1226,19 @@ def one_step_ratio_lower(model, d0: float, pieces: int = 64) -> float | None:
     pre = bool(model.precond)
     P = model.Phat if pre else model.P
     Pm = ab.mid(P)
-    hh = model.hhat
-    for a, b in zip(edges, edges[1:], strict=False):
-        if model.series is not None and b <= model.series_delta:
-            D = model.D_series(a, b, precond=pre)
-            if D is None or not ab.finite(D):
+    # a piece whose bound fails is bisected (at most RATIO_SPLIT_DEPTH times): the balls
+    # of D and Δ over a piece are about |dD/dδ|·width wide, which can hide the bound
+    stack = [(a, b, 0) for a, b in zip(edges, edges[1:], strict=False)][::-1]
+    while stack:
+        a, b, depth = stack.pop()
+        got = _ratio_sq_piece(model, P, Pm, a, b, pre)
+        if got is None:
+            if depth >= RATIO_SPLIT_DEPTH:
                 return None
-            m = ab.mid(D)
-            lam = float(np.max(np.linalg.eigvals(np.linalg.solve(Pm, 0.5 * (m + m.T))).real))
-            Lam = None
-            for f in (1.001, 1.01, 1.1, 1.5, 3.0):
-                if ab.is_pd(P * arb(max(lam, 0.0) * f + ab.SLACK_LADDER[0]) - D):
-                    Lam = arb(max(lam, 0.0) * f + ab.SLACK_LADDER[0])
-                    break
-            if Lam is None:
-                return None
-            c2 = arb(1) - arb(b) * hh * Lam
-            if not c2 > 0:
-                return None
-            worst = min(worst, ab.lower(c2))
-        else:
-            S0 = model.Delta_direct(a, b, precond=pre) if a > 0 else None
-            if S0 is None or not ab.finite(S0):
-                return None
-            S = P - S0  # TᵀMᵀPMT
-            m = ab.mid(S)
-            lam = float(np.min(np.linalg.eigvals(np.linalg.solve(Pm, 0.5 * (m + m.T))).real))
-            ok = None
-            for f in (0.999, 0.99, 0.9, 0.5, 0.1):
-                c2 = min(lam * f, 1.0)
-                if c2 > 0 and ab.is_pd(S - P * arb(c2)):
-                    ok = c2
-                    break
-            if ok is None:
-                return None
-            worst = min(worst, ok)
+            mid = 0.5 * (a + b)
+            stack += [(mid, b, depth + 1), (a, mid, depth + 1)]
+            continue
+        worst = min(worst, got)
     # ‖w‖_P ≥ √worst; ln‖w‖_d ≥ min(ln‖w‖_P/β, ln‖w‖_P/β̄) (≤ 0 when ‖w‖_P ≤ 1)
     lnp = arb(worst).log() * arb(0.5)
     lower = min(ab.lower(lnp / model.beta), ab.lower(lnp / model.beta_up), 0.0)
@@ -1556,8 +1590,10 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
     if tm is None and _tm_applies(frame.model):
         # the second-order model applies but fails on this box (a state too spread for
         # its log-norm): the centred and plain forms, less tight, do not decide there
-        # either (measured: never over the paper configs' and an n = 2 chain's searches)
-        return None, None
+        # either (measured: never over the paper configs' and an n = 2 chain's searches).
+        # Split where that state spreads most.
+        fw = frame.fail_weights
+        return None, (None if fw is None else int(np.argmax(fw)))
     if tm is not None:
         best = tm[0]
         dim = int(np.argmax(tm[1]))
@@ -1987,6 +2023,10 @@ def _tm_dil(frame: Frame, s, v: list) -> list | None:
         if e is None:
             return None
         es.append(e)
+    if frame.noise_terms:
+        # the exponentials' third-order remainders as noise terms: the products below
+        # multiply them by the entries' centres, not by their whole ranges
+        es, frame._nz = tm2.absorb(es, frame._nz)
     # the n² entries d̂_ij = Σ_k (T⁻¹)_{ik}T_{kj} e_k as one ball-matrix product: rows
     # (i, j), columns the coefficients (c, g, H, r) of the models e_k
     W = frame.dil_weights()
@@ -2005,7 +2045,7 @@ def _tm_mid(t: tm2.TM) -> tm2.TM:
     """The polynomial of ``t`` with its coefficients' midpoints (no remainder): a fixed
     real polynomial."""
     return tm2.TM(arb(t.c.mid()), [arb(x.mid()) for x in t.g], [arb(x.mid()) for x in t.H],
-                  arb(0))
+                  arb(0), [arb(x.mid()) for x in t.e])
 
 
 def _tm_lognorm(frame: Frame, w: list):
@@ -2164,17 +2204,25 @@ def _tm_apply_E(model, Et, u: list) -> list:
     return w
 
 
+def _small_state_log_upper(model, q: tm2.TM) -> arb | None:
+    """For q ⊇ ‖y‖_P² over the box with q ≤ q̄ < 1: ln‖y‖_d ≤ ½ln q̄/β̄ (a ball whose upper
+    end bounds it; ‖y‖_d < 1 there and ln‖y‖_d ≤ ln‖y‖_P/β̄ by the lemma on φ' ∈ [β, β̄]).
+    None where q̄ is not in (0, 1)."""
+    qu = ab.upper(q.range())
+    if not 0 < qu < 1:
+        return None
+    return arb(qu).log() * arb(0.5) / model.beta_up
+
+
 def _tm_final(model, frame: Frame, y: list):
     """The last step's output from ŷ = T⁻¹y_k (:func:`tm_theta_log`)."""
     q = tm2.quad_form(frame.P, y)
     Q = q.range()
     inv = (arb(1) / model.beta_up).union(arb(1) / model.beta)
     if Q > 0:
-        return Q.log() * arb(0.5) * inv, q.weights(), q.c
-    qu = ab.upper(Q)
-    if not 0 < qu < 1:
-        return None
-    return upper_only(ab.upper(arb(qu).log() * arb(0.5) / model.beta_up)), q.weights(), q.c
+        return Q.log() * arb(0.5) * inv, q.weights()
+    lu = _small_state_log_upper(model, q)
+    return None if lu is None else (upper_only(ab.upper(lu)), q.weights())
 
 
 def _tm_settled(frame: Frame, delta: tm2.TM, y: list, steps: int):
@@ -2188,11 +2236,8 @@ def _tm_settled(frame: Frame, delta: tm2.TM, y: list, steps: int):
     E0 = None
     dlo = arb(ab.lower(delta.range()))
     for _ in range(steps):
-        qu = ab.upper(tm2.quad_form(frame.P, y).range())
-        if not 0 < qu < 1:
-            return None
-        lu = arb(qu).log() * arb(0.5) / model.beta_up
-        if not dlo * (model.mu * lu).exp() >= 1:
+        lu = _small_state_log_upper(model, tm2.quad_form(frame.P, y))
+        if lu is None or not dlo * (model.mu * lu).exp() >= 1:
             return None
         if E0 is None:
             E0 = _tm_E(frame, delta, with_Q=False)
@@ -2214,7 +2259,7 @@ def _settled_early(frame: Frame, delta: tm2.TM, logr: tm2.TM, m: int):
     δ₁ of :func:`small_delta_end` for the m steps still to come), each of those m steps
     starts from the unit sphere with an effective δ in (0, δ₀], where k = 1 is proven, so
     it strictly decreases the norm: ln r_k < ln r_i ≤ U < 0. Returns
-    (upper_only(U), weights of ln r_i, None) or None where this does not apply."""
+    (upper_only(U), weights of ln r_i) or None where this does not apply."""
     thr = frame.settle.get(m)
     if thr is None or m < 1:
         return None
@@ -2226,7 +2271,7 @@ def _settled_early(frame: Frame, delta: tm2.TM, logr: tm2.TM, m: int):
         return None
     if not ab.upper((delta * e).range()) <= thr:
         return None
-    return upper_only(U), logr.weights(), None
+    return upper_only(U), logr.weights()
 
 
 def _settled_small(frame: Frame, delta: tm2.TM, y: list, m: int):
@@ -2239,25 +2284,40 @@ def _settled_small(frame: Frame, delta: tm2.TM, y: list, m: int):
     if thr is None or m < 1 or model.sgn < 0:
         return None
     q = tm2.quad_form(frame.P, y)
-    qu = ab.upper(q.range())
-    if not 0 < qu < 1:
+    lu = _small_state_log_upper(model, q)
+    if lu is None:
         return None
-    lu = arb(qu).log() * arb(0.5) / model.beta_up
     if not ab.upper(arb(ab.upper(delta.range())) * (model.mu * lu).exp()) <= thr:
         return None
-    return upper_only(ab.upper(lu)), q.weights(), q.c
+    return upper_only(ab.upper(lu)), q.weights()
+
+
+def _fail_weights(w: list) -> list[float]:
+    """Per box dimension, the largest spread of a component of the state ``w`` relative to
+    its size (:meth:`~homdisc_cli.verified.tm2.TM.weights` / |centre|): where w's
+    log-norm cannot be enclosed, the dimension to split."""
+    out = None
+    for x in w:
+        a = 1.0 / max(float(abs(x.c).mid()), _C.SCALE_FLOOR)
+        wx = [a * t for t in x.weights()]
+        out = wx if out is None else [max(p, q) for p, q in zip(out, wx, strict=True)]
+    return out
 
 
 def tm_theta_log(frame: Frame, box: Box, k: int):
     """The second-order Taylor-model enclosure of f(δ, p) = ln‖Θ_k(δ, v(p))v(p)‖_d over the
     box (the variables: δ and the face coordinates, normalized to [−1, 1]): the sphere
     map, each step w = (I + E(δ_i))u with δ_i = δe^{μ ln r_i}, the log-norm
-    (:func:`_tm_lognorm`) and u = d(−s)w, and the last step's q = ‖y_k‖_P² as Taylor
-    models (:mod:`.tm2`); then ln‖y_k‖_d ∈ ½ln q · hull(1/β̄, 1/β) as in
-    :func:`_last_step`. For μ < 0, where a state is too small for its log-norm, the rest
-    of the steps are the settled linear ones if that is proven (:func:`_tm_settled`).
-    Returns (ball ⊇ f(box) or upper_only(U), per-dimension weights of q for the split,
-    q at the centre) or None (an enclosure fails; G_d not diagonal).
+    (:func:`_tm_lognorm`) and u = d(−s)w as Taylor models (:mod:`.tm2`), the remainders
+    of u, w and s turned into noise terms after each operation (``frame.noise_terms``;
+    :func:`~homdisc_cli.verified.tm2.absorb`); the result is ln r_{k−1} + ln‖w_k‖_d.
+    Where the last log-norm fails: ln‖y_k‖_d ∈ ½ln q · hull(1/β̄, 1/β) from
+    q = ‖y_k‖_P². Where an intermediate state is too small for its log-norm: for μ < 0
+    the rest of the steps are the settled linear ones if that is proven
+    (:func:`_tm_settled`), for μ > 0 the small-δ argument (:func:`_settled_small`).
+    Returns (ball ⊇ f(box) or upper_only(U), per-dimension weights for the split) or
+    None (an enclosure fails, then ``frame.fail_weights`` holds the weights of the state
+    whose log-norm failed, if any; G_d not diagonal).
 
     Parameters
     ----------
@@ -2271,13 +2331,12 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
     Returns
     -------
     tuple or None
-        (ball, weights, q_c): the arb ball; the list of n floats, one per dimension
-        numbered as in :meth:`Box.halves` (from
-        :meth:`~homdisc_cli.verified.tm2.TM.weights`); q_c the arb ball of q at the
-        centre.
+        (ball, weights): the arb ball; the list of n floats, one per dimension numbered
+        as in :meth:`Box.halves` (from :meth:`~homdisc_cli.verified.tm2.TM.weights`).
     """
     model = frame.model
     n = frame.n
+    frame.fail_weights = None
     if not _tm_applies(model):
         return None
     m = n
@@ -2301,6 +2360,10 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
         return None
     u = [xi * rq for xi in x]
     logr = None
+    frame._nz = 0  # the next free noise term (tm2.absorb)
+    noise = frame.noise_terms
+    if noise:
+        u, frame._nz = tm2.absorb(u, frame._nz)
     for i in range(k):
         if logr is None:
             dl = delta
@@ -2313,18 +2376,33 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
         if Et is None:
             return None
         w = _tm_apply_E(model, Et, u)
+        if noise:
+            w, frame._nz = tm2.absorb(w, frame._nz)
         if i == k - 1:
+            # ln‖y_k‖_d = ln r_{k−1} + ln‖w‖_d (homogeneity: w is the step from the unit
+            # vector u): the two models share their noise terms, and no dilation by
+            # r_{k−1} multiplies w's errors; where w's log-norm fails, ‖y_k‖_P bounds it
+            s = _tm_lognorm(frame, w)
+            if s is not None:
+                tot = s if logr is None else logr + s
+                return tot.range(), tot.weights()
+            frame.fail_weights = _fail_weights(w)
             y = w if logr is None else _tm_dil(frame, logr, w)
             return None if y is None else _tm_final(model, frame, y)
         s = _tm_lognorm(frame, w)
         if s is None:
+            frame.fail_weights = _fail_weights(w)
             y = w if logr is None else _tm_dil(frame, logr, w)
             if model.sgn > 0:
                 return None if y is None else _settled_small(frame, delta, y, k - 1 - i)
             return None if y is None else _tm_settled(frame, delta, y, k - 1 - i)
+        if noise:
+            (s,), frame._nz = tm2.absorb([s], frame._nz)
         u = _tm_dil(frame, -s, w)
         if u is None:
             return None
+        if noise:
+            u, frame._nz = tm2.absorb(u, frame._nz)
         logr = s if logr is None else logr + s
         early = _settled_early(frame, delta, logr, k - 1 - i)
         if early is not None:

@@ -50,6 +50,29 @@ def test_identities_exact_and_G0_exact(remark_half):
     assert m.series["mu0"].contains(1)
 
 
+def test_the_cover_encloses_delta_over_a_piece_by_the_taylor_model_of_E():
+    """On the direct side the cover encloses Δ over a piece from the Taylor model of E
+    (coefficients at the midpoint, Lagrange remainder): it must contain the direct
+    form's thin enclosure of Δ at points of the piece (a different formula) and be
+    narrower than the direct form over the whole piece, which wraps (paper_si_fxt below
+    δ₀, where Δ is near singular)."""
+    from homdisc_cli.verified.cover import delta_direct
+
+    d = _design("paper_si_fxt")
+    with ab.precision(128):
+        m = ArbModel(d)
+        for lo in (0.6, 0.75, 0.88):
+            hi = lo + 1e-3
+            S = delta_direct(m, lo, hi)
+            W = m.Delta_direct(lo, hi)
+            for x in (lo, lo + 3.7e-4, hi):
+                pt = m.Delta_direct(x, x)
+                lo_s, hi_s = ab.mid(S) - ab.rad(S), ab.mid(S) + ab.rad(S)
+                lo_p, hi_p = ab.mid(pt) - ab.rad(pt), ab.mid(pt) + ab.rad(pt)
+                assert np.all(lo_p <= hi_s) and np.all(lo_s <= hi_p)
+            assert ab.rad(S).max() < ab.rad(W).max() / 100
+
+
 @pytest.mark.parametrize("name", ["paper_remark_n2_mu_half", "paper_si_ft", "paper_si_fxt"])
 def test_enclosures_contain_float_values(name):
     """Direct and scaled series enclosures of E(δ) = M_{δĥ}(1) − I agree with each other
@@ -232,6 +255,8 @@ def test_cli_verified_not_proven_exit_1(cli, tmp_path):
     c = json.loads((out / "certificate.json").read_text())
     assert c["verdict"].startswith("holds on the grid; proof covers")
     assert c["proven"] is False
+    # what is said about every sampling period stays a grid statement
+    assert c["all_h"]["statement"].endswith("(evidence on a grid, not a proof).")
     v = c["verified"]
     for key in ("method", "statement", "covered", "boxes", "precision", "margin", "wall_s",
                 "verdict"):
@@ -253,6 +278,9 @@ def test_cli_verified_remark_proven(cli, tmp_path):
     assert c["verified"]["covered"]["proven"] == [[0.0, c["verified"]["covered"]["R"]]]
     assert c["verified"]["covered"]["R"] >= 1.0
     assert c["verified"]["margin"] <= c["k1"]["lambda_min_over_delta_min"]
+    # every sampling period: now a consequence of the proof, not of the grid
+    assert "not a proof" not in c["all_h"]["statement"]
+    assert "proven in ball arithmetic" in c["all_h"]["statement"]
 
 
 def test_the_proof_stops_when_decided_unless_the_margin_is_refined():

@@ -259,6 +259,8 @@ def compute_certify(
         cb_ctx = progress_bar(bool(progress)) if not callable(progress) else _given(progress)
         with cb_ctx as cb:
             run.verified = attach_verified(run, designs, verified, cb)
+        if run.certificate.get("proven") and run.certificate.get("all_h", {}).get("holds"):
+            run.certificate["all_h"] = all_h_statement(True, certs[0].mu, spec.h, proven=True)
     run.wall_time_s = time.perf_counter() - t0
     return run
 
@@ -297,16 +299,22 @@ def _block_x0(spec: Any, md: Any) -> list:
     return [z[0, s] for s in md.slices]
 
 
-def all_h_statement(holds: bool, mu: float, h: float) -> dict[str, Any]:
-    """What the certificate says about every sampling period (homogeneity module)."""
+def all_h_statement(holds: bool, mu: float, h: float, proven: bool = False) -> dict[str, Any]:
+    """What the certificate says about every sampling period (homogeneity module);
+    ``proven``: the condition is proven for every δ of (0, R] (``--verified``), not only
+    sampled on the grid."""
     what = "finite-time" if mu < 0 else "nearly fixed-time"
     if holds:
+        basis = ("the proof covers every δ ∈ (0, R] of steps δĥ, so all of them at once "
+                 "(proven in ball arithmetic: the verified section)" if proven else
+                 "the grid δ ∈ (0, r*] of steps δĥ covers all of them at once")
+        tail = "" if proven else " (evidence on a grid, not a proof)"
         text = (
             f"The design is a consistent discretization for EVERY sampling period h > 0, not "
             f"only for h = {h:g}: by homogeneity (Lemma 1 of the paper) a state with ‖x‖_d = r "
             "sampled with period h behaves exactly like a state with ‖x‖_d = 1 sampled with "
-            "h·r^μ, and the grid δ ∈ (0, r*] of steps δĥ covers all of them at once. Changing h "
-            f"changes the time scale, not the {what} stability (evidence on a grid, not a proof)."
+            f"h·r^μ, and {basis}. Changing h changes the time scale, not the {what} "
+            f"stability{tail}."
         )
     else:
         text = (

@@ -777,3 +777,64 @@ def test_the_one_step_ratio_bound_bisects_where_a_piece_is_too_wide(monkeypatch)
     V = _unit_samples(d, 200, 9)
     ratio = theta_norms(d, np.linspace(d0 / 50, d0, 12), V, 1)[0]
     assert ratio.min() >= c
+
+
+def test_the_model_of_E_takes_the_higher_order_where_the_lagrange_term_wraps():
+    """paper_si_ft at the second step of a hard box (δ' ∈ about [0.815, 0.844], a Taylor
+    model of the box variables): the Lagrange term of order 8 (its coefficient over the
+    whole range wraps) is the larger part of the remainder, so the model of E takes
+    order 24, whose remainder must be at least ten times smaller; either model must
+    contain T⁻¹E(δ')T from the direct form (a different formula) at points of the
+    range. Where the range is narrow the truncation terms dominate and order 8 stays."""
+    from homdisc_cli.verified import tm2
+
+    d = _design("paper_si_ft")
+    with ab.precision(128):
+        m = ArbModel(d)
+        fr = ks.Frame(m)
+        for c, h, wide in ((0.8296, 0.0145, True), (0.8296, 1e-5, False)):
+            dl = tm2.TM.var(arb(c), arb(h), 0, 3) + tm2.TM.var(arb(0), arb(h / 3), 1, 3)
+            E8 = ks._tm_E(fr, dl, N=8)
+            Ea = ks._tm_E(fr, dl)
+            r8, ra = ks._max_abs(E8[4]), ks._max_abs(Ea[4])
+            if wide:
+                assert ra <= r8 / 10
+            else:
+                assert ra == r8
+            for Et in (E8, Ea):
+                C0, C1, C2, t, R = Et
+                for tau in (-1.0, -0.3, 0.55, 1.0):
+                    x = c + h * tau + (h / 3) * 0.2
+                    tt = t.eval([arb(tau), arb(0.2), arb(0)])
+                    val = C0 + C1 * tt + C2 * tt * tt + R
+                    ref = fr.Tinv * m.E_direct(x, x) * fr.T
+                    lo, hi = ab.mid(val) - ab.rad(val), ab.mid(val) + ab.rad(val)
+                    rm, rr = ab.mid(ref), ab.rad(ref)
+                    # x is c + hτ + h/15 rounded to a double: E moves by |E'|·1e-16 ≲ 1e-13
+                    assert np.all(lo - 1e-12 <= rm + rr) and np.all(rm - rr <= hi + 1e-12)
+
+
+def test_the_cached_coefficients_of_E_give_the_same_model_as_fresh_ones():
+    """The Taylor coefficients of E are taken at grid points and over grid cells and kept
+    in ``Frame.coef_cache`` for boxes whose δ'-ranges are alike: a model built with a
+    cache warmed by neighbouring ranges must equal, ball for ball, the one built by a
+    fresh frame (the verdict may not depend on the order of the boxes or the worker that
+    evaluates them), and the expansion point must lie in the δ'-range."""
+    from homdisc_cli.verified import tm2
+
+    d = _design("paper_si_ft")
+    with ab.precision(128):
+        m = ArbModel(d)
+        warm = ks.Frame(m)
+        for c in (0.8290, 0.8301, 0.8296, 0.83):
+            ks._tm_E(warm, tm2.TM.var(arb(c), arb(0.0145), 0, 3))
+        assert warm.coef_cache
+        for c, h in ((0.8296, 0.0145), (0.8297, 0.01), (0.4, 1e-3)):
+            dl = tm2.TM.var(arb(c), arb(h), 0, 3)
+            a, b = ks._tm_E(warm, dl), ks._tm_E(ks.Frame(m), dl)
+            for x, y in zip(a[:3] + (a[4],), b[:3] + (b[4],), strict=True):
+                assert np.array_equal(ab.mid(x), ab.mid(y)) and np.array_equal(ab.rad(x),
+                                                                                 ab.rad(y))
+            assert a[3].c.mid() == b[3].c.mid()
+            centre = float(dl.c.mid()) - float(a[3].c.mid())  # the expansion point
+            assert c - h <= centre <= c + h

@@ -65,6 +65,18 @@ UPPER_ONLY_SPAN = 1e3
 RATIO_SPLIT_DEPTH = 6
 #: order of the Taylor model of E(δ) in the centred box enclosure
 TAYLOR_ORDER = 8
+#: orders of the expansion of E(δ') in the second-order box models (:func:`_tm_E`): the
+#: terms of degree 3 … N − 1 from the coefficients at the centre, the Lagrange term from
+#: the N-th coefficient over the whole δ'-range. That coefficient wraps (over
+#: [0.749, 0.851] for paper_si_ft its bound is 1e9 times its size at the centre) and only
+#: a high power of the δ'-radius makes it small, so where the Lagrange term is the larger
+#: part of the remainder the higher order is used. Measured on δ ∈ [0.70, 0.75] × a
+#: quarter of face 0 of paper_si_ft (k = 3): N = 8, 16, 24 decide it in 2 730, 1 042,
+#: 810 boxes; on paper_si_fxt, where the truncation terms dominate, N = 24 costs twice
+#: the time per box for 1 % fewer boxes
+TM_TAYLOR_ORDER = 8
+TM_TAYLOR_ORDER_HIGH = 24
+LAG_FACTOR = 10.0
 #: μ < 0: for δ'-ranges reaching above 1 − this, the second-order model of E is also
 #: tried as E_0 (analytic) plus the range of the flow term L_hQ (≈ (1 − δ')^{β/|μ|})
 FLOW_SPLIT_NEAR_1 = 0.05
@@ -2117,7 +2129,7 @@ def _LQ_range(model, rng: arb) -> arb_mat | None:
     return out if ab.finite(out) else None
 
 
-def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER, with_Q: bool = True):
+def _tm_E(frame: Frame, dl: tm2.TM, N: int | None = None, with_Q: bool = True):
     """Ê(δ') = T⁻¹E(δ')T for the Taylor model δ' as (C_0, C_1, C_2, t, R): E(c + t) =
     C_0 + C_1 t + C_2 t² + R, C_j the Taylor coefficients at the point c (the midpoint of
     δ'), t = δ' − c, |R_rc| ≤ Σ_{3≤j<N} |C_j|_rc ρ^j + |C_N(range)|_rc ρ^N (ρ ≥ |t|,
@@ -2125,9 +2137,20 @@ def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER, with_Q: bool = True):
     (μ < 0 and δ' = 1 in the range: E is not analytic there) and for ranges reaching
     near 1: the Taylor model of the analytic E_0 (``with_Q=False``) with the flow term
     L_hQ over the range (:func:`_LQ_range`, small near δ' = 1) added to R.
-    ``with_Q=False``: E_0 only. None where every way fails."""
+    ``with_Q=False``: E_0 only. None where every way fails. ``N``: the order; None:
+    TM_TAYLOR_ORDER, and TM_TAYLOR_ORDER_HIGH where the Lagrange term is the larger part
+    of R (it wraps; the other terms are the true size of the neglected terms)."""
     model = frame.model
-    c = arb(dl.c.mid())
+    lo0, hi0 = ab.lower(dl.range()), ab.upper(dl.range())
+    if not (lo0 > 0 and math.isfinite(hi0)):
+        return None
+    # the expansion point and the cells of the Lagrange coefficient on a dyadic grid of
+    # the δ'-radius's scale (cell width 2^ℓ ≥ radius/2, points on multiples of 2^(ℓ−4)):
+    # boxes whose δ'-ranges are alike share them (frame.coef_cache), and each cell is
+    # narrower than the range, so its coefficient wraps less
+    ell = math.floor(math.log2(max(0.5 * (hi0 - lo0), 1e-12 * hi0)))
+    q = math.ldexp(1.0, ell - 4)
+    c = arb(round(float(dl.c.mid()) / q) * q)  # exact: an integer times a power of 2
     # the Lagrange point lies between c and δ'(τ): the range is taken with c in it
     rng = dl.range().union(c)
     if not ab.lower(rng) > 0:
@@ -2135,32 +2158,68 @@ def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER, with_Q: bool = True):
     t = dl - c
     rho = arb(ab.upper(abs(t.range())))
     n = frame.n
+    wcell = math.ldexp(1.0, ell)
+    cells = range(math.floor(ab.lower(rng) / wcell), math.floor(ab.upper(rng) / wcell) + 1)
 
-    def build(wq):
-        key = (c.mid().man_exp(), rng.mid().man_exp(), rng.rad().man_exp(), N, wq)  # exact
-        hit = frame.coef_cache.get(key)
-        if hit is None:
-            Cc = taylor_E(model, c, N, with_Q=wq)
-            Ci = taylor_E(model, rng, N, with_Q=wq) if Cc is not None else None
-            if Cc is None or Ci is None:
-                hit = (None, None)
-            else:
-                hit = ([frame.Tinv * C * frame.T for C in Cc], frame.Tinv * Ci[N] * frame.T)
+    def cached(key, make):
+        hit = frame.coef_cache.get(key, frame)
+        if hit is frame:
+            hit = make()
             if len(frame.coef_cache) > COEF_CACHE_SIZE:
                 frame.coef_cache.clear()
             frame.coef_cache[key] = hit
-        Cc, CN = hit
-        if Cc is None:
+        return hit
+
+    def conj(C):
+        return frame.Tinv * C * frame.T
+
+    def point(wq, N):  # T⁻¹C_jT, j = 0 … N, at the point c
+        Cc = taylor_E(model, c, N, with_Q=wq)
+        return None if Cc is None else [conj(C) for C in Cc]
+
+    def cell(i, wq, N):  # T⁻¹C_NT over the cell [i·2^ℓ, (i + 1)·2^ℓ]
+        if i < 1:
             return None
+        C = taylor_E(model, ab.interval(i * wcell, (i + 1) * wcell), N, with_Q=wq)
+        return None if C is None else conj(C[N])
+
+    def lagrange(wq, N):  # T⁻¹C_NT over the range: the hull of its cells' coefficients
+        CN = None
+        for i in cells:
+            Ci = cached(("cell", i, ell, N, wq), lambda i=i: cell(i, wq, N))
+            if Ci is None:  # a cell reaches 0 or, for μ < 0, δ' = 1: the range itself
+                C = taylor_E(model, rng, N, with_Q=wq)
+                return None if C is None else conj(C[N])
+            CN = Ci if CN is None else _hull_mat(CN, Ci)
+        return CN
+
+    def build_at(wq, N):
+        Cc = cached(("pt", c.mid().man_exp(), N, wq), lambda: point(wq, N))  # exact key
+        CN = lagrange(wq, N) if Cc is not None else None
+        if Cc is None or CN is None:
+            return None, 0.0, 0.0
         R = arb_mat(n, n)
         rp = [rho ** j for j in range(N + 1)]
+        lag = trunc = 0.0  # the largest Lagrange term and sum of the degree 3 … N − 1 terms
         for r_ in range(n):
             for c_ in range(n):
-                acc = abs(CN[r_, c_]) * rp[N]
+                la = abs(CN[r_, c_]) * rp[N]
+                tr = arb(0)
                 for j in range(3, N):
-                    acc += abs(Cc[j][r_, c_]) * rp[j]
-                R[r_, c_] = arb(0, ab.upper(acc))
-        return Cc[0], Cc[1], Cc[2], t, R
+                    tr += abs(Cc[j][r_, c_]) * rp[j]
+                R[r_, c_] = arb(0, ab.upper(la + tr))
+                lag, trunc = max(lag, ab.upper(la)), max(trunc, ab.upper(tr))
+        return (Cc[0], Cc[1], Cc[2], t, R), lag, trunc
+
+    def build(wq):
+        if N is not None:
+            return build_at(wq, N)[0]
+        out, lag, trunc = build_at(wq, TM_TAYLOR_ORDER)
+        if out is None or lag > LAG_FACTOR * trunc:
+            hi, _, _ = build_at(wq, TM_TAYLOR_ORDER_HIGH)
+            if hi is not None and (out is None or _max_abs(hi[4]) < _max_abs(out[4])):
+                return hi
+        return out
 
     if not with_Q:
         return build(False)
@@ -2179,9 +2238,12 @@ def _tm_E(frame: Frame, dl: tm2.TM, N: int = TAYLOR_ORDER, with_Q: bool = True):
         return full
     if full is None:
         return alt
-    size = [max(ab.upper(abs(x[4][r_, c_])) for r_ in range(n) for c_ in range(n))
-            for x in (full, alt)]
-    return full if size[0] <= size[1] else alt
+    return full if _max_abs(full[4]) <= _max_abs(alt[4]) else alt
+
+
+def _max_abs(M: arb_mat) -> float:
+    """An upper bound of max |M_rc| over the entries of the ball matrix M."""
+    return max(ab.upper(abs(M[r_, c_])) for r_ in range(M.nrows()) for c_ in range(M.ncols()))
 
 
 def _tm_apply_E(model, Et, u: list) -> list:

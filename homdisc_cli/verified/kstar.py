@@ -188,6 +188,8 @@ class Frame:
         # after a failed :func:`tm_theta_log`: the split weights of the state whose
         # log-norm failed (:func:`_fail_weights`), else None
         self.fail_weights: list[float] | None = None
+        # the step (0 … k − 1) whose log-norm failed, with fail_weights
+        self.fail_step: int | None = None
         self._nz = 0  # the next free noise term of the box being enclosed
         self._dil_w = None
 
@@ -1594,8 +1596,10 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
     Returns
     -------
     tuple
-        (arb or None, int or None): the enclosure as in :func:`enclose_box`, and the
-        preferred split dimension (numbered as in :meth:`Box.halves`) or None.
+        (arb or None, int, pair of int or None): the enclosure as in
+        :func:`enclose_box`, and the preferred split dimension (numbered as in
+        :meth:`Box.halves`), a pair of them (split in four: an intermediate state of
+        the second-order model too spread for its log-norm) or None.
     """
     best, dim = None, None
     tm = tm_theta_log(frame, box, k)
@@ -1605,7 +1609,14 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
         # either (measured: never over the paper configs' and an n = 2 chain's searches).
         # Split where that state spreads most.
         fw = frame.fail_weights
-        return None, (None if fw is None else int(np.argmax(fw)))
+        if fw is None:
+            return None, None
+        order = [int(j) for j in np.argsort(fw)[::-1]]
+        if frame.fail_step == 0 and k > 1 and len(order) > 1:
+            # an intermediate state already too spread: the box is far from decided, and
+            # its halves would fail the same way; split it in four at once
+            return None, (order[0], order[1])
+        return None, order[0]
     if tm is not None:
         best = tm[0]
         dim = int(np.argmax(tm[1]))
@@ -1855,18 +1866,11 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
                 if st == PROVEN:
                     done.append((box, st, L))
                     continue
-                w = box.widths(dspan)
-                # the dimension of the largest linear contribution of the centred form
-                # (where it exists), else the widest (normalized) one
-                dim = int(np.argmax(w)) if pdim is None else pdim
-                if w[dim] * (dspan if dim == 0 else 1.0) < min_width:
-                    dim = int(np.argmax(w))
-                if w[dim] * (dspan if dim == 0 else 1.0) < min_width:
+                children = _split(box, pdim, dspan, min_width, splits)
+                if children is None:
                     done.append((box, OPEN, L))
                     continue
-                left, right = box.halves(dim)
-                splits.append((box, dim, left, right))
-                for c in (left, right):
+                for c in children:
                     heapq.heappush(heap, (-max(c.widths(dspan)), seq, c))
                     seq += 1
             if progress is not None and time.time() - last > 0.5:
@@ -1882,6 +1886,34 @@ def branch_and_bound(model, k: int, d1: float, R: float, max_boxes: int, deadlin
     for _, _, b in heap:
         done.append((b, OPEN, None))
     return done, splits, roots, evaluated, stopped, disproof
+
+
+def _split(box: Box, pdim, dspan: float, min_width: float, splits: list) -> list | None:
+    """The children of an undecided box (:func:`branch_and_bound`): halves along the
+    preferred dimension ``pdim`` (the enclosure's choice; None: the widest normalized
+    one, also where ``pdim`` is below ``min_width``), or quarters along both dimensions
+    of a pair ``pdim`` (:func:`enclose_box_split`), each bisection recorded in
+    ``splits``. None where the box is too small along every dimension."""
+    def one(b, dim):
+        w = b.widths(dspan)
+        d = int(np.argmax(w)) if dim is None else dim
+        if w[d] * (dspan if d == 0 else 1.0) < min_width:
+            d = int(np.argmax(w))
+        if w[d] * (dspan if d == 0 else 1.0) < min_width:
+            return None
+        left, right = b.halves(d)
+        splits.append((b, d, left, right))
+        return [left, right]
+    if not isinstance(pdim, tuple):
+        return one(box, pdim)
+    first = one(box, pdim[0])
+    if first is None:
+        return None
+    out = []
+    for h in first:
+        more = one(h, pdim[1])
+        out.extend([h] if more is None else more)
+    return out
 
 
 def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline: float,
@@ -2399,6 +2431,7 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
     model = frame.model
     n = frame.n
     frame.fail_weights = None
+    frame.fail_step = None
     if not _tm_applies(model):
         return None
     m = n
@@ -2454,6 +2487,7 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
         s = _tm_lognorm(frame, w)
         if s is None:
             frame.fail_weights = _fail_weights(w)
+            frame.fail_step = i
             y = w if logr is None else _tm_dil(frame, logr, w)
             if model.sgn > 0:
                 return None if y is None else _settled_small(frame, delta, y, k - 1 - i)

@@ -838,3 +838,59 @@ def test_the_cached_coefficients_of_E_give_the_same_model_as_fresh_ones():
             assert a[3].c.mid() == b[3].c.mid()
             centre = float(dl.c.mid()) - float(a[3].c.mid())  # the expansion point
             assert c - h <= centre <= c + h
+
+
+def test_a_four_way_split_is_two_recorded_bisections_that_tile_the_box():
+    """A box whose first state is too spread is split in four at once: the children must
+    be the four exact quarters along the two dimensions, every bisection recorded, so
+    that the replay of the bookkeeping (check_boxes) accepts the leaves and the volume is
+    kept; a dimension too narrow to split falls back to the widest one, and a box too
+    small along every dimension is not split."""
+    n, d1, R = 3, 0.2, 0.4
+    roots = ks._initial_boxes(n, d1, R, 2)
+    splits: list = []
+    box = roots[0]
+    kids = ks._split(box, (1, 2), R - d1, ks.MIN_WIDTH, splits)
+    assert len(kids) == 4 and len(splits) == 3
+    assert sorted(k.x for k in kids) == sorted(
+        ((a, b), (c, e)) for a, b in ((-1.0, 0.0), (0.0, 1.0)) for c, e in ((-1.0, 0.0),
+                                                                             (0.0, 1.0)))
+    assert all(k.d == box.d for k in kids)
+    assert sum(k.volume() for k in kids) == box.volume()
+    final = kids + roots[1:]
+    ks.check_boxes(roots, splits, final, n, d1, R)
+    with pytest.raises(HomdiscError):
+        ks.check_boxes(roots, splits[:-1], final, n, d1, R)  # a bisection not recorded
+    tiny = ks.Box(0, (0.3, 0.3 + 1e-12), ((0.1, 0.1 + 1e-12), (0.2, 0.2 + 1e-12)))
+    assert ks._split(tiny, (1, 2), R - d1, ks.MIN_WIDTH, []) is None
+    # δ too narrow for the preferred dimension: the widest face coordinate instead
+    thin = ks.Box(0, (0.3, 0.3 + 1e-12), ((0.0, 1.0), (0.0, 0.5)))
+    s2: list = []
+    two = ks._split(thin, 0, R - d1, ks.MIN_WIDTH, s2)
+    assert [k.x[0] for k in two] == [(0.0, 0.5), (0.5, 1.0)] and s2[0][1] == 1
+
+
+def test_where_the_last_log_norm_fails_the_bound_from_the_p_norm_contains_the_points():
+    """paper_si_ft, a box of face 0 where the last step's state is too spread for its
+    log-norm: ln‖Θ_3 v‖_d = ln r_2 + ln‖w_3‖_d is then bounded with ‖w_3‖_P (no dilation
+    of w_3). The enclosure must come from that path (the failing state's weights are
+    kept), must prove the box (a margin the sampled values show) and must contain
+    ln‖Θ_3 v‖_d at points of the box from the thin ball recursion and the float kernel."""
+    d = _design("paper_si_ft")
+    rng = np.random.default_rng(5)
+    with ab.precision(128):
+        m = ArbModel(d)
+        fr = ks.Frame(m)
+        box = ks.Box(0, (0.62, 0.623), ((0.2, 0.23), (-0.3, -0.27)))
+        F, _ = ks.tm_theta_log(fr, box, 3)
+        assert fr.fail_weights is not None and fr.fail_step is None
+        assert not ks.is_upper_only(F) and ab.upper(F) < 0
+        pts = [[rng.uniform(*box.d)] + [rng.uniform(a, b) for a, b in box.x] for _ in range(6)]
+        V = np.array([[float(u[i, 0].mid()) for i in range(d.n)] for u in
+                      (ks.face_vector(fr, 0, [(t, t) for t in p[1:]]) for p in pts)])
+        fl = theta_norms(d, [p[0] for p in pts], V, 3)[2]
+        for i, p in enumerate(pts):
+            ref = _point_log(fr, d, 0, p)
+            assert F.overlaps(ref) and ab.upper(ref) <= ab.upper(F)
+            lf = math.log(fl[i, i])
+            assert ab.lower(F) - FLOAT_TOL <= lf <= ab.upper(F) + FLOAT_TOL

@@ -2476,13 +2476,26 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
         if i == k - 1:
             # ln‖y_k‖_d = ln r_{k−1} + ln‖w‖_d (homogeneity: w is the step from the unit
             # vector u): the two models share their noise terms, and no dilation by
-            # r_{k−1} multiplies w's errors; where w's log-norm fails, ‖y_k‖_P bounds it
+            # r_{k−1} multiplies w's errors; where w's log-norm fails, ‖w‖_P bounds
+            # ln‖w‖_d (:func:`_tm_final`) and ln r_{k−1} is added (the same identity:
+            # no dilation of w either), else ‖y_k‖_P with y_k = d(ln r_{k−1})w
             s = _tm_lognorm(frame, w)
             if s is not None:
                 tot = s if logr is None else logr + s
                 return tot.range(), tot.weights()
             frame.fail_weights = _fail_weights(w)
-            y = w if logr is None else _tm_dil(frame, logr, w)
+            fin = _tm_final(model, frame, w)
+            if fin is not None and logr is not None:
+                L, wts = fin
+                if is_upper_only(L):
+                    L = upper_only(ab.upper(arb(ab.upper(L)) + logr.range()))
+                else:
+                    L = L + logr.range()
+                wl = logr.weights()
+                fin = L, [a + b for a, b in zip(wts, wl, strict=True)]
+            if fin is not None or logr is None:
+                return fin
+            y = _tm_dil(frame, logr, w)
             return None if y is None else _tm_final(model, frame, y)
         s = _tm_lognorm(frame, w)
         if s is None:

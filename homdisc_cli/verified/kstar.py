@@ -80,6 +80,13 @@ LAG_FACTOR = 10.0
 #: μ < 0: for δ'-ranges reaching above 1 − this, the second-order model of E is also
 #: tried as E_0 (analytic) plus the range of the flow term L_hQ (≈ (1 − δ')^{β/|μ|})
 FLOW_SPLIT_NEAR_1 = 0.05
+#: Newton steps of the estimate s̃ of a log-norm in the second-order models
+#: (:func:`_tm_lognorm`; the proof holds for every s̃, only its tightness depends on them):
+#: one step from the centre's value leaves an error of third order, which the enclosure
+#: s̃ + ln‖d(−s̃)w‖_P·hull(1/β̄, 1/β) takes in. Measured: a second step changes the boxes
+#: of a paper_si_ft sixteenth-face × δ ∈ [0.6, 0.65] from 3 550 to 3 522 and of the
+#: paper_si_fxt sub-box of ``make bench-kstar`` not at all, for 1.4–1.5 times the time
+NEWTON_STEPS = 1
 #: entries of Frame.coef_cache before it is emptied
 COEF_CACHE_SIZE = 20000
 #: boxes taken from the queue per round of the branch and bound (fixed, so the order of
@@ -2094,8 +2101,8 @@ def _tm_mid(t: tm2.TM) -> tm2.TM:
 
 def _tm_lognorm(frame: Frame, w: list):
     """Taylor model of s = ln‖w‖_d (w = Tŵ, ŵ the Taylor-model vector ``w``): a real
-    polynomial s̃ from two Newton steps on ½ln‖d(−s)w‖²_P = 0 in Taylor-model arithmetic
-    (its accuracy does not matter for the proof), then the enclosure
+    polynomial s̃ from NEWTON_STEPS Newton steps on ½ln‖d(−s)w‖²_P = 0 in Taylor-model
+    arithmetic (its accuracy does not matter for the proof), then the enclosure
     s ∈ s̃ + ln‖d(−s̃)w‖_P · hull(1/β̄, 1/β) (module docstring: valid for every real s̃),
     in which ln‖d(−s̃)w‖_P is small of third order. None where the norm cannot be
     enclosed (the state may be 0)."""
@@ -2107,7 +2114,7 @@ def _tm_lognorm(frame: Frame, w: list):
     if s0 is None or not s0.is_finite():
         return None
     st = tm2.TM.const(arb(s0.mid()), m)
-    for _ in range(2):
+    for _ in range(NEWTON_STEPS):
         z = _tm_dil_fast(frame, -st, w)
         if z is None:
             return None

@@ -87,6 +87,9 @@ FLOW_SPLIT_NEAR_1 = 0.05
 #: of a paper_si_ft sixteenth-face × δ ∈ [0.6, 0.65] from 3 550 to 3 522 and of the
 #: paper_si_fxt sub-box of ``make bench-kstar`` not at all, for 1.4–1.5 times the time
 NEWTON_STEPS = 1
+#: the δ'-radius that sets the grid scale of :func:`_tm_E` for a thin δ'-range, relative
+#: to δ' (a point evaluation: the grid is then far finer than any box)
+THIN_DELTA_REL = 1e-12
 #: entries of Frame.coef_cache before it is emptied
 COEF_CACHE_SIZE = 20000
 #: boxes taken from the queue per round of the branch and bound (fixed, so the order of
@@ -2187,7 +2190,7 @@ def _tm_E(frame: Frame, dl: tm2.TM, N: int | None = None, with_Q: bool = True):
     # the δ'-radius's scale (cell width 2^ℓ ≥ radius/2, points on multiples of 2^(ℓ−4)):
     # boxes whose δ'-ranges are alike share them (frame.coef_cache), and each cell is
     # narrower than the range, so its coefficient wraps less
-    ell = math.floor(math.log2(max(0.5 * (hi0 - lo0), 1e-12 * hi0)))
+    ell = math.floor(math.log2(max(0.5 * (hi0 - lo0), THIN_DELTA_REL * hi0)))
     q = math.ldexp(1.0, ell - 4)
     c = arb(round(float(dl.c.mid()) / q) * q)  # exact: an integer times a power of 2
     # the Lagrange point lies between c and δ'(τ): the range is taken with c in it

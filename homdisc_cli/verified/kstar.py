@@ -76,6 +76,7 @@ TAYLOR_ORDER = 8
 #: the time per box for 1 % fewer boxes
 TM_TAYLOR_ORDER = 8
 TM_TAYLOR_ORDER_HIGH = 24
+#: the higher order is tried where the Lagrange term exceeds this times the other terms
 LAG_FACTOR = 10.0
 #: μ < 0: for δ'-ranges reaching above 1 − this, the second-order model of E is also
 #: tried as E_0 (analytic) plus the range of the flow term L_hQ (≈ (1 − δ')^{β/|μ|})
@@ -1608,8 +1609,8 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
     tuple
         (arb or None, int, pair of int or None): the enclosure as in
         :func:`enclose_box`, and the preferred split dimension (numbered as in
-        :meth:`Box.halves`), a pair of them (split in four: an intermediate state of
-        the second-order model too spread for its log-norm) or None.
+        :meth:`Box.halves`), a pair of them (split in four: the first state of the
+        second-order model too spread for its log-norm) or None.
     """
     best, dim = None, None
     tm = tm_theta_log(frame, box, k)
@@ -1623,8 +1624,8 @@ def enclose_box_split(frame: Frame, box: Box, k: int):
             return None, None
         order = [int(j) for j in np.argsort(fw)[::-1]]
         if frame.fail_step == 0 and k > 1 and len(order) > 1:
-            # an intermediate state already too spread: the box is far from decided, and
-            # its halves would fail the same way; split it in four at once
+            # the first state already too spread: the box is far from decided, and its
+            # halves would fail the same way; split it in four at once
             return None, (order[0], order[1])
         return None, order[0]
     if tm is not None:
@@ -2173,9 +2174,10 @@ def _LQ_range(model, rng: arb) -> arb_mat | None:
 
 def _tm_E(frame: Frame, dl: tm2.TM, N: int | None = None, with_Q: bool = True):
     """Ê(δ') = T⁻¹E(δ')T for the Taylor model δ' as (C_0, C_1, C_2, t, R): E(c + t) =
-    C_0 + C_1 t + C_2 t² + R, C_j the Taylor coefficients at the point c (the midpoint of
-    δ'), t = δ' − c, |R_rc| ≤ Σ_{3≤j<N} |C_j|_rc ρ^j + |C_N(range)|_rc ρ^N (ρ ≥ |t|,
-    Lagrange remainder with the coefficients over the range of δ'). Where that fails
+    C_0 + C_1 t + C_2 t² + R, C_j the Taylor coefficients at the point c (the grid point
+    next to the midpoint of δ'), t = δ' − c,
+    |R_rc| ≤ Σ_{3≤j<N} |C_j|_rc ρ^j + |C_N(range)|_rc ρ^N (ρ ≥ |t|, Lagrange remainder with
+    the coefficients over the range of δ': the hull over its grid cells). Where that fails
     (μ < 0 and δ' = 1 in the range: E is not analytic there) and for ranges reaching
     near 1: the Taylor model of the analytic E_0 (``with_Q=False``) with the flow term
     L_hQ over the range (:func:`_LQ_range`, small near δ' = 1) added to R.
@@ -2183,7 +2185,8 @@ def _tm_E(frame: Frame, dl: tm2.TM, N: int | None = None, with_Q: bool = True):
     TM_TAYLOR_ORDER, and TM_TAYLOR_ORDER_HIGH where the Lagrange term is the larger part
     of R (it wraps; the other terms are the true size of the neglected terms)."""
     model = frame.model
-    lo0, hi0 = ab.lower(dl.range()), ab.upper(dl.range())
+    drng = dl.range()
+    lo0, hi0 = ab.lower(drng), ab.upper(drng)
     if not (lo0 > 0 and math.isfinite(hi0)):
         return None
     # the expansion point and the cells of the Lagrange coefficient on a dyadic grid of
@@ -2194,7 +2197,7 @@ def _tm_E(frame: Frame, dl: tm2.TM, N: int | None = None, with_Q: bool = True):
     q = math.ldexp(1.0, ell - 4)
     c = arb(round(float(dl.c.mid()) / q) * q)  # exact: an integer times a power of 2
     # the Lagrange point lies between c and δ'(τ): the range is taken with c in it
-    rng = dl.range().union(c)
+    rng = drng.union(c)
     if not ab.lower(rng) > 0:
         return None
     t = dl - c

@@ -174,22 +174,25 @@ def test_small_delta_lemma_on_the_shipped_configs(model, small_delta):
 
 def test_bookkeeping_replay_catches_gaps(model):
     d, m = model
+    # a δ-range where k = 2 is not decided in 60 boxes (paper_si_fxt: k = 1 holds up to
+    # δ ≈ 1.2, where the ratio table proves k = 2 in the first boxes; above, it does not)
+    lo, hi = (0.2, 0.4) if d.mu < 0 else (1.3, 1.5)
     with ab.precision(128):
         done, splits, roots, ev, stopped, disp = ks.branch_and_bound(
-            m, 2, 0.2, 0.4, 60, deadline=float("inf"), initial_delta_pieces=2)
+            m, 2, lo, hi, 60, deadline=float("inf"), initial_delta_pieces=2)
     final = [b for b, _, _ in done]
     assert ev == 60 and stopped == "boxes" and splits
-    ks.check_boxes(roots, splits, final, d.n, 0.2, 0.4)
+    ks.check_boxes(roots, splits, final, d.n, lo, hi)
     # exact volume: the leaves tile the domain
     assert sum(b.volume() for b in final) == sum(b.volume() for b in roots)
     with pytest.raises(HomdiscError):
-        ks.check_boxes(roots, splits, final[1:], d.n, 0.2, 0.4)  # a box dropped
+        ks.check_boxes(roots, splits, final[1:], d.n, lo, hi)  # a box dropped
     p, dim, left, right = splits[0]
     bad = ks.Box(left.face, left.d, tuple((a, 0.5 * (a + b)) for a, b in left.x))
     with pytest.raises(HomdiscError):
-        ks.check_boxes(roots, [(p, dim, bad, right)] + splits[1:], final, d.n, 0.2, 0.4)
+        ks.check_boxes(roots, [(p, dim, bad, right)] + splits[1:], final, d.n, lo, hi)
     with pytest.raises(HomdiscError):
-        ks.check_boxes(roots[1:], splits, final, d.n, 0.2, 0.4)  # a root missing
+        ks.check_boxes(roots[1:], splits, final, d.n, lo, hi)  # a root missing
 
 
 def test_the_searched_faces_and_their_negatives_cover_the_sphere_with_equal_norms(model):

@@ -49,6 +49,7 @@ from flint import arb, arb_mat
 from ..core import constants as _C
 from ..errors import DesignError
 from . import arb as ab
+from . import ratio as _ratio
 from . import tm2
 
 #: δ-widths below this are not split again (the box stays open)
@@ -203,6 +204,22 @@ class Frame:
         self.fail_step: int | None = None
         self._nz = 0  # the next free noise term of the box being enclosed
         self._dil_w = None
+        # the one-step ratio bounds (:mod:`.ratio`) for the ends of trajectories the
+        # Taylor models cannot follow (made on first use); False: not used (to measure)
+        self.use_ratio_table = True
+        self._ratio = None
+
+    def ratio_table(self):
+        """The :class:`~homdisc_cli.verified.ratio.RatioTable` of the model (k = 1 proven
+        on (0, δ₀], δ₀ = ``settle[1]`` if known), or None where it is switched off
+        (``use_ratio_table = False``) or β, β̄ are not proven."""
+        if not self.use_ratio_table:
+            return None
+        if self._ratio is None:
+            m = self.model
+            ok = m.beta is not None and m.beta_up is not None and m.beta > 0
+            self._ratio = _ratio.RatioTable(m, self.settle.get(1)) if ok else False
+        return self._ratio or None
 
     def dil_weights(self) -> arb_mat:
         """The n² × n matrix of (T⁻¹)_{ik}T_{kj} (row i·n + j, column k): d̂(s) = T⁻¹d(s)T
@@ -1191,32 +1208,10 @@ def face_vector(frame: Frame, face: int, box: list[tuple[float, float]]) -> arb_
 # ------------------------------------------------------------------ small-δ end
 def _ratio_sq_piece(model, P, Pm, a: float, b: float, pre: bool) -> float | None:
     """A proven c_P² ∈ (0, 1] with MᵀPM ⪰ c_P²P on the δ'-piece [a, b]
-    (:func:`one_step_ratio_lower`), or None where the bound fails on the piece."""
-    if model.series is not None and b <= model.series_delta:
-        D = model.D_series(a, b, precond=pre)
-        if D is None or not ab.finite(D):
-            return None
-        m = ab.mid(D)
-        lam = float(np.max(np.linalg.eigvals(np.linalg.solve(Pm, 0.5 * (m + m.T))).real))
-        for f in (1.001, 1.01, 1.1, 1.5, 3.0):
-            t_ = arb(max(lam, 0.0) * f + ab.SLACK_LADDER[0])
-            if ab.is_pd(P * t_ - D):
-                c2 = arb(1) - arb(b) * model.hhat * t_
-                return ab.lower(c2) if c2 > 0 else None
-        return None
-    from .cover import delta_direct
-
-    S0 = delta_direct(model, a, b, precond=pre) if a > 0 else None
-    if S0 is None or not ab.finite(S0):
-        return None
-    S = P - S0  # TᵀMᵀPMT
-    m = ab.mid(S)
-    lam = float(np.min(np.linalg.eigvals(np.linalg.solve(Pm, 0.5 * (m + m.T))).real))
-    for f in (0.999, 0.99, 0.9, 0.5, 0.1):
-        c2 = min(lam * f, 1.0)
-        if c2 > 0 and ab.is_pd(S - P * arb(c2)):
-            return c2
-    return None
+    (:func:`one_step_ratio_lower`; the lower bound of
+    :func:`~homdisc_cli.verified.ratio.ratio_sq_bounds`), or None where it fails."""
+    c2, _ = _ratio.ratio_sq_bounds(model, P, Pm, a, b, pre, upper=False)
+    return None if c2 is None else min(c2, 1.0)
 
 
 def one_step_ratio_lower(model, d0: float, pieces: int = 64) -> float | None:
@@ -2411,6 +2406,55 @@ def _fail_weights(w: list) -> list[float]:
     return out
 
 
+def _or_tail(frame: Frame, box: Box, logr: tm2.TM | None, w: list, m: int, out):
+    """``out`` (a result of :func:`tm_theta_log` or None) where it is decided, else the
+    bound of the ratio table where that proves the box: the last m steps of the
+    trajectory from ln r ∈ logr's range (0 before the first step) by the one-step ratio
+    bounds (:func:`~homdisc_cli.verified.ratio.ratio_tail`), the first of them also
+    bounded by the Taylor model w of its output from the unit vector (:func:`_w_bounds`).
+    Returns (upper_only(U), weights) when U < 0, else ``out``."""
+    if out is not None and _decided(out[0]):
+        return out
+    table = frame.ratio_table()
+    if table is None:
+        return out
+    if logr is None:
+        L = U = 0.0
+    else:
+        rng = logr.range()
+        L, U = ab.lower(rng), ab.upper(rng)
+    Ut = _ratio.ratio_tail(table, box.d[0], box.d[1], L, U, m, _w_bounds(frame, w))
+    if Ut is None or not Ut < 0:
+        return out
+    wts = out[1] if out is not None else (frame.fail_weights or [1.0] * frame.n)
+    return upper_only(Ut), wts
+
+
+def _w_bounds(frame: Frame, w: list) -> tuple[float, float]:
+    """Bounds (lower, upper; ∓inf where none) of ln‖w‖_d over the box for the Taylor
+    model ŵ (frame coordinates) where its log-norm cannot be enclosed: the upper from
+    ‖w‖_P² ≤ q̄ (the quadratic form's range), the lower from |aᵀŵ| ≤ ‖a‖_{P̂*}‖ŵ‖_P̂ with
+    a = P̂ŵ_c (ŵ_c the centre; ‖a‖_{P̂*} = ‖ŵ_c‖_P̂), both by the lemma on φ' ∈ [β, β̄]."""
+    model = frame.model
+    lo, hi = -math.inf, math.inf
+    qu = ab.upper(tm2.quad_form(frame.P, w).range())
+    if 0 < qu < math.inf:
+        hi = ab.upper(_ratio.lnd_of_lnp(model, arb(qu).log() * arb(0.5)))
+    wc = arb_mat([[arb(x.c.mid())] for x in w])
+    a = frame.P * wc
+    na2 = (wc.transpose() * a)[0, 0]
+    if na2 > 0:
+        acc = w[0].scale(a[0, 0])
+        for i in range(1, frame.n):
+            acc = acc + w[i].scale(a[i, 0])
+        f = abs(acc.range())
+        fl = arb(ab.lower(f))
+        if fl > 0:
+            lnp = (fl.log() - na2.log() * arb(0.5))
+            lo = ab.lower(_ratio.lnd_of_lnp(model, arb(ab.lower(lnp))))
+    return lo, hi
+
+
 def tm_theta_log(frame: Frame, box: Box, k: int):
     """The second-order Taylor-model enclosure of f(δ, p) = ln‖Θ_k(δ, v(p))v(p)‖_d over the
     box (the variables: δ and the face coordinates, normalized to [−1, 1]): the sphere
@@ -2495,7 +2539,8 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
             s = _tm_lognorm(frame, w)
             if s is not None:
                 tot = s if logr is None else logr + s
-                return tot.range(), tot.weights()
+                out = tot.range(), tot.weights()
+                return out if _decided(out[0]) else _or_tail(frame, box, logr, w, 1, out)
             frame.fail_weights = _fail_weights(w)
             fin = _tm_final(model, frame, w)
             if fin is not None and logr is not None:
@@ -2506,18 +2551,22 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
                     L = L + logr.range()
                 wl = logr.weights()
                 fin = L, [a + b for a, b in zip(wts, wl, strict=True)]
-            if fin is not None or logr is None:
-                return fin
-            y = _tm_dil(frame, logr, w)
-            return None if y is None else _tm_final(model, frame, y)
+            if fin is None and logr is not None:
+                y = _tm_dil(frame, logr, w)
+                fin = None if y is None else _tm_final(model, frame, y)
+            return _or_tail(frame, box, logr, w, 1, fin)
         s = _tm_lognorm(frame, w)
         if s is None:
             frame.fail_weights = _fail_weights(w)
             frame.fail_step = i
             y = w if logr is None else _tm_dil(frame, logr, w)
-            if model.sgn > 0:
-                return None if y is None else _settled_small(frame, delta, y, k - 1 - i)
-            return None if y is None else _tm_settled(frame, delta, y, k - 1 - i)
+            if y is None:
+                out = None
+            elif model.sgn > 0:
+                out = _settled_small(frame, delta, y, k - 1 - i)
+            else:
+                out = _tm_settled(frame, delta, y, k - 1 - i)
+            return _or_tail(frame, box, logr, w, k - i, out)
         if noise:
             (s,), frame._nz = tm2.absorb([s], frame._nz)
         u = _tm_dil(frame, -s, w)

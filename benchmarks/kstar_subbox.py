@@ -11,6 +11,9 @@ fixed number of boxes.
 - ``subbox_high``: the same on δ ∈ [1.95, R] (the hardest part of the domain), 2 workers.
 - ``share``: k = 3 on the whole [δ₀, R] × sphere with 8 000 boxes: the proven
   fraction, with and without the small-δ argument after each step.
+- ``ft_subbox``: paper_si_ft, k = 3 on δ ∈ [0.6, 0.65] × the sixteenth [−0.5, 0]² of
+  face 0 (one of the hardest parts of that proof), 2 workers, decided to the end, with
+  and without the one-step ratio table (:mod:`homdisc_cli.verified.ratio`).
 
 δ₀ is the end of the first proven range of a k = 1 cover (computed, about a minute) and
 R the proven radius (both as in ``homdisc certify --verified``). BLAS / OpenMP pools are
@@ -48,14 +51,14 @@ from homdisc_cli.verified.model import ArbModel  # noqa: E402
 from homdisc_cli.verified.radius import verified_radius  # noqa: E402
 
 CONFIG = ROOT / "configs" / "paper_si_fxt.yaml"
+CONFIG_FT = ROOT / "configs" / "paper_si_ft.yaml"
 
 
-def _quarter_roots(face: int):
+def _quarter_roots(face: int, part=((0.0, 1.0), (0.0, 1.0))):
     def roots(n, d1, r, nd):
         e = [d1 + (r - d1) * i / nd for i in range(nd + 1)]
         e[0], e[-1] = d1, r
-        return [ks.Box(face, (a, b), ((0.0, 1.0), (0.0, 1.0)))
-                for a, b in zip(e, e[1:], strict=False)]
+        return [ks.Box(face, (a, b), part) for a, b in zip(e, e[1:], strict=False)]
     return roots
 
 
@@ -94,6 +97,39 @@ def share(model, d0: float, R: float, settle: bool, workers: int) -> dict:
             "wall_s": time.perf_counter() - t0}
 
 
+def ft_subbox(repeats: int) -> dict:
+    d = design_controller(**load_spec(CONFIG_FT).design_kwargs())
+    model = ArbModel(d)
+    cert = certify_design(d)
+    R = verified_radius(model, cert.radius.value, cert.r_star).R
+    cover = prove_k1(model, R, time_budget=600, max_boxes=10**6, prefix_only=True)
+    d0 = cover.covered("proven")[0][1]
+    c = ks.one_step_ratio_lower(model, d0)
+    settle = {m: ks.small_delta_end(model, d0, m, c) for m in (1, 2)}
+    full, table = ks._initial_boxes, ks.Frame.ratio_table
+    ks._initial_boxes = _quarter_roots(0, ((-0.5, 0.0), (-0.5, 0.0)))
+    out = []
+    try:
+        for use in (True, False):
+            if not use:
+                ks.Frame.ratio_table = lambda self: None
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                done, _, roots, ev, stopped, _ = ks.branch_and_bound(
+                    model, 3, 0.6, 0.65, 10**8, float("inf"), initial_delta_pieces=8,
+                    settle=settle, workers=2)
+                times.append(time.perf_counter() - t0)
+            out.append({"ratio_table": use, "boxes": ev, "final": len(done),
+                        "proven_share": _proven_share(done, roots), "stopped_by": stopped,
+                        "wall_s": {"min": min(times), "median": statistics.median(times),
+                                   "max": max(times)}})
+    finally:
+        ks._initial_boxes, ks.Frame.ratio_table = full, table
+    return {"config": CONFIG_FT.name, "delta": [0.6, 0.65], "face": 0,
+            "face_box": [[-0.5, 0.0], [-0.5, 0.0]], "runs": out}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/bench_kstar.json")
@@ -120,6 +156,7 @@ def main() -> None:
         out["subbox_high"] = high
         if not a.skip_share:
             out["share_8000_boxes"] = [share(model, d0, R, s, 2) for s in (False, True)]
+        out["ft_subbox"] = ft_subbox(a.repeats)
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(out, indent=2))
     print(json.dumps(out, indent=2))

@@ -644,13 +644,17 @@ def test_a_box_settled_mid_trajectory_bounds_its_points(model, settle_thresholds
     box (thin ball recursion and float kernel); and the argument must decide some."""
     d, m = model
     d0, thr = settle_thresholds
+    # the one-step ratio table off in both frames: it decides these boxes too, and the
+    # test is of the small-δ argument alone
     plain = ks.Frame(m)
+    plain.use_ratio_table = False
     rng = np.random.default_rng(23)
     with ab.precision(128):
         d1 = ks.small_delta_end(m, d0, 3, ks.one_step_ratio_lower(m, d0)
                                 if m.mu_f < 0 else None)
         fr = ks.Frame(m)
         fr.settle = thr
+        fr.use_ratio_table = False
         # boxes of the sizes a search reaches first here: 4e-3 to 5e-3 in δ from δ₁ up,
         # an eighth to a half of a face's side
         wd, ga, gb = (4.1e-3, 0.25, 0.5) if m.mu_f < 0 else (5e-3, 0.5, 0.125)

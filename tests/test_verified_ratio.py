@@ -94,6 +94,29 @@ def test_the_tail_bounds_float_trajectories_from_every_norm_in_the_interval(tabl
                 assert (lvl + np.log(r)).max() <= Ut + FLOAT_TOL
 
 
+def test_from_every_smaller_norm_the_settled_steps_are_bounded_too():
+    """μ < 0 (paper_si_ft), no lower end of the norm: for ln‖y‖_d ≤ ln δ/|μ| the step is
+    the settled linear one, bounded through ‖I + E_0(δ)‖_P (the tail's piece for all of
+    (−∞, l_c]). Float trajectories from norms down to e^{−40} (effective δ' up to
+    e^{10}·δ, far into the settled range) must stay below the bound."""
+    d = _design("paper_si_ft")
+    V = _unit_samples(d, 40, 6)
+    rng = np.random.default_rng(7)
+    with ab.precision(128):
+        t = ratio.RatioTable(ArbModel(d))
+        for dlo, dhi, U, steps in ((0.6, 0.62, -1.2, 1), (0.3, 0.31, -2.0, 2)):
+            Ut = ratio.ratio_tail(t, dlo, dhi, -math.inf, U, steps)
+            assert Ut is not None and Ut < U + 3.0
+            for lvl in np.concatenate([rng.uniform(-40, U, 20), [U, -6.0, -30.0]]):
+                if lvl > U:
+                    continue
+                delta = rng.uniform(dlo, dhi)
+                r = theta_norms(d, [delta * math.exp(d.mu * lvl)], V, steps)[steps - 1, 0]
+                r = r[r > 0]
+                if r.size:
+                    assert (lvl + np.log(r)).max() <= Ut + FLOAT_TOL
+
+
 def test_first_step_bounds_replace_the_tables_only_where_tighter(table):
     d, m, t = table
     with ab.precision(128):

@@ -2014,8 +2014,11 @@ def prove_kstar(model, R: float, k1_cover, k_max: int, max_boxes: int, deadline:
         margin, worst = None, None
         pv = [(b, L) for b, st, L in done if st == PROVEN]
         if pv:
-            margin = min(ab.lower((arb(1) - L.exp()) / arb(b.d[1])) for b, L in pv)
-            worst = max(ab.upper(L.exp()) for _, L in pv)
+            # from the upper end only: the exp of an upper-only ball [U − 1000, U] is a
+            # wide ball whose upper end can exceed e^U (and 1) by its rounding
+            ups = [(b, arb(ab.upper(L)).exp()) for b, L in pv]
+            margin = min(ab.lower((arb(1) - e) / arb(b.d[1])) for b, e in ups)
+            worst = max(ab.upper(e) for _, e in ups)
         witness = None
         if disp is not None:
             b, L = disp
@@ -2395,12 +2398,17 @@ def _settled_small(frame: Frame, delta: tm2.TM, y: list, m: int):
 
 
 def _fail_weights(w: list) -> list[float]:
-    """Per box dimension, the largest spread of a component of the state ``w`` relative to
-    its size (:meth:`~homdisc_cli.verified.tm2.TM.weights` / |centre|): where w's
-    log-norm cannot be enclosed, the dimension to split."""
+    """Per box dimension, the largest spread of a component of the state ``w``
+    (:meth:`~homdisc_cli.verified.tm2.TM.weights`) relative to the size of the state (the
+    Euclidean norm of its centre, ≈ its P-norm in the frame coordinates): where w's
+    log-norm cannot be enclosed, the dimension to split. (Relative to each component's
+    own centre, a component that passes near 0 while the state does not drew every split
+    to the dimensions it varies in: on paper_si_ft, face x₃ = +1 at δ ≈ 0.304, chains of
+    30 bisections down to δ-widths of 3e−10.)"""
+    size = math.sqrt(sum(float(abs(x.c).mid()) ** 2 for x in w))
+    a = 1.0 / max(size, _C.SCALE_FLOOR)
     out = None
     for x in w:
-        a = 1.0 / max(float(abs(x.c).mid()), _C.SCALE_FLOOR)
         wx = [a * t for t in x.weights()]
         out = wx if out is None else [max(p, q) for p, q in zip(out, wx, strict=True)]
     return out

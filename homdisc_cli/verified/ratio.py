@@ -43,6 +43,9 @@ RATIO_EMAX = 12
 #: pieces of the interval of l in one step of :func:`ratio_tail` at most (in the last step
 #: a piece whose bound is not below 0 is bisected, down to the width of a cell)
 RATIO_TAIL_PIECES = 16
+#: the last step's pieces are bisected until their bound is below −RATIO_TAIL_AIM (or a
+#: cell wide): a bound just below 0 proves a box but reports no margin
+RATIO_TAIL_AIM = 1e-3
 #: cells computed together (and their extremes kept) in the ratio table
 RATIO_BLOCK = 16
 #: the factors of the float estimate tried for a proven c² (lower) and m² (upper)
@@ -51,8 +54,20 @@ _UPPER_FACTORS = (1.001, 1.01, 1.1, 1.5, 3.0)
 #: relative slacks over the float estimate tried for the proven bound of :func:`sup_lnd`
 _SUP_SLACKS = (1e-9, 1e-6, 1e-3, 1e-2, 5e-2)
 #: float bisection steps of that estimate, over [s̄ − _SUP_SPAN, s̄]
-_SUP_BISECT = 40
-_SUP_SPAN = 20.0
+_SUP_BISECT = 24
+_SUP_SPAN = 8.0
+#: float estimates are rounded to this many significant bits before they are tried
+_SUP_GRID = 24
+
+
+def _snap(x: float, up: bool) -> float:
+    """x rounded to 24 significant bits (up or down): a float estimate that differs in
+    its last bits between machines gives the same trial value."""
+    if x == 0 or not math.isfinite(x):
+        return x
+    m, e = math.frexp(x)
+    m = (math.ceil if up else math.floor)(math.ldexp(m, _SUP_GRID))
+    return math.ldexp(m, e - _SUP_GRID)
 
 
 def sq_bounds(S, P, Pm, upper: bool = True) -> tuple[float | None, float | None]:
@@ -81,13 +96,13 @@ def sq_bounds(S, P, Pm, upper: bool = True) -> tuple[float | None, float | None]
     lo = hi = None
     lam = float(np.min(ev))
     for f in _LOWER_FACTORS:
-        c2 = lam * f
+        c2 = _snap(lam * f, up=False)
         if c2 > 0 and ab.is_pd(S - P * arb(c2)):
             lo = c2
             break
     lam = max(float(np.max(ev)), 0.0)
     for f in _UPPER_FACTORS if upper else ():
-        m2 = lam * f + _C.SCALE_FLOOR
+        m2 = _snap(lam * f + _C.SCALE_FLOOR, up=True)
         if ab.is_pd(P * arb(m2) - S):
             hi = m2
             break
@@ -242,6 +257,9 @@ def sup_lnd(model, E, s_hi: float) -> float:
             c = 0.5 * (a + b)
             a, b = (c, b) if lam(c) > 1.0 else (a, c)
         s_est = b
+    # on a coarse grid: the float estimate may differ in its last bits between machines,
+    # the proven bound (and so a verdict) should not
+    s_est = _snap(s_est, up=True)
     pre = bool(model.precond)
     P = model.Phat if pre else model.P
     M = model.I + E
@@ -302,6 +320,7 @@ class RatioTable:
         self.Pm = ab.mid(self.P)
         # block ↦ (its cells' lower bounds of ln ρ_, upper bounds of ln ρ̄, min, max)
         self.blocks: dict[int, tuple[list, list, float, float]] = {}
+        self.settled_cells: dict[int, float] = {}  # cell g of δ ↦ bound of ln‖I + E_0‖_P
         self.bottom = math.ldexp(1.0, RATIO_EMIN)
 
     @staticmethod
@@ -382,6 +401,50 @@ class RatioTable:
             hi = min(hi, 0.0)
         return lo, hi
 
+    def settled(self, lo: float, hi: float) -> float:
+        """An upper bound of ln‖I + E_0(δ)‖_P (P-induced) over δ ∈ [lo, hi], lo > 0: the
+        settled step of μ < 0 (for δr^μ ≥ 1 the step from any y with ‖y‖_d = r is
+        y ↦ (I + E_0(δ))y, E_0 = (A_h − I) − L_hA_hⁿ, whatever r); the largest over the
+        cells of δ that cover the range, each from E_0 to first order over the cell.
+
+        Parameters
+        ----------
+        lo, hi : float
+            The range of δ (units of ĥ), 0 < lo ≤ hi.
+
+        Returns
+        -------
+        float
+            +inf where it is not proven.
+        """
+        if not (lo > 0 and hi < math.ldexp(1.0, RATIO_EMAX)):
+            return math.inf
+        U = -math.inf
+        for g in range(self.index(lo), self.index(hi) + 1):
+            got = self.settled_cells.get(g)
+            if got is None:
+                got = self.settled_cells[g] = self._settled_cell(*self.edges(g))
+            U = max(U, got)
+            if U == math.inf:
+                break
+        return U
+
+    def _settled_cell(self, a: float, b: float) -> float:
+        from .kstar import taylor_E
+
+        rng = ab.interval(a, b)
+        c = arb(0.5 * (a + b))
+        C0 = taylor_E(self.model, c, 0, with_Q=False)
+        C1 = taylor_E(self.model, rng, 1, with_Q=False)
+        if C0 is None or C1 is None:
+            return math.inf
+        E0 = C0[0] + C1[1] * (rng - c)
+        if not ab.finite(E0):
+            return math.inf
+        S = self.P - self.model.Delta_from_E(E0, self.pre)
+        _, m2 = sq_bounds(S, self.P, self.Pm)
+        return math.inf if m2 is None else ab.upper(arb(m2).log() * arb(0.5))
+
     def bounds(self, lo: float, hi: float) -> tuple[float, float]:
         """Bounds of the one-step ln ratio over δ' ∈ [lo, hi]: the extremes over the cells
         that cover it.
@@ -460,7 +523,7 @@ def ratio_tail(table: RatioTable, dlo: float, dhi: float, L: float, U: float, m:
     mu = model.mu
     mu_f = float(model.mu_f)
     d_lo, d_hi = arb(dlo), arb(dhi)
-    width = math.log1p(1.0 / RATIO_CELLS) / abs(mu_f)
+    width = math.log1p(1.0 / RATIO_CELLS) / (abs(mu_f) or 1.0)
     for step in range(m):
         last = step == m - 1
         fl, fu = first if (step == 0 and first is not None) else (-math.inf, math.inf)
@@ -478,8 +541,25 @@ def _table_step(table, mu, mu_f, d_lo, d_hi, L, U, width, last):
     """(lower, upper) of ln‖y_+‖_d for one step from ln‖y‖_d ∈ [L, U] by the table
     (−inf / +inf where it does not bound it): the interval cut into pieces, each bounded
     by l_1 + ln ρ̄ and l_0 + ln ρ_ over the cells of its δ'-range."""
-    if not math.isfinite(U) or (L == -math.inf and mu_f < 0) or L > U:
+    if not math.isfinite(U) or L > U:
         return -math.inf, math.inf
+    settled_up = -math.inf
+    if L == -math.inf and mu_f < 0:
+        # μ < 0: for l ≤ l_c = ln δ_lo/|μ| (≤ 0) every δ of the box has δe^{μl} ≥ 1, the
+        # step is the settled linear one, and ln‖y‖_P ≤ βl (l ≤ 0), so
+        # ln‖y₊‖_P ≤ ln‖I + E_0(δ)‖_P + βl: one piece for all of (−∞, min(l_c, U)]
+        dlo = float(d_lo.mid())
+        lc = min(ab.lower(d_lo.log() / abs(mu)), 0.0)
+        top = min(lc, U)
+        lnm = table.settled(dlo, float(d_hi.mid()))
+        if not math.isfinite(lnm):
+            return -math.inf, math.inf
+        beta_lo = arb(ab.lower(table.model.beta))
+        x = arb(ab.upper(arb(lnm) + beta_lo * arb(top)))
+        settled_up = ab.upper(lnd_of_lnp(table.model, x))
+        if U <= lc:
+            return -math.inf, settled_up
+        L = lc
     lo_edge = L
     if L == -math.inf:  # μ > 0: δ' → 0; one piece down to the table's bottom cell
         lo_edge = min(U, (math.log(table.bottom) - math.log(float(d_hi.mid()))) / mu_f)
@@ -489,7 +569,7 @@ def _table_step(table, mu, mu_f, d_lo, d_hi, L, U, width, last):
     pieces = list(zip(edges, edges[1:], strict=False))
     if L == -math.inf:
         pieces.insert(0, (-math.inf, lo_edge))
-    newL, newU = math.inf, -math.inf
+    newL, newU = (-math.inf if settled_up > -math.inf else math.inf), settled_up
     stack = pieces[::-1]
     while stack:
         l0, l1 = stack.pop()
@@ -501,9 +581,9 @@ def _table_step(table, mu, mu_f, d_lo, d_hi, L, U, width, last):
         if rh == math.inf:
             return -math.inf, math.inf
         up = ab.upper(arb(l1) + arb(rh))  # l + ln ratio ≤ l_1 + ln ρ̄
-        if last and up >= 0 and l0 > -math.inf and l1 - l0 > width:
-            # the last step only has to be below 0: a piece that is not is bisected
-            # (down to the width of a cell)
+        if last and up >= -RATIO_TAIL_AIM and l0 > -math.inf and l1 - l0 > width:
+            # the last step has to be below 0: a piece that is not (or only just, which
+            # would leave no margin) is bisected, down to the width of a cell
             c = 0.5 * (l0 + l1)
             stack += [(c, l1), (l0, c)]
             continue

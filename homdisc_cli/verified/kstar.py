@@ -92,6 +92,8 @@ NEWTON_STEPS = 1
 #: the δ'-radius that sets the grid scale of :func:`_tm_E` for a thin δ'-range, relative
 #: to δ' (a point evaluation: the grid is then far finer than any box)
 THIN_DELTA_REL = 1e-12
+#: after each enclosed step, try the remaining steps by the ratio table alone
+EARLY_TAIL = True
 #: entries of Frame.coef_cache before it is emptied
 COEF_CACHE_SIZE = 20000
 #: boxes taken from the queue per round of the branch and bound (fixed, so the order of
@@ -2438,6 +2440,21 @@ def _or_tail(frame: Frame, box: Box, logr: tm2.TM | None, w: list, m: int, out):
     return upper_only(Ut), wts
 
 
+def _early_tail(frame: Frame, box: Box, logr: tm2.TM, m: int):
+    """After a step whose log-norm is enclosed: the m remaining steps by the ratio table
+    alone (:func:`~homdisc_cli.verified.ratio.ratio_tail` from the range of ln r_i), so
+    that a box whose norm is already small enough is proven without enclosing them.
+    Returns (upper_only(U), weights of ln r_i) when U < 0, else None."""
+    table = frame.ratio_table()
+    if table is None or m < 1:
+        return None
+    rng = logr.range()
+    Ut = _ratio.ratio_tail(table, box.d[0], box.d[1], ab.lower(rng), ab.upper(rng), m)
+    if Ut is None or not Ut < 0:
+        return None
+    return upper_only(Ut), logr.weights()
+
+
 def _w_bounds(frame: Frame, w: list) -> tuple[float, float]:
     """Bounds (lower, upper; ∓inf where none) of ln‖w‖_d over the box for the Taylor
     model ŵ (frame coordinates) where its log-norm cannot be enclosed: the upper from
@@ -2586,4 +2603,8 @@ def tm_theta_log(frame: Frame, box: Box, k: int):
         early = _settled_early(frame, delta, logr, k - 1 - i)
         if early is not None:
             return early
+        if EARLY_TAIL:
+            early = _early_tail(frame, box, logr, k - 1 - i)
+            if early is not None:
+                return early
     raise AssertionError("unreachable")

@@ -40,12 +40,16 @@ RATIO_CELLS = 512
 #: (0, 2^RATIO_EMIN] (inside (0, δ₀]: ρ̄ ≤ 1), above it nothing
 RATIO_EMIN = -30
 RATIO_EMAX = 12
+#: the table's cells start at δ₀·2^−RATIO_BELOW_D0 where k = 1 is proven on (0, δ₀]
+RATIO_BELOW_D0 = 2
 #: pieces of the interval of l in one step of :func:`ratio_tail` at most (in the last step
 #: a piece whose bound is not below 0 is bisected, down to the width of a cell)
 RATIO_TAIL_PIECES = 16
 #: the last step's pieces are bisected until their bound is below −RATIO_TAIL_AIM (or a
 #: cell wide): a bound just below 0 proves a box but reports no margin
 RATIO_TAIL_AIM = 1e-3
+#: at most this many pieces are evaluated in one step (bisection stops there)
+RATIO_TAIL_EVALS = 64
 #: cells computed together (and their extremes kept) in the ratio table
 RATIO_BLOCK = 16
 #: the factors of the float estimate tried for a proven c² (lower) and m² (upper)
@@ -322,6 +326,8 @@ class RatioTable:
         self.blocks: dict[int, tuple[list, list, float, float]] = {}
         self.settled_cells: dict[int, float] = {}  # cell g of δ ↦ bound of ln‖I + E_0‖_P
         self.bottom = math.ldexp(1.0, RATIO_EMIN)
+        # where the cells start (below: the bounds of k = 1 on (0, δ₀])
+        self.floor = max(self.bottom, math.ldexp(self.d0, -RATIO_BELOW_D0))
 
     @staticmethod
     def index(x: float) -> int:
@@ -462,14 +468,18 @@ class RatioTable:
         if not (hi < math.ldexp(1.0, RATIO_EMAX) and lo >= 0):
             return -math.inf, math.inf
         L, U = math.inf, -math.inf
-        if lo < self.bottom:  # the cell (0, 2^RATIO_EMIN]
-            if self.bottom > self.d0:
+        # below δ₀·2^−RATIO_BELOW_D0 (and below the table's bottom cell): ρ̄ ≤ 1 from
+        # k = 1 proven on (0, δ₀], ρ_ ≥ c if known; no cells computed there (for μ > 0
+        # the ranges reach far down, and the cells of an octave cost about a second)
+        floor = self.floor
+        if lo < floor:
+            if floor > self.d0:
                 return -math.inf, math.inf
             L = math.log(self.c) if self.c else -math.inf
             U = 0.0
-            if hi <= self.bottom:
+            if hi <= floor:
                 return L, U
-            lo = self.bottom
+            lo = floor
         g, g1 = self.index(lo), self.index(hi)
         b0, j0 = divmod(g, RATIO_BLOCK)
         b1, j1 = divmod(g1, RATIO_BLOCK)
@@ -562,7 +572,7 @@ def _table_step(table, mu, mu_f, d_lo, d_hi, L, U, width, last):
         L = lc
     lo_edge = L
     if L == -math.inf:  # μ > 0: δ' → 0; one piece down to the table's bottom cell
-        lo_edge = min(U, (math.log(table.bottom) - math.log(float(d_hi.mid()))) / mu_f)
+        lo_edge = min(U, (math.log(table.floor) - math.log(float(d_hi.mid()))) / mu_f)
     npieces = max(1, min(RATIO_TAIL_PIECES, math.ceil((U - lo_edge) / width)))
     edges = [lo_edge + (U - lo_edge) * i / npieces for i in range(npieces + 1)]
     edges[0], edges[-1] = lo_edge, U
@@ -571,6 +581,7 @@ def _table_step(table, mu, mu_f, d_lo, d_hi, L, U, width, last):
         pieces.insert(0, (-math.inf, lo_edge))
     newL, newU = (-math.inf if settled_up > -math.inf else math.inf), settled_up
     stack = pieces[::-1]
+    evals = 0
     while stack:
         l0, l1 = stack.pop()
         if l0 == -math.inf:
@@ -581,7 +592,9 @@ def _table_step(table, mu, mu_f, d_lo, d_hi, L, U, width, last):
         if rh == math.inf:
             return -math.inf, math.inf
         up = ab.upper(arb(l1) + arb(rh))  # l + ln ratio ≤ l_1 + ln ρ̄
-        if last and up >= -RATIO_TAIL_AIM and l0 > -math.inf and l1 - l0 > width:
+        evals += 1
+        if (last and up >= -RATIO_TAIL_AIM and l0 > -math.inf and l1 - l0 > width
+                and evals < RATIO_TAIL_EVALS):
             # the last step has to be below 0: a piece that is not (or only just, which
             # would leave no margin) is bisected, down to the width of a cell
             c = 0.5 * (l0 + l1)

@@ -888,6 +888,9 @@ def test_where_the_last_log_norm_fails_the_bound_from_the_p_norm_contains_the_po
     with ab.precision(128):
         m = ArbModel(d)
         fr = ks.Frame(m)
+        # the ratio table off: it proves this box after the second step already, and the
+        # test is of the last step's path
+        fr.use_ratio_table = False
         box = ks.Box(0, (0.62, 0.623), ((0.2, 0.23), (-0.3, -0.27)))
         F, _ = ks.tm_theta_log(fr, box, 3)
         assert fr.fail_weights is not None and fr.fail_step is None

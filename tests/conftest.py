@@ -90,6 +90,21 @@ def design_and_sampler(name: str):
     return sp, d, Sampler(d, sp.h)
 
 
+def config_design(name: str):
+    """The design of a shipped config (``configs/<name>.yaml``)."""
+    from homdisc_cli.spec.config import load_spec
+    from homdisc_cli.synthesis.design import design_controller
+
+    return design_controller(**load_spec(CONFIGS / f"{name}.yaml").design_kwargs())
+
+
+def unit_samples(d, N: int, seed: int) -> np.ndarray:
+    """N seeded Gaussian directions scaled to ‖v‖_P = 1 for the design d (rows)."""
+    rng = np.random.default_rng(seed)
+    X = rng.standard_normal((N, d.n))
+    return X / np.sqrt(np.einsum("ij,jk,ik->i", X, d.P, X))[:, None]
+
+
 def chain3(**changes: Any) -> dict[str, Any]:
     """A valid single-input spec dict with top-level keys replaced."""
     d = copy.deepcopy(CHAIN3)

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import CONFIGS
+from conftest import CONFIGS, config_design, unit_samples
 
 pytest.importorskip("flint")
 
@@ -30,8 +30,7 @@ from homdisc_cli.verified.model import ArbModel  # noqa: E402
 FLOAT_TOL = 1e-9
 
 
-def _design(name):
-    return design_controller(**load_spec(CONFIGS / f"{name}.yaml").design_kwargs())
+_design = config_design
 
 
 @pytest.fixture(scope="module", params=["paper_si_ft", "paper_si_fxt"])
@@ -41,10 +40,7 @@ def model(request):
         yield d, ArbModel(d)
 
 
-def _unit_samples(d, N, seed):
-    rng = np.random.default_rng(seed)
-    X = rng.standard_normal((N, d.n))
-    return X / np.sqrt(np.einsum("ij,jk,ik->i", X, d.P, X))[:, None]
+_unit_samples = unit_samples
 
 
 def test_log_dnorm_encloses_the_float_norm(model):

@@ -10,13 +10,11 @@ import math
 
 import numpy as np
 import pytest
-from conftest import CONFIGS
+from conftest import config_design, unit_samples
 
 pytest.importorskip("flint")
 
 from homdisc_cli.certificate.driver import theta_norms  # noqa: E402
-from homdisc_cli.spec.config import load_spec  # noqa: E402
-from homdisc_cli.synthesis.design import design_controller  # noqa: E402
 from homdisc_cli.verified import arb as ab  # noqa: E402
 from homdisc_cli.verified import kstar as ks  # noqa: E402
 from homdisc_cli.verified import ratio  # noqa: E402
@@ -27,8 +25,7 @@ from homdisc_cli.verified.model import ArbModel  # noqa: E402
 FLOAT_TOL = 1e-9
 
 
-def _design(name):
-    return design_controller(**load_spec(CONFIGS / f"{name}.yaml").design_kwargs())
+_design = config_design
 
 
 @pytest.fixture(scope="module", params=["paper_si_ft", "paper_si_fxt"])
@@ -39,10 +36,7 @@ def table(request):
         yield d, m, ratio.RatioTable(m)
 
 
-def _unit_samples(d, N, seed):
-    rng = np.random.default_rng(seed)
-    X = rng.standard_normal((N, d.n))
-    return X / np.sqrt(np.einsum("ij,jk,ik->i", X, d.P, X))[:, None]
+_unit_samples = unit_samples
 
 
 def test_cells_tile_the_positive_axis_and_hold_their_points():

@@ -171,6 +171,20 @@ def ratio_sq_bounds(model, P, Pm, a: float, b: float, pre: bool,
     return lo, hi
 
 
+def _E0_cell(model, a: float, b: float):
+    """E_0 = (A_h − I) − L_hA_hⁿ (the flow term left out) over δ ∈ [a, b], to first order:
+    E_0(c) + E_0'([a, b])·([a, b] − c), c the midpoint; None where a coefficient fails."""
+    from .kstar import taylor_E
+
+    rng = ab.interval(a, b)
+    c = arb(0.5 * (a + b))
+    C0 = taylor_E(model, c, 0, with_Q=False)
+    C1 = taylor_E(model, rng, 1, with_Q=False)
+    if C0 is None or C1 is None:
+        return None
+    return C0[0] + C1[1] * (rng - c)
+
+
 def cell_E(model, a: float, b: float):
     """E(δ') = M_{δ'ĥ}(1) − I over the cell [a, b] for the ratio table: the Taylor model
     of order TAYLOR_ORDER about the midpoint
@@ -199,19 +213,16 @@ def cell_E(model, a: float, b: float):
         E_dE_taylor,
         E_enclosure,
         _LQ_range,
-        taylor_E,
     )
 
     rng = ab.interval(a, b)
     ed = E_dE_taylor(model, rng, N=TAYLOR_ORDER)
     E = ed[0] if ed is not None and ab.finite(ed[0]) else None
     if model.sgn < 0 and a <= 1 and b >= 1 - FLOW_SPLIT_NEAR_1:
-        c = arb(0.5 * (a + b))
-        C0 = taylor_E(model, c, 0, with_Q=False)
-        C1 = taylor_E(model, rng, 1, with_Q=False)
+        E0 = _E0_cell(model, a, b)
         LQ = _LQ_range(model, rng)
-        if C0 is not None and C1 is not None and LQ is not None:
-            E2 = C0[0] + C1[1] * (rng - c) + LQ
+        if E0 is not None and LQ is not None:
+            E2 = E0 + LQ
             if ab.finite(E2) and (E is None or ab.rad(E2).max() < ab.rad(E).max()):
                 E = E2
     if E is None:
@@ -436,16 +447,8 @@ class RatioTable:
         return U
 
     def _settled_cell(self, a: float, b: float) -> float:
-        from .kstar import taylor_E
-
-        rng = ab.interval(a, b)
-        c = arb(0.5 * (a + b))
-        C0 = taylor_E(self.model, c, 0, with_Q=False)
-        C1 = taylor_E(self.model, rng, 1, with_Q=False)
-        if C0 is None or C1 is None:
-            return math.inf
-        E0 = C0[0] + C1[1] * (rng - c)
-        if not ab.finite(E0):
+        E0 = _E0_cell(self.model, a, b)
+        if E0 is None or not ab.finite(E0):
             return math.inf
         S = self.P - self.model.Delta_from_E(E0, self.pre)
         _, m2 = sq_bounds(S, self.P, self.Pm)
